@@ -1,0 +1,278 @@
+"""Load, override, validate and print the configuration.
+
+One TOML format for every command: built-in defaults (the machining scenario), then a
+`--config FILE`, then repeated `--set section.key=value` overrides (values parsed as TOML
+values; a bare word is a string). Anything unknown, mistyped or out of range raises
+`ConfigError`, whose message names the key, the value and what is allowed; the CLI turns it
+into exit code 78 (EX_CONFIG).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from rtctl.config.schema import TABLE1_KEYS, Config
+
+#: Fault kinds the emulator can inject (see plant_sim.faults).
+FAULT_KINDS = (
+    "sensor_stop", "sensor_stuck", "sensor_garbage", "bad_crc", "counter_jump",
+    "sensor_delay", "noise_burst", "amp_heartbeat_loss", "amp_fault", "bus_flood",
+)
+_FAULT_RE = re.compile(r"^([a-z_]+)@([0-9.eE+-]+)(?::([0-9.eE+-]+))?$")
+_DRIFT_KEYS = tuple(f"{k}_per_s" for k in TABLE1_KEYS)
+_DISTURBANCE_KEYS = ("force_N", "start_s")
+
+#: Sections whose content defines the design model and so the schedule.
+MODEL_SECTIONS = ("plant", "hysteresis", "actuator", "reference", "design")
+
+
+class ConfigError(ValueError):
+    """Invalid configuration; the message says which key, what value, what is allowed."""
+
+    exit_code = 78
+
+
+def default_config() -> Config:
+    """The built-in machining scenario (Table 1, 3000 rpm, 2 lobes, 100 µm)."""
+    return Config()
+
+
+@dataclasses.dataclass(frozen=True)
+class _Field:
+    name: str
+    type_cls: type
+    metadata: Any
+
+
+def _fields(cls: type) -> list[_Field]:
+    """The fields of a schema dataclass with their Python types (from the defaults)."""
+    out = []
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        out.append(_Field(f.name, type(default), f.metadata))
+    return out
+
+
+def parse_set(item: str) -> tuple[list[str], Any]:
+    """Parse one `section.key[.sub]=value` override into (path, value)."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected section.key=value")
+    key, raw = item.split("=", 1)
+    path = [p for p in key.strip().split(".")]
+    if len(path) < 2 or not all(path):
+        raise ConfigError(f"--set {item!r}: key must be section.key (e.g. loop.rate_hz)")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def _merge(base: dict, path: list[str], value: Any) -> None:
+    node = base
+    for p in path[:-1]:
+        nxt = node.setdefault(p, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"{'.'.join(path)}: {p} is a value, not a table")
+        node = nxt
+    node[path[-1]] = value
+
+
+def _deep_update(base: dict, new: dict, prefix: str = "") -> None:
+    for k, v in new.items():
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            _deep_update(base[k], v, f"{prefix}{k}.")
+        else:
+            base[k] = v
+
+
+def load_config(path: str | Path | None = None, sets: list[str] | tuple = ()) -> Config:
+    """Defaults ← TOML file ← `--set` overrides, validated. Raises ConfigError."""
+    data = config_to_dict(default_config())
+    if path is not None:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as e:
+            raise ConfigError(f"--config {p}: cannot read ({e.strerror})") from None
+        try:
+            file_data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"--config {p}: not valid TOML: {e}") from None
+        _check_unknown(file_data, str(p))
+        _deep_update(data, file_data)
+    for item in sets:
+        keypath, value = parse_set(item)
+        _check_unknown(_nest(keypath, value), f"--set {item}")
+        _merge(data, keypath, value)
+    return config_from_dict(data)
+
+
+def _nest(path: list[str], value: Any) -> dict:
+    out: dict = {}
+    _merge(out, path, value)
+    return out
+
+
+def _check_unknown(data: dict, where: str) -> None:
+    sections = {f.name: f for f in _fields(Config)}
+    for sec, body in data.items():
+        if sec not in sections:
+            raise ConfigError(f"{where}: unknown section [{sec}]; allowed: "
+                              f"{', '.join(sections)}")
+        if not isinstance(body, dict):
+            raise ConfigError(f"{where}: [{sec}] must be a table, got {body!r}")
+        keys = {f.name for f in _fields(sections[sec].type_cls)}
+        for k in body:
+            if k not in keys:
+                raise ConfigError(f"{where}: unknown key {sec}.{k}; allowed in [{sec}]: "
+                                  f"{', '.join(sorted(keys))}")
+
+
+def config_from_dict(data: dict) -> Config:
+    """Build and validate a Config from a plain nested dict (all sections present)."""
+    _check_unknown(data, "configuration")
+    sections = {}
+    for sf in _fields(Config):
+        body = data.get(sf.name, {})
+        kwargs = {}
+        for f in _fields(sf.type_cls):
+            key = f"{sf.name}.{f.name}"
+            value = body.get(f.name, getattr(sf.type_cls(), f.name))
+            kwargs[f.name] = _validate(key, value, f)
+        sections[sf.name] = sf.type_cls(**kwargs)
+    cfg = Config(**sections)
+    _cross_check(cfg)
+    return cfg
+
+
+def _validate(key: str, value: Any, f) -> Any:
+    meta, want = f.metadata, f.type_cls
+    if want is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, want) or (want in (int, float) and isinstance(value, bool)):
+        raise ConfigError(f"{key} = {value!r}: expected {want.__name__}"
+                          f"{' (' + meta['unit'] + ')' if meta['unit'] else ''}")
+    if want is float and value != value:
+        raise ConfigError(f"{key} = {value!r}: must be a finite number")
+    if want in (int, float):
+        lo, hi = meta["lo"], meta["hi"]
+        if lo is not None and (value < lo or (meta["lo_open"] and value == lo)):
+            rel = ">" if meta["lo_open"] else ">="
+            raise ConfigError(f"{key} = {value!r}: must be {rel} {lo} {meta['unit']}".rstrip())
+        if hi is not None and value > hi:
+            raise ConfigError(f"{key} = {value!r}: must be <= {hi} {meta['unit']}".rstrip())
+    if meta["choices"] and value not in meta["choices"]:
+        raise ConfigError(f"{key} = {value!r}: must be one of {', '.join(meta['choices'])}")
+    checker = _SPECIAL.get(key)
+    if checker is not None:
+        value = checker(key, value)
+    return value
+
+
+def _check_factor_table(allowed: tuple, positive: bool):
+    def check(key: str, table: dict) -> dict:
+        out = {}
+        for k, v in table.items():
+            if k not in allowed:
+                raise ConfigError(f"{key}.{k}: unknown key; allowed: {', '.join(allowed)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v:
+                raise ConfigError(f"{key}.{k} = {v!r}: expected a number")
+            if positive and v <= 0:
+                raise ConfigError(f"{key}.{k} = {v!r}: a factor must be > 0")
+            out[k] = float(v)
+        return out
+    return check
+
+
+def parse_fault(spec: str) -> tuple[str, float, float]:
+    """Parse 'kind@start_s[:duration_s]' into (kind, start_s, duration_s); inf if open."""
+    m = _FAULT_RE.match(spec.strip()) if isinstance(spec, str) else None
+    if not m:
+        raise ConfigError(f"plant_sim.faults: {spec!r} is malformed; expected "
+                          f"'kind@start_s[:duration_s]', e.g. 'sensor_stop@0.2:0.05'")
+    kind, start, dur = m.group(1), m.group(2), m.group(3)
+    if kind not in FAULT_KINDS:
+        raise ConfigError(f"plant_sim.faults: unknown fault kind {kind!r} in {spec!r}; "
+                          f"allowed: {', '.join(FAULT_KINDS)}")
+    try:
+        start_s = float(start)
+        duration_s = float(dur) if dur is not None else float("inf")
+    except ValueError:
+        raise ConfigError(f"plant_sim.faults: {spec!r}: start and duration must be "
+                          f"numbers of seconds") from None
+    if start_s < 0 or duration_s <= 0:
+        raise ConfigError(f"plant_sim.faults: {spec!r}: start must be >= 0 s and "
+                          f"duration > 0 s")
+    return kind, start_s, duration_s
+
+
+def _check_faults(key: str, faults: list) -> list:
+    for spec in faults:
+        parse_fault(spec)
+    return list(faults)
+
+
+def _check_harmonics(key: str, harmonics: list) -> list:
+    for h in harmonics:
+        ok = (isinstance(h, list) and len(h) == 3
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in h))
+        if not ok or h[0] < 1 or int(h[0]) != h[0]:
+            raise ConfigError(f"{key}: {h!r} must be [order >= 1 (integer), relative "
+                              f"amplitude, phase_rad]")
+    return [[int(h[0]), float(h[1]), float(h[2])] for h in harmonics]
+
+
+_SPECIAL = {
+    "plant_sim.mismatch": _check_factor_table(TABLE1_KEYS, positive=True),
+    "plant_sim.drift": _check_factor_table(_DRIFT_KEYS, positive=False),
+    "plant_sim.disturbance": _check_factor_table(_DISTURBANCE_KEYS, positive=False),
+    "plant_sim.faults": _check_faults,
+    "reference.harmonics": _check_harmonics,
+}
+
+
+def _cross_check(cfg: Config) -> None:
+    ref = cfg.reference
+    if 2 * ref.ramp_s >= ref.duration_s:
+        raise ConfigError(f"reference.ramp_s = {ref.ramp_s!r}: two ramps must fit in "
+                          f"reference.duration_s = {ref.duration_s!r}")
+    if cfg.safety.envelope_min_m >= cfg.safety.envelope_max_m:
+        raise ConfigError("safety.envelope_min_m must be below safety.envelope_max_m")
+    if cfg.can.fd is False and cfg.loop.rate_hz > 3800:
+        raise ConfigError(f"loop.rate_hz = {cfg.loop.rate_hz!r}: two classic CAN frames per "
+                          f"cycle cap the bus near 3.8 kHz; set can.fd = true for higher rates")
+
+
+def config_to_dict(cfg: Config) -> dict:
+    """The configuration as a plain nested dict (TOML-serializable)."""
+    return dataclasses.asdict(cfg)
+
+
+def config_to_toml(cfg: Config) -> str:
+    """The effective configuration as TOML text."""
+    return tomli_w.dumps(config_to_dict(cfg))
+
+
+def section_hash(cfg: Config, sections: tuple[str, ...] = MODEL_SECTIONS,
+                 extra: dict | None = None) -> str:
+    """SHA-256 (hex) of the canonical JSON of the named sections (and extra values)."""
+    data = config_to_dict(cfg)
+    body = {s: data[s] for s in sections}
+    if extra:
+        body["_extra"] = extra
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def model_hash(cfg: Config) -> str:
+    """Hash of everything that defines the schedule: model sections, rate and hold mode."""
+    return section_hash(cfg, MODEL_SECTIONS, {"rate_hz": cfg.loop.rate_hz})

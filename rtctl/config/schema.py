@@ -1,0 +1,225 @@
+"""The configuration schema: one frozen dataclass per TOML section.
+
+Every key carries its unit, range and meaning in its field metadata; the loader
+(`rtctl.config.load`) validates against it and the README's configuration reference is
+rendered from it. All values are SI. Table 1 of the paper keeps its key names (`kL`, `cL`,
+`mL`, `YM`, `A`, `L`, `cD`, `a1`, `c1`, `b`, `Hc`, `c`, `MR`, `chi_m`, `M0`) everywhere,
+including the emulator's mismatch factors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Table 1 parameter names (plus rho) that the emulator's mismatch factors may scale.
+TABLE1_KEYS = (
+    "kL", "cL", "mL", "YM", "A", "L", "cD", "rho",
+    "a1", "M0", "c1", "b", "Hc", "c", "MR", "chi_m",
+)
+
+
+def _f(default: Any, doc: str, unit: str = "", lo: float | None = None,
+       hi: float | None = None, choices: tuple = (), lo_open: bool = False) -> Any:
+    """A schema field: default, docs, unit and allowed range (lo/hi inclusive unless lo_open)."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open}
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Rod and damped-oscillator load (Table 1; Eqs. 9–19, Appendix)."""
+    kL: float = _f(1.5e7, "load stiffness", "N/m", 0, lo_open=True)
+    cL: float = _f(1.5e3, "load damping", "N*s/m", 0)
+    mL: float = _f(0.47, "load (tool) mass", "kg", 0, lo_open=True)
+    YM: float = _f(3.0e10, "Young's modulus at constant magnetization Y^M", "N/m^2", 0,
+                   lo_open=True)
+    A: float = _f(5.0e-4, "rod cross-section area", "m^2", 0, lo_open=True)
+    L: float = _f(0.1, "rod length", "m", 0, lo_open=True)
+    cD: float = _f(3.7e6, "Kelvin-Voigt damping coefficient c_D", "N*s/m^2", 0)
+    rho: float = _f(9250.0, "rod density (Terfenol-D; not in Table 1)", "kg/m^3", 0,
+                    lo_open=True)
+    elements: int = _f(8, "number of finite elements N", "", 1, 256)
+
+
+@dataclass(frozen=True)
+class HysteresisConfig:
+    """Homogenized energy model in the piecewise-linear limit (Eqs. 5–7)."""
+    c1: float = _f(6.1e-5, "Table 1 density scale; informational: the density is normalized "
+                   "to unit mass over the quadrature domain", "m/A", 0)
+    b: float = _f(1.5e4, "interaction-field standard deviation (Eq. 7)", "A/m", 0, lo_open=True)
+    Hc: float = _f(3.3e3, "mean coercive field H̄c (Eq. 7)", "A/m", 0, lo_open=True)
+    c: float = _f(0.65, "coercive-field variability; lognormal log-std is sqrt(2)*c", "", 0,
+                  lo_open=True)
+    MR: float = _f(3.7e4, "local remanence magnetization M_R", "A/m", 0)
+    chi_m: float = _f(15.0, "reversible susceptibility χ_m", "", 0)
+    points: int = _f(64, "design-model quadrature points per axis (Hc and HI)", "", 2, 1024)
+
+
+@dataclass(frozen=True)
+class ActuatorConfig:
+    """Magnetomechanical coupling, coil and amplifier."""
+    a1: float = _f(1.5e-4, "magnetostrictive coefficient a_1", "N/A^2", 0)
+    M0: float = _f(2.75e5, "permanent-magnet bias magnetization M_0", "A/m", 0)
+    force_law: str = _f("quadratic", "F = A a1 (M^2 - M0^2) (Eq. 11 with bias) or its "
+                        "linearization 2 A a1 M0 (M - M0) (Eq. 28)", "",
+                        choices=("quadratic", "linear"))
+    turns_per_m: float = _f(1.0e4, "coil turns per metre: field = turns_per_m * current",
+                            "1/m", 0, lo_open=True)
+    current_limit_A: float = _f(3.0, "amplifier current limit (symmetric)", "A", 0,
+                                lo_open=True)
+    slew_limit_A_per_s: float = _f(2.0e4, "amplifier current slew limit", "A/s", 0,
+                                   lo_open=True)
+    hold: str = _f("linear", "amplifier hold between setpoints: linear ramp over one period "
+                   "(first-order hold) or zero-order hold", "", choices=("linear", "zero"))
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Reference tip profile r(t) (above the rest position)."""
+    kind: str = _f("machining", "profile: machining (rpm, lobes) or paper (ramp-oscillate-ramp)",
+                   "", choices=("machining", "paper"))
+    rpm: float = _f(3000.0, "spindle speed", "rev/min", 0, lo_open=True)
+    lobes: int = _f(2, "lobes per revolution (2 = oval)", "", 1, 64)
+    stroke_m: float = _f(100e-6, "peak-to-peak stroke", "m", 0, 1e-3)
+    offset_m: float = _f(0.0, "lowest point of the profile above the rest position", "m",
+                         -1e-4, 1e-3)
+    ramp_s: float = _f(0.05, "smooth ramp-in and ramp-out time", "s", 0)
+    duration_s: float = _f(0.5, "profile duration including the ramps", "s", 0, 600,
+                           lo_open=True)
+    harmonics: list = _f([], "extra harmonics of the lobe frequency: list of "
+                         "[order, relative amplitude, phase_rad]", "")
+    frequency_hz: float = _f(2.0, "paper profile: oscillation frequency", "Hz", 0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """Offline optimal design (Eqs. 31–57)."""
+    Q: float = _f(1e12, "tracking penalty Q (Eqs. 24, 33)", "1/(m^2*s)", 0, lo_open=True)
+    R: float = _f(1e-10, "field penalty R (Eqs. 24, 33)", "m^2/(A^2*s)", 0, lo_open=True)
+    P: float = _f(-1.0, "terminal penalty P; negative means P = C Π C^T (paper)", "1/m^2")
+    q1: float = _f(1e16, "perturbation penalty on tip displacement (Eq. 49)", "1/(m^2*s)", 0)
+    q2: float = _f(1e11, "perturbation penalty on tip velocity (Eq. 49)", "s/m^2", 0)
+    R_fb: float = _f(1e-12, "perturbation field penalty R (Eq. 48)", "m^2/(A^2*s)", 0,
+                     lo_open=True)
+    V: float = _f(1e8, "process-noise intensity of the tip force perturbation δG", "N^2*s", 0)
+    W: float = _f(1e-7, "measurement-noise intensity w (Eq. 55); discrete variance W/Δt",
+                  "m^2*s", 0, lo_open=True)
+    disturbance_state: bool = _f(True, "augment the Kalman filter with a constant-force "
+                                 "disturbance state (integral action)", "")
+    Vd: float = _f(1e6, "random-walk intensity of the disturbance force state", "N^2/s", 0)
+    delay_s: float = _f(0.0, "known timing offset δt compensated by the feedforward δν "
+                        "(Eq. 51)", "s", 0, 1.0)
+    tolerance: float = _f(1e-6, "relative convergence tolerance of the nonlinear solve", "",
+                          0, 1, lo_open=True)
+    max_iterations: int = _f(50, "iteration limit of the nonlinear solve", "", 1, 10000)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """The realtime loop."""
+    rate_hz: float = _f(2000.0, "control rate", "Hz", 1, 20000)
+    busy_wait_us: float = _f(150.0, "busy-wait tail before each deadline", "us", 0, 5000)
+    sched_fifo: bool = _f(False, "request SCHED_FIFO", "")
+    priority: int = _f(50, "SCHED_FIFO priority", "", 1, 99)
+    cpu: int = _f(-1, "pin the loop to this CPU (-1 = no affinity)", "", -1, 1023)
+    mlockall: bool = _f(False, "lock memory (mlockall)", "")
+    gc_freeze: bool = _f(True, "gc.freeze() and no collection inside the loop", "")
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    """Bus and protocol."""
+    interface: str = _f("virtual", "python-can interface name", "")
+    channel: str = _f("rtctl", "python-can channel", "")
+    bitrate: int = _f(1000000, "nominal bitrate", "bit/s", 10000, 1000000)
+    fd: bool = _f(False, "use the CAN FD data frames", "")
+    data_bitrate: int = _f(5000000, "CAN FD data-phase bitrate", "bit/s", 1000000, 8000000)
+    control_id: int = _f(0x100, "arbitration ID of Control", "", 0, 0x7FF)
+    tip_position_id: int = _f(0x110, "arbitration ID of TipPosition", "", 0, 0x7FF)
+    current_command_id: int = _f(0x120, "arbitration ID of CurrentCommand", "", 0, 0x7FF)
+    amplifier_status_id: int = _f(0x130, "arbitration ID of AmplifierStatus", "", 0, 0x7FF)
+    controller_heartbeat_id: int = _f(0x140, "arbitration ID of ControllerHeartbeat", "", 0,
+                                      0x7FF)
+    max_counter_delta: int = _f(3, "largest accepted rolling-counter step (frames lost)", "",
+                                1, 14)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Watchdogs, envelope and fault reaction."""
+    sensor_timeout_cycles: int = _f(10, "cycles without a valid sensor frame before FAULT", "",
+                                    1, 100000)
+    heartbeat_timeout_s: float = _f(0.02, "amplifier heartbeat timeout", "s", 0, lo_open=True)
+    envelope_min_m: float = _f(-50e-6, "lowest allowed tip position", "m")
+    envelope_max_m: float = _f(150e-6, "highest allowed tip position", "m")
+    innovation_limit_m: float = _f(20e-6, "largest allowed estimator innovation", "m", 0,
+                                   lo_open=True)
+    max_overrun_streak: int = _f(20, "consecutive overruns before FAULT", "", 1, 100000)
+    ramp_down_s: float = _f(0.01, "time to ramp the current to zero on FAULT/stop", "s", 0,
+                            lo_open=True)
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    """Recording."""
+    dir: str = _f("logs", "output folder", "")
+    flush_s: float = _f(0.05, "MCAP flush period (SIGKILL loses at most this)", "s", 0.001, 0.1)
+    max_file_bytes: int = _f(512 * 1024 * 1024, "rotate MCAP files above this size", "B",
+                             1024)
+    ring_records: int = _f(65536, "shared-memory ring capacity", "records", 16)
+    rerun_decimation: int = _f(10, "stream every n-th cycle to rerun", "", 1)
+
+
+@dataclass(frozen=True)
+class PlantSimConfig:
+    """The plant emulator (truth)."""
+    mismatch: dict = _f({}, "factors applied to the design's Table 1 parameters, e.g. "
+                        "mismatch.kL = 1.1", "")
+    sensor_noise_m: float = _f(0.0, "sensor noise (RMS)", "m", 0)
+    latency_s: float = _f(0.0, "timing offset of the transducer behind the schedule", "s", 0, 1)
+    amplifier_hold: str = _f("linear", "amplifier hold", "", choices=("linear", "zero"))
+    amplifier_bandwidth_hz: float = _f(0.0, "first-order current-loop bandwidth (0 = ideal)",
+                                       "Hz", 0)
+    hysteresis_points: int = _f(128, "truth quadrature points per axis", "", 16, 1024)
+    elements: int = _f(16, "truth finite elements", "", 1, 256)
+    substeps: int = _f(8, "truth integration substeps per control period", "", 1, 1000)
+    watchdog_s: float = _f(0.01, "amplifier command watchdog", "s", 0, lo_open=True)
+    seed: int = _f(1, "random seed of noise and faults", "", 0)
+    faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'", "")
+    drift: dict = _f({}, "slow drifts, e.g. drift.M0_per_s = -0.01 (relative per second)", "")
+    disturbance: dict = _f({}, "disturbance force steps: disturbance.force_N, "
+                           "disturbance.start_s", "")
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """Repetitive control across revolutions."""
+    enabled: bool = _f(False, "learn a periodic correction table", "")
+    gain: float = _f(0.5, "learning gain", "", 0, 2)
+    lead_cycles: int = _f(1, "phase lead in cycles", "", 0, 1000)
+    filter_hz: float = _f(400.0, "zero-phase low-pass cut-off", "Hz", 0, lo_open=True)
+    max_field_A_per_m: float = _f(3000.0, "bound of the correction table", "A/m", 0)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration."""
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    hysteresis: HysteresisConfig = field(default_factory=HysteresisConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    design: DesignConfig = field(default_factory=DesignConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    can: CanConfig = field(default_factory=CanConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    plant_sim: PlantSimConfig = field(default_factory=PlantSimConfig)
+    learning: LearningConfig = field(default_factory=LearningConfig)
+
+    @property
+    def dt_s(self) -> float:
+        """Control period Δt = 1 / loop.rate_hz."""
+        return 1.0 / self.loop.rate_hz

@@ -1,0 +1,64 @@
+"""Reference tip profiles r(t), in metres above the rest position.
+
+- machining: an oval (out-of-round) part at `rpm` with `lobes` per revolution; the tool follows
+  r = offset + e(t)·[(s/2)(1 − cos ωt) + Σ a_i (s/2) cos(i ω t + φ_i)], ω = 2π·rpm/60·lobes,
+  s = stroke, e(t) a smooth (raised-cosine) ramp in and out, so r starts and ends at rest with
+  zero slope. The profile repeats every lobe, i.e. every 1/(rpm/60·lobes) s.
+- paper: the ramp–oscillate–ramp profile of section 4.1.1: the mean ramps linearly to s/2,
+  oscillates ±s/2 at `frequency_hz`, and ramps back to zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtctl.config.schema import ReferenceConfig
+
+
+def _raised_cosine_envelope(t_s: np.ndarray, ramp_s: float, duration_s: float) -> np.ndarray:
+    if ramp_s <= 0:
+        return np.ones_like(t_s)
+    up = np.clip(t_s / ramp_s, 0.0, 1.0)
+    down = np.clip((duration_s - t_s) / ramp_s, 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * np.minimum(up, down)))
+
+
+def lobe_frequency_hz(ref: ReferenceConfig) -> float:
+    """Frequency of the machining profile's fundamental (rpm/60 · lobes), Hz."""
+    return ref.rpm / 60.0 * ref.lobes
+
+
+def profile_period_s(ref: ReferenceConfig) -> float:
+    """Period after which the reference repeats (one lobe, or the paper's oscillation)."""
+    if ref.kind == "paper":
+        return 1.0 / ref.frequency_hz
+    return 1.0 / lobe_frequency_hz(ref)
+
+
+def periodic_window_s(ref: ReferenceConfig) -> tuple[float, float]:
+    """Time window in which the profile is periodic (after the ramp-in, before ramp-out)."""
+    return ref.ramp_s, ref.duration_s - ref.ramp_s
+
+
+def reference_m(ref: ReferenceConfig, t_s: np.ndarray) -> np.ndarray:
+    """r(t) in metres for the configured profile, at times t_s (s)."""
+    t = np.asarray(t_s, dtype=float)
+    half = 0.5 * ref.stroke_m
+    if ref.kind == "paper":
+        mean = np.interp(t, [0.0, ref.ramp_s, ref.duration_s - ref.ramp_s, ref.duration_s],
+                         [0.0, 1.0, 1.0, 0.0])
+        inside = (t >= ref.ramp_s) & (t <= ref.duration_s - ref.ramp_s)
+        osc = np.where(inside, np.sin(2 * np.pi * ref.frequency_hz * (t - ref.ramp_s)), 0.0)
+        return ref.offset_m + half * (mean + osc * np.minimum(mean, 1.0))
+    w = 2 * np.pi * lobe_frequency_hz(ref)
+    shape = half * (1.0 - np.cos(w * t))
+    for order, rel, phase in ref.harmonics:
+        shape = shape + rel * half * np.cos(order * w * t + phase)
+    env = _raised_cosine_envelope(t, ref.ramp_s, ref.duration_s)
+    return ref.offset_m + env * shape
+
+
+def time_grid_s(ref: ReferenceConfig, dt_s: float) -> np.ndarray:
+    """Sample times t_k = k Δt, k = 0..T with T = round(duration/Δt)."""
+    steps = int(round(ref.duration_s / dt_s))
+    return np.arange(steps + 1) * dt_s
