@@ -1,0 +1,118 @@
+"""From configuration to schedule: reference, linear and nonlinear designs, LQG gains."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from rtctl import __version__
+from rtctl.config import Config, config_to_toml, model_hash
+from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
+from rtctl.design.lqg import delay_feedforward, design_lqg
+from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
+from rtctl.design.reference import reference_m, time_grid_s
+from rtctl.design.schedule import FORMAT, VERSION, Schedule
+from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
+from rtctl.model.transducer import SampledTransducer
+
+KINDS = ("nonlinear", "linear")
+
+
+def design_schedule(cfg: Config, kind: str = "nonlinear",
+                    progress: Callable[[int, float, float], None] | None = None) -> Schedule:
+    """Design the schedule of `kind` for the configuration (raises DesignError)."""
+    if kind not in KINDS:
+        raise DesignError(f"unknown design kind {kind!r}; use one of {', '.join(KINDS)}")
+    t0 = time.perf_counter()
+    dt = cfg.dt_s
+    t = time_grid_s(cfg.reference, dt)
+    r = reference_m(cfg.reference, t)
+    model = SampledTransducer.from_config(cfg)
+    g_lin = linear_field_gain_N_per_A_per_m(cfg.actuator, cfg.plant, cfg.hysteresis)
+    lq = design_linear_lq(model.disc, g_lin, cfg.design.Q, cfg.design.R)
+    P = lq.terminal_weight if cfg.design.P < 0 else cfg.design.P
+    u_lin, _ = linear_tracking_schedule(lq, r, P)
+    if kind == "linear":
+        resp = model.respond(u_lin)
+        u = u_lin
+        report = SolveReport(1, 0.0, 1, float("nan"), 0.0, True)
+    else:
+        tracker = NonlinearTracker(model, Weights(cfg.design.Q, cfg.design.R, P))
+        sol = tracker.solve(r, u_lin, tolerance=cfg.design.tolerance,
+                            max_iterations=cfg.design.max_iterations, progress=progress)
+        u, resp, report = sol.u_A_per_m, sol.response, sol.report
+    _check_limits(cfg, u)
+    g_bar = float(np.mean(resp.gain_N_per_A_per_m[1:]))
+    n_tip = cfg.plant.elements
+    gains = design_lqg(model.disc, g_bar, cfg.design, n_tip)
+    r_shift = reference_m(cfg.reference, t + cfg.design.delay_s)
+    du_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r, r_shift)
+    arrays = {
+        "u_star_A_per_m": u, "x_star": resp.x, "y_star_m": resp.y_m, "r_m": r,
+        "M_star_A_per_m": resp.M_A_per_m, "F_star_N": resp.force_N,
+        "g_star_N_per_A_per_m": resp.gain_N_per_A_per_m, "du_ff_A_per_m": du_ff,
+        "Phi": model.disc.Phi, "Gamma0": model.disc.Gamma0, "Gamma1": model.disc.Gamma1,
+        "C": model.disc.C, "K_fb": gains.K_fb, "kf_F": gains.kf_F, "kf_B": gains.kf_B,
+        "kf_H": gains.kf_H, "kf_Q": gains.kf_Q, "kf_R": gains.kf_R, "kf_K": gains.kf_K,
+        "kf_P": gains.kf_P, "tip_selector": gains.tip_selector,
+    }
+    e = resp.y_m - r
+    meta = {
+        "format": FORMAT, "version": VERSION, "kind": kind, "rtctl_version": __version__,
+        "rate_hz": cfg.loop.rate_hz, "hold": cfg.actuator.hold, "steps": int(r.size - 1),
+        "model_hash": model_hash(cfg), "g_bar_N_per_A_per_m": g_bar,
+        "disturbance_state": bool(cfg.design.disturbance_state),
+        "turns_per_m": cfg.actuator.turns_per_m, "elements": n_tip,
+        "P": P,
+        "solve": {"iterations": report.iterations, "residual": report.residual,
+                  "factorizations": report.factorizations, "converged": report.converged,
+                  "solve_s": time.perf_counter() - t0},
+        "design_rms_error_m": float(np.sqrt(np.mean(e * e))),
+        "design_max_error_m": float(np.max(np.abs(e))),
+        "scenario": scenario_summary(cfg),
+        "config_toml": config_to_toml(cfg),
+    }
+    return Schedule(arrays, meta)
+
+
+def _check_limits(cfg: Config, u: np.ndarray) -> None:
+    turns = cfg.actuator.turns_per_m
+    peak_A = float(np.max(np.abs(u))) / turns
+    if peak_A > cfg.actuator.current_limit_A:
+        raise DesignError(f"the schedule needs {peak_A:.3f} A peak, above actuator."
+                          f"current_limit_A = {cfg.actuator.current_limit_A} A: reduce "
+                          f"reference.stroke_m or raise the limit")
+    slew = float(np.max(np.abs(np.diff(u)))) / turns * cfg.loop.rate_hz
+    if slew > cfg.actuator.slew_limit_A_per_s:
+        raise DesignError(f"the schedule needs a slew of {slew:.0f} A/s, above actuator."
+                          f"slew_limit_A_per_s = {cfg.actuator.slew_limit_A_per_s} A/s")
+
+
+def scenario_summary(cfg: Config) -> dict:
+    """A short description of the reference scenario."""
+    ref = cfg.reference
+    out = {"kind": ref.kind, "stroke_m": ref.stroke_m, "offset_m": ref.offset_m,
+           "duration_s": ref.duration_s, "ramp_s": ref.ramp_s}
+    if ref.kind == "machining":
+        out.update(rpm=ref.rpm, lobes=ref.lobes, harmonics=ref.harmonics)
+    else:
+        out.update(frequency_hz=ref.frequency_hz)
+    return out
+
+
+def schedule_summary(s: Schedule) -> dict:
+    """The summary `rtctl design` and `rtctl schedule show` print (SI units)."""
+    u = s.u_star_A_per_m
+    return {
+        "kind": s.meta["kind"], "iterations": s.meta["solve"]["iterations"],
+        "residual": s.meta["solve"]["residual"], "steps": s.steps, "rate_hz": s.rate_hz,
+        "hold": s.meta["hold"], "solve_s": s.meta["solve"]["solve_s"],
+        "design_rms_error_m": s.meta["design_rms_error_m"],
+        "design_max_error_m": s.meta["design_max_error_m"],
+        "peak_field_A_per_m": float(np.max(np.abs(u))),
+        "peak_current_A": float(np.max(np.abs(u))) / s.meta["turns_per_m"],
+        "content_hash": s.content_hash, "model_hash": s.meta["model_hash"],
+        "scenario": s.meta["scenario"],
+    }

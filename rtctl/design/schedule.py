@@ -1,0 +1,151 @@
+"""The schedule file: a versioned, validated, hashed container of one offline design.
+
+Format (version 1): a NumPy `.npz` archive (no pickles) with
+- arrays: `u_star_A_per_m`, `x_star`, `y_star_m`, `r_m`, `M_star_A_per_m`, `F_star_N`,
+  `g_star_N_per_A_per_m`, `du_ff_A_per_m` (length T+1, or (T+1, 2N) for x*), the discrete model
+  `Phi`, `Gamma0`, `Gamma1`, `C`, and the gains `K_fb`, `kf_F`, `kf_B`, `kf_H`, `kf_Q`, `kf_R`,
+  `kf_K`, `kf_P`, `tip_selector`;
+- `meta`: UTF-8 JSON with `format`, `version`, `kind` (nonlinear | linear), `rate_hz`, `hold`,
+  `steps`, `model_hash`, `g_bar`, `disturbance_state`, `solve` (iterations, residual, ...),
+  `scenario` and `config_toml` (the configuration it came from);
+- `content_hash`: SHA-256 over the meta JSON and every array's name, dtype, shape and bytes.
+Loading checks the archive, version, names, shapes, finiteness and hash, and raises
+`ScheduleError` (exit code 65, EX_DATAERR) with what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "rtctl-schedule"
+VERSION = 1
+_SERIES = ("u_star_A_per_m", "y_star_m", "r_m", "M_star_A_per_m", "F_star_N",
+           "g_star_N_per_A_per_m", "du_ff_A_per_m")
+_MATRICES = ("x_star", "Phi", "Gamma0", "Gamma1", "C", "K_fb", "kf_F", "kf_B", "kf_H", "kf_Q",
+             "kf_R", "kf_K", "kf_P", "tip_selector")
+ARRAY_NAMES = _SERIES + _MATRICES
+
+
+class ScheduleError(ValueError):
+    """A schedule file that cannot be used; the message says which file and why."""
+
+    exit_code = 65
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A loaded (or freshly designed) schedule: arrays by name plus metadata."""
+    arrays: dict
+    meta: dict
+
+    def __getattr__(self, name: str):
+        arrays = object.__getattribute__(self, "arrays")
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    @property
+    def steps(self) -> int:
+        return int(self.meta["steps"])
+
+    @property
+    def rate_hz(self) -> float:
+        return float(self.meta["rate_hz"])
+
+    @property
+    def content_hash(self) -> str:
+        return content_hash(self.arrays, self.meta)
+
+
+def content_hash(arrays: dict, meta: dict) -> str:
+    """SHA-256 hex over the canonical meta JSON and all arrays (sorted by name)."""
+    h = hashlib.sha256()
+    h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_schedule(sched: Schedule, path: str | Path) -> str:
+    """Write exactly `path` (atomically: temp file then rename); returns the content hash."""
+    path = Path(path)
+    digest = content_hash(sched.arrays, sched.meta)
+    buf = io.BytesIO()
+    payload = {k: np.asarray(v) for k, v in sched.arrays.items()}
+    payload["meta"] = np.frombuffer(json.dumps(sched.meta, sort_keys=True).encode(),
+                                    dtype=np.uint8)
+    payload["content_hash"] = np.frombuffer(digest.encode(), dtype=np.uint8)
+    np.savez(buf, **payload)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(buf.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise ScheduleError(f"{path}: cannot write schedule ({e.strerror})") from None
+    return digest
+
+
+def load_schedule(path: str | Path) -> Schedule:
+    """Read and verify a schedule file; raises ScheduleError naming the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScheduleError(f"{path}: no such schedule file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+        raise ScheduleError(f"{path}: not a readable schedule archive (truncated or not a "
+                            f"schedule: {e})") from None
+    for key in ("meta", "content_hash"):
+        if key not in data:
+            raise ScheduleError(f"{path}: not an rtctl schedule (missing {key!r})")
+    try:
+        meta = json.loads(bytes(data.pop("meta")).decode())
+        stored = bytes(data.pop("content_hash")).decode()
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ScheduleError(f"{path}: corrupt metadata ({e})") from None
+    if meta.get("format") != FORMAT:
+        raise ScheduleError(f"{path}: not an rtctl schedule (format {meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise ScheduleError(f"{path}: schedule format version {meta.get('version')!r} is not "
+                            f"supported (this rtctl reads version {VERSION}); redesign it with "
+                            f"`rtctl design`")
+    _check_arrays(path, data, meta)
+    if content_hash(data, meta) != stored:
+        raise ScheduleError(f"{path}: content hash mismatch: the file was altered or damaged; "
+                            f"redesign it with `rtctl design`")
+    return Schedule(data, meta)
+
+
+def _check_arrays(path: Path, data: dict, meta: dict) -> None:
+    missing = [n for n in ARRAY_NAMES if n not in data]
+    if missing:
+        raise ScheduleError(f"{path}: missing arrays {', '.join(missing)}")
+    steps = int(meta.get("steps", -1))
+    for name in _SERIES:
+        if data[name].shape != (steps + 1,):
+            raise ScheduleError(f"{path}: {name} has shape {data[name].shape}, expected "
+                                f"({steps + 1},) for {steps} steps")
+    n = data["Phi"].shape[0]
+    expected = {"x_star": (steps + 1, n), "Phi": (n, n), "Gamma0": (n,), "Gamma1": (n,),
+                "C": (n,), "K_fb": (n + 1,)}
+    for name, shape in expected.items():
+        if data[name].shape != shape:
+            raise ScheduleError(f"{path}: {name} has shape {data[name].shape}, expected {shape}")
+    for name in ARRAY_NAMES:
+        if not np.all(np.isfinite(data[name])):
+            raise ScheduleError(f"{path}: {name} holds non-finite values")
