@@ -179,7 +179,9 @@ class PlantSimConfig:
     mismatch: dict = _f({}, "factors applied to the design's Table 1 parameters, e.g. "
                         "mismatch.kL = 1.1", "")
     sensor_noise_m: float = _f(0.0, "sensor noise (RMS)", "m", 0)
-    latency_s: float = _f(0.0, "timing offset of the transducer behind the schedule", "s", 0, 1)
+    latency_s: float = _f(0.0, "timing offset of the transducer behind the commands "
+                          "(electronics delay, the paper's δt case)", "s", 0, 1)
+    sensor_latency_s: float = _f(0.0, "position sensor measurement latency", "s", 0, 1)
     amplifier_hold: str = _f("linear", "amplifier hold", "", choices=("linear", "zero"))
     amplifier_bandwidth_hz: float = _f(0.0, "first-order current-loop bandwidth (0 = ideal)",
                                        "Hz", 0)
