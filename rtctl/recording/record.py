@@ -1,0 +1,181 @@
+"""Fixed-size records the control loop hands to the recorder.
+
+Two record types, each a little-endian numpy structured dtype with a packed, fixed layout
+(no alignment padding, so the byte layout is exactly the field list below):
+
+* ``CYCLE_DTYPE`` - one record per control cycle (written to the MCAP channel ``/cycle``).
+* ``EVENT_DTYPE`` - one record per state-machine transition (channel ``/events``).
+
+The field tables (``CYCLE_FIELDS``, ``EVENT_FIELDS``) are the single source of truth:
+the protobuf schema (``schema.py``), the wire encoder and the reader are all derived from
+the dtypes built here. To add a field, append a ``Field`` to the table; nothing else has to
+be written twice. Append only (never reorder or delete): the protobuf field numbers follow
+the table order, so appending keeps old files readable by field name and number.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class LoopState(enum.IntEnum):
+    """Lifecycle state of the control loop, stored in ``CYCLE_DTYPE['state']`` (u1)."""
+
+    IDLE = 0
+    ARMED = 1
+    RUNNING = 2
+    DONE = 3
+    FAULT = 4
+
+
+#: ``CYCLE_DTYPE['flags']`` bit 0: a fresh sensor (tip position) frame arrived this cycle.
+FLAG_SENSOR_FRESH = 1 << 0
+
+#: Number of CAN-frame rejection kinds counted in ``CYCLE_DTYPE['rejected']``.
+N_REJECT_KINDS = 8
+
+#: Maximum bytes of UTF-8 cause text in an event record (longer text is truncated).
+EVENT_CAUSE_BYTES = 48
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a record layout.
+
+    Attributes:
+        name: field name; carries the unit suffix (``_ns``, ``_m``, ``_A`` ...).
+        dtype: little-endian numpy type string (``"<i8"``, ``"<f8"``, ``"u1"``, ``"S48"``).
+        shape: ``()`` for a scalar, ``(n,)`` for a fixed-length array (repeated in protobuf).
+        doc: meaning and unit.
+    """
+
+    name: str
+    dtype: str
+    shape: tuple[int, ...]
+    doc: str
+
+
+CYCLE_FIELDS: tuple[Field, ...] = (
+    Field("t_ns", "<i8", (), "loop clock at the start of the cycle [ns]; MCAP log_time"),
+    Field("cycle", "<i8", (), "cycle counter since the loop started [-]"),
+    Field("lateness_ns", "<i8", (), "wake-up time minus the cycle's deadline [ns]"),
+    Field("compute_ns", "<i8", (), "time from wake-up to command sent [ns]"),
+    Field("position_meas_m", "<f8", (), "measured tip position (newest sensor frame) [m]"),
+    Field("position_ref_m", "<f8", (), "reference tip position r(t) [m]"),
+    Field("u_star_A_per_m", "<f8", (), "scheduled open-loop field u*(t) [A/m]"),
+    Field("du_A_per_m", "<f8", (), "feedback field correction du = -K dx_hat [A/m]"),
+    Field("field_A_per_m", "<f8", (), "total field command after limits [A/m]"),
+    Field("current_cmd_A", "<f8", (), "coil current command sent to the amplifier [A]"),
+    Field("est_position_m", "<f8", (), "Kalman-filter estimate of the tip position [m]"),
+    Field("est_velocity_m_per_s", "<f8", (), "Kalman-filter estimate of tip velocity [m/s]"),
+    Field("innovation_m", "<f8", (), "Kalman innovation y - C x_hat_prior [m]"),
+    Field("state", "u1", (), "loop state, a LoopState value [-]"),
+    Field("fault_flags", "<u4", (), "active fault bitmask (bits defined by runtime.safety)"),
+    Field("rejected", "<u4", (N_REJECT_KINDS,), "cumulative rejected CAN frames by kind [-]"),
+    Field("correction_A_per_m", "<f8", (), "learning (repetitive) correction, 0 if none [A/m]"),
+    Field("flags", "<u4", (), "spare bits; bit0 FLAG_SENSOR_FRESH"),
+)
+
+EVENT_FIELDS: tuple[Field, ...] = (
+    Field("t_ns", "<i8", (), "loop clock when the transition happened [ns]; MCAP log_time"),
+    Field("cycle", "<i8", (), "cycle counter at the transition [-]"),
+    Field("from_state", "u1", (), "LoopState before [-]"),
+    Field("to_state", "u1", (), "LoopState after [-]"),
+    Field("cause_code", "<u4", (), "machine-readable cause (e.g. the fault bit) [-]"),
+    Field("cause", f"S{EVENT_CAUSE_BYTES}", (), "short UTF-8 cause text, NUL padded"),
+)
+
+
+def dtype_from_fields(fields: tuple[Field, ...]) -> np.dtype:
+    """Build the packed little-endian structured dtype for a field table."""
+    return np.dtype([(f.name, f.dtype, f.shape) if f.shape else (f.name, f.dtype) for f in fields])
+
+
+CYCLE_DTYPE: np.dtype = dtype_from_fields(CYCLE_FIELDS)
+EVENT_DTYPE: np.dtype = dtype_from_fields(EVENT_FIELDS)
+
+
+def new_cycle_record() -> np.void:
+    """Return a zeroed, writable cycle record (``np.void`` of ``CYCLE_DTYPE``).
+
+    The loop allocates one at start-up, fills it in place every cycle
+    (``rec["t_ns"] = t_ns`` ...) and pushes it; pushing copies it into the ring.
+    """
+    return np.zeros(1, dtype=CYCLE_DTYPE)[0]
+
+
+def make_event(
+    t_ns: int,
+    cycle: int,
+    from_state: int,
+    to_state: int,
+    cause: str = "",
+    cause_code: int = 0,
+) -> np.void:
+    """Build one ``EVENT_DTYPE`` record for a state transition.
+
+    Args:
+        t_ns: loop clock at the transition [ns].
+        cycle: cycle counter at the transition.
+        from_state, to_state: ``LoopState`` values.
+        cause: short text; encoded UTF-8 and cut to ``EVENT_CAUSE_BYTES`` bytes on a
+            character boundary.
+        cause_code: machine-readable cause (e.g. the fault bit that tripped).
+    """
+    ev = np.zeros(1, dtype=EVENT_DTYPE)[0]
+    ev["t_ns"] = t_ns
+    ev["cycle"] = cycle
+    ev["from_state"] = from_state
+    ev["to_state"] = to_state
+    ev["cause_code"] = cause_code
+    ev["cause"] = encode_cause(cause)
+    return ev
+
+
+def encode_cause(cause: str) -> bytes:
+    """UTF-8 encode ``cause``, truncated to ``EVENT_CAUSE_BYTES`` without splitting a char."""
+    raw = cause.encode("utf-8")[:EVENT_CAUSE_BYTES]
+    return raw.decode("utf-8", errors="ignore").encode("utf-8")
+
+
+def decode_cause(raw: bytes) -> str:
+    """Inverse of ``encode_cause`` (numpy already strips the NUL padding)."""
+    return bytes(raw).rstrip(b"\0").decode("utf-8", errors="replace")
+
+
+@dataclass(frozen=True)
+class Event:
+    """A state transition read back from a log (see ``EVENT_FIELDS`` for units)."""
+
+    t_ns: int
+    cycle: int
+    from_state: LoopState | int
+    to_state: LoopState | int
+    cause_code: int
+    cause: str
+
+
+def _as_state(value: int) -> LoopState | int:
+    """Map a raw u1 to ``LoopState`` when it is a known state, else keep the int."""
+    try:
+        return LoopState(value)
+    except ValueError:
+        return value
+
+
+def events_from_array(arr: np.ndarray) -> list[Event]:
+    """Convert an ``EVENT_DTYPE`` array into a list of ``Event`` (in array order)."""
+    return [
+        Event(
+            t_ns=int(e["t_ns"]),
+            cycle=int(e["cycle"]),
+            from_state=_as_state(int(e["from_state"])),
+            to_state=_as_state(int(e["to_state"])),
+            cause_code=int(e["cause_code"]),
+            cause=decode_cause(e["cause"]),
+        )
+        for e in arr
+    ]

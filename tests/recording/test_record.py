@@ -1,0 +1,59 @@
+"""Record layouts and event helpers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtctl.recording.record import (
+    CYCLE_DTYPE,
+    CYCLE_FIELDS,
+    EVENT_CAUSE_BYTES,
+    EVENT_DTYPE,
+    LoopState,
+    encode_cause,
+    events_from_array,
+    make_event,
+    new_cycle_record,
+)
+
+
+def test_cycle_dtype_layout_is_packed_little_endian_and_in_table_order():
+    assert CYCLE_DTYPE.names == tuple(f.name for f in CYCLE_FIELDS)
+    assert CYCLE_DTYPE.itemsize == 4 * 8 + 9 * 8 + 1 + 4 + 8 * 4 + 8 + 4  # 153 B, no padding
+    offsets = [CYCLE_DTYPE.fields[n][1] for n in CYCLE_DTYPE.names]
+    assert offsets == sorted(offsets) and offsets[0] == 0
+    for name in CYCLE_DTYPE.names:
+        ftype = CYCLE_DTYPE.fields[name][0]
+        base = ftype.subdtype[0] if ftype.subdtype else ftype
+        assert base.str[0] in ("<", "|"), name
+    assert CYCLE_DTYPE["rejected"].shape == (8,)
+    assert all(f.doc for f in CYCLE_FIELDS)
+
+
+def test_new_cycle_record_is_zeroed_and_writable():
+    rec = new_cycle_record()
+    assert isinstance(rec, np.void) and rec.dtype == CYCLE_DTYPE
+    rec["position_meas_m"] = 12e-6
+    rec["rejected"][2] = 7
+    assert rec["position_meas_m"] == 12e-6 and rec["rejected"][2] == 7 and rec["cycle"] == 0
+
+
+def test_event_cause_is_truncated_on_a_character_boundary():
+    cause = "é" * 40  # 80 bytes of UTF-8
+    raw = encode_cause(cause)
+    assert len(raw) <= EVENT_CAUSE_BYTES and raw.decode("utf-8") == "é" * 24
+
+
+def test_events_round_trip_through_the_array_form():
+    arr = np.array(
+        [
+            make_event(10, 1, LoopState.IDLE, LoopState.ARMED, "arm"),
+            make_event(20, 2, LoopState.RUNNING, LoopState.FAULT, "watchdog ✗", cause_code=4),
+            make_event(30, 3, 2, 9, ""),
+        ],
+        dtype=EVENT_DTYPE,
+    )
+    events = events_from_array(arr)
+    assert [e.cause for e in events] == ["arm", "watchdog ✗", ""]
+    assert events[1].to_state is LoopState.FAULT and events[1].cause_code == 4
+    assert events[2].to_state == 9  # unknown state kept as an int

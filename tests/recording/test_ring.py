@@ -1,0 +1,122 @@
+"""Shared-memory SPSC ring."""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+
+import numpy as np
+import pytest
+
+from rtctl.recording.record import CYCLE_DTYPE, EVENT_DTYPE, new_cycle_record
+from rtctl.recording.ring import Ring
+from tests.recording.helpers import child_push, random_cycles
+
+
+@pytest.fixture
+def ring():
+    r = Ring.create(8, CYCLE_DTYPE, "test")
+    yield r
+    r.close()
+    r.unlink()
+
+
+def test_capacity_must_be_a_power_of_two():
+    with pytest.raises(ValueError, match="power of two"):
+        Ring.create(12, CYCLE_DTYPE)
+
+
+def test_full_ring_drops_new_records_and_counts_them(ring):
+    recs = random_cycles(11, seed=1)
+    accepted = [ring.push(r) for r in recs]
+    assert accepted == [True] * 8 + [False] * 3
+    assert ring.dropped == 3 and ring.fill() == 8 and ring.written == 8
+    out = ring.pop_batch(100)
+    assert out.tobytes() == recs[:8].tobytes()  # the oldest records win
+    assert ring.fill() == 0 and ring.read == 8
+
+
+def test_wraparound_keeps_order_over_many_laps(ring):
+    recs = random_cycles(1000, seed=2)
+    rng = np.random.default_rng(3)
+    got, i, refused = [], 0, 0
+    while i < len(recs):
+        for _ in range(int(rng.integers(1, 12))):  # sometimes more than fits: retried later
+            if i < len(recs):
+                if ring.push(recs[i]):
+                    i += 1
+                else:
+                    refused += 1
+        got.append(ring.pop_batch(int(rng.integers(1, 9))))
+    got.append(ring.pop_batch(8))
+    assert np.concatenate(got).tobytes() == recs.tobytes()
+    assert refused > 0 and ring.dropped == refused
+    assert ring.written == ring.read == 1000
+
+
+def test_pop_returns_a_copy(ring):
+    rec = new_cycle_record()
+    rec["cycle"] = 5
+    ring.push(rec)
+    out = ring.pop_batch(1)
+    rec["cycle"] = 6
+    ring.push(rec)
+    assert out["cycle"][0] == 5 and ring.pop_batch(1)["cycle"][0] == 6
+
+
+def test_push_accepts_a_one_element_array(ring):
+    arr = random_cycles(1, seed=4)
+    assert ring.push(arr)
+    assert ring.pop_batch(1).tobytes() == arr.tobytes()
+
+
+def test_attach_checks_layout_and_ownership(ring):
+    with pytest.raises(ValueError, match="layout"):
+        Ring.attach(ring.name, EVENT_DTYPE)
+    other = Ring.attach(ring.name, CYCLE_DTYPE)
+    rec = new_cycle_record()
+    rec["cycle"] = 42
+    other.push(rec)
+    assert ring.pop_batch(4)["cycle"].tolist() == [42]
+    with pytest.raises(RuntimeError, match="only the creating process"):
+        other.unlink()
+    other.close()
+    other.close()  # idempotent
+
+
+def test_push_from_a_child_process_reads_in_the_parent():
+    n = 5000
+    ring = Ring.create(1024, CYCLE_DTYPE, "test")
+    try:
+        ctx = multiprocessing.get_context("spawn")
+        proc = ctx.Process(target=child_push, args=(ring.name, n, 7))
+        proc.start()
+        parts, deadline = [], time.monotonic() + 20
+        while sum(len(p) for p in parts) < n and time.monotonic() < deadline:
+            parts.append(ring.pop_batch(300))
+            time.sleep(0.001)
+        proc.join(10)
+        assert proc.exitcode == 0
+        assert np.concatenate(parts).tobytes() == random_cycles(n, 7).tobytes()
+        assert ring.written == ring.read == n
+    finally:
+        ring.close()
+        ring.unlink()
+
+
+def test_push_cost_is_a_few_microseconds():
+    """Median of per-batch means; target <= 3 us per push (measured ~0.5 us)."""
+    ring = Ring.create(1 << 14, CYCLE_DTYPE, "bench")
+    rec = random_cycles(1, seed=5)[0]
+    try:
+        means = []
+        for _ in range(9):
+            t0 = time.perf_counter_ns()
+            for _ in range(1000):
+                ring.push(rec)
+            means.append((time.perf_counter_ns() - t0) / 1000)
+            ring.pop_batch(1 << 14)
+        assert float(np.median(means)) < 3_000.0
+    finally:
+        ring.close()
+        ring.unlink()
