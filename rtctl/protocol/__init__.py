@@ -1,0 +1,91 @@
+"""rtctl CAN protocol: one DBC (rtctl.dbc), E2E protection (counter + CRC-8), pure frame
+builders and a counting, never-raising decoder.  Reference: docs/protocol.md.
+
+    protocol = load_protocol(ProtocolIds(), fd=False)
+    frame = build_tip_position(protocol, -1234, valid=True, counter=0)
+    bus.send(to_can_message(frame))
+    decoder = FrameDecoder(protocol)
+    result = decoder.decode(bus.recv())   # TipPositionFrame | ... | None
+"""
+
+from rtctl.protocol.builders import (
+    build_amplifier_status,
+    build_control,
+    build_controller_heartbeat,
+    build_current_command,
+    build_tip_position,
+    current_uA_from_A,
+    encode_frame,
+    next_counter,
+    quantize_position_nm,
+    time_us_from_ns,
+    to_can_message,
+)
+from rtctl.protocol.decoder import (
+    DEFAULT_MAX_COUNTER_DELTA,
+    REJECT_KINDS,
+    FrameDecoder,
+    RejectKind,
+)
+from rtctl.protocol.frames import (
+    AmplifierMode,
+    AmplifierState,
+    AmplifierStatusFrame,
+    ControlCommand,
+    ControlFrame,
+    ControllerHeartbeatFrame,
+    ControllerState,
+    CurrentCommandFrame,
+    Decoded,
+    Frame,
+    TipPositionFrame,
+)
+from rtctl.protocol.markdown import render_protocol_markdown
+from rtctl.protocol.spec import (
+    MESSAGE_KINDS,
+    MessageKind,
+    MessageSpec,
+    Protocol,
+    ProtocolIds,
+    default_dbc_path,
+    load_dbc,
+    load_protocol,
+)
+
+__all__ = [
+    "DEFAULT_MAX_COUNTER_DELTA",
+    "MESSAGE_KINDS",
+    "REJECT_KINDS",
+    "AmplifierMode",
+    "AmplifierState",
+    "AmplifierStatusFrame",
+    "ControlCommand",
+    "ControlFrame",
+    "ControllerHeartbeatFrame",
+    "ControllerState",
+    "CurrentCommandFrame",
+    "Decoded",
+    "Frame",
+    "FrameDecoder",
+    "MessageKind",
+    "MessageSpec",
+    "Protocol",
+    "ProtocolIds",
+    "RejectKind",
+    "TipPositionFrame",
+    "build_amplifier_status",
+    "build_control",
+    "build_controller_heartbeat",
+    "build_current_command",
+    "build_tip_position",
+    "current_uA_from_A",
+    "default_dbc_path",
+    "encode_frame",
+    "load_dbc",
+    "load_protocol",
+    "next_counter",
+    "quantize_position_nm",
+    "render_protocol_markdown",
+    "time_us_from_ns",
+    "to_can_message",
+]

@@ -1,0 +1,86 @@
+"""Worst-case CAN frame durations and bus load (pure arithmetic, used by docs/protocol.md).
+
+Classic CAN, 11-bit ID, n data bytes (ISO 11898-1), worst-case bit stuffing:
+    bits = 8n + 44 + floor((34 + 8n - 1) / 4) + 3
+(44 = SOF..DLC 19 + CRC 15 + CRC delimiter + ACK 2 + EOF 7; the stuffed region is the
+34 + 8n bits from SOF to the CRC; + 3 bits of interframe space).  8 bytes -> 135 bits.
+
+CAN FD, 11-bit ID, bit-rate switch, n <= 16 bytes (CRC-17) or n > 16 (CRC-21):
+    nominal phase: SOF, ID 11, RRS, IDE, FDF, res, BRS = 17 bits + floor(16 / 4) stuff bits,
+                   CRC delimiter, ACK, ACK delimiter, EOF 7, IFS 3 = 13 bits   -> 34 bits
+    data phase:    ESI + DLC 4 + 8n, + floor((5 + 8n - 1) / 4) dynamic stuff bits,
+                   stuff count 4 + CRC 17|21, + ceil((4 + crc) / 4) fixed stuff bits.
+An approximation that errs on the long side (stuffing is counted per phase).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+def classic_frame_bits(length_bytes: int) -> int:
+    """Worst-case length (bits, incl. 3-bit interframe space) of a classic 11-bit-ID frame."""
+    if not 0 <= length_bytes <= 8:
+        raise ValueError(f"classic CAN carries 0..8 bytes, got {length_bytes}")
+    n_bits = 8 * length_bytes
+    return n_bits + 44 + (34 + n_bits - 1) // 4 + 3
+
+
+def fd_frame_bits(length_bytes: int) -> tuple[int, int]:
+    """Worst-case (nominal-rate bits, data-rate bits) of an 11-bit-ID CAN FD frame with BRS."""
+    if length_bytes not in (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64):
+        raise ValueError(f"not a CAN FD payload length: {length_bytes}")
+    nominal = 17 + 16 // 4 + 13
+    crc_bits = 17 if length_bytes <= 16 else 21
+    dynamic = 1 + 4 + 8 * length_bytes
+    data = dynamic + (dynamic - 1) // 4 + 4 + crc_bits + math.ceil((4 + crc_bits) / 4)
+    return nominal, data
+
+
+def frame_time_s(
+    length_bytes: int, is_fd: bool, nominal_bit_rate_bps: float, data_bit_rate_bps: float
+) -> float:
+    """Worst-case time (s) one frame occupies the bus."""
+    if not is_fd:
+        return classic_frame_bits(length_bytes) / nominal_bit_rate_bps
+    nominal, data = fd_frame_bits(length_bytes)
+    return nominal / nominal_bit_rate_bps + data / data_bit_rate_bps
+
+
+@dataclass(frozen=True, slots=True)
+class LoadCase:
+    """A bus-load scenario: per-cycle data frames at `loop_rate_Hz`, heartbeats at their rate."""
+
+    label: str
+    loop_rate_Hz: float
+    data_frames_fd: bool
+    data_length_bytes: int
+    nominal_bit_rate_bps: float
+    data_bit_rate_bps: float
+    data_frames_per_cycle: int = 2  # TipPosition + CurrentCommand
+    heartbeat_rate_Hz: float = 100.0  # AmplifierStatus and ControllerHeartbeat, each
+    heartbeats: int = 2
+
+
+def bus_load(case: LoadCase) -> float:
+    """Worst-case bus load (fraction of time; > 1 means the bus cannot carry the case)."""
+    data = frame_time_s(
+        case.data_length_bytes, case.data_frames_fd, case.nominal_bit_rate_bps,
+        case.data_bit_rate_bps,
+    )
+    heartbeat = frame_time_s(8, False, case.nominal_bit_rate_bps, case.nominal_bit_rate_bps)
+    return (case.loop_rate_Hz * case.data_frames_per_cycle * data
+            + case.heartbeat_rate_Hz * case.heartbeats * heartbeat)
+
+
+def standard_load_cases() -> tuple[LoadCase, ...]:
+    """The scenarios documented in docs/protocol.md."""
+    return (
+        LoadCase("2 kHz, classic, 1 Mbit/s", 2000.0, False, 8, 1e6, 1e6),
+        LoadCase("3 kHz, classic, 1 Mbit/s", 3000.0, False, 8, 1e6, 1e6),
+        LoadCase("5 kHz, classic, 1 Mbit/s", 5000.0, False, 8, 1e6, 1e6),
+        LoadCase("5 kHz, FD 12 B, 1/2 Mbit/s", 5000.0, True, 12, 1e6, 2e6),
+        LoadCase("5 kHz, FD 12 B, 1/5 Mbit/s", 5000.0, True, 12, 1e6, 5e6),
+        LoadCase("5 kHz, FD 12 B, 1/8 Mbit/s", 5000.0, True, 12, 1e6, 8e6),
+    )

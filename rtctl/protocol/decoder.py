@@ -1,0 +1,196 @@
+"""`FrameDecoder`: checks and decodes received frames; never raises on bus input.
+
+State (explicit and small): the last accepted rolling counter of each message kind, plus
+the counters of accepted and rejected frames.
+
+Checks, in this order (the first failing check decides the rejection kind):
+
+1. `unknown_id`   -- extended (29-bit) ID, or an 11-bit ID that is not one of the five.
+2. `wrong_format` -- FD flag differs from the message's (an FD frame where a classic one
+   is expected or vice versa), or a remote / error frame.
+3. `bad_length`   -- payload length differs from the DBC length.
+4. `bad_crc`      -- CRC-8 over Data ID + bytes 1..n-1 differs from byte 0.
+5. counter, with delta = (counter - last_accepted) mod 16:
+   - delta == 0                      -> `stale_repeat`; the reference is unchanged.
+   - delta > max_counter_delta       -> `counter_jump`; the frame becomes the new
+     reference (resynchronisation), so the next frame in sequence is accepted.
+   - 1 <= delta <= max_counter_delta -> passes, frames_lost = delta - 1.
+   The first frame of a kind after construction or `reset()` has no reference and passes
+   (frames_lost = 0).  A frame that passes the counter check becomes the reference.
+6. `out_of_range` -- a raw value outside the signal's DBC [min|max] or an undefined enum
+   value.  (The frame passed the CRC and counter checks and stays the counter reference.)
+
+Rejections change no state other than the reference updates stated above.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import can
+import numpy as np
+
+from rtctl.protocol.frames import (
+    AmplifierMode,
+    AmplifierState,
+    AmplifierStatusFrame,
+    ControlCommand,
+    ControlFrame,
+    ControllerHeartbeatFrame,
+    ControllerState,
+    CurrentCommandFrame,
+    Decoded,
+    TipPositionFrame,
+)
+from rtctl.protocol.spec import MESSAGE_KINDS, Protocol
+
+
+class RejectKind(IntEnum):
+    """Index of each rejection kind in `FrameDecoder.counts`."""
+
+    UNKNOWN_ID = 0
+    BAD_LENGTH = 1
+    BAD_CRC = 2
+    COUNTER_JUMP = 3
+    STALE_REPEAT = 4
+    OUT_OF_RANGE = 5
+    WRONG_FORMAT = 6
+
+
+REJECT_KINDS: tuple[str, ...] = tuple(k.name.lower() for k in RejectKind)
+
+DEFAULT_MAX_COUNTER_DELTA = 3  # tolerates up to 2 consecutive lost frames
+
+# Enum members indexed by raw value (values are contiguous from 0; checked in tests).
+_COMMANDS = tuple(ControlCommand)
+_MODES = tuple(AmplifierMode)
+_AMP_STATES = tuple(AmplifierState)
+_CTRL_STATES = tuple(ControllerState)
+
+
+def _control(raws: list[int], counter: int, lost: int, t_s: float) -> ControlFrame:
+    return ControlFrame(_COMMANDS[raws[2]], counter, lost, t_s)
+
+
+def _tip_position(raws: list[int], counter: int, lost: int, t_s: float) -> TipPositionFrame:
+    _crc, _ctr, valid, saturated, fault, position_nm, *fd = raws
+    return TipPositionFrame(
+        position_nm,
+        position_nm / 1e9,
+        valid == 1,
+        saturated == 1,
+        fault == 1,
+        fd[0] if fd else None,
+        counter,
+        lost,
+        t_s,
+    )
+
+
+def _current_command(raws: list[int], counter: int, lost: int, t_s: float) -> CurrentCommandFrame:
+    _crc, _ctr, enable, mode, current_uA, *fd = raws
+    return CurrentCommandFrame(
+        current_uA,
+        current_uA / 1e6,
+        enable == 1,
+        _MODES[mode],
+        fd[0] if fd else None,
+        counter,
+        lost,
+        t_s,
+    )
+
+
+def _amplifier_status(
+    raws: list[int], counter: int, lost: int, t_s: float
+) -> AmplifierStatusFrame:
+    _crc, _ctr, state, current_uA, fault_code = raws
+    return AmplifierStatusFrame(
+        current_uA, current_uA / 1e6, _AMP_STATES[state], fault_code, counter, lost, t_s
+    )
+
+
+def _controller_heartbeat(
+    raws: list[int], counter: int, lost: int, t_s: float
+) -> ControllerHeartbeatFrame:
+    _crc, _ctr, state, fault_code = raws
+    return ControllerHeartbeatFrame(_CTRL_STATES[state], fault_code, counter, lost, t_s)
+
+
+# Converters in MESSAGE_KINDS order.
+_CONVERTERS = (_control, _tip_position, _current_command, _amplifier_status,
+               _controller_heartbeat)
+
+
+class FrameDecoder:
+    """Validate and decode frames of one `Protocol` (see the module docstring for the rules).
+
+    Attributes (read them, copy them into log records; do not reassign):
+      counts:   int64[len(REJECT_KINDS)], rejected frames per kind in RejectKind order.
+      accepted: int64[len(MESSAGE_KINDS)], accepted frames per message kind.
+    """
+
+    def __init__(
+        self, protocol: Protocol, max_counter_delta: int = DEFAULT_MAX_COUNTER_DELTA
+    ) -> None:
+        if not 1 <= max_counter_delta <= 15:
+            raise ValueError(f"max_counter_delta must be 1..15, got {max_counter_delta}")
+        self.protocol = protocol
+        self.max_counter_delta = max_counter_delta
+        self.counts = np.zeros(len(REJECT_KINDS), dtype=np.int64)
+        self.accepted = np.zeros(len(MESSAGE_KINDS), dtype=np.int64)
+        self._last = [-1] * len(MESSAGE_KINDS)  # last accepted counter, -1 = no reference
+        self._by_id = dict(protocol.by_id)
+        self._table = protocol.crc_table
+        self._xorout = protocol.crc_params.xorout
+
+    @property
+    def last_counters(self) -> tuple[int, ...]:
+        """Reference counter per message kind (MESSAGE_KINDS order), -1 when none."""
+        return tuple(self._last)
+
+    def reset(self) -> None:
+        """Forget the counter references (e.g. after a bus restart); counts are kept."""
+        self._last = [-1] * len(MESSAGE_KINDS)
+
+    def counts_by_name(self) -> dict[str, int]:
+        """Rejections as {kind name: count} (not for the hot path)."""
+        return {name: int(n) for name, n in zip(REJECT_KINDS, self.counts, strict=True)}
+
+    def _reject(self, kind: RejectKind) -> None:
+        self.counts[kind] += 1
+
+    def decode(self, msg: can.Message) -> Decoded | None:
+        """Decoded result of `msg`, or None after counting the rejection kind."""
+        spec = self._by_id.get(msg.arbitration_id)
+        if spec is None or msg.is_extended_id:
+            return self._reject(RejectKind.UNKNOWN_ID)
+        if msg.is_fd != spec.layout.is_fd or msg.is_remote_frame or msg.is_error_frame:
+            return self._reject(RejectKind.WRONG_FORMAT)
+        data = msg.data
+        if data is None or len(data) != spec.layout.length_bytes:
+            return self._reject(RejectKind.BAD_LENGTH)
+        table = self._table
+        reg = spec.crc_seed
+        for byte in data[1:]:
+            reg = table[reg ^ byte]
+        if reg ^ self._xorout != data[0]:
+            return self._reject(RejectKind.BAD_CRC)
+        raws = spec.layout.unpack(data)
+        counter = raws[spec.counter_index]
+        index = spec.index
+        last = self._last[index]
+        lost = 0
+        if last >= 0:
+            delta = (counter - last) & 0xF
+            if delta == 0:
+                return self._reject(RejectKind.STALE_REPEAT)
+            if delta > self.max_counter_delta:
+                self._last[index] = counter
+                return self._reject(RejectKind.COUNTER_JUMP)
+            lost = delta - 1
+        self._last[index] = counter
+        if spec.layout.checks and spec.layout.first_violation(raws) is not None:
+            return self._reject(RejectKind.OUT_OF_RANGE)
+        self.accepted[index] += 1
+        return _CONVERTERS[index](raws, counter, lost, msg.timestamp)

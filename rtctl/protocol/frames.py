@@ -1,0 +1,146 @@
+"""Value types of the protocol: enums (mirroring the DBC VAL_ tables), encoded frames and
+decoded results.
+
+Decoded results keep raw and physical values apart: `position_nm` (int, as on the wire)
+beside `position_m` (float, SI), `current_uA` beside `current_A`.  Every result carries
+
+- `counter`: the frame's rolling counter (0..15),
+- `frames_lost`: counter delta - 1 relative to the previous accepted frame of the same
+  message (0 for the first frame after construction/reset of the decoder),
+- `rx_timestamp_s`: `can.Message.timestamp` as delivered by the bus backend (s).
+
+The enums are checked against the DBC VAL_ tables when the protocol is loaded.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import NamedTuple
+
+
+class ControlCommand(IntEnum):
+    """Control.command: operator request to the controller state machine."""
+
+    NONE = 0
+    ARM = 1
+    START = 2
+    STOP = 3
+    CLEAR_FAULT = 4
+
+
+class AmplifierMode(IntEnum):
+    """CurrentCommand.mode."""
+
+    OFF = 0
+    CURRENT = 1
+    RAMP_DOWN = 2
+
+
+class AmplifierState(IntEnum):
+    """AmplifierStatus.state."""
+
+    DISABLED = 0
+    ENABLED = 1
+    FAULT = 2
+
+
+class ControllerState(IntEnum):
+    """ControllerHeartbeat.state."""
+
+    IDLE = 0
+    ARMED = 1
+    RUNNING = 2
+    DONE = 3
+    FAULT = 4
+
+
+# DBC signal name of each enum, per message kind (used by the load-time consistency check).
+ENUM_SIGNALS: dict[tuple[str, str], type[IntEnum]] = {
+    ("Control", "command"): ControlCommand,
+    ("CurrentCommand", "mode"): AmplifierMode,
+    ("AmplifierStatus", "state"): AmplifierState,
+    ("ControllerHeartbeat", "state"): ControllerState,
+}
+
+
+class Frame(NamedTuple):
+    """An encoded frame: what goes on the bus. `data` includes the CRC in byte 0."""
+
+    arbitration_id: int
+    data: bytes
+    is_fd: bool
+
+
+class ControlFrame(NamedTuple):
+    """Decoded Control."""
+
+    command: ControlCommand
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+
+
+class TipPositionFrame(NamedTuple):
+    """Decoded TipPosition / TipPosition_FD.
+
+    position_m = position_nm * 1e-9.  `sample_time_us` (sensor clock, µs mod 2^32) is
+    carried by the FD variant only and is None for classic frames.
+    """
+
+    position_nm: int
+    position_m: float
+    valid: bool
+    saturated: bool
+    sensor_fault: bool
+    sample_time_us: int | None
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+
+
+class CurrentCommandFrame(NamedTuple):
+    """Decoded CurrentCommand / CurrentCommand_FD.
+
+    current_A = current_uA * 1e-6.  `command_time_us` (controller cycle time, µs mod 2^32)
+    is carried by the FD variant only and is None for classic frames.
+    """
+
+    current_uA: int
+    current_A: float
+    enable: bool
+    mode: AmplifierMode
+    command_time_us: int | None
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+
+
+class AmplifierStatusFrame(NamedTuple):
+    """Decoded AmplifierStatus. measured_current_A = measured_current_uA * 1e-6."""
+
+    measured_current_uA: int
+    measured_current_A: float
+    state: AmplifierState
+    fault_code: int
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+
+
+class ControllerHeartbeatFrame(NamedTuple):
+    """Decoded ControllerHeartbeat."""
+
+    state: ControllerState
+    fault_code: int
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+
+
+Decoded = (
+    ControlFrame
+    | TipPositionFrame
+    | CurrentCommandFrame
+    | AmplifierStatusFrame
+    | ControllerHeartbeatFrame
+)

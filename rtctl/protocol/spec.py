@@ -1,0 +1,210 @@
+"""Loading the DBC into a `Protocol`: the five active messages at configured IDs.
+
+`load_protocol(ids, fd)` reads `rtctl.dbc` (package data), picks the classic or CAN FD
+variant of the two data frames, re-addresses every message to `ids`, checks that the DBC
+agrees with the codec (signal sets, layout rules, enum tables) and compiles the fast
+layouts.  Nothing is cached at module level: every call returns a fresh, independent
+`Protocol`, so loading twice is fine.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from dataclasses import dataclass, fields
+from enum import IntEnum
+from pathlib import Path
+from types import MappingProxyType
+
+import cantools
+from cantools.database.can import Database, Message
+
+from rtctl.protocol.crc import PROTOCOL_CRC, Crc8Params, frame_crc_seed, make_crc8_table
+from rtctl.protocol.frames import ENUM_SIGNALS
+from rtctl.protocol.layout import MessageLayout, compile_layout
+
+# Logical message kinds, in the fixed order used by per-message arrays (e.g. the decoder's
+# `accepted` and `last_counters`).
+MESSAGE_KINDS: tuple[str, ...] = (
+    "Control",
+    "TipPosition",
+    "CurrentCommand",
+    "AmplifierStatus",
+    "ControllerHeartbeat",
+)
+
+
+
+class MessageKind(IntEnum):
+    """Index of each logical message in MESSAGE_KINDS (and in `Protocol.specs`)."""
+
+    CONTROL = 0
+    TIP_POSITION = 1
+    CURRENT_COMMAND = 2
+    AMPLIFIER_STATUS = 3
+    CONTROLLER_HEARTBEAT = 4
+
+
+# Signal order of the raw value tuples, per DBC message. Must equal the DBC's signal set.
+SIGNAL_ORDER: dict[str, tuple[str, ...]] = {
+    "Control": ("crc", "counter", "command"),
+    "TipPosition": ("crc", "counter", "valid", "saturated", "sensor_fault", "position_nm"),
+    "TipPosition_FD": (
+        "crc", "counter", "valid", "saturated", "sensor_fault", "position_nm", "sample_time_us",
+    ),
+    "CurrentCommand": ("crc", "counter", "enable", "mode", "current_uA"),
+    "CurrentCommand_FD": ("crc", "counter", "enable", "mode", "current_uA", "command_time_us"),
+    "AmplifierStatus": ("crc", "counter", "state", "measured_current_uA", "fault_code"),
+    "ControllerHeartbeat": ("crc", "counter", "state", "fault_code"),
+}
+
+# CAN FD variant of each per-cycle data frame (sent at the classic message's ID when fd=True).
+FD_VARIANTS: dict[str, str] = {
+    "TipPosition": "TipPosition_FD",
+    "CurrentCommand": "CurrentCommand_FD",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class ProtocolIds:
+    """11-bit arbitration IDs of the five messages (lower ID = higher bus priority)."""
+
+    control_id: int = 0x100
+    tip_position_id: int = 0x110
+    current_command_id: int = 0x120
+    amplifier_status_id: int = 0x130
+    controller_heartbeat_id: int = 0x140
+
+    def __post_init__(self) -> None:
+        values = [getattr(self, f.name) for f in fields(self)]
+        for f, v in zip(fields(self), values, strict=True):
+            if not isinstance(v, int) or not 0 <= v <= 0x7FF:
+                raise ValueError(f"{f.name} must be an 11-bit ID 0..0x7FF, got {v!r}")
+        if len(set(values)) != len(values):
+            raise ValueError(f"arbitration IDs must be distinct, got {values}")
+
+    def by_kind(self) -> dict[str, int]:
+        """Arbitration ID of each kind in MESSAGE_KINDS."""
+        return dict(zip(MESSAGE_KINDS, (getattr(self, f.name) for f in fields(self)), strict=True))
+
+
+@dataclass(frozen=True, slots=True)
+class MessageSpec:
+    """One active message: where it is on the bus and how it is laid out."""
+
+    kind: str  # logical name, one of MESSAGE_KINDS
+    index: int  # position of `kind` in MESSAGE_KINDS
+    dbc_name: str  # DBC message name (e.g. "TipPosition_FD")
+    arbitration_id: int
+    layout: MessageLayout
+    crc_seed: int  # CRC register after init + Data ID (see crc.frame_crc_seed)
+    counter_index: int  # position of "counter" in the raw value tuple
+
+    @property
+    def is_fd(self) -> bool:
+        return self.layout.is_fd
+
+    @property
+    def length_bytes(self) -> int:
+        return self.layout.length_bytes
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Protocol:
+    """The loaded protocol. `database` holds the five active messages at the configured IDs.
+
+    Compared and hashed by identity (eq=False): two loads are distinct objects.
+    """
+
+    database: Database
+    ids: ProtocolIds
+    fd: bool
+    crc_params: Crc8Params
+    crc_table: tuple[int, ...]
+    specs: tuple[MessageSpec, ...]  # in MESSAGE_KINDS order
+    by_id: MappingProxyType  # arbitration ID -> MessageSpec
+
+    def spec(self, kind: str) -> MessageSpec:
+        """Spec of logical message `kind` (one of MESSAGE_KINDS)."""
+        return self.specs[MESSAGE_KINDS.index(kind)]
+
+    def message(self, kind: str) -> Message:
+        """The re-addressed cantools Message of logical `kind`."""
+        return self.database.get_message_by_name(self.spec(kind).dbc_name)
+
+
+def default_dbc_path() -> Path:
+    """Path of the packaged rtctl.dbc."""
+    return Path(str(importlib.resources.files("rtctl.protocol").joinpath("rtctl.dbc")))
+
+
+def load_dbc(path: Path | None = None) -> Database:
+    """The DBC as written (all seven messages at their file IDs), freshly parsed."""
+    return cantools.database.load_file(str(path or default_dbc_path()), strict=True)
+
+
+def _check_enums(message: Message, kind: str) -> None:
+    """Raise ValueError if a VAL_ table disagrees with the codec's IntEnum."""
+    for (enum_kind, signal_name), enum in ENUM_SIGNALS.items():
+        if enum_kind != kind:
+            continue
+        table = message.get_signal_by_name(signal_name).choices or {}
+        dbc = {int(k): str(v).upper() for k, v in table.items()}
+        codec = {m.value: m.name for m in enum}
+        if dbc != codec:
+            raise ValueError(f"{message.name}.{signal_name}: DBC VAL_ {dbc} != codec {codec}")
+
+
+def _check_e2e_slots(layout: MessageLayout) -> None:
+    """CRC must be byte 0 (the CRC covers bytes 1..n-1) and the counter 4 bits wide."""
+    crc = layout.fields[layout.index("crc")]
+    counter = layout.fields[layout.index("counter")]
+    if (crc.start_bit, crc.length_bits) != (0, 8):
+        raise ValueError(f"{layout.name}: crc must occupy bits 0..7")
+    if counter.length_bits != 4 or counter.is_signed:
+        raise ValueError(f"{layout.name}: counter must be an unsigned 4-bit signal")
+
+
+def load_protocol(
+    ids: ProtocolIds | None = None, fd: bool = False, dbc_path: Path | None = None
+) -> Protocol:
+    """Load the DBC and build the active protocol.
+
+    ids: arbitration IDs (default ProtocolIds()).  fd: use TipPosition_FD and
+    CurrentCommand_FD (CAN FD, 12 bytes) for the two per-cycle data frames; the other
+    three messages stay classic frames, which an FD bus carries too.
+    """
+    ids = ProtocolIds() if ids is None else ids
+    source = load_dbc(dbc_path)
+    table = make_crc8_table(PROTOCOL_CRC.poly)
+    messages, specs = [], []
+    for index, (kind, arb_id) in enumerate(ids.by_kind().items()):
+        dbc_name = FD_VARIANTS[kind] if fd and kind in FD_VARIANTS else kind
+        message = source.get_message_by_name(dbc_name)
+        if message.is_fd != (dbc_name != kind) or message.is_extended_frame:
+            raise ValueError(f"{dbc_name}: unexpected frame format in DBC")
+        message.frame_id = arb_id
+        _check_enums(message, kind)
+        layout = compile_layout(message, SIGNAL_ORDER[dbc_name])
+        _check_e2e_slots(layout)
+        seed = frame_crc_seed(arb_id, PROTOCOL_CRC, table)
+        specs.append(
+            MessageSpec(kind, index, dbc_name, arb_id, layout, seed, layout.index("counter"))
+        )
+        messages.append(message)
+    database = Database(
+        messages=messages,
+        nodes=source.nodes,
+        buses=source.buses,
+        version=source.version,
+        dbc_specifics=source.dbc,
+        strict=True,
+    )
+    return Protocol(
+        database=database,
+        ids=ids,
+        fd=fd,
+        crc_params=PROTOCOL_CRC,
+        crc_table=table,
+        specs=tuple(specs),
+        by_id=MappingProxyType({s.arbitration_id: s for s in specs}),
+    )

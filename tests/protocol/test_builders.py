@@ -1,0 +1,183 @@
+"""Frame builders: golden bytes written by hand from the layout, range checks, helpers.
+
+Layout reminder (docs/protocol.md): byte 0 = CRC, byte 1 = counter (bits 0..3) + flags /
+enums (bits 4..7), then little-endian fields.  Each golden case gives payload bytes 1..n-1
+by hand, and the CRC byte both as a literal and via the independent bit-serial reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rtctl.protocol import (
+    AmplifierMode,
+    AmplifierState,
+    ControlCommand,
+    ControllerState,
+    ProtocolIds,
+    build_amplifier_status,
+    build_control,
+    build_controller_heartbeat,
+    build_current_command,
+    build_tip_position,
+    current_uA_from_A,
+    load_protocol,
+    next_counter,
+    quantize_position_nm,
+    time_us_from_ns,
+    to_can_message,
+)
+from tests.protocol.helpers import e2e_crc_reference
+
+
+def _assert_golden(frame, arbitration_id: int, crc: int, body_hex: str, is_fd: bool = False):
+    body = bytes.fromhex(body_hex)
+    assert frame.arbitration_id == arbitration_id
+    assert frame.is_fd is is_fd
+    assert frame.data[1:] == body
+    assert e2e_crc_reference(arbitration_id, body) == crc
+    assert frame.data[0] == crc
+
+
+def test_golden_control(protocol):
+    # counter 9 -> bits 0..3 = 9; command STOP=3 -> bits 4..6: byte1 = 0x39
+    frame = build_control(protocol, ControlCommand.STOP, counter=9)
+    _assert_golden(frame, 0x100, 0x5D, "39 00 00 00 00 00 00")
+
+
+def test_golden_tip_position(protocol):
+    # counter 5, valid (bit 12) -> byte1 0x15; -123456 = 0xFFFE1DC0 LE -> C0 1D FE FF
+    frame = build_tip_position(protocol, -123456, valid=True, counter=5)
+    _assert_golden(frame, 0x110, 0xD7, "15 C0 1D FE FF 00 00")
+
+
+def test_golden_tip_position_flags(protocol):
+    # counter 15, saturated (bit 13) + sensor_fault (bit 14), not valid -> 0x6F; INT32_MAX
+    frame = build_tip_position(
+        protocol, 2**31 - 1, valid=False, saturated=True, sensor_fault=True, counter=15
+    )
+    _assert_golden(frame, 0x110, 0xAD, "6F FF FF FF 7F 00 00")
+
+
+def test_golden_current_command(protocol):
+    # counter 2, enable (bit 12), mode CURRENT=1 (bits 13..14) -> 0x32; 1.5 A = 0x0016E360 uA
+    frame = build_current_command(protocol, 1.5, enable=True, mode=AmplifierMode.CURRENT,
+                                  counter=2)
+    _assert_golden(frame, 0x120, 0xC7, "32 60 E3 16 00 00 00")
+
+
+def test_golden_current_command_negative_full_scale(protocol):
+    # counter 0, disabled, RAMP_DOWN=2 -> 0x40; -20 A = -20000000 = 0xFECED300
+    frame = build_current_command(protocol, -20.0, enable=False, mode=AmplifierMode.RAMP_DOWN,
+                                  counter=0)
+    _assert_golden(frame, 0x120, 0xB4, "40 00 D3 CE FE 00 00")
+
+
+def test_golden_amplifier_status(protocol):
+    # counter 7, state FAULT=2 (bits 12..13) -> 0x27; 0.25 A = 0x0003D090; fault 0x2A byte 6
+    frame = build_amplifier_status(protocol, 0.25, state=AmplifierState.FAULT, fault_code=0x2A,
+                                   counter=7)
+    _assert_golden(frame, 0x130, 0x7C, "27 90 D0 03 00 2A 00")
+
+
+def test_golden_controller_heartbeat(protocol):
+    # counter 14, RUNNING=2 (bits 12..14) -> 0x2E
+    frame = build_controller_heartbeat(protocol, ControllerState.RUNNING, fault_code=0,
+                                       counter=14)
+    _assert_golden(frame, 0x140, 0x5C, "2E 00 00 00 00 00 00")
+    # counter 1, FAULT=4 -> 0x41; fault_code 0x81 in byte 2
+    frame = build_controller_heartbeat(protocol, ControllerState.FAULT, fault_code=0x81, counter=1)
+    _assert_golden(frame, 0x140, 0x0F, "41 81 00 00 00 00 00")
+
+
+def test_golden_tip_position_fd(protocol_fd):
+    # -5 nm = 0xFFFFFFFB; sample_time_us 0x12345678 in bytes 6..9; bytes 10..11 zero
+    frame = build_tip_position(protocol_fd, -5, valid=True, counter=5, sample_time_us=0x12345678)
+    _assert_golden(frame, 0x110, 0xEA, "15 FB FF FF FF 78 56 34 12 00 00", is_fd=True)
+
+
+def test_golden_current_command_fd(protocol_fd):
+    # -1 uA = 0xFFFFFFFF; counter 3 + enable + CURRENT -> 0x33; time 0xDEADBEEF
+    frame = build_current_command(protocol_fd, -1e-6, enable=True, mode=1, counter=3,
+                                  command_time_us=0xDEADBEEF)
+    _assert_golden(frame, 0x120, 0x39, "33 FF FF FF FF EF BE AD DE 00 00", is_fd=True)
+
+
+def test_golden_at_custom_id():
+    p = load_protocol(ProtocolIds(tip_position_id=0x210))
+    frame = build_tip_position(p, -123456, valid=True, counter=5)
+    _assert_golden(frame, 0x210, 0x7B, "15 C0 1D FE FF 00 00")
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda p: build_tip_position(p, 2**31, valid=True, counter=0),
+        lambda p: build_tip_position(p, 0, valid=True, counter=16),
+        lambda p: build_tip_position(p, 0, valid=True, counter=-1),
+        lambda p: build_current_command(p, 25.000001, enable=True, mode=1, counter=0),
+        lambda p: build_current_command(p, -30.0, enable=True, mode=1, counter=0),
+        lambda p: build_current_command(p, math.nan, enable=True, mode=1, counter=0),
+        lambda p: build_current_command(p, 1.0, enable=True, mode=3, counter=0),
+        lambda p: build_amplifier_status(p, 0.0, state=3, fault_code=0, counter=0),
+        lambda p: build_amplifier_status(p, 0.0, state=0, fault_code=256, counter=0),
+        lambda p: build_controller_heartbeat(p, 5, fault_code=0, counter=0),
+        lambda p: build_control(p, 5, counter=0),
+        lambda p: build_tip_position(p, 0, valid=True, counter=0, sample_time_us=1),
+        lambda p: build_current_command(p, 0.0, enable=True, mode=1, counter=0,
+                                        command_time_us=1),
+    ],
+)
+def test_builders_reject_out_of_range(protocol, build):
+    with pytest.raises(ValueError):
+        build(protocol)
+
+
+def test_fd_builders_require_timestamps(protocol_fd):
+    with pytest.raises(ValueError, match="sample_time_us"):
+        build_tip_position(protocol_fd, 0, valid=True, counter=0)
+    with pytest.raises(ValueError, match="command_time_us"):
+        build_current_command(protocol_fd, 0.0, enable=True, mode=1, counter=0)
+    with pytest.raises(ValueError, match="sample_time_us"):
+        build_tip_position(protocol_fd, 0, valid=True, counter=0, sample_time_us=2**32)
+
+
+def test_float_position_is_a_type_error(protocol):
+    with pytest.raises(TypeError):
+        build_tip_position(protocol, 1.0, valid=True, counter=0)
+
+
+def test_builders_are_pure(protocol):
+    a = build_current_command(protocol, 0.1234567, enable=True, mode=1, counter=4)
+    b = build_current_command(protocol, 0.1234567, enable=True, mode=1, counter=4)
+    assert a == b and a.data[2:6] == (123457).to_bytes(4, "little")
+
+
+def test_quantize_position_saturates():
+    assert quantize_position_nm(1.2346e-6) == (1235, False)
+    assert quantize_position_nm(-2.4e-9) == (-2, False)
+    assert quantize_position_nm(3.0) == (2**31 - 1, True)
+    assert quantize_position_nm(-math.inf) == (-(2**31), True)
+    assert quantize_position_nm(2.147483647) == (2**31 - 1, False)
+    with pytest.raises(ValueError):
+        quantize_position_nm(math.nan)
+
+
+def test_helpers():
+    assert [next_counter(c) for c in (0, 14, 15)] == [1, 15, 0]
+    assert time_us_from_ns(1_234_567) == 1234
+    assert time_us_from_ns(2**32 * 1000 + 5000) == 5
+    assert current_uA_from_A(-0.0000015) == -2
+    with pytest.raises(ValueError):
+        current_uA_from_A(math.inf)
+
+
+def test_to_can_message(protocol, protocol_fd):
+    classic = to_can_message(build_control(protocol, 1, counter=0), timestamp_s=1.5)
+    assert (classic.arbitration_id, classic.is_fd, classic.is_extended_id) == (0x100, False, False)
+    assert classic.dlc == 8 and classic.timestamp == 1.5
+    fd = to_can_message(build_tip_position(protocol_fd, 0, valid=True, counter=0,
+                                           sample_time_us=0))
+    assert fd.is_fd and fd.bitrate_switch and fd.dlc == 12

@@ -1,0 +1,117 @@
+"""CRC-8: catalogue check values, table vs bit-serial reference, Data ID, Hamming distance."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from rtctl.protocol.crc import (
+    CRC8_AUTOSAR,
+    CRC8_SAE_J1850,
+    PROTOCOL_CRC,
+    crc8,
+    data_id_bytes,
+    frame_crc,
+    frame_crc_seed,
+    make_crc8_table,
+)
+from tests.protocol.helpers import crc8_bitwise
+
+CHECK_INPUT = b"123456789"
+
+
+@pytest.mark.parametrize(
+    ("params", "expected"), [(CRC8_AUTOSAR, 0xDF), (CRC8_SAE_J1850, 0x4B)]
+)
+def test_published_check_values(params, expected):
+    table = make_crc8_table(params.poly)
+    assert params.check == expected
+    assert crc8(CHECK_INPUT, params, table) == expected
+    assert crc8_bitwise(CHECK_INPUT, params.poly, params.init, params.xorout) == expected
+
+
+def test_protocol_uses_autosar_polynomial():
+    assert (PROTOCOL_CRC.poly, PROTOCOL_CRC.init, PROTOCOL_CRC.xorout) == (0x2F, 0xFF, 0xFF)
+
+
+def test_table_matches_bitwise_reference_on_random_data():
+    rng = np.random.default_rng(20240611)
+    for params in (CRC8_AUTOSAR, CRC8_SAE_J1850):
+        table = make_crc8_table(params.poly)
+        for _ in range(500):
+            data = rng.integers(0, 256, size=int(rng.integers(0, 70)), dtype=np.uint8).tobytes()
+            expected = crc8_bitwise(data, params.poly, params.init, params.xorout)
+            assert crc8(data, params, table) == expected
+
+
+def test_table_entries_are_the_polynomial_division_of_each_byte():
+    table = make_crc8_table(0x2F)
+    assert (table[0], table[1], table[2], table[3]) == (0x00, 0x2F, 0x5E, 0x71)
+    assert all(table[a ^ b] == table[a] ^ table[b] for a in range(256) for b in (1, 0x40, 0x80))
+    assert len(set(table)) == 256  # a CRC table is a permutation of 0..255
+
+
+def test_invalid_polynomial_rejected():
+    with pytest.raises(ValueError):
+        make_crc8_table(0x100)
+
+
+def test_data_id_is_arbitration_id_low_byte_first():
+    assert data_id_bytes(0x110) == b"\x10\x01"
+    assert data_id_bytes(0x7FF) == b"\xff\x07"
+    with pytest.raises(ValueError):
+        data_id_bytes(0x800)
+
+
+def test_frame_crc_depends_on_arbitration_id():
+    table = make_crc8_table(PROTOCOL_CRC.poly)
+    payload = bytes.fromhex("0015c01dfeff0000")
+    crcs = {frame_crc(arb, payload, PROTOCOL_CRC, table) for arb in range(0x100, 0x150)}
+    assert len(crcs) > 60  # 80 IDs; different Data IDs give (almost always) different CRCs
+    assert frame_crc(0x110, payload, PROTOCOL_CRC, table) == 0xD7  # golden, see test_builders
+
+
+def test_frame_crc_ignores_byte0():
+    table = make_crc8_table(PROTOCOL_CRC.poly)
+    a = frame_crc(0x120, b"\x00\x01\x02", PROTOCOL_CRC, table)
+    b = frame_crc(0x120, b"\xff\x01\x02", PROTOCOL_CRC, table)
+    assert a == b
+
+
+def test_seed_is_register_after_data_id():
+    table = make_crc8_table(PROTOCOL_CRC.poly)
+    seed = frame_crc_seed(0x130, PROTOCOL_CRC, table)
+    assert seed ^ PROTOCOL_CRC.xorout == crc8(b"\x30\x01", PROTOCOL_CRC, table)
+
+
+def _error_syndromes(n_bytes: int) -> list[int]:
+    """CRC change caused by flipping each single bit of a frame of `n_bytes` (incl. CRC byte).
+
+    CRC is affine: crc(m ^ e) ^ crc(m) depends on e only; errors in the CRC byte itself
+    change the check by that bit.  An error pattern is undetected iff the XOR of its bit
+    syndromes is zero.
+    """
+    table = make_crc8_table(PROTOCOL_CRC.poly)
+    base = bytes(n_bytes)
+    ref = frame_crc(0x110, base, PROTOCOL_CRC, table)
+    syndromes = [1 << bit for bit in range(8)]  # bit errors in byte 0 (the transmitted CRC)
+    for i in range(8, 8 * n_bytes):
+        flipped = bytearray(base)
+        flipped[i // 8] ^= 1 << (i % 8)
+        syndromes.append(frame_crc(0x110, flipped, PROTOCOL_CRC, table) ^ ref)
+    return syndromes
+
+
+@pytest.mark.parametrize("n_bytes", [8, 12])
+def test_all_one_two_three_bit_errors_detected(n_bytes):
+    """Hamming distance >= 4 over the whole transmitted frame (classic 8 B and FD 12 B)."""
+    syn = _error_syndromes(n_bytes)
+    assert all(s != 0 for s in syn)
+    assert len(set(syn)) == len(syn)  # no two single-bit syndromes cancel
+    syn_set = set(syn)
+    for a, b in itertools.combinations(range(len(syn)), 2):
+        third = syn[a] ^ syn[b]
+        # a third bit c (c != a, b) with syn[c] == syn[a] ^ syn[b] would be undetected
+        assert third not in syn_set or syn.index(third) in (a, b)
