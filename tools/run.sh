@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# One-command set-up and run on a fresh machine (see README):
+#   bash tools/run.sh main   -> install into .venv, then the main job on the default scenario
+#   bash tools/run.sh test   -> install into .venv (with dev extras), lint, run the test suite
+set -euo pipefail
+cd "$(dirname "$0")/.."
+job="${1:-main}"
+venv="${RTCTL_VENV:-.venv}"
+python="${PYTHON:-python3}"
+
+if [ ! -x "$venv/bin/python" ]; then
+    echo "creating virtual environment $venv" >&2
+    "$python" -m venv "$venv"
+fi
+# shellcheck disable=SC1091
+. "$venv/bin/activate"
+if ! python -c "import rtctl, filterpy, can, cantools, mcap, rerun, control, pytest" 2>/dev/null \
+   || [ pyproject.toml -nt "$venv/.installed" ]; then
+    echo "installing rtctl and its dependencies into $venv" >&2
+    python -m pip install -q --upgrade pip
+    python -m pip install -q -e '.[dev]'
+    touch "$venv/.installed"
+fi
+export RERUN_ANALYTICS=0
+if command -v rerun >/dev/null 2>&1; then rerun analytics disable >/dev/null 2>&1 || true; fi
+
+case "$job" in
+    main)
+        shift || true
+        mkdir -p logs
+        rtctl design --out logs/machining.schedule "$@"
+        python tools/reproduce_paper.py --out logs/paper
+        ;;
+    test)
+        shift || true
+        ruff check .
+        exec python -m pytest -q "$@"
+        ;;
+    *)
+        echo "usage: bash tools/run.sh main|test [args...]" >&2
+        exit 2
+        ;;
+esac
