@@ -15,7 +15,8 @@ from rtctl.recording.recover import recover
 from rtctl.recording.writer import McapLogWriter, SessionInfo, WriterConfig, session_metadata
 from tests.recording.helpers import random_cycles
 
-CONFIG_TOML = 'rate_hz = 2000\n[limits]\ncurrent_A = 3.0\n'
+MAGIC = b"\x89MCAP0\r\n"
+CONFIG_TOML = "rate_hz = 2000\n[limits]\ncurrent_A = 3.0\n"
 
 
 def write_log(path, cycles, flush_every=0, **cfg):
@@ -167,8 +168,8 @@ def _json_cycle_mcap(path):
         (lambda p: p.write_bytes(b""), "empty file"),
         (lambda p: p.write_bytes(np.random.default_rng(0).bytes(4096)), "not an MCAP file"),
         (lambda p: p.write_text("t_ns,cycle\n1,2\n"), "not an MCAP file"),
-        (lambda p: p.write_bytes(b"\x89MCAP0\r\n"), "cut off before the first complete chunk"),
-        (lambda p: p.write_bytes(b"\x89MCAP0\r\n" + np.random.default_rng(1).bytes(999)), "cut off"),
+        (lambda p: p.write_bytes(MAGIC), "cut off before the first complete chunk"),
+        (lambda p: p.write_bytes(MAGIC + np.random.default_rng(1).bytes(999)), "cut off"),
         (_foreign_mcap, "no /cycle channel (topics: /points)"),
         (_json_cycle_mcap, "expected protobuf rtctl.CycleRecord"),
     ],

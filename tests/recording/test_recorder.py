@@ -1,0 +1,171 @@
+"""Recorder process end to end: round trip, SIGKILL + recover, ENOSPC, rotation, rerun save."""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from rtctl.recording.reader import read_cycles, read_session
+from rtctl.recording.record import LoopState, make_event
+from rtctl.recording.recorder import RecorderConfig, RecorderHandle
+from rtctl.recording.recover import recover
+from rtctl.recording.status import RecorderPhase
+from rtctl.recording.writer import SessionInfo
+from tests.recording.helpers import paced_push, push_all, random_cycles
+
+RATE_HZ = 2000
+FLUSH_S = 0.05
+
+
+def wait_until(pred, timeout_s=10.0):
+    """Poll ``pred`` every 5 ms; True once it holds, False at the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+@pytest.fixture
+def handles():
+    """Recorder handles made by a test; stopped afterwards even if the test fails."""
+    made = []
+    yield made
+    for h in made:
+        h.stop(timeout_s=2.0)
+
+
+def start(handles, tmp_path, name="run.mcap", **kw):
+    cfg = RecorderConfig(
+        path=tmp_path / name,
+        flush_period_s=FLUSH_S,
+        session=SessionInfo(config_toml="rate_hz = 2000\n", schedule_hash="h123"),
+        **kw,
+    )
+    h = RecorderHandle(cfg)
+    handles.append(h)
+    h.start()
+    return h
+
+
+def test_round_trip_through_the_recorder_process(handles, tmp_path):
+    h = start(handles, tmp_path)
+    cycles = random_cycles(20_000, seed=20)
+    assert h.alive() and h.error() == ""
+    assert h.push_event(make_event(0, 0, LoopState.ARMED, LoopState.RUNNING, "go"))
+    assert push_all(h.push, cycles[:10_000]) == 10_000
+    time.sleep(0.02)
+    assert push_all(h.push, cycles[10_000:]) == 10_000
+    h.events.push(make_event(9, 20_000, LoopState.RUNNING, LoopState.DONE, "end", 2))
+    stats = h.stop(timeout_s=10)
+    assert stats.clean and stats.cycles_written == 20_000 and stats.events_written == 2
+    assert stats.cycles_dropped == 0 and stats.files == [tmp_path / "run.mcap"]
+    assert stats.bytes_written == (tmp_path / "run.mcap").stat().st_size
+    log = read_cycles(tmp_path / "run.mcap")
+    assert log.complete and log.cycles.tobytes() == cycles.tobytes()
+    assert [e.cause for e in log.events] == ["go", "end"] and log.events[1].cause_code == 2
+    assert log.meta["session"]["schedule_hash"] == "h123"
+    assert log.meta["config"]["toml"] == "rate_hz = 2000\n"
+    assert not h.alive()
+
+
+def test_sigkill_loses_at_most_one_flush_window(handles, tmp_path):
+    """Push at 2 kHz, pause > flush period (all must survive), push again, SIGKILL at once."""
+    h = start(handles, tmp_path)
+    cycles = random_cycles(1200, seed=21)
+    paced_push(h.push, cycles[:600], 1 / RATE_HZ)
+    time.sleep(4 * FLUSH_S)
+    paced_push(h.push, cycles[600:], 1 / RATE_HZ)
+    os.kill(h.pid, signal.SIGKILL)
+    assert wait_until(lambda: not h.alive())
+    stats = h.stop(timeout_s=1)
+    assert stats.phase == RecorderPhase.RUNNING and stats.exitcode == -signal.SIGKILL
+    killed = read_cycles(tmp_path / "run.mcap")
+    assert not killed.complete
+    res = recover(tmp_path / "run.mcap", tmp_path / "fixed.mcap")
+    log = read_cycles(res.out_path)
+    assert log.complete and not res.complete_input
+    kept = log.cycles["cycle"]
+    assert np.array_equal(kept, np.arange(len(kept)))  # a gap-free prefix
+    assert log.cycles.tobytes() == cycles[: len(kept)].tobytes()
+    assert len(kept) >= 600  # everything before the pause was flushed
+    assert len(kept) >= 1200 - 0.1 * RATE_HZ  # at most 100 ms lost at the kill
+    assert killed.cycles.tobytes() == log.cycles.tobytes()
+
+
+def test_sigterm_drains_and_finishes_the_file(handles, tmp_path):
+    h = start(handles, tmp_path)
+    cycles = random_cycles(3000, seed=22)
+    push_all(h.push, cycles)
+    os.kill(h.pid, signal.SIGTERM)
+    assert wait_until(lambda: not h.alive())
+    stats = h.stop()
+    assert stats.clean and stats.cycles_written == 3000
+    assert read_cycles(tmp_path / "run.mcap").cycles.tobytes() == cycles.tobytes()
+
+
+def test_disk_full_is_reported_and_the_producer_never_blocks(handles, tmp_path):
+    """Segment 1 is /dev/full: the first file completes, then every write fails ENOSPC."""
+    (tmp_path / "run-0001.mcap").symlink_to("/dev/full")
+    h = start(handles, tmp_path, max_file_bytes=32 * 1024, ring_capacity=1024)
+    cycles = random_cycles(6000, seed=23)
+    accepted = paced_push(h.push, cycles[:2000], 0.0001)
+    assert wait_until(lambda: h.error() != "")
+    accepted += push_all(h.push, cycles[2000:4000])
+    time.sleep(0.05)
+    accepted += push_all(h.push, cycles[4000:])
+    assert h.alive()  # still draining and discarding
+    assert "No space left on device" in h.error()
+    stats = h.stop(timeout_s=5)
+    assert stats.last_errno == errno.ENOSPC and stats.error_count >= 1
+    assert stats.cycles_dropped == 6000 - accepted
+    assert stats.cycles_written + stats.cycles_discarded == accepted
+    assert stats.cycles_discarded > 0 and stats.phase == RecorderPhase.FINISHED
+    first = read_cycles(tmp_path / "run.mcap")
+    assert first.complete and first.cycles.tobytes() == cycles[: len(first.cycles)].tobytes()
+    assert len(first.cycles) > 0
+
+
+def test_unwritable_path_from_the_start_still_drains(handles, tmp_path):
+    h = start(handles, tmp_path, name="missing-dir/run.mcap")
+    assert push_all(h.push, random_cycles(500, seed=24)) == 500
+    assert wait_until(lambda: h.stats().cycles_discarded == 500)
+    assert h.alive() and "No such file" in h.error()
+    stats = h.stop()
+    assert stats.cycles_written == 0 and stats.last_errno == errno.ENOENT
+
+
+def test_rotation_files_hold_every_record(handles, tmp_path):
+    h = start(handles, tmp_path, max_file_bytes=128 * 1024)
+    cycles = random_cycles(20_000, seed=25)
+    for i in range(0, 20_000, 2_000):
+        push_all(h.push, cycles[i : i + 2_000])
+        time.sleep(0.06)  # let flushes (and so rotations) happen along the way
+    stats = h.stop(timeout_s=10)
+    assert stats.clean and len(stats.files) >= 3
+    assert all(read_cycles(p).complete for p in stats.files)
+    log = read_session(tmp_path / "run.mcap")
+    assert log.complete and log.cycles.tobytes() == cycles.tobytes()
+    assert stats.bytes_written == sum(p.stat().st_size for p in stats.files)
+
+
+def test_rerun_save_writes_an_rrd(handles, tmp_path):
+    rrd = tmp_path / "live.rrd"
+    h = start(handles, tmp_path, rerun=f"save:{rrd}", rerun_every=10)
+    push_all(h.push, random_cycles(4000, seed=26))
+    stats = h.stop(timeout_s=20)
+    assert stats.clean, stats.error_text
+    assert rrd.exists() and rrd.stat().st_size > 1000
+
+
+def test_bad_rerun_spec_is_refused_before_anything_starts(tmp_path):
+    h = RecorderHandle(RecorderConfig(path=tmp_path / "run.mcap", rerun="bogus"))
+    with pytest.raises(ValueError, match="rerun spec 'bogus'"):
+        h.start()
+    assert h.pid is None and not (tmp_path / "run.mcap").exists()
