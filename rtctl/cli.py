@@ -10,7 +10,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rtctl.commands import common, config_cmd, design_cmd, schedule_cmd
+from rtctl.commands import (
+    common,
+    config_cmd,
+    design_cmd,
+    run_cmd,
+    schedule_cmd,
+    status_cmd,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Every command takes --config FILE and repeated --set section.key=value "
                "(e.g. --set loop.rate_hz=5000 --set plant_sim.mismatch.kL=1.1).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in (design_cmd, schedule_cmd, config_cmd):
+    for module in (design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd):
         module.register(sub)
     return parser
 

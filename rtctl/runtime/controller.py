@@ -1,0 +1,98 @@
+"""The per-cycle control law: stored schedule plus perturbation LQG (Eqs. 50–57).
+
+At cycle j of the schedule (time t_j) the loop has the newest measurement y_j and decides the
+setpoint the amplifier reaches at t_{j+1} (see `rtctl.design.lqg`):
+
+    δy_j = y_j − y*_j                                   (Eq. 47, measured perturbation)
+    ê_j|j = ê_j|j−1 + K_kf (δy_j − H ê_j|j−1)          (filterpy update_steadystate, Eq. 52)
+    δu_{j+1} = −K_fb [δẑ_j; δu_j] − d̂_j / ḡ + δu_ff,j+1  (Eq. 50 with δν, Eq. 51)
+    u_{j+1} = u*_{j+1} + c_{j+1} + δu_{j+1}             (c: learned correction, if any)
+    ê_{j+1|j} = F ê_j|j + B δu_applied                  (filterpy predict_steadystate)
+
+δu_applied is what was really sent after the current and slew limits, so the estimator always
+knows the true input. The estimator state is e = [δz; δu; d] (d: disturbance force).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from rtctl.design.schedule import Schedule
+
+
+class LQGController:
+    """Holds the schedule arrays, the gains and the filterpy KalmanFilter (its state)."""
+
+    def __init__(self, sched: Schedule, feedback: bool = True) -> None:
+        self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float)
+        self.y_star = np.asarray(sched.y_star_m, dtype=float)
+        self.r = np.asarray(sched.r_m, dtype=float)
+        self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
+        self.steps = sched.steps
+        self.feedback = bool(feedback)
+        self.g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
+        self.K_fb = np.asarray(sched.K_fb, dtype=float)
+        self.n_reg = self.K_fb.size
+        self.disturbance = bool(sched.meta["disturbance_state"])
+        self.tip_sel = np.asarray(sched.tip_selector, dtype=float)
+        x_star = np.asarray(sched.x_star, dtype=float)
+        n = sched.Phi.shape[0]
+        tip = n // 2 - 1
+        self.tip_pos_star = x_star[:, tip]
+        self.tip_vel_star = x_star[:, n - 1]
+        ne = sched.kf_F.shape[0]
+        kf = KalmanFilter(dim_x=ne, dim_z=1, dim_u=1)
+        kf.F = np.array(sched.kf_F, dtype=float)
+        kf.B = np.array(sched.kf_B, dtype=float)
+        kf.H = np.array(sched.kf_H, dtype=float)
+        kf.Q = np.array(sched.kf_Q, dtype=float)
+        kf.R = np.array(sched.kf_R, dtype=float)
+        kf.P = np.array(sched.kf_P, dtype=float)
+        kf.K = np.array(sched.kf_K, dtype=float)
+        self.kf = kf
+        self._z = np.zeros((1, 1))
+        self._u = np.zeros((1, 1))
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the perturbation estimate (start of a run)."""
+        self.kf.x = np.zeros((self.kf.F.shape[0], 1))
+
+    def correct(self, j: int, y_meas_m: float | None) -> float:
+        """Measurement update at schedule index j; returns the innovation (m), 0 if no frame."""
+        if y_meas_m is None:
+            return 0.0
+        self._z[0, 0] = y_meas_m - self.y_star[j]
+        self.kf.update_steadystate(self._z)
+        return float(self.kf.y[0, 0])
+
+    def feedback_field(self, j: int) -> float:
+        """δu_{j+1} (A/m) from the current estimate (0 when feedback is off)."""
+        if not self.feedback:
+            return 0.0
+        x = self.kf.x
+        du = -float(self.K_fb @ x[: self.n_reg, 0])
+        if self.disturbance:
+            du -= float(x[self.n_reg, 0]) / self.g_bar
+        if j + 1 <= self.steps:
+            du += self.du_ff[j + 1]
+        return du
+
+    def predict(self, du_applied: float) -> None:
+        """Time update with the perturbation field really applied for the next sample."""
+        self._u[0, 0] = du_applied
+        self.kf.predict_steadystate(self._u)
+
+    def scheduled_field(self, j: int) -> float:
+        """u*_j (A/m), zero past the end of the schedule."""
+        return float(self.u_star[j]) if 0 <= j <= self.steps else 0.0
+
+    def reference(self, j: int) -> float:
+        return float(self.r[min(max(j, 0), self.steps)])
+
+    def estimate(self, j: int) -> tuple[float, float]:
+        """Estimated tip position (m) and velocity (m/s) at schedule index j."""
+        jj = min(max(j, 0), self.steps)
+        d = self.tip_sel @ self.kf.x[:, 0]
+        return float(self.tip_pos_star[jj] + d[0]), float(self.tip_vel_star[jj] + d[1])

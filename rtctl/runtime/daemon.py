@@ -1,0 +1,175 @@
+"""`rtctl run`: the loop as a daemon on a real bus, with recorder, control socket, systemd.
+
+Start-up order: load and check the schedule against the configuration (rate, hold mode, model
+hash) → open the bus → (`--check` stops here, nothing energized) → start the recorder process
+→ control socket → loop. SIGTERM/SIGINT request a stop: the loop ramps the current to zero,
+disables the amplifier, and only then exits; the recorder drains and finishes the MCAP file.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+from rtctl import __version__
+from rtctl.config import Config, config_to_toml, model_hash
+from rtctl.design.schedule import Schedule, load_schedule
+from rtctl.recording.record import LoopState
+from rtctl.recording.recorder import RecorderConfig, RecorderHandle
+from rtctl.recording.writer import SessionInfo
+from rtctl.runtime.busio import BusIO
+from rtctl.runtime.clock import MonotonicClock
+from rtctl.runtime.control_socket import ControlServer, default_socket_path
+from rtctl.runtime.loop import ControlLoop
+from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
+from rtctl.runtime.safety import Request
+from rtctl.runtime.sdnotify import SystemdNotifier
+
+EX_UNAVAILABLE, EX_CONFIG = 69, 78
+_REQ = {"start": Request.START, "stop": Request.STOP, "clear": Request.CLEAR,
+        "arm": Request.ARM}
+
+
+class DaemonError(RuntimeError):
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+def check_schedule(cfg: Config, sched: Schedule, path: str) -> None:
+    """The schedule must have been designed for this configuration (else exit 78)."""
+    problems = []
+    if abs(sched.rate_hz - cfg.loop.rate_hz) > 1e-9:
+        problems.append(f"rate {sched.rate_hz:g} Hz vs loop.rate_hz = {cfg.loop.rate_hz:g}")
+    if sched.meta["hold"] != cfg.actuator.hold:
+        problems.append(f"hold {sched.meta['hold']!r} vs actuator.hold = "
+                        f"{cfg.actuator.hold!r}")
+    if sched.meta["model_hash"] != model_hash(cfg):
+        problems.append("model hash differs (plant, hysteresis, actuator, reference or design "
+                        "settings changed since it was designed)")
+    if problems:
+        raise DaemonError(f"schedule {path} does not match the configuration: "
+                          f"{'; '.join(problems)}; redesign with `rtctl design` on this "
+                          f"configuration", EX_CONFIG)
+
+
+def open_bus(cfg: Config, interface: str | None, channel: str | None) -> can.BusABC:
+    iface = interface or cfg.can.interface
+    chan = channel or cfg.can.channel
+    kwargs = {"bitrate": cfg.can.bitrate}
+    if cfg.can.fd:
+        kwargs.update(fd=True, data_bitrate=cfg.can.data_bitrate)
+    try:
+        return can.Bus(interface=iface, channel=chan, receive_own_messages=False, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
+        raise DaemonError(f"CAN bus {iface}:{chan} unavailable: {e}", EX_UNAVAILABLE) from None
+
+
+@dataclass
+class RunOptions:
+    schedule_path: str
+    interface: str | None = None
+    channel: str | None = None
+    log_dir: str | None = None
+    rerun: str = ""
+    autostart: bool = False
+    check: bool = False
+    controller: str = "nonlinear-lqg"
+    socket_path: Path | None = None
+    max_seconds: float | None = None
+
+
+def log_path(log_dir: Path, prefix: str = "rtctl") -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    return log_dir / f"{prefix}-{stamp}.mcap"
+
+
+def run_daemon(cfg: Config, opt: RunOptions, out=sys.stdout) -> int:
+    sched = load_schedule(opt.schedule_path)
+    check_schedule(cfg, sched, opt.schedule_path)
+    bus = open_bus(cfg, opt.interface, opt.channel)
+    try:
+        if opt.check:
+            print(f"check ok: schedule {opt.schedule_path} ({sched.steps} steps at "
+                  f"{sched.rate_hz:g} Hz, hash {sched.content_hash[:12]}) matches the "
+                  f"configuration; bus {bus.channel_info} is up; nothing energized", file=out)
+            return 0
+        return _serve(cfg, opt, sched, bus, out)
+    finally:
+        bus.shutdown()
+
+
+def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
+    log_dir = Path(opt.log_dir or cfg.log.dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    path = log_path(log_dir)
+    session = SessionInfo(config_toml=config_to_toml(cfg), schedule_hash=sched.content_hash,
+                          extra={"controller": opt.controller, "mode": "realtime",
+                                 "rtctl": __version__})
+    rec = RecorderHandle(RecorderConfig(path=path, flush_period_s=cfg.log.flush_s,
+                                        max_file_bytes=cfg.log.max_file_bytes,
+                                        session=session, rerun=opt.rerun,
+                                        rerun_every=cfg.log.rerun_decimation))
+    rec.start()
+    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), MonotonicClock(
+        int(cfg.loop.busy_wait_us * 1e3)), rec, controller=opt.controller,
+        autostart=opt.autostart)
+    notifier = SystemdNotifier()
+    stopping = {"flag": False, "since": 0.0}
+
+    def on_signal(signum, frame):
+        if not stopping["flag"]:
+            stopping["flag"], stopping["since"] = True, time.monotonic()
+            loop.sup.request(Request.STOP)
+
+    def on_transition(tr):
+        if tr.to_state == LoopState.ARMED:
+            notifier.ready(f"ARMED, log {path}")
+        print(f"{tr.from_state.name} -> {tr.to_state.name}: {tr.cause}", file=out, flush=True)
+
+    def tick(k):
+        notifier.watchdog()
+        if k % 200 == 0:
+            notifier.status(f"{loop.sup.state.name} cycles={loop.counters.cycles} "
+                            f"overruns={loop.counters.overruns}")
+
+    loop.on_transition = on_transition
+    loop.tick = tick
+    server = ControlServer(opt.socket_path or default_socket_path(), lambda: {
+        **loop.status(), "log": str(path)}, lambda cmd: loop.sup.request(_REQ[cmd]))
+    server.start()
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    t_end = time.monotonic() + opt.max_seconds if opt.max_seconds else None
+    notes = apply_realtime_settings(cfg.loop)
+    print(f"rtctl run: log {path}; {'; '.join(notes) or 'no realtime settings'}", file=out,
+          flush=True)
+
+    def stop() -> bool:
+        if t_end is not None and time.monotonic() > t_end and not stopping["flag"]:
+            on_signal(None, None)
+        if stopping["flag"]:
+            timeout = cfg.safety.ramp_down_s + 1.0
+            return loop.safe or time.monotonic() - stopping["since"] > timeout
+        return False
+    try:
+        loop.run(stop)
+        for _ in range(3):       # a few explicit disables after the ramp
+            loop.cycle(loop.counters.cycles, time.monotonic_ns())
+    finally:
+        restore_gc(cfg.loop)
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+        notifier.stopping()
+        stats = rec.stop(timeout_s=10.0)
+    print(f"rtctl run: stopped in {loop.sup.state.name}; {loop.counters.cycles} cycles, "
+          f"{loop.counters.overruns} overruns, {stats.cycles_written} records written, "
+          f"{stats.cycles_dropped} dropped; log {path}", file=out)
+    return 0
+
+

@@ -1,0 +1,43 @@
+"""Current and slew limits: pure, total functions (they hold for every input)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class CurrentLimits:
+    """|I| ≤ current_limit_A and |I − I_prev| ≤ slew_limit_A_per_s · period_s."""
+    current_limit_A: float
+    slew_limit_A_per_s: float
+    period_s: float
+
+    @property
+    def max_step_A(self) -> float:
+        return self.slew_limit_A_per_s * self.period_s
+
+
+def clamp_current(request_A: float, previous_A: float, limits: CurrentLimits) -> float:
+    """The command closest to `request_A` within the limits, starting from `previous_A`.
+
+    A non-finite request holds the previous command (then the caller faults); a previous value
+    outside the limits (it cannot be, but inputs are not trusted) is first brought inside.
+    """
+    lim = limits.current_limit_A
+    prev = previous_A if math.isfinite(previous_A) else 0.0
+    prev = min(max(prev, -lim), lim)
+    req = request_A if math.isfinite(request_A) else prev
+    step = limits.max_step_A
+    req = min(max(req, prev - step), prev + step)
+    return min(max(req, -lim), lim)
+
+
+def ramp_toward_zero(previous_A: float, ramp_rate_A_per_s: float, limits: CurrentLimits) -> float:
+    """One cycle of the safe ramp to zero: at `ramp_rate` but never faster than the slew."""
+    rate = min(abs(ramp_rate_A_per_s), limits.slew_limit_A_per_s)
+    step = rate * limits.period_s
+    prev = previous_A if math.isfinite(previous_A) else 0.0
+    if abs(prev) <= step:
+        return 0.0
+    return clamp_current(prev - math.copysign(step, prev), prev, limits)

@@ -1,0 +1,253 @@
+"""The fixed-rate loop: read → supervise → update → write → record, once per cycle.
+
+The loop owns time (STYLE #2). `run` sleeps to absolute deadlines k·period on the injected
+clock; a cycle that wakes a period or more late skips the missed deadlines (counted as
+overruns) and never bursts to catch up. The schedule index follows the deadlines, so skipped
+cycles skip schedule samples and time alignment is kept. Lockstep drivers call `cycle`
+directly under a simulated clock: the same code, deterministic.
+
+Timing of one cycle k (schedule index j = k − k_start while RUNNING): the measurement y_j is
+the newest tip position; the command sent is the setpoint the amplifier reaches at t_{j+1}
+(it ramps to it over the period with the linear hold). The record's `position_ref_m` is r_j
+(same instant as the measurement); `u_star_A_per_m`, `du_A_per_m`, `field_A_per_m` and
+`current_cmd_A` are the setpoint for t_{j+1}.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from rtctl.config.schema import Config
+from rtctl.design.schedule import Schedule
+from rtctl.protocol import AmplifierMode, AmplifierState
+from rtctl.recording.record import FLAG_SENSOR_FRESH, LoopState, make_event, new_cycle_record
+from rtctl.runtime.busio import BusIO
+from rtctl.runtime.controller import LQGController
+from rtctl.runtime.limits import CurrentLimits, clamp_current, ramp_toward_zero
+from rtctl.runtime.safety import (
+    CycleInputs,
+    Fault,
+    Request,
+    Supervisor,
+    Transition,
+    fault_code,
+)
+
+CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg")
+
+
+@dataclass
+class LoopCounters:
+    """Counters the status socket and the session report read."""
+    cycles: int = 0
+    overruns: int = 0
+    dropped_records: int = 0
+    limit_hits: int = 0
+    last_fault: str = ""
+    peak_current_A: float = 0.0
+
+
+class ControlLoop:
+    """One controller instance: schedule, estimator, supervisor, bus and record sink."""
+
+    def __init__(self, cfg: Config, sched: Schedule, busio: BusIO, clock, sink, *,
+                 controller: str = "nonlinear-lqg", autostart: bool = False,
+                 learning=None, block_on_full: bool = False,
+                 fault_on_recorder_loss: bool = True) -> None:
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r}; use one of "
+                             f"{', '.join(CONTROLLERS)}")
+        self.cfg = cfg
+        self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
+        self.ctrl = LQGController(sched, feedback=controller.endswith("lqg"))
+        self.sup = Supervisor(cfg.safety, fault_on_recorder_loss=fault_on_recorder_loss)
+        self.busio = busio
+        self.clock = clock
+        self.sink = sink
+        self.learning = learning
+        self.block_on_full = block_on_full
+        self.autostart = autostart
+        self.limits = CurrentLimits(cfg.actuator.current_limit_A,
+                                    cfg.actuator.slew_limit_A_per_s, self.period_ns * 1e-9)
+        self.turns = cfg.actuator.turns_per_m
+        self.rec = new_cycle_record()
+        self.counters = LoopCounters()
+        self.current_A = 0.0
+        self.k_start = -1
+        self.since_sensor = 1 << 30
+        self.ramp_rate_A_per_s = 0.0
+        self.hb_every = max(1, int(round(cfg.loop.rate_hz / 100.0)))
+        self.lateness_ns = np.zeros(8192, dtype=np.int64)    # recent, for status
+        self.transitions: list[Transition] = []
+        self._recorder_ok_cached = True
+        self.recorder_check_every = max(1, int(cfg.loop.rate_hz // 20))   # ~20 Hz
+        self.on_transition: Callable[[Transition], None] | None = None
+        self.tick: Callable[[int], None] | None = None      # daemon housekeeping hook
+        self.tick_every = max(1, int(cfg.loop.rate_hz // 100))
+
+    # ------------------------------------------------------------------ time
+    def run(self, stop: Callable[[], bool], max_cycles: int | None = None) -> None:
+        """Realtime: absolute deadlines, skip-and-count overruns, until stop() or max."""
+        period = self.period_ns
+        t0 = self.clock.now_ns() + period
+        k = 0
+        while not stop() and (max_cycles is None or k < max_cycles):
+            deadline = t0 + k * period
+            wake = self.clock.sleep_until(deadline)
+            late = wake - deadline
+            overrun = late >= period
+            if overrun:
+                skipped = late // period
+                self.counters.overruns += int(skipped)
+                k += int(skipped)
+                late -= skipped * period
+            self.cycle(k, wake, late, overrun)
+            k += 1
+
+    # ------------------------------------------------------------------ one cycle
+    def cycle(self, k: int, t_ns: int, lateness_ns: int = 0, overrun: bool = False) -> None:
+        """Read, supervise, update, write and record cycle k at loop time t_ns."""
+        wall0 = time.perf_counter_ns()
+        sup, ctrl = self.sup, self.ctrl
+        inp = self.busio.read(t_ns, sup.pending)
+        self.since_sensor = 0 if inp.position_fresh else self.since_sensor + 1
+        y = inp.position_m if inp.position_fresh else None
+        running = sup.state == LoopState.RUNNING
+        j = k - self.k_start if running else -1
+        innovation = ctrl.correct(j, y) if running else 0.0
+        x = CycleInputs(
+            t_ns=t_ns, cycles_since_sensor=self.since_sensor, position_m=inp.position_m,
+            amp_age_ns=t_ns - inp.amp_t_ns,
+            amp_faulted=inp.amp_state == AmplifierState.FAULT, overrun=overrun,
+            innovation_m=innovation, recorder_ok=self._recorder_poll(k),
+            schedule_done=running and j >= ctrl.steps)
+        if self.autostart and sup.state == LoopState.ARMED:
+            sup.request(Request.START)
+            self.autostart = False
+        for tr in sup.step(x):
+            self._enter(tr, k)
+        if sup.state == LoopState.RUNNING and j < 0:      # started this cycle
+            j = 0
+            innovation = ctrl.correct(0, y)
+        cmd, enable, mode, parts = self._command(j)
+        self.busio.send_command(cmd, enable, mode, t_ns)
+        if k % self.hb_every == 0:
+            self.busio.send_heartbeat(int(sup.state), fault_code(sup.faults))
+        self.current_A = cmd
+        self.counters.cycles += 1
+        self.counters.peak_current_A = max(self.counters.peak_current_A, abs(cmd))
+        self.lateness_ns[k % self.lateness_ns.size] = lateness_ns
+        self._record(k, t_ns, lateness_ns, wall0, inp, y is not None, j, innovation, cmd, parts)
+        if self.tick is not None and k % self.tick_every == 0:
+            self.tick(k)
+
+    @property
+    def safe(self) -> bool:
+        """Not energized: current at zero and not ARMED/RUNNING."""
+        return self.current_A == 0.0 and self.sup.state not in (LoopState.ARMED,
+                                                                 LoopState.RUNNING)
+
+    def status(self) -> dict:
+        """Snapshot for `rtctl status` (read from another thread; no locking needed)."""
+        n = min(self.counters.cycles, self.lateness_ns.size)
+        lat = np.sort(self.lateness_ns[:n]) if n else np.zeros(1, dtype=np.int64)
+        return {
+            "state": LoopState(self.sup.state).name, "cycles": self.counters.cycles,
+            "overruns": self.counters.overruns,
+            "dropped_records": self.counters.dropped_records,
+            "lateness_us": {"p50": float(lat[len(lat) // 2]) / 1e3,
+                            "p99": float(lat[int(len(lat) * 0.99)]) / 1e3,
+                            "max": float(lat[-1]) / 1e3},
+            "current_A": self.current_A, "faults": int(self.sup.faults),
+            "last_fault": self.counters.last_fault,
+        }
+
+    def _command(self, j: int):
+        """Current command, enable, mode and (u*, δu, c, field) for the state."""
+        state, ctrl = self.sup.state, self.ctrl
+        if state == LoopState.RUNNING:
+            u_star = ctrl.scheduled_field(j + 1)
+            corr = self.learning.correction(j + 1) if self.learning is not None else 0.0
+            du = ctrl.feedback_field(j)
+            field = u_star + corr + du
+            if not math.isfinite(field):
+                self._trip(Fault.NONFINITE, "non-finite field command")
+                return self._command(j)
+            cmd = clamp_current(field / self.turns, self.current_A, self.limits)
+            if abs(cmd * self.turns - field) > 1e-9 * max(abs(field), 1.0):
+                self.counters.limit_hits += 1
+            du_applied = cmd * self.turns - u_star - corr
+            ctrl.predict(du_applied)
+            if self.learning is not None:
+                self.learning.observe(j, ctrl.reference(j), self.busio.inputs.position_m)
+            return cmd, True, AmplifierMode.CURRENT, (u_star, du_applied, corr, cmd * self.turns)
+        if state == LoopState.ARMED:
+            cmd = clamp_current(0.0, self.current_A, self.limits)
+            return cmd, True, AmplifierMode.CURRENT, (0.0, 0.0, 0.0, cmd * self.turns)
+        cmd = ramp_toward_zero(self.current_A, self.ramp_rate_A_per_s, self.limits)
+        mode = AmplifierMode.RAMP_DOWN if cmd != 0.0 else AmplifierMode.OFF
+        return cmd, cmd != 0.0, mode, (0.0, 0.0, 0.0, cmd * self.turns)
+
+    def _enter(self, tr: Transition, k: int) -> None:
+        if tr.to_state == LoopState.RUNNING:
+            self.k_start = k
+            self.ctrl.reset()
+        if tr.to_state in (LoopState.DONE, LoopState.FAULT, LoopState.IDLE):
+            self.ramp_rate_A_per_s = abs(self.current_A) / self.cfg.safety.ramp_down_s
+        if tr.to_state == LoopState.FAULT:
+            self.counters.last_fault = tr.cause
+            if self.learning is not None:
+                self.learning.freeze()
+        self.transitions.append(tr)
+        self.sink.push_event(make_event(tr.t_ns, k, int(tr.from_state), int(tr.to_state),
+                                        tr.cause, tr.cause_code))
+        if self.on_transition is not None:
+            self.on_transition(tr)
+
+    def _trip(self, bits: int, cause: str) -> None:
+        sup = self.sup
+        sup.faults |= int(bits)
+        tr = Transition(self.clock.now_ns(), sup.state, LoopState.FAULT, cause, int(bits))
+        sup.state = LoopState.FAULT
+        self._enter(tr, self.counters.cycles)
+
+    def _recorder_poll(self, k: int) -> bool:
+        if k % self.recorder_check_every == 0:
+            self._recorder_ok_cached = self._recorder_ok()
+        return self._recorder_ok_cached
+
+    def _recorder_ok(self) -> bool:
+        alive = getattr(self.sink, "alive", None)
+        return True if alive is None else bool(alive())
+
+    def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts):
+        rec = self.rec
+        est_p, est_v = self.ctrl.estimate(j) if j >= 0 else (math.nan, math.nan)
+        rec["t_ns"] = t_ns
+        rec["cycle"] = k
+        rec["lateness_ns"] = lateness_ns
+        rec["position_meas_m"] = inp.position_m
+        rec["position_ref_m"] = self.ctrl.reference(j) if j >= 0 else 0.0
+        rec["u_star_A_per_m"] = parts[0]
+        rec["du_A_per_m"] = parts[1]
+        rec["correction_A_per_m"] = parts[2]
+        rec["field_A_per_m"] = parts[3]
+        rec["current_cmd_A"] = cmd
+        rec["est_position_m"] = est_p
+        rec["est_velocity_m_per_s"] = est_v
+        rec["innovation_m"] = innovation
+        rec["state"] = int(self.sup.state)
+        rec["fault_flags"] = self.sup.faults
+        rec["rejected"][:7] = self.busio.rejected
+        rec["flags"] = FLAG_SENSOR_FRESH if fresh else 0
+        rec["compute_ns"] = time.perf_counter_ns() - wall0
+        while not self.sink.push(rec):
+            if not self.block_on_full or not self._recorder_ok():
+                self.counters.dropped_records += 1
+                break
+            time.sleep(0.0005)

@@ -1,0 +1,154 @@
+"""States and safety: IDLE → ARMED → RUNNING → DONE, FAULT from any state, latched.
+
+The supervisor sits in the loop's path and always wins: every cycle it turns the watchdog
+inputs into fault bits and transitions, each with its cause. The loop then commands what the
+state allows: zero current (IDLE), zero with the amplifier enabled (ARMED), the schedule plus
+feedback (RUNNING), and a ramp to zero followed by disable (DONE, FAULT).
+
+Transitions
+- IDLE → ARMED   when a valid sensor frame is recent, the amplifier heartbeat is recent and
+                 the amplifier is not in fault (re-arming after a clear also waits for this).
+- ARMED → RUNNING on a start request (`--autostart`, Control frame, `rtctl start`).
+- RUNNING → DONE at the end of the schedule or on a stop request.
+- any → FAULT    on a fault bit (ARMED, RUNNING: all checks; IDLE, DONE: none — IDLE is
+                 "not ready", DONE is at zero).  FAULT is latched until a clear request,
+                 which returns to IDLE.
+- DONE → IDLE    on an arm request (to play the schedule again).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+from rtctl.config.schema import SafetyConfig
+from rtctl.recording.record import LoopState
+
+
+class Fault(enum.IntFlag):
+    """Fault bits recorded in `fault_flags` and sent as the heartbeat's fault code."""
+    SENSOR_TIMEOUT = 1 << 0
+    AMP_HEARTBEAT = 1 << 1
+    AMP_FAULT = 1 << 2
+    ENVELOPE = 1 << 3
+    NONFINITE = 1 << 4
+    INNOVATION = 1 << 5
+    OVERRUN_STREAK = 1 << 6
+    RECORDER_LOST = 1 << 7
+
+
+class Request(enum.IntEnum):
+    """Operator requests (Control frame, status socket, signals)."""
+    NONE = 0
+    ARM = 1
+    START = 2
+    STOP = 3
+    CLEAR = 4
+
+
+def fault_code(bits: int) -> int:
+    """Heartbeat fault code: 1 + index of the lowest set fault bit, 0 for none."""
+    return 0 if bits == 0 else (bits & -bits).bit_length()
+
+
+@dataclass
+class CycleInputs:
+    """What the supervisor looks at each cycle (filled by the loop)."""
+    t_ns: int = 0
+    cycles_since_sensor: int = 1 << 30
+    position_m: float = 0.0
+    amp_age_ns: int = 1 << 62
+    amp_faulted: bool = False
+    overrun: bool = False
+    innovation_m: float = 0.0
+    nonfinite: bool = False
+    recorder_ok: bool = True
+    schedule_done: bool = False
+
+
+@dataclass(frozen=True)
+class Transition:
+    t_ns: int
+    from_state: LoopState
+    to_state: LoopState
+    cause: str
+    cause_code: int
+
+
+@dataclass
+class Supervisor:
+    """The state machine; holds only its state, latched faults and the overrun streak."""
+    cfg: SafetyConfig
+    fault_on_recorder_loss: bool = True
+    state: LoopState = LoopState.IDLE
+    faults: int = 0
+    overrun_streak: int = 0
+    pending: list = field(default_factory=list)
+
+    def request(self, req: Request) -> None:
+        """Queue an operator request; handled at the next cycle."""
+        self.pending.append(Request(req))
+
+    def check(self, x: CycleInputs) -> int:
+        """Fault bits raised by this cycle's inputs (for ARMED and RUNNING)."""
+        c = self.cfg
+        bits = 0
+        if x.cycles_since_sensor > c.sensor_timeout_cycles:
+            bits |= Fault.SENSOR_TIMEOUT
+        if x.amp_age_ns > c.heartbeat_timeout_s * 1e9:
+            bits |= Fault.AMP_HEARTBEAT
+        if x.amp_faulted:
+            bits |= Fault.AMP_FAULT
+        if not (c.envelope_min_m <= x.position_m <= c.envelope_max_m):
+            bits |= Fault.NONFINITE if not math.isfinite(x.position_m) else Fault.ENVELOPE
+        if x.nonfinite:
+            bits |= Fault.NONFINITE
+        if abs(x.innovation_m) > c.innovation_limit_m:
+            bits |= Fault.INNOVATION
+        if self.overrun_streak > c.max_overrun_streak:
+            bits |= Fault.OVERRUN_STREAK
+        if self.fault_on_recorder_loss and not x.recorder_ok:
+            bits |= Fault.RECORDER_LOST
+        return bits
+
+    def ready(self, x: CycleInputs) -> bool:
+        c = self.cfg
+        return (x.cycles_since_sensor <= c.sensor_timeout_cycles
+                and x.amp_age_ns <= c.heartbeat_timeout_s * 1e9 and not x.amp_faulted
+                and c.envelope_min_m <= x.position_m <= c.envelope_max_m)
+
+    def step(self, x: CycleInputs) -> list[Transition]:
+        """Advance one cycle; returns the transitions taken (usually none)."""
+        self.overrun_streak = self.overrun_streak + 1 if x.overrun else 0
+        out: list[Transition] = []
+        requests, self.pending = self.pending, []
+        for req in requests:
+            self._handle_request(req, x, out)
+        if self.state in (LoopState.ARMED, LoopState.RUNNING):
+            bits = self.check(x)
+            if bits:
+                self.faults |= bits
+                names = "|".join(f.name.lower() for f in Fault if f & bits)
+                self._go(LoopState.FAULT, x.t_ns, names, bits, out)
+        if self.state == LoopState.IDLE and self.ready(x):
+            self._go(LoopState.ARMED, x.t_ns, "sensor and amplifier ready", 0, out)
+        if self.state == LoopState.RUNNING and x.schedule_done:
+            self._go(LoopState.DONE, x.t_ns, "schedule complete", 0, out)
+        return out
+
+    def _handle_request(self, req: Request, x: CycleInputs, out: list) -> None:
+        s = self.state
+        if req == Request.START and s == LoopState.ARMED:
+            self._go(LoopState.RUNNING, x.t_ns, "start requested", 0, out)
+        elif req == Request.STOP and s in (LoopState.RUNNING, LoopState.ARMED):
+            self._go(LoopState.DONE, x.t_ns, "stop requested", 0, out)
+        elif req == Request.CLEAR and s == LoopState.FAULT:
+            self.faults = 0
+            self._go(LoopState.IDLE, x.t_ns, "fault cleared", 0, out)
+        elif req == Request.ARM and s == LoopState.DONE:
+            self._go(LoopState.IDLE, x.t_ns, "re-arm requested", 0, out)
+
+    def _go(self, to: LoopState, t_ns: int, cause: str, code: int, out: list) -> None:
+        out.append(Transition(t_ns, self.state, to, cause, int(code)))
+        self.state = to
