@@ -1,0 +1,199 @@
+"""Micro-benchmarks of the recording path, each against a baseline measured in the same run.
+
+    python tools/bench_recording.py [--seconds 10] [--out-dir /tmp]
+
+1. push cost: ``Ring.push`` and ``RecorderHandle.push`` (recorder process draining) versus a
+   bare numpy slot assignment ``arr[i] = rec``.
+2. encoding: the dtype-derived batch codec versus building protobuf objects field by field.
+3. recorder throughput: records/s from ring to finished MCAP file, versus ``add_message`` of
+   pre-encoded bytes into an in-memory mcap Writer (the floor of any MCAP writer in Python).
+4. file size: MCAP bytes per minute at 2 kHz for each available compression, flushing every
+   50 ms as the recorder does, and the cost of one flush (chunk close).
+
+Shared 2-core VMs are noisy: every figure is a median over repeats; read the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from rtctl.recording.codec import RecordCodec
+from rtctl.recording.record import CYCLE_DTYPE, new_cycle_record
+from rtctl.recording.recorder import RecorderConfig, RecorderHandle
+from rtctl.recording.ring import Ring
+from rtctl.recording.writer import McapLogWriter, SessionInfo, WriterConfig, session_metadata
+
+RATE_HZ = 2000
+
+
+def synthetic_cycles(n: int, seed: int) -> np.ndarray:
+    """Plausible 2 kHz cycle records: 100 Hz reference, um-level noise, counters."""
+    rng = np.random.default_rng(seed)
+    out = np.zeros(n, dtype=CYCLE_DTYPE)
+    k = np.arange(n)
+    t_s = k / RATE_HZ
+    ref = 50e-6 + 50e-6 * np.sin(2 * np.pi * 100 * t_s)
+    out["t_ns"] = (t_s * 1e9).astype(np.int64) + 10**12
+    out["cycle"] = k
+    out["lateness_ns"] = rng.gamma(2.0, 5_000.0, n).astype(np.int64)
+    out["compute_ns"] = rng.normal(40_000, 3_000, n).astype(np.int64)
+    out["position_ref_m"] = ref
+    out["position_meas_m"] = np.round((ref + rng.normal(0, 1e-6, n)) / 1e-8) * 1e-8
+    out["u_star_A_per_m"] = 8e3 * np.sin(2 * np.pi * 100 * t_s + 0.3)
+    out["du_A_per_m"] = rng.normal(0, 40, n)
+    out["field_A_per_m"] = out["u_star_A_per_m"] + out["du_A_per_m"]
+    out["current_cmd_A"] = out["field_A_per_m"] / 1e4
+    out["est_position_m"] = ref + rng.normal(0, 0.3e-6, n)
+    out["est_velocity_m_per_s"] = np.gradient(out["est_position_m"]) * RATE_HZ
+    out["innovation_m"] = rng.normal(0, 0.5e-6, n)
+    out["state"] = 2
+    out["rejected"][:, 1] = np.cumsum(rng.random(n) < 1e-3)
+    out["flags"] = 1
+    return out
+
+
+def per_call_ns(fn, n_calls: int, repeats: int = 7) -> float:
+    """Median over ``repeats`` of the mean cost of ``fn()`` over ``n_calls`` calls [ns]."""
+    means = []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        for _ in range(n_calls):
+            fn()
+        means.append((time.perf_counter_ns() - t0) / n_calls)
+    return statistics.median(means)
+
+
+def bench_push(out_dir: Path) -> None:
+    """Push cost versus a bare numpy slot assignment."""
+    n = 20_000
+    rec = new_cycle_record()
+    rec["position_meas_m"] = 1e-6
+    arr = np.zeros(1 << 15, dtype=CYCLE_DTYPE)
+
+    def bare_assign():
+        arr[7] = rec
+
+    bare = per_call_ns(bare_assign, n)
+    ring = Ring.create(1 << 15, CYCLE_DTYPE, "bench")
+
+    def ring_push():
+        if not ring.push(rec):
+            ring.pop_batch(1 << 15)
+
+    ring_ns = per_call_ns(ring_push, n)
+    ring.close()
+    ring.unlink()
+    handle = RecorderHandle(RecorderConfig(path=out_dir / "bench_push.mcap", ring_capacity=1 << 17))
+    handle.start()
+    handle_ns = per_call_ns(lambda: handle.push(rec), n)
+    stats = handle.stop(timeout_s=30)
+    print("1. push cost (median of 7 x 20k calls)")
+    print(f"   bare numpy slot assignment      {bare:8.0f} ns  (baseline)")
+    print(f"   Ring.push                       {ring_ns:8.0f} ns  x{ring_ns / bare:.2f}")
+    print(f"   RecorderHandle.push, recorder on {handle_ns:7.0f} ns  x{handle_ns / bare:.2f}")
+    print(f"   (target <= 3000 ns; recorder dropped {stats.cycles_dropped})")
+
+
+def bench_encode() -> None:
+    """Batch codec versus protobuf objects built one by one."""
+    codec = RecordCodec(CYCLE_DTYPE, "CycleRecord")
+    batch = synthetic_cycles(2_000, seed=1)
+
+    def slow():
+        for rec in batch:
+            msg = codec.message_class()
+            for name in CYCLE_DTYPE.names:
+                if name == "rejected":
+                    msg.rejected.extend(rec[name].tolist())
+                else:
+                    setattr(msg, name, rec[name].item())
+            msg.SerializeToString()
+
+    fast_ns = per_call_ns(lambda: codec.encode(batch), 1, repeats=9) / len(batch)
+    slow_ns = per_call_ns(slow, 1, repeats=3) / len(batch)
+    print("2. protobuf encoding per record")
+    print(f"   protobuf objects, field by field {slow_ns:7.0f} ns  (baseline)")
+    print(f"   dtype-derived batch codec       {fast_ns:8.0f} ns  x{fast_ns / slow_ns:.3f}")
+
+
+def bench_throughput(out_dir: Path, n: int) -> None:
+    """Ring -> recorder process -> finished file, versus bare add_message into memory."""
+    cycles = synthetic_cycles(n, seed=2)
+    codec = RecordCodec(CYCLE_DTYPE, "CycleRecord")
+    datas = codec.encode(cycles)
+    w = Writer(io.BytesIO(), compression=CompressionType.LZ4)
+    w.start()
+    cid = w.register_channel("/cycle", "protobuf", w.register_schema("x", "protobuf", b""))
+    t0 = time.perf_counter()
+    for t_ns, data in zip(cycles["t_ns"].tolist(), datas, strict=True):
+        w.add_message(cid, t_ns, data, t_ns)
+    w.finish()
+    bare_rps = n / (time.perf_counter() - t0)
+    handle = RecorderHandle(RecorderConfig(path=out_dir / "bench_tp.mcap", ring_capacity=1 << 18))
+    handle.start()
+    t0 = time.perf_counter()
+    for rec in cycles:
+        handle.push(rec)
+    stats = handle.stop(timeout_s=120)
+    rec_rps = stats.cycles_written / (time.perf_counter() - t0)
+    print(f"3. recorder throughput ({n} records, lz4)")
+    print(f"   bare mcap add_message in memory {bare_rps:9.0f} rec/s  (baseline)")
+    print(f"   ring -> recorder -> file        {rec_rps:9.0f} rec/s  x{rec_rps / bare_rps:.2f}")
+    print(f"   = {rec_rps / RATE_HZ:.0f}x the 2 kHz rate; max flush {stats.max_flush_ms:.1f} ms")
+
+
+def bench_size(out_dir: Path, seconds: float) -> None:
+    """Bytes per minute at 2 kHz per compression, flushing every 50 ms (100 records)."""
+    n = int(seconds * RATE_HZ)
+    cycles = synthetic_cycles(n, seed=3)
+    raw_per_min = CYCLE_DTYPE.itemsize * RATE_HZ * 60
+    print(f"4. MCAP size at 2 kHz, flush every 50 ms ({seconds:.0f} s simulated)")
+    print(f"   raw records                     {raw_per_min / 1e6:7.2f} MB/min  (baseline)")
+    meta = session_metadata(SessionInfo(), "bench")
+    for compression in ("none", "lz4", "zstd"):
+        path = out_dir / f"bench_{compression}.mcap"
+        try:
+            w = McapLogWriter(WriterConfig(path=path, compression=compression), meta)
+        except Exception as exc:  # noqa: BLE001 - zstandard may be missing
+            print(f"   {compression:5s} unavailable ({exc})")
+            continue
+        flush_ns = []
+        t0 = time.perf_counter()
+        for i in range(0, n, 100):
+            w.write_cycles(cycles[i : i + 100])
+            flush_ns.append(w.flush())
+        w.close()
+        cpu_s = time.perf_counter() - t0
+        per_min = path.stat().st_size / seconds * 60
+        print(
+            f"   {compression:5s} {per_min / 1e6:7.2f} MB/min  x{per_min / raw_per_min:.2f}"
+            f"   flush median {statistics.median(flush_ns) / 1e3:6.0f} us,"
+            f" max {max(flush_ns) / 1e6:5.1f} ms; recorder CPU {cpu_s / seconds * 100:4.1f} %"
+        )
+
+
+def main() -> None:
+    """Run all benchmarks and print the results."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated 2 kHz run [s]")
+    parser.add_argument("--records", type=int, default=200_000, help="throughput test size")
+    parser.add_argument("--out-dir", type=Path, default=None, help="scratch directory")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:
+        out_dir = args.out_dir or Path(tmp)
+        bench_push(out_dir)
+        bench_encode()
+        bench_throughput(out_dir, args.records)
+        bench_size(out_dir, args.seconds)
+
+
+if __name__ == "__main__":
+    main()
