@@ -1,0 +1,55 @@
+"""Injected faults: `plant_sim.faults = ["kind@start_s[:duration_s]", ...]`.
+
+`FaultSchedule` is frozen; `active_mask(t_ns)` gives the bitmask of the faults active at t_ns
+(bit i = `rtctl.config.FAULT_KINDS[i]`, see `plant_sim.plant.FAULT_BITS`); a fault is active on
+start ≤ t < start + duration. What each kind does on the bus (`plant_sim.node`):
+
+- sensor_stop:        no TipPosition frames (the sensor's counter does not advance).
+- sensor_stuck:       position frozen at its value when the fault began; counter and CRC valid.
+- sensor_garbage:     random payloads (random length) on the TipPosition ID, never a valid frame.
+- bad_crc:            real TipPosition frames with a corrupted CRC byte (counter advances).
+- counter_jump:       the TipPosition counter steps by COUNTER_JUMP_STEP instead of 1.
+- sensor_delay:       TipPosition frames are sent SENSOR_DELAY_PERIODS periods late.
+- noise_burst:        measurement noise NOISE_BURST_RMS_M (RMS) on top of sensor_noise_m.
+- amp_heartbeat_loss: no AmplifierStatus frames.
+- amp_fault:          AmplifierStatus reports FAULT with FAULT_CODE_INJECTED and the output
+                      current goes to zero (physics).
+- bus_flood:          BUS_FLOOD_FRAMES_PER_PERIOD frames per period with IDs unknown to the
+                      protocol (random payloads).
+"""
+
+from __future__ import annotations
+
+import math
+
+from rtctl.config import FAULT_KINDS, parse_fault
+
+COUNTER_JUMP_STEP = 8
+SENSOR_DELAY_PERIODS = 4
+NOISE_BURST_RMS_M = 10e-6
+BUS_FLOOD_FRAMES_PER_PERIOD = 20
+
+
+class FaultSchedule:
+    """Parsed fault windows [start_ns, end_ns) with their bits; frozen."""
+
+    def __init__(self, specs: list[str] | tuple[str, ...]) -> None:
+        windows = []
+        for spec in specs:
+            kind, start_s, duration_s = parse_fault(spec)
+            end_ns = math.inf if math.isinf(duration_s) else round((start_s + duration_s) * 1e9)
+            windows.append((round(start_s * 1e9), end_ns, 1 << FAULT_KINDS.index(kind)))
+        self.windows = tuple(windows)
+
+    def active_mask(self, t_ns: int) -> int:
+        """Bitmask of the faults active at t_ns."""
+        mask = 0
+        for start, end, bit in self.windows:
+            if start <= t_ns < end:
+                mask |= bit
+        return mask
+
+
+def mask_names(mask: int) -> list[str]:
+    """Fault kinds set in a mask."""
+    return [k for i, k in enumerate(FAULT_KINDS) if mask >> i & 1]

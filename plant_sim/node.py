@@ -1,0 +1,299 @@
+"""The emulator's CAN node: amplifier and position sensor on a python-can bus.
+
+A thin layer over the pure `TruthPlant`. The caller owns time (STYLE #2) and calls, per control
+cycle k at t_k = t0 + k·Δt (Δt = `Emulator.period_ns`):
+
+    emu.publish(t_k)            # TipPosition measured at t_k, AmplifierStatus heartbeat
+    ... the controller reads, computes and sends one CurrentCommand ...
+    emu.consume(t_k)            # read every pending frame; the newest CurrentCommand wins
+    emu.advance(t_k, Δt)        # physics over [t_k, t_{k+1}]: with the linear hold the
+                                # current ramps from the previous setpoint to the newest one,
+                                # which is reached at t_{k+1}
+
+Under a simulated clock on python-can's `virtual` bus this is the lockstep mode
+(deterministic, faster than real time); `plant_sim.server` calls the same three methods from
+its own fixed-rate loop. Frames are built by the pure builders of `rtctl.protocol` and the
+received ones checked by its `FrameDecoder` (rejections are counted in `decoder.counts`).
+
+Sensor (at publish): position = tip(t_k − plant_sim.sensor_latency_s) + noise
+(plant_sim.sensor_noise_m RMS, seeded by plant_sim.seed) quantized to 1 nm; the tip between
+substep nodes is interpolated linearly. Faults act here (see `plant_sim.faults`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from plant_sim.faults import (
+    BUS_FLOOD_FRAMES_PER_PERIOD,
+    COUNTER_JUMP_STEP,
+    NOISE_BURST_RMS_M,
+    SENSOR_DELAY_PERIODS,
+    FaultSchedule,
+)
+from plant_sim.params import truth_parameters
+from plant_sim.plant import FAULT_BITS, AmpCommand, PlantState, TruthPlant
+from plant_sim.truthlog import TruthLog
+from rtctl.config import Config
+from rtctl.protocol import (
+    AmplifierMode,
+    ControlFrame,
+    CurrentCommandFrame,
+    FrameDecoder,
+    ProtocolIds,
+    build_amplifier_status,
+    build_tip_position,
+    load_protocol,
+    next_counter,
+    quantize_position_nm,
+    time_us_from_ns,
+    to_can_message,
+)
+from rtctl.protocol.frames import Frame
+
+_B = FAULT_BITS
+_SENSOR_FRAME_FAULTS = (_B["sensor_stop"] | _B["sensor_garbage"] | _B["bad_crc"]
+                        | _B["counter_jump"] | _B["sensor_delay"])
+
+
+def protocol_from_config(cfg: Config):
+    """The rtctl protocol at the configured IDs, classic or FD (can.fd)."""
+    c = cfg.can
+    ids = ProtocolIds(c.control_id, c.tip_position_id, c.current_command_id,
+                      c.amplifier_status_id, c.controller_heartbeat_id)
+    return load_protocol(ids, fd=c.fd)
+
+
+@dataclass
+class EmulatorStats:
+    """Counters of the node (mutable; read them, do not reset them)."""
+    cycles: int = 0
+    tip_frames_sent: int = 0
+    status_frames_sent: int = 0
+    fault_frames_sent: int = 0
+    commands: int = 0
+    commands_superseded: int = 0
+    control_frames: int = 0
+    other_frames: int = 0
+    sent: dict = field(default_factory=dict)
+
+
+class Emulator:
+    """Amplifier + sensor node over a `TruthPlant`; bus and clock come from the caller."""
+
+    def __init__(self, cfg: Config, bus: can.BusABC, *, t0_ns: int = 0,
+                 truth_log: TruthLog | None = None, plant: TruthPlant | None = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.plant = plant or TruthPlant(truth_parameters(cfg))
+        self.period_ns = self.plant.period_ns
+        self.protocol = protocol_from_config(cfg)
+        self.decoder = FrameDecoder(self.protocol, cfg.can.max_counter_delta)
+        self.faults = FaultSchedule(cfg.plant_sim.faults)
+        self.truth_log = truth_log
+        self.stats = EmulatorStats()
+        self.t0_ns = int(t0_ns)
+        self.state: PlantState = self.plant.rest_state(self.t0_ns)
+        self._pending: AmpCommand | None = None
+        ps = cfg.plant_sim
+        noise_seq, fault_seq = np.random.SeedSequence(ps.seed).spawn(2)
+        self._noise_rng = np.random.default_rng(noise_seq)
+        self._fault_rng = np.random.default_rng(fault_seq)
+        self._noise = np.empty(0)
+        self._noise_i = 0
+        self._noise_m = ps.sensor_noise_m
+        self._fd = cfg.can.fd
+        m = self.plant.substeps
+        self._h_ns = self.period_ns / m
+        self._lat_sub = ps.sensor_latency_s * 1e9 / self._h_ns
+        size = 1 << max(4, int(np.ceil(np.log2(self._lat_sub + 2 * m + 4))))
+        self._hist = np.zeros(size)            # tip at global substep index g (mod size)
+        self._hist_mask = size - 1
+        self._g = 0                            # global substep index of state.t_ns
+        self._tip_counter = 0
+        self._status_counter = 0
+        self._stuck_nm: int | None = None
+        self._delayed: list[tuple[int, Frame]] = []   # (due cycle, frame)
+        self._cycle = 0
+        self._flood_ids = np.array(sorted(set(range(0x800)) - set(self.protocol.by_id)))
+
+    # ----------------------------------------------------------------- sensor
+    def _tip_at_latency(self) -> float:
+        """True tip at t − sensor latency, linear between substep nodes (rest before t0)."""
+        f = self._g - self._lat_sub
+        if f < 0.0:
+            return 0.0
+        i = int(f)
+        w = f - i
+        y0 = self._hist[i & self._hist_mask]
+        return float(y0 if w == 0.0 else y0 + w * (self._hist[(i + 1) & self._hist_mask] - y0))
+
+    def _draw_noise(self) -> float:
+        if self._noise_i >= self._noise.size:
+            self._noise = self._noise_rng.standard_normal(4096)
+            self._noise_i = 0
+        z = float(self._noise[self._noise_i])
+        self._noise_i += 1
+        return z
+
+    def measure_nm(self, mask: int) -> tuple[int, bool]:
+        """One sensor reading (nm, saturated) with noise, latency and quantization."""
+        y = self._tip_at_latency()
+        sigma = self._noise_m
+        if mask & _B["noise_burst"]:
+            sigma = float(np.hypot(sigma, NOISE_BURST_RMS_M))
+        if sigma > 0.0:
+            y += sigma * self._draw_noise()
+        return quantize_position_nm(y)
+
+    # ----------------------------------------------------------------- publish
+    def publish(self, t_ns: int) -> None:
+        """Send the frames of cycle t_ns: TipPosition, AmplifierStatus (and injected faults)."""
+        self._check_time(t_ns)
+        mask = self.faults.active_mask(t_ns)
+        send = self._send
+        self.stats.cycles += 1
+        if mask & _SENSOR_FRAME_FAULTS or self._delayed:
+            self._publish_faulty_tip(t_ns, mask)
+        else:
+            send(self._tip_frame(t_ns, mask, 1))
+            self.stats.tip_frames_sent += 1
+        if not mask & _B["amp_heartbeat_loss"]:
+            amp_state, code = self.plant.amplifier_status(self.state, t_ns, mask)
+            self._status_counter = next_counter(self._status_counter)
+            send(build_amplifier_status(self.protocol, self.state.current_A, state=amp_state,
+                                        fault_code=code, counter=self._status_counter))
+            self.stats.status_frames_sent += 1
+        if mask & _B["bus_flood"]:
+            self._flood()
+
+    def _tip_frame(self, t_ns: int, mask: int, counter_step: int) -> Frame:
+        if mask & _B["sensor_stuck"]:
+            if self._stuck_nm is None:
+                self._stuck_nm = self.measure_nm(mask)
+            position_nm, saturated = self._stuck_nm
+        else:
+            self._stuck_nm = None
+            position_nm, saturated = self.measure_nm(mask)
+        self._tip_counter = (self._tip_counter + counter_step) & 0xF
+        sample_us = None
+        if self._fd:
+            sample_ns = max(0, t_ns - round(self._lat_sub * self._h_ns))
+            sample_us = time_us_from_ns(sample_ns)
+        return build_tip_position(self.protocol, position_nm, valid=True, saturated=saturated,
+                                  counter=self._tip_counter, sample_time_us=sample_us)
+
+    def _publish_faulty_tip(self, t_ns: int, mask: int) -> None:
+        send = self._send
+        k = self._cycle
+        if mask & _B["sensor_stop"]:
+            frame = None
+        elif mask & _B["sensor_garbage"]:
+            frame = self._garbage_frame()
+        else:
+            step = COUNTER_JUMP_STEP if mask & _B["counter_jump"] else 1
+            frame = self._tip_frame(t_ns, mask, step)
+            if mask & _B["bad_crc"]:
+                frame = frame._replace(data=bytes([frame.data[0] ^ 0xA5]) + frame.data[1:])
+        if frame is not None and mask & _B["sensor_delay"]:
+            self._delayed.append((k + SENSOR_DELAY_PERIODS, frame))
+            frame = None
+        flush_all = not mask & _B["sensor_delay"]
+        while self._delayed and (flush_all or self._delayed[0][0] <= k):
+            send(self._delayed.pop(0)[1])
+            self.stats.tip_frames_sent += 1
+        if frame is not None:
+            send(frame)
+            if mask & (_B["sensor_garbage"] | _B["bad_crc"]):
+                self.stats.fault_frames_sent += 1
+            else:
+                self.stats.tip_frames_sent += 1
+
+    def _garbage_frame(self) -> Frame:
+        """Random payload of random length on the TipPosition ID, never a valid frame."""
+        spec = self.protocol.specs[1]
+        rng = self._fault_rng
+        lengths = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12) if self._fd else tuple(range(9))
+        n = int(rng.choice(lengths))
+        data = bytearray(rng.integers(0, 256, n, dtype=np.uint8).tobytes())
+        if n == spec.length_bytes:
+            reg = spec.crc_seed
+            for byte in data[1:]:
+                reg = self.protocol.crc_table[reg ^ byte]
+            if reg ^ self.protocol.crc_params.xorout == data[0]:
+                data[0] ^= 0xFF
+        return Frame(spec.arbitration_id, bytes(data), self._fd and n > 8)
+
+    def _flood(self) -> None:
+        rng = self._fault_rng
+        ids = rng.choice(self._flood_ids, BUS_FLOOD_FRAMES_PER_PERIOD)
+        payload = rng.integers(0, 256, (BUS_FLOOD_FRAMES_PER_PERIOD, 8), dtype=np.uint8)
+        for arb, data in zip(ids.tolist(), payload, strict=True):
+            self._send(Frame(arb, data.tobytes(), False))
+            self.stats.fault_frames_sent += 1
+
+    def _send(self, frame: Frame) -> None:
+        self.bus.send(to_can_message(frame))
+
+    # ----------------------------------------------------------------- consume
+    def consume(self, t_ns: int) -> int:
+        """Read every pending frame; returns how many were read.
+
+        A valid CurrentCommand becomes the amplifier's newest command, stamped t_ns (the
+        watchdog counts from it); enable = enable bit and mode ≠ OFF. Control and other
+        frames are counted and ignored; invalid frames are counted by `decoder`."""
+        recv, decode = self.bus.recv, self.decoder.decode
+        n = 0
+        while True:
+            msg = recv(0.0)
+            if msg is None:
+                return n
+            n += 1
+            d = decode(msg)
+            if isinstance(d, CurrentCommandFrame):
+                if self._pending is not None:
+                    self.stats.commands_superseded += 1
+                self._pending = AmpCommand(d.current_A, d.enable and d.mode != AmplifierMode.OFF,
+                                           int(t_ns))
+                self.stats.commands += 1
+            elif isinstance(d, ControlFrame):
+                self.stats.control_frames += 1
+            elif d is not None:
+                self.stats.other_frames += 1
+
+    # ----------------------------------------------------------------- advance
+    def advance(self, t_ns: int, period_ns: int) -> None:
+        """Integrate the plant over [t_ns, t_ns + period_ns] with the newest command."""
+        self._check_time(t_ns)
+        if period_ns != self.period_ns:
+            raise ValueError(f"advance by {period_ns} ns: this emulator steps exactly one "
+                             f"control period of {self.period_ns} ns")
+        mask = self.faults.active_mask(t_ns)
+        self.state, samples = self.plant.step(self.state, self._pending, t_ns, mask)
+        self._pending = None
+        m, g, hist, hm = self.plant.substeps, self._g, self._hist, self._hist_mask
+        idx = (g + np.arange(m + 1)) & hm
+        hist[idx[:-1]] = samples.tip_m
+        hist[idx[-1]] = self.plant.tip_m(self.state)
+        self._g = g + m
+        if self.truth_log is not None:
+            self.truth_log.append(self._cycle, t_ns, samples, mask)
+        self._cycle += 1
+
+    def _check_time(self, t_ns: int) -> None:
+        if t_ns != self.state.t_ns:
+            raise ValueError(f"t_ns = {t_ns}: the emulator is at {self.state.t_ns} ns "
+                             f"(publish/consume/advance go in order, one period at a time)")
+
+    @property
+    def cycle(self) -> int:
+        """Index k of the current control cycle."""
+        return self._cycle
+
+    def close(self) -> None:
+        """Finish the truth log (the bus belongs to the caller)."""
+        if self.truth_log is not None:
+            self.truth_log.close()

@@ -1,0 +1,125 @@
+"""The truth parameters: the design's Table 1 values × `plant_sim.mismatch`, plus drifts.
+
+`truth_parameters(cfg)` is the one place where the emulator's physical parameters are made
+from a `Config`:
+
+- Table 1 parameters (`plant.*`, `hysteresis.*`, `actuator.a1`, `actuator.M0`) are multiplied
+  by `plant_sim.mismatch[name]` (default 1), e.g. mismatch.kL = 1.1 → truth kL = 1.1·plant.kL.
+- The truth always uses the quadratic coupling F = A a1 (M² − M0_rest²) (Eq. 11 with bias),
+  whatever `actuator.force_law` the design assumed; M0_rest is the truth M0 at t = 0 (the
+  sensor is zeroed at the biased rest position).
+- `plant_sim.drift` (e.g. M0_per_s = −0.02): p(t) = p·max(0, 1 + rate·t), linear in time.
+  Drifts of the algebraic parameters M0, a1, chi_m and MR are supported; a drift of a rod or
+  HEM-shape parameter would need the rod re-discretized or the quadrature rebuilt while running
+  and is refused with a ConfigError (exit 78).
+- `plant_sim.disturbance`: force_N from start_s on, added to the tip force (like F_mag).
+- Resolution: `plant_sim.hysteresis_points` per axis; `max(plant_sim.elements, plant.elements)`
+  elements (the truth is never coarser than the design).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from rtctl.config import Config, ConfigError
+from rtctl.config.schema import ActuatorConfig, HysteresisConfig, PlantConfig
+
+#: Parameters whose drift the emulator supports (they enter algebraically).
+DRIFT_SUPPORTED = ("M0", "a1", "chi_m", "MR")
+
+_PLANT_KEYS = tuple(f.name for f in dataclasses.fields(PlantConfig) if f.name != "elements")
+_HYST_KEYS = ("c1", "b", "Hc", "c", "MR", "chi_m")
+_ACT_KEYS = ("a1", "M0")
+
+
+@dataclass(frozen=True)
+class TruthParams:
+    """Everything the truth plant needs, SI units; frozen.
+
+    plant / hysteresis: the mismatched Table 1 sections (rod and HEM parameters).
+    a1 (N/A²), M0_A_per_m: mismatched coupling and bias; drift rates are relative per second.
+    """
+    plant: PlantConfig
+    hysteresis: HysteresisConfig
+    a1: float
+    M0_A_per_m: float
+    drift_per_s: dict
+    turns_per_m: float
+    current_limit_A: float
+    hold: str
+    bandwidth_hz: float
+    latency_s: float
+    watchdog_s: float
+    elements: int
+    points: int
+    substeps: int
+    period_ns: int
+    disturbance_force_N: float
+    disturbance_start_s: float
+
+    @property
+    def period_s(self) -> float:
+        return self.period_ns * 1e-9
+
+
+def period_ns_from_rate(rate_hz: float) -> int:
+    """Control period in integer nanoseconds, round(1e9 / rate_hz)."""
+    return int(round(1e9 / rate_hz))
+
+
+def _scaled(section, keys: tuple, mismatch: dict):
+    changes = {k: getattr(section, k) * mismatch[k] for k in keys if k in mismatch}
+    return dataclasses.replace(section, **changes) if changes else section
+
+
+def truth_parameters(cfg: Config, rate_hz: float | None = None) -> TruthParams:
+    """Truth parameters from the configuration (optionally at another control rate)."""
+    ps = cfg.plant_sim
+    mm = ps.mismatch
+    drift = {}
+    for key, rate in ps.drift.items():
+        name = key[: -len("_per_s")]
+        if name not in DRIFT_SUPPORTED:
+            raise ConfigError(f"plant_sim.drift.{key}: the emulator cannot drift {name} while "
+                              f"running; supported: "
+                              f"{', '.join(k + '_per_s' for k in DRIFT_SUPPORTED)}")
+        drift[name] = float(rate)
+    rate = float(rate_hz or cfg.loop.rate_hz)
+    period_ns = period_ns_from_rate(rate)
+    if period_ns % ps.substeps:
+        raise ConfigError(f"plant_sim.substeps = {ps.substeps}: must divide the control period "
+                          f"of {period_ns} ns (loop.rate_hz = {rate:g}) into whole nanoseconds")
+    act: ActuatorConfig = cfg.actuator
+    return TruthParams(
+        plant=_scaled(cfg.plant, _PLANT_KEYS, mm),
+        hysteresis=_scaled(cfg.hysteresis, _HYST_KEYS, mm),
+        a1=act.a1 * mm.get("a1", 1.0),
+        M0_A_per_m=act.M0 * mm.get("M0", 1.0),
+        drift_per_s=drift,
+        turns_per_m=act.turns_per_m,
+        current_limit_A=act.current_limit_A,
+        hold=ps.amplifier_hold,
+        bandwidth_hz=ps.amplifier_bandwidth_hz,
+        latency_s=ps.latency_s,
+        watchdog_s=ps.watchdog_s,
+        elements=max(ps.elements, cfg.plant.elements),
+        points=ps.hysteresis_points,
+        substeps=ps.substeps,
+        period_ns=period_ns,
+        disturbance_force_N=float(ps.disturbance.get("force_N", 0.0)),
+        disturbance_start_s=float(ps.disturbance.get("start_s", 0.0)),
+    )
+
+
+def drift_factor(params: TruthParams, name: str, t_s: float) -> float:
+    """Relative factor max(0, 1 + rate·t) of a drifting parameter (1 without drift)."""
+    rate = params.drift_per_s.get(name)
+    return 1.0 if rate is None else max(0.0, 1.0 + rate * t_s)
+
+
+def latency_substeps(params: TruthParams) -> int:
+    """plant_sim.latency_s on the substep grid (rounded to the nearest substep)."""
+    h_s = params.period_s / params.substeps
+    return int(math.floor(params.latency_s / h_s + 0.5))

@@ -1,0 +1,249 @@
+"""`TruthPlant`: amplifier, electronics delay, coil, fine HEM, quadratic coupling, FE rod.
+
+Pure step over explicit state (STYLE #1): `TruthPlant` holds structure and frozen parameters,
+`PlantState` everything that changes, and
+
+    new_state, samples = plant.step(state, command, t_ns, fault_mask)
+
+advances exactly one control period [t_k, t_k + Δt] (Δt = `plant.period_ns`), resolved at
+m = plant_sim.substeps nodes t_k + j·h, h = Δt/m. Per period:
+
+1. Amplifier target. The output is on iff the newest command has enable, it is younger than
+   the watchdog (t_k − t_cmd ≤ plant_sim.watchdog_s) and no amp_fault is injected; the target is
+   the setpoint clamped to ±actuator.current_limit_A, else 0 (off drops the current at once).
+2. Hold. "linear": the commanded current ramps from the previous target (reached at t_k) to
+   the new one, reached at t_{k+1} (first-order hold); "zero": it steps to the target at t_k.
+3. Current loop (amplifier_bandwidth_hz > 0): di/dt = ω (i_cmd − i), integrated exactly per
+   substep for the piecewise-linear i_cmd; 0 = ideal (i = i_cmd).
+4. Electronics delay (plant_sim.latency_s, rounded to the substep grid): the coil field is
+   H(t) = n · i(t − latency), a delay line on the command path.
+5. HEM (Eqs. 5–7) at plant_sim.hysteresis_points per axis, swept over the period at once
+   (`SweepHEM`): M = M0(t) + χ_m(t) H + M_R(t) mean(ξ).
+6. Force: F = A a1(t) (M² − M0_rest²) (quadratic, always) plus the disturbance step.
+7. Rod: the FE model at the truth's element count, lifted over the period (`LiftedRod`).
+
+Every substep is an interval with its own start and end value (jumps at nodes are exact); the
+force is linear within a substep — the truth's only approximation, at resolution h.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from plant_sim.hem_sweep import SweepHEM
+from plant_sim.params import TruthParams, drift_factor, latency_substeps
+from plant_sim.rod_lift import LiftedRod
+from rtctl.config import FAULT_KINDS
+from rtctl.model.hysteresis import HEMState
+from rtctl.model.rod import rod_model
+from rtctl.protocol import AmplifierState
+
+#: Bit of each fault kind in fault masks (bit i = FAULT_KINDS[i]).
+FAULT_BITS = {kind: 1 << i for i, kind in enumerate(FAULT_KINDS)}
+AMP_FAULT_BIT = FAULT_BITS["amp_fault"]
+
+#: Amplifier fault codes (AmplifierStatus.fault_code; codes are owned by the amplifier).
+FAULT_CODE_NONE = 0
+FAULT_CODE_COMMAND_TIMEOUT = 0x01   # watchdog: an enabled command went stale; output off
+FAULT_CODE_INJECTED = 0x80          # amp_fault injected by plant_sim.faults
+
+
+class AmpCommand(NamedTuple):
+    """Newest accepted CurrentCommand: setpoint (A), output enable, receive time (ns)."""
+    current_A: float
+    enable: bool
+    t_ns: int
+
+
+NO_COMMAND = AmpCommand(0.0, False, -(1 << 62))
+
+
+class PlantState(NamedTuple):
+    """Everything that changes, at time t_ns (a control instant).
+
+    hem: hysteron orientations and the last coil field; x: rod state [w; ẇ] (2N,);
+    ramp_end_A: commanded current reached at t_ns (start of the next linear ramp);
+    current_A: actual amplifier output current at t_ns; delay_line: (d, 2) pending substep
+    intervals (start, end current, A) of the electronics delay; command: newest command.
+    """
+    t_ns: int
+    hem: HEMState
+    x: np.ndarray
+    ramp_end_A: float
+    current_A: float
+    delay_line: np.ndarray
+    command: AmpCommand
+
+
+class PeriodSamples(NamedTuple):
+    """Truth at the m substep nodes t_k + j h, j = 0..m−1 (right limits at jumps)."""
+    tip_m: np.ndarray
+    tip_velocity_m_per_s: np.ndarray
+    field_A_per_m: np.ndarray
+    magnetization_A_per_m: np.ndarray
+    force_N: np.ndarray            # magnetostrictive force F_mag
+    disturbance_N: np.ndarray      # external tip force
+    current_cmd_A: np.ndarray      # amplifier command after hold, limit and gating
+    current_A: np.ndarray          # amplifier output current (before the electronics delay)
+
+
+class TruthPlant:
+    """Frozen structure of the truth plant for one control period and substep count."""
+
+    def __init__(self, params: TruthParams) -> None:
+        p = params
+        self.params = p
+        self.period_ns = p.period_ns
+        m = self.substeps = p.substeps
+        self.h_s = p.period_s / m
+        self.hem = SweepHEM.from_config(p.hysteresis, points=p.points)
+        self.rod = LiftedRod(rod_model(p.plant, p.elements), p.period_s, m)
+        self.delay_substeps = latency_substeps(p)
+        self.latency_s = self.delay_substeps * self.h_s
+        self.watchdog_ns = int(round(p.watchdog_s * 1e9))
+        self.node_offsets_ns = np.array([j * p.period_ns // m for j in range(m)], dtype=np.int64)
+        frac = np.arange(m + 1) / m
+        self._ramp = np.stack((frac[:-1], frac[1:]), axis=1)      # (m, 2) start/end fractions
+        self._M0_rest_sq = p.M0_A_per_m ** 2
+        self._loop = _current_loop(p.bandwidth_hz, self.h_s, m)
+        self._linear = p.hold == "linear"
+        # Without delay line and current loop the field over a period is a monotone ramp
+        # (or a constant after one step) from the last field: no run split needed.
+        self._monotone = self._loop is None and self.delay_substeps == 0
+        self._M0 = p.M0_A_per_m
+        self._chi = self.hem.chi_m
+        self._mr_n = self.hem.MR_A_per_m / self.hem.n_hysterons
+        self._a_a1 = p.plant.A * p.a1
+        self._drifts = bool(p.drift_per_s)
+        self._disturbed = p.disturbance_force_N != 0.0
+        self._zeros = _frozen(np.zeros((m, 2)))
+        self._zeros_se = _frozen(np.zeros(2 * m))
+
+    # ----------------------------------------------------------------- states
+    def rest_state(self, t_ns: int = 0) -> PlantState:
+        """At rest at t_ns: demagnetized HEM, rod at rest, zero current, no command."""
+        return PlantState(int(t_ns), self.hem.demagnetized(), np.zeros(self.rod.n_states), 0.0,
+                          0.0, np.zeros((self.delay_substeps, 2)), NO_COMMAND)
+
+    def tip_m(self, state: PlantState) -> float:
+        """True tip position at state.t_ns (m)."""
+        return float(state.x[self.rod.model.elements - 1])
+
+    def output_on(self, state: PlantState, t_ns: int, fault_mask: int) -> bool:
+        """Amplifier output enabled: enabled command, watchdog not expired, no amp_fault."""
+        cmd = state.command
+        return (cmd.enable and t_ns - cmd.t_ns <= self.watchdog_ns
+                and not fault_mask & AMP_FAULT_BIT)
+
+    def amplifier_status(self, state: PlantState, t_ns: int,
+                         fault_mask: int) -> tuple[AmplifierState, int]:
+        """(AmplifierStatus.state, fault_code) the amplifier reports at t_ns."""
+        if fault_mask & AMP_FAULT_BIT:
+            return AmplifierState.FAULT, FAULT_CODE_INJECTED
+        if self.output_on(state, t_ns, fault_mask):
+            return AmplifierState.ENABLED, FAULT_CODE_NONE
+        if state.command.enable:
+            return AmplifierState.DISABLED, FAULT_CODE_COMMAND_TIMEOUT
+        return AmplifierState.DISABLED, FAULT_CODE_NONE
+
+    # ----------------------------------------------------------------- step
+    def step(self, state: PlantState, command: AmpCommand | None, t_ns: int,
+             fault_mask: int = 0) -> tuple[PlantState, PeriodSamples]:
+        """Advance one control period from t_ns = state.t_ns; `command` is the newest one
+        received at t_ns (None: none arrived, the previous stays in force). Pure."""
+        if t_ns != state.t_ns:
+            raise ValueError(f"step at t_ns = {t_ns} but the state is at {state.t_ns}")
+        p = self.params
+        cmd_in = state.command if command is None else command
+        on = (cmd_in.enable and t_ns - cmd_in.t_ns <= self.watchdog_ns
+              and not fault_mask & AMP_FAULT_BIT)
+        if on:
+            target = min(max(cmd_in.current_A, -p.current_limit_A), p.current_limit_A)
+            if self._linear:
+                start = state.ramp_end_A
+                cmd = start + (target - start) * self._ramp
+            else:
+                cmd = np.full((self.substeps, 2), target)
+        else:
+            target = 0.0
+            cmd = self._zeros
+        if self._loop is None:
+            out, current_end = cmd, target
+        else:
+            out, current_end = self._loop.respond(state.current_A, cmd)
+        if self.delay_substeps:
+            seq = np.concatenate((state.delay_line, out))
+            coil, delay_line = seq[:self.substeps], seq[self.substeps:]
+        else:
+            coil, delay_line = out, state.delay_line
+        H = p.turns_per_m * coil.ravel()
+        sums, hem = self.hem.sweep(state.hem, H, self._monotone)
+        if self._drifts:
+            M, F_mag = self._force_drifting(H, sums, t_ns * 1e-9)
+        else:
+            M = self._M0 + self._chi * H + self._mr_n * sums
+            F_mag = self._a_a1 * (M * M - self._M0_rest_sq)
+        if self._disturbed:
+            F_dist = self._disturbance(t_ns)
+            x, tip, vel = self.rod.propagate(state.x, F_mag + F_dist)
+        else:
+            F_dist = self._zeros_se
+            x, tip, vel = self.rod.propagate(state.x, F_mag)
+        new = PlantState(t_ns + self.period_ns, hem, x, target, current_end, delay_line, cmd_in)
+        return new, PeriodSamples(tip, vel, H[0::2], M[0::2], F_mag[0::2], F_dist[0::2],
+                                  cmd[:, 0], out[:, 0])
+
+    def _force_drifting(self, H: np.ndarray, sums: np.ndarray,
+                        t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """M and F_mag with the drifting parameters evaluated at the period start t_s."""
+        p = self.params
+        chi = self._chi * drift_factor(p, "chi_m", t_s)
+        mr = self._mr_n * drift_factor(p, "MR", t_s)
+        M = self._M0 * drift_factor(p, "M0", t_s) + chi * H + mr * sums
+        F_mag = self._a_a1 * drift_factor(p, "a1", t_s) * (M * M - self._M0_rest_sq)
+        return M, F_mag
+
+    def _disturbance(self, t_ns: int) -> np.ndarray:
+        """External tip force at the substep starts/ends of the period (step at start_s)."""
+        p = self.params
+        start_ns = p.disturbance_start_s * 1e9
+        t = t_ns + self.node_offsets_ns
+        t_end = np.append(t[1:], t_ns + self.period_ns)
+        se = np.stack((t >= start_ns, t_end > start_ns), axis=1).ravel()
+        return p.disturbance_force_N * se.astype(float)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+class _CurrentLoop:
+    """First-order current loop di/dt = ω (i_cmd − i), exact per substep for a ramp input.
+
+    Over one substep with i_cmd from s to e: i(h) = a i(0) + (1 − a) s + β (e − s),
+    a = e^{−ωh}, β = 1 − (1 − a)/(ωh). Lifted: i_j = a^j i_0 + L_j · [s_0, e_0, …].
+    """
+
+    def __init__(self, omega: float, h_s: float, m: int) -> None:
+        a = math.exp(-omega * h_s)
+        beta = 1.0 - (1.0 - a) / (omega * h_s)
+        L = np.zeros((m + 1, 2 * m))
+        for j in range(m):
+            L[j + 1] = a * L[j]
+            L[j + 1, 2 * j] += (1.0 - a) - beta
+            L[j + 1, 2 * j + 1] += beta
+        self.powers = a ** np.arange(m + 1)
+        self.L = L
+
+    def respond(self, i0_A: float, cmd: np.ndarray) -> tuple[np.ndarray, float]:
+        """Output intervals (m, 2) (continuous: end of j = start of j+1) and end current."""
+        nodes = self.powers * i0_A + self.L @ cmd.ravel()
+        return np.stack((nodes[:-1], nodes[1:]), axis=1), float(nodes[-1])
+
+
+def _current_loop(bandwidth_hz: float, h_s: float, m: int) -> _CurrentLoop | None:
+    return None if bandwidth_hz <= 0 else _CurrentLoop(2 * math.pi * bandwidth_hz, h_s, m)

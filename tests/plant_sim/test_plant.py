@@ -1,0 +1,192 @@
+"""The pure truth plant: amplifier, delay, current loop, mismatch, drift, disturbance, and the
+open-loop match with the design model (check 1)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from plant_sim.openloop import play_schedule, truth_tracking
+from plant_sim.params import truth_parameters
+from plant_sim.plant import AMP_FAULT_BIT, AmpCommand, TruthPlant
+from rtctl.config import TABLE1_KEYS, ConfigError
+from rtctl.protocol import AmplifierState
+from tests.plant_sim.conftest import DESIGN_MATCHED, short_config
+
+
+def plant_of(*sets: str) -> TruthPlant:
+    return TruthPlant(truth_parameters(short_config("plant_sim.hysteresis_points=16", *sets)))
+
+
+def run(plant, currents, enable=True, first_only=False):
+    """Step with one command per period (or only the first); returns states and samples."""
+    st, out = plant.rest_state(), []
+    for k, i in enumerate(currents):
+        cmd = None if first_only and k else AmpCommand(i, enable, st.t_ns)
+        st, s = plant.step(st, cmd, st.t_ns)
+        out.append((st, s))
+    return out
+
+
+def static_gain(plant) -> float:
+    p = plant.params.plant
+    return 1.0 / (p.YM * p.A / p.L + p.kL)
+
+
+# ----------------------------------------------------------------- check 1
+def test_one_substep_reproduces_the_design_exactly(short_schedule):
+    cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=1")
+    plant = TruthPlant(truth_parameters(cfg))
+    res = play_schedule(plant, short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m)
+    assert np.max(np.abs(res.tip_at_samples_m - short_schedule.y_star_m)) < 1e-15
+
+
+def test_open_loop_matches_design_prediction_at_the_samples(short_schedule):
+    """Tolerance 0.25 µm max / 0.1 µm RMS on a 100 µm profile at 2 kHz.
+
+    With one substep the truth IS the design model (previous test). With substeps the truth
+    integrates the actual current ramp through the HEM and the quadratic law, so the force
+    between samples is F(M(H(t))) — curved — where the design's FOH assumes F linear between
+    F_k and F_{k+1}. That difference is the whole gap (measured: 0.14 µm max, 0.058 µm RMS at
+    8 substeps; the same within 1 % at 16 and 32, so it is not the substep resolution).
+    """
+    cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=8")
+    u, turns = short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m
+    res8 = play_schedule(TruthPlant(truth_parameters(cfg)), u, turns)
+    err = res8.tip_at_samples_m - short_schedule.y_star_m
+    assert np.max(np.abs(err)) < 0.25e-6
+    assert np.sqrt(np.mean(err ** 2)) < 0.1e-6
+    cfg32 = short_config(*DESIGN_MATCHED, "plant_sim.substeps=32")
+    res32 = play_schedule(TruthPlant(truth_parameters(cfg32)), u, turns)
+    assert np.max(np.abs(res32.tip_at_samples_m - res8.tip_at_samples_m)) < 0.02e-6
+    metrics = truth_tracking(res8, short_schedule)
+    assert metrics["truth_rms_error_m"] < 1e-6 and metrics["steps"] == short_schedule.steps
+
+
+# ----------------------------------------------------------------- amplifier
+def test_linear_hold_ramps_to_the_setpoint_over_one_period():
+    plant = plant_of()
+    m = plant.substeps
+    (st1, s1), (st2, s2) = run(plant, [1.0, 1.0])
+    np.testing.assert_allclose(s1.current_cmd_A, np.arange(m) / m)
+    assert st1.current_A == 1.0 and st1.ramp_end_A == 1.0
+    np.testing.assert_allclose(s2.current_cmd_A, 1.0)
+    np.testing.assert_allclose(s1.field_A_per_m, plant.params.turns_per_m * s1.current_A)
+
+
+def test_zero_hold_steps_at_the_period_start():
+    plant = plant_of("plant_sim.amplifier_hold=zero")
+    ((st, s),) = run(plant, [1.0])
+    np.testing.assert_allclose(s.current_cmd_A, 1.0)
+
+
+def test_current_limit_clamps_the_setpoint():
+    plant = plant_of("actuator.current_limit_A=2.5")
+    ((st, s),) = run(plant, [-7.0])
+    assert st.current_A == -2.5
+
+
+def test_watchdog_drops_the_current_when_commands_stop():
+    plant = plant_of("plant_sim.amplifier_hold=zero", "plant_sim.watchdog_s=0.005")
+    n_ok = round(0.005 / plant.params.period_s)              # 10 periods at 2 kHz
+    out = run(plant, [1.0] * (n_ok + 3), first_only=True)
+    on = [float(s.current_A[0]) for _, s in out]
+    assert on[:n_ok + 1] == [1.0] * (n_ok + 1) and on[n_ok + 1:] == [0.0, 0.0]
+    st = out[-1][0]
+    assert plant.amplifier_status(st, st.t_ns, 0)[0] == AmplifierState.DISABLED
+
+
+def test_enable_cleared_and_amp_fault_drop_the_current():
+    plant = plant_of()
+    st, _ = plant.step(plant.rest_state(), AmpCommand(1.0, True, 0), 0)
+    off, s_off = plant.step(st, AmpCommand(1.0, False, st.t_ns), st.t_ns)
+    assert off.current_A == 0.0 and np.all(s_off.current_A == 0.0)
+    flt, s_flt = plant.step(st, AmpCommand(1.0, True, st.t_ns), st.t_ns, AMP_FAULT_BIT)
+    assert np.all(s_flt.current_A == 0.0)
+    assert plant.amplifier_status(st, st.t_ns, AMP_FAULT_BIT)[0] == AmplifierState.FAULT
+    assert plant.amplifier_status(st, st.t_ns, 0)[0] == AmplifierState.ENABLED
+
+
+def test_current_loop_bandwidth_is_first_order_exactly():
+    f = 800.0
+    plant = plant_of("plant_sim.amplifier_hold=zero", f"plant_sim.amplifier_bandwidth_hz={f}")
+    out = run(plant, [1.0] * 3)
+    got = np.concatenate([s.current_A for _, s in out])
+    t = np.arange(got.size) * plant.h_s
+    np.testing.assert_allclose(got, 1.0 - np.exp(-2 * math.pi * f * t), atol=1e-12)
+
+
+def test_electronics_delay_shifts_the_coil_field():
+    plant0 = plant_of()
+    plant = plant_of(f"plant_sim.latency_s={3 * plant0.h_s!r}")
+    assert plant.delay_substeps == 3
+    out = run(plant, [0.0, 1.0, 2.0, 0.5])
+    cur = np.concatenate([s.current_A for _, s in out])
+    H = np.concatenate([s.field_A_per_m for _, s in out])
+    np.testing.assert_allclose(H[3:], plant.params.turns_per_m * cur[:-3])
+    assert np.all(H[:3] == 0.0)
+
+
+# ----------------------------------------------------------------- parameters
+@pytest.mark.parametrize("key", TABLE1_KEYS)
+def test_every_table1_mismatch_factor_scales_its_parameter(key):
+    cfg = short_config()
+    cfg = replace(cfg, plant_sim=replace(cfg.plant_sim, mismatch={key: 1.25}))
+    base, p = truth_parameters(short_config()), truth_parameters(cfg)
+    def value(tp):
+        if key in ("a1", "M0"):
+            return tp.a1 if key == "a1" else tp.M0_A_per_m
+        sec = tp.plant if hasattr(tp.plant, key) else tp.hysteresis
+        return getattr(sec, key)
+    assert value(p) == pytest.approx(1.25 * value(base))
+
+
+def test_mismatched_stiffness_changes_the_static_tip():
+    for factor in (1.0, 1.1):
+        plant = plant_of(f"plant_sim.mismatch.kL={factor}", "plant_sim.amplifier_hold=zero")
+        st, s = run(plant, [1.0] * 40)[-1]
+        assert plant.params.plant.kL == pytest.approx(1.5e7 * factor)
+        assert plant.tip_m(st) == pytest.approx(s.force_N[-1] * static_gain(plant), rel=1e-6)
+
+
+def test_truth_coupling_is_quadratic_whatever_the_design_assumed():
+    plant = plant_of("actuator.force_law=linear")
+    st, s = run(plant, [2.0] * 3)[-1]
+    M, p = s.magnetization_A_per_m, plant.params
+    np.testing.assert_allclose(s.force_N, p.plant.A * p.a1 * (M * M - p.M0_A_per_m ** 2))
+
+
+def test_weakening_bias_magnet_drifts_the_tip_down():
+    plant = plant_of("plant_sim.drift.M0_per_s=-0.02")
+    out = run(plant, [0.0] * 200)
+    st, s = out[-1]
+    t_s = (st.t_ns - plant.period_ns) * 1e-9
+    p = plant.params
+    F = p.plant.A * p.a1 * ((p.M0_A_per_m * (1 - 0.02 * t_s)) ** 2 - p.M0_A_per_m ** 2)
+    assert s.force_N[-1] == pytest.approx(F, rel=1e-9)
+    assert plant.tip_m(st) == pytest.approx(F * static_gain(plant), rel=2e-3)
+    assert plant.tip_m(st) < -0.1e-6          # −0.2 % of M0 after 0.1 s: −0.14 µm
+
+
+def test_disturbance_force_step_enters_at_the_tip():
+    plant = plant_of("plant_sim.disturbance.force_N=-30.0", "plant_sim.disturbance.start_s=0.01")
+    out = run(plant, [0.0] * 60)
+    k_on = round(0.01 / plant.params.period_s)
+    assert np.all(out[k_on - 1][1].disturbance_N == 0.0)
+    assert np.all(out[k_on][1].disturbance_N == -30.0)
+    assert plant.tip_m(out[-1][0]) == pytest.approx(-30.0 * static_gain(plant), rel=1e-6)
+
+
+def test_unsupported_drift_and_bad_substeps_are_config_errors():
+    with pytest.raises(ConfigError, match="kL"):
+        truth_parameters(short_config("plant_sim.drift.kL_per_s=0.01"))
+    with pytest.raises(ConfigError, match="substeps"):
+        truth_parameters(short_config("plant_sim.substeps=7"))  # 500000 ns / 7
+
+
+def test_truth_never_uses_fewer_elements_than_the_design():
+    assert truth_parameters(short_config("plant.elements=24")).elements == 24
+    assert truth_parameters(short_config()).elements == 16
