@@ -118,6 +118,11 @@ class RecorderHandle:
         return self._cycles.push(record)
 
     @property
+    def cycles(self) -> Ring:
+        """The cycle ring (``push`` goes here; ``read``/``written``/``dropped`` for diagnostics)."""
+        return self._cycles
+
+    @property
     def events(self) -> Ring:
         """The event ring (``push`` ``EVENT_DTYPE`` records built with ``make_event``)."""
         return self._events

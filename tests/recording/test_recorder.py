@@ -55,7 +55,7 @@ def start(handles, tmp_path, name="run.mcap", **kw):
 
 
 def test_round_trip_through_the_recorder_process(handles, tmp_path):
-    h = start(handles, tmp_path)
+    h = start(handles, tmp_path, ring_capacity=1 << 15)  # holds all 20k: no drops on a busy VM
     cycles = random_cycles(20_000, seed=20)
     assert h.alive() and h.error() == ""
     assert h.push_event(make_event(0, 0, LoopState.ARMED, LoopState.RUNNING, "go"))
@@ -76,13 +76,19 @@ def test_round_trip_through_the_recorder_process(handles, tmp_path):
 
 
 def test_sigkill_loses_at_most_one_flush_window(handles, tmp_path):
-    """Push at 2 kHz, pause > flush period (all must survive), push again, SIGKILL at once."""
+    """Push at 2 kHz, pause > flush period (all must survive), push again, SIGKILL at once.
+
+    The flush policy bounds what the recorder had *popped* but not yet flushed: at most
+    100 ms at 2 kHz (200 records). Records still in the ring at the kill are lost too; that
+    backlog is ~0 unless the VM starves the recorder, so it is asserted separately.
+    """
     h = start(handles, tmp_path)
     cycles = random_cycles(1200, seed=21)
     paced_push(h.push, cycles[:600], 1 / RATE_HZ)
     time.sleep(4 * FLUSH_S)
     paced_push(h.push, cycles[600:], 1 / RATE_HZ)
     os.kill(h.pid, signal.SIGKILL)
+    popped = h.cycles.read
     assert wait_until(lambda: not h.alive())
     stats = h.stop(timeout_s=1)
     assert stats.phase == RecorderPhase.RUNNING and stats.exitcode == -signal.SIGKILL
@@ -95,7 +101,8 @@ def test_sigkill_loses_at_most_one_flush_window(handles, tmp_path):
     assert np.array_equal(kept, np.arange(len(kept)))  # a gap-free prefix
     assert log.cycles.tobytes() == cycles[: len(kept)].tobytes()
     assert len(kept) >= 600  # everything before the pause was flushed
-    assert len(kept) >= 1200 - 0.1 * RATE_HZ  # at most 100 ms lost at the kill
+    assert popped - len(kept) <= 0.1 * RATE_HZ  # at most 100 ms of drained records lost
+    assert 1200 - popped <= 0.1 * RATE_HZ  # and the recorder was keeping up
     assert killed.cycles.tobytes() == log.cycles.tobytes()
 
 
