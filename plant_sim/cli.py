@@ -1,19 +1,215 @@
-"""`plant-sim` command line (the emulator's commands)."""
+"""`plant-sim` command line: `serve` (realtime on a bus) and `open-loop` (play a schedule).
+
+Exit codes: 0 ok, 65 bad schedule (EX_DATAERR), 69 bus unavailable (EX_UNAVAILABLE),
+73 cannot create the log (EX_CANTCREAT), 78 configuration error (EX_CONFIG).
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import datetime
+import gc
+import json
 import sys
+import time
+from pathlib import Path
+
+import can
+
+from plant_sim.node import Emulator
+from plant_sim.openloop import play_schedule, schedule_config, truth_tracking
+from plant_sim.params import truth_parameters
+from plant_sim.plant import TruthPlant
+from plant_sim.server import StopFlag, serve
+from plant_sim.truthlog import TruthLog
+from rtctl.commands.common import (
+    EX_CANTCREAT,
+    EX_CONFIG,
+    EX_DATAERR,
+    EX_UNAVAILABLE,
+    CommandError,
+    add_config_options,
+)
+from rtctl.config import Config, ConfigError, config_to_toml, load_config, model_hash
+from rtctl.design.schedule import ScheduleError, load_schedule
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(prog="plant-sim", description="Emulated amplifier, "
-                                   "Terfenol-D transducer and position sensor on CAN.")
+    p = argparse.ArgumentParser(prog="plant-sim", description="Emulated amplifier, "
+                                "Terfenol-D transducer and position sensor on CAN.")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("serve", help="run the emulator in real time on a CAN bus")
+    add_config_options(s)
+    s.add_argument("--interface", help="python-can interface (default can.interface)")
+    s.add_argument("--channel", help="python-can channel (default can.channel)")
+    s.add_argument("--bitrate", type=int, help="nominal bitrate, bit/s (default can.bitrate)")
+    s.add_argument("--fd", action="store_true", help="CAN FD frames (sets can.fd = true)")
+    s.add_argument("--log", metavar="DIR", help="truth MCAP folder (default log.dir)")
+    s.add_argument("--no-log", action="store_true", help="do not write the truth MCAP")
+    s.add_argument("--duration", type=float, default=0.0, metavar="S",
+                   help="stop after S seconds (default: run until SIGTERM/SIGINT)")
+    s.add_argument("--json", action="store_true", help="print the final report as JSON")
+    o = sub.add_parser("open-loop", help="play a stored schedule into the emulator (no "
+                       "controller) and report the truth tracking error")
+    add_config_options(o)
+    o.add_argument("--schedule", required=True, metavar="FILE", help="schedule file")
+    o.add_argument("--json", action="store_true", help="print the report as JSON")
+    o.add_argument("--log", metavar="DIR", help="also write the truth MCAP into DIR")
+    return p
+
+
+def _log_path(folder: str, stem: str) -> Path:
+    d = Path(folder)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CommandError(f"cannot create log folder {d}: {e.strerror}", EX_CANTCREAT) from None
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    return d / f"{stem}-{stamp}.mcap"
+
+
+def _truth_log(cfg: Config, plant: TruthPlant, folder: str, stem: str,
+               batch_periods: int) -> TruthLog:
+    path = _log_path(folder, stem)
+    try:
+        return TruthLog(path, plant, config_toml=config_to_toml(cfg),
+                        batch_periods=batch_periods)
+    except OSError as e:
+        raise CommandError(f"cannot create {path}: {e.strerror}", EX_CANTCREAT) from None
+
+
+# ----------------------------------------------------------------- serve
+def _serve_sets(args: argparse.Namespace) -> list[str]:
+    sets = []
+    if args.fd:
+        sets.append("can.fd=true")
+    if args.interface:
+        sets.append(f"can.interface={json.dumps(args.interface)}")
+    if args.channel:
+        sets.append(f"can.channel={json.dumps(args.channel)}")
+    if args.bitrate:
+        sets.append(f"can.bitrate={args.bitrate}")
+    return sets + list(args.sets)
+
+
+def open_bus(cfg: Config) -> can.BusABC:
+    """python-can bus by interface name; failure → CommandError with exit code 69."""
+    c = cfg.can
+    kwargs = {"interface": c.interface, "channel": c.channel, "bitrate": c.bitrate}
+    if c.fd:
+        kwargs.update(fd=True, data_bitrate=c.data_bitrate)
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError,
+            TypeError) as e:
+        raise CommandError(f"cannot open CAN bus interface={c.interface!r} "
+                           f"channel={c.channel!r}: {e}", EX_UNAVAILABLE) from None
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, _serve_sets(args))
+    plant = TruthPlant(truth_parameters(cfg))
+    stop = StopFlag()
+    stop.install()
+    bus = open_bus(cfg)
+    log = None
+    try:
+        if not args.no_log:
+            batch = max(1, round(0.005 / plant.params.period_s))   # ~5 ms per chunk
+            log = _truth_log(cfg, plant, args.log or cfg.log.dir, "plant_sim", batch)
+        if cfg.loop.gc_freeze:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        t0 = time.monotonic_ns() + 20 * plant.period_ns
+        emu = Emulator(cfg, bus, t0_ns=t0, truth_log=log, plant=plant)
+        print(f"plant-sim: serving on {cfg.can.interface}:{cfg.can.channel} at "
+              f"{cfg.loop.rate_hz:g} Hz{' (CAN FD)' if cfg.can.fd else ''}"
+              f"{'' if log is None else ', truth log ' + str(log.path)}",
+              file=sys.stderr, flush=True)
+        report = serve(emu, busy_wait_us=cfg.loop.busy_wait_us, stop=stop,
+                       duration_s=args.duration)
+    finally:
+        gc.enable()
+        if log is not None:
+            log.close()
+        bus.shutdown()
+    out = report.as_dict()
+    out["truth_log"] = None if log is None else str(log.path)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"plant-sim: stopped after {report.cycles} cycles, {report.missed} missed, "
+              f"lateness median {report.lateness_median_us:.1f} us max "
+              f"{report.lateness_max_us:.1f} us, {report.commands} commands, "
+              f"{report.rejected_frames} rejected frames", file=sys.stderr)
+    return 0
+
+
+# ----------------------------------------------------------------- open-loop
+def cmd_open_loop(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, args.sets)
+    schedule = load_schedule(args.schedule)
+    design_cfg = schedule_config(schedule)
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop,
+                                                            rate_hz=schedule.rate_hz))
+    plant = TruthPlant(truth_parameters(cfg, rate_hz=schedule.rate_hz))
+    notes = []
+    if model_hash(cfg) != model_hash(design_cfg):
+        notes.append("the configuration's model differs from the schedule's design: the truth "
+                     "is built from the configuration (plus plant_sim.mismatch)")
+    if schedule.meta.get("hold") != plant.params.hold:
+        notes.append(f"the schedule was designed for the {schedule.meta.get('hold')} hold, "
+                     f"the emulated amplifier uses {plant.params.hold}")
+    log = None
+    if args.log:
+        log = _truth_log(cfg, plant, args.log, "open_loop", 1024)
+    try:
+        run = play_schedule(plant, schedule.u_star_A_per_m, cfg.actuator.turns_per_m, log)
+    finally:
+        if log is not None:
+            log.close()
+    out = truth_tracking(run, schedule)
+    out.update(substeps=plant.substeps, rate_hz=schedule.rate_hz,
+               design_rms_error_m=schedule.meta.get("design_rms_error_m"),
+               truth_log=None if log is None else str(log.path), notes=notes)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for n in notes:
+            print(f"plant-sim: note: {n}", file=sys.stderr)
+        print(f"truth tracking error over {out['steps']} steps ({plant.substeps} substeps): "
+              f"RMS {out['truth_rms_error_m'] * 1e6:.3f} um, max "
+              f"{out['truth_max_error_m'] * 1e6:.3f} um")
+        print(f"at the samples: RMS {out['sample_rms_error_m'] * 1e6:.3f} um; design "
+              f"predicted {out['design_rms_error_m'] * 1e6:.3f} um; |truth - y*| max "
+              f"{out['design_match_max_m'] * 1e6:.3f} um")
+        print(f"peak current {out['peak_current_A']:.3f} A")
+        if log is not None:
+            print(f"truth log {log.path}")
+    return 0
+
+
+_COMMANDS = {"serve": cmd_serve, "open-loop": cmd_open_loop}
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    return 0
+    args = build_parser().parse_args(argv)
+    try:
+        return int(_COMMANDS[args.command](args) or 0)
+    except ConfigError as e:
+        print(f"plant-sim: configuration error: {e}", file=sys.stderr)
+        return EX_CONFIG
+    except ScheduleError as e:
+        print(f"plant-sim: schedule error: {e}", file=sys.stderr)
+        return EX_DATAERR
+    except CommandError as e:
+        print(f"plant-sim: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("plant-sim: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,106 @@
+"""Realtime mode: the emulator on a real bus at its own fixed rate (`plant-sim serve`).
+
+The loop owns time (STYLE #2): absolute deadlines t_k = t0 + k·Δt on `time.monotonic_ns`,
+each reached by a sleep and a short busy-wait tail (loop.busy_wait_us). Per cycle:
+
+    at t_k:          publish(t_k)          TipPosition + AmplifierStatus
+    at t_k + Δt/2:   consume(t_k)          commands that arrived (the controller replies to
+                                           the position within half a period)
+                     advance(t_k, Δt)      physics over [t_k, t_{k+1}]; truth log batches
+
+so a command sent in reply to the position of cycle k is ramped in over [t_k, t_{k+1}] exactly as
+in lockstep. A cycle whose deadline has already passed by a whole period is not published
+(never burst to catch up): the physics still advances over it (time passes for the real
+plant), and it is counted in `missed`. SIGTERM/SIGINT stop the loop between cycles; the truth
+MCAP is finished and the exit code is 0.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from plant_sim.node import Emulator
+
+
+@dataclass
+class ServeReport:
+    """What the realtime loop did (lateness of the publish instants, in µs)."""
+    cycles: int = 0
+    missed: int = 0
+    late_over_100us: int = 0
+    lateness_median_us: float = 0.0
+    lateness_max_us: float = 0.0
+    commands: int = 0
+    rejected_frames: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def wait_until(deadline_ns: int, busy_wait_ns: int,
+               clock: Callable[[], int] = time.monotonic_ns) -> int:
+    """Sleep until busy_wait_ns before the deadline, then spin; returns the wake-up time."""
+    remaining = deadline_ns - clock()
+    if remaining > busy_wait_ns:
+        time.sleep((remaining - busy_wait_ns) * 1e-9)
+    now = clock()
+    while now < deadline_ns:
+        now = clock()
+    return now
+
+
+class StopFlag:
+    """Set by SIGTERM/SIGINT (installed by `install`), or after an optional duration."""
+
+    def __init__(self) -> None:
+        self.stop = False
+
+    def install(self) -> None:
+        def handler(signum, frame):
+            self.stop = True
+        signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, handler)
+
+
+def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: float = 0.0,
+          clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
+    """Run the realtime loop until `stop.stop` (or `duration_s` of loop time, if > 0).
+
+    The emulator must have been built with t0_ns on `clock` (its first deadline)."""
+    period = emu.period_ns
+    half = period // 2
+    busy_ns = int(busy_wait_us * 1000)
+    t = emu.state.t_ns
+    end = t + int(duration_s * 1e9) if duration_s > 0 else None
+    lateness = []
+    rep = ServeReport()
+    while not stop.stop and (end is None or t < end):
+        now = wait_until(t, busy_ns, clock)
+        late = now - t
+        if late >= period:                      # missed whole cycles: physics only
+            for _ in range(late // period):
+                emu.consume(t)
+                emu.advance(t, period)
+                t += period
+                rep.missed += 1
+            continue
+        emu.publish(t)
+        lateness.append(late)
+        wait_until(t + half, busy_ns, clock)
+        emu.consume(t)
+        emu.advance(t, period)
+        rep.cycles += 1
+        t += period
+    if lateness:
+        lat = np.array(lateness) * 1e-3
+        rep.lateness_median_us = float(np.median(lat))
+        rep.lateness_max_us = float(lat.max())
+        rep.late_over_100us = int(np.count_nonzero(lat > 100.0))
+    rep.commands = emu.stats.commands
+    rep.rejected_frames = int(emu.decoder.counts.sum())
+    return rep
