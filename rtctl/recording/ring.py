@@ -37,6 +37,7 @@ _HEADER_BYTES = 256
 _I_MAGIC, _I_VERSION, _I_CAPACITY, _I_ITEMSIZE, _I_DTYPE_CRC = 0, 1, 2, 3, 4
 _I_WRITE, _I_DROPPED = 8, 9
 _I_READ = 16
+assert (_I_WRITE, _I_DROPPED, _I_READ) == (8, 9, 16)  # Ring.push hard-codes these
 
 
 def dtype_crc(dtype: np.dtype) -> int:
@@ -107,13 +108,15 @@ class Ring:
         O(1), never blocks, allocates nothing beyond numpy's scalar temporaries. Returns
         False (and counts it in ``dropped``) when the ring is full. Producer side only.
         """
+        # Literal header indices (_I_WRITE=8, _I_READ=16, _I_DROPPED=9): global lookups
+        # would cost ~10 % of the push.
         hdr = self._hdr
-        w = hdr[_I_WRITE]
-        if w - hdr[_I_READ] >= self.capacity:
-            hdr[_I_DROPPED] += 1
+        w = hdr[8]
+        if w - hdr[16] >= self.capacity:
+            hdr[9] += 1
             return False
         self._data[w & self._mask] = record
-        hdr[_I_WRITE] = w + 1  # publish after the slot is written (see module doc)
+        hdr[8] = w + 1  # publish after the slot is written (see module doc)
         return True
 
     def pop_batch(self, max_n: int) -> np.ndarray:

@@ -68,3 +68,24 @@ def child_push(ring_name: str, n: int, seed: int) -> None:
                 time.sleep(0.0005)
     finally:
         ring.close()
+
+
+def child_loop_then_die(path: str, n: int, seed: int, conn) -> None:
+    """Body of a 'loop' process that starts a recorder, pushes, then dies abruptly.
+
+    Sends (recorder pid, shared-memory block names) through ``conn`` before dying, so the
+    test can clean up after the orphaned recorder.
+    """
+    from pathlib import Path
+
+    from rtctl.recording.recorder import RecorderConfig, RecorderHandle
+
+    handle = RecorderHandle(RecorderConfig(path=Path(path)))
+    handle.start()
+    push_all(handle.push, random_cycles(n, seed))
+    names = [handle.cycles.name, handle.events.name, handle._status.name]
+    conn.send((handle.pid, names))
+    conn.close()
+    import os
+
+    os._exit(3)  # no stop(), no atexit: the recorder must notice on its own

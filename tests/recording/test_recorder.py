@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import errno
+import multiprocessing
 import os
 import signal
 import time
+from multiprocessing import shared_memory
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.recording.recover import recover
 from rtctl.recording.status import RecorderPhase
 from rtctl.recording.writer import SessionInfo
-from tests.recording.helpers import paced_push, push_all, random_cycles
+from tests.recording.helpers import child_loop_then_die, paced_push, push_all, random_cycles
 
 RATE_HZ = 2000
 FLUSH_S = 0.05
@@ -176,3 +178,35 @@ def test_bad_rerun_spec_is_refused_before_anything_starts(tmp_path):
     with pytest.raises(ValueError, match="rerun spec 'bogus'"):
         h.start()
     assert h.pid is None and not (tmp_path / "run.mcap").exists()
+
+
+def test_loop_process_death_makes_the_recorder_finish_the_file(tmp_path):
+    ctx = multiprocessing.get_context("spawn")
+    ours, theirs = ctx.Pipe()
+    path = tmp_path / "orphan.mcap"
+    loop = ctx.Process(target=child_loop_then_die, args=(str(path), 3000, 28, theirs))
+    loop.start()
+    assert ours.poll(30), "loop child never reported"
+    recorder_pid, names = ours.recv()
+    loop.join(10)
+    assert loop.exitcode == 3
+    try:
+        assert wait_until(lambda: not _pid_alive(recorder_pid), timeout_s=15)
+        log = read_cycles(path)
+        assert log.complete and log.cycles.tobytes() == random_cycles(3000, 28).tobytes()
+    finally:
+        for name in names:  # the dead loop owned these blocks
+            try:
+                block = shared_memory.SharedMemory(name=name)
+            except FileNotFoundError:
+                continue
+            block.close()
+            block.unlink()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
