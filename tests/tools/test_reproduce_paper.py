@@ -1,0 +1,100 @@
+"""tools/reproduce_paper.py in --quick mode: files written and the paper's cases hold as numbers.
+
+The qualitative results checked here are the ones docs/paper_reproduction.md argues from:
+linear LQ fails on the hysteretic model, the nonlinear design fixes it, the linearized coupling
+(Eq. 28) leaves tens of µm on the quadratic plant, and with the paper's V, W the perturbation
+feedback does not change the delayed-schedule error while the δν feedforward does.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load_tool():
+    name = "reproduce_paper_under_test"
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / "reproduce_paper.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod          # dataclasses look their module up here
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    tool = _load_tool()
+    out = tmp_path_factory.mktemp("repro")
+    assert tool.main(["--out", str(out), "--quick"]) == 0
+    text = (out / "paper_reproduction.md").read_text()
+    return tool, out, text, tool.parse_error_table(text)
+
+
+def test_figures_and_markdown_exist(quick_run):
+    tool, out, text, table = quick_run
+    for name, *_ in tool.FIGURES:
+        png = out / "figures" / name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert png.stat().st_size > 10_000, name
+        assert f"](figures/{name})" in text
+    assert "## Tracking errors" in text and "## Where we disagree with the paper" in text
+    expected = {"fig4", "fig5", "fig5-eq28", "fig6-eq28-own", "fig6-eq28", "fig6-eq11",
+                "fig6-eq11-fine", "fig7", "fig8a", "fig8b", "fig8c", "fig8d", "fig8e"}
+    assert expected <= set(table)
+
+
+def test_linear_vs_nonlinear_design(quick_run):
+    *_, t = quick_run
+    rms = {k: v[0] for k, v in t.items()}
+    assert rms["fig4"] < 0.1                              # linear regime: excellent
+    assert rms["fig5"] > 10 * rms["fig6-eq11"]            # hysteretic + quadratic plant
+    assert rms["fig5"] > 10 * rms["fig6-eq11-fine"]
+    assert rms["fig5-eq28"] > 10 * rms["fig6-eq28-own"]   # hysteresis alone
+
+
+def test_quadratic_aware_design_beats_linearized_coupling(quick_run):
+    *_, t = quick_run
+    assert t["fig6-eq28"][0] > 10.0                       # tens of µm off (DESIGN.md ~30)
+    assert t["fig6-eq11"][0] < 0.01 * t["fig6-eq28"][0]
+    assert t["fig6-eq11-fine"][0] < 0.1                   # not only on its own model
+
+
+def test_delay_and_feedback(quick_run):
+    *_, t = quick_run
+    ol = t["fig7"][0]
+    assert ol > 5.0
+    assert abs(t["fig8a"][0] - ol) < 0.05 * ol            # paper V, W: feedback inert
+    assert abs(t["fig8b"][0] - ol) < 0.05 * ol
+    assert t["fig8c"][0] < 0.5 * ol                       # δν with known δt helps
+    assert t["fig8e"][0] < 0.5 * ol                       # integral action, matched W
+
+
+def test_seeded_noise_is_reproducible(quick_run):
+    tool, *_ = quick_run
+    profile = tool.QUICK_PROFILE
+    cfg = tool.paper_config(profile, tool.LARGE_STROKE_M)
+    sched = tool.design_schedule(cfg, "nonlinear")
+    case = tool.LoopCase("fig8b", "x", "x", True, False, True)
+    a = tool.run_loop_case(case, sched, cfg, seed=7)
+    b = tool.run_loop_case(case, sched, cfg, seed=7)
+    c = tool.run_loop_case(case, sched, cfg, seed=8)
+    assert (a.y_m == b.y_m).all()
+    assert (a.y_m != c.y_m).any()                         # the noise does reach the loop
+
+
+def test_loop_without_delay_reproduces_the_schedule(quick_run):
+    """Plant stepping = `SampledTransducer.respond`; with no perturbation δu stays ~0."""
+    tool, *_ = quick_run
+    cfg = tool.paper_config(tool.QUICK_PROFILE, tool.LARGE_STROKE_M)
+    sched = tool.design_schedule(cfg, "nonlinear")
+    plant = tool.SampledTransducer.from_config(cfg)
+    for feedback in (False, True):
+        ls = tool.LoopSettings(0, feedback, None, 0.0, 1)
+        y, u, _ = tool.simulate_delayed_loop(sched, plant, ls)
+        assert abs(y - sched.y_star_m).max() < 1e-9
+        assert abs(u - sched.u_star_A_per_m).max() < 1e-3
