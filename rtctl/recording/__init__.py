@@ -5,7 +5,14 @@ cycle (a record from ``new_cycle_record()``), ``push_event(make_event(...))`` on
 ``stop()``. Offline: ``read_cycles`` / ``read_session`` and ``recover``.
 """
 
-from rtctl.recording.reader import CycleLog, LogError, read_cycles, read_session, session_paths
+from rtctl.recording.reader import (
+    CycleLog,
+    LogError,
+    read_attachments,
+    read_cycles,
+    read_session,
+    session_paths,
+)
 from rtctl.recording.record import (
     CYCLE_DTYPE,
     CYCLE_FIELDS,
@@ -37,6 +44,7 @@ __all__ = [
     "SessionInfo",
     "make_event",
     "new_cycle_record",
+    "read_attachments",
     "read_cycles",
     "read_session",
     "recover",

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from mcap.records import Channel, Header, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 
 from rtctl.recording.codec import RecordCodec, decode_generic
 from rtctl.recording.record import CYCLE_DTYPE, Event, events_from_array
@@ -35,7 +35,14 @@ from rtctl.recording.writer import (
     segment_path,
 )
 
-__all__ = ["CycleLog", "LogError", "read_cycles", "read_session", "session_paths"]
+__all__ = [
+    "CycleLog",
+    "LogError",
+    "read_attachments",
+    "read_cycles",
+    "read_session",
+    "session_paths",
+]
 
 _DECODE_BATCH = 50_000  # messages decoded at a time (bounds the bytes held in lists)
 
@@ -198,3 +205,17 @@ def read_session(path: str | Path) -> CycleLog:
     meta = dict(logs[0].meta)
     meta["reader"] = {**meta["reader"], "segments": str(len(paths))}
     return CycleLog(cycles, meta, events, all(log.complete for log in logs))
+
+
+def read_attachments(path: str | Path) -> dict[str, tuple[str, bytes]]:
+    """Attachments of one file as ``{name: (media_type, data)}`` (readable part only)."""
+    path = Path(path)
+    state = ScanState(size_bytes=check_mcap_file(path))
+    try:
+        return {
+            rec.name: (rec.media_type, rec.data)
+            for rec in scan_records(path, state)
+            if isinstance(rec, Attachment)
+        }
+    except OSError as exc:
+        raise LogError(f"{path}: read failed: {exc.strerror or exc}") from exc

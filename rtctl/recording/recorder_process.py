@@ -90,7 +90,7 @@ class _Sink:
         )
         meta = session_metadata(config.session, now_wall_iso())
         try:
-            self.writer = McapLogWriter(wcfg, meta)
+            self.writer = McapLogWriter(wcfg, meta, config.session.attachments)
         except OSError as exc:
             self._fail(exc, "open")
             status.set("files_written", 1)

@@ -65,11 +65,14 @@ class SessionInfo:
         config_toml: the run's configuration, TOML text (metadata ``config``, key ``toml``).
         schedule_hash: hash of the schedule file the loop executes.
         extra: further ``session`` metadata key/values (strings).
+        attachments: files to embed in the first segment, ``(name, media_type, data)``
+            (e.g. the schedule file); read back with ``reader.read_attachments``.
     """
 
     config_toml: str = ""
     schedule_hash: str = ""
     extra: dict[str, str] = field(default_factory=dict)
+    attachments: tuple[tuple[str, str, bytes], ...] = ()
 
 
 def session_metadata(info: SessionInfo, start_wall_iso: str) -> dict[str, dict[str, str]]:
@@ -124,12 +127,18 @@ class McapLogWriter:
     Any ``OSError`` (e.g. ENOSPC) propagates to the caller, which should then call ``abort``.
     """
 
-    def __init__(self, config: WriterConfig, metadata: dict[str, dict[str, str]]) -> None:
-        """Open the first segment immediately."""
+    def __init__(
+        self,
+        config: WriterConfig,
+        metadata: dict[str, dict[str, str]],
+        attachments: tuple[tuple[str, str, bytes], ...] = (),
+    ) -> None:
+        """Open the first segment immediately (``attachments`` go into it only)."""
         if config.compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}")
         self.config = config
         self._metadata = metadata
+        self._attachments = attachments
         self._cycles = cycle_codec()
         self._events = event_codec()
         self._closed_bytes = 0
@@ -168,6 +177,9 @@ class McapLogWriter:
         self._cycle_channel, self._event_channel = ids[CYCLE_TOPIC], ids[EVENT_TOPIC]
         for name, data in self._metadata.items():
             writer.add_metadata(name, {**data, "segment_index": str(self.files_opened - 1)})
+        if self.files_opened == 1:
+            for name, media_type, data in self._attachments:
+                writer.add_attachment(0, 0, name, media_type, data)
         self._writer = writer
         self._stream.flush()
 

@@ -12,7 +12,7 @@ from multiprocessing import shared_memory
 import numpy as np
 import pytest
 
-from rtctl.recording.reader import read_cycles, read_session
+from rtctl.recording.reader import read_attachments, read_cycles, read_session
 from rtctl.recording.record import LoopState, make_event
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.recording.recover import recover
@@ -47,7 +47,11 @@ def start(handles, tmp_path, name="run.mcap", **kw):
     cfg = RecorderConfig(
         path=tmp_path / name,
         flush_period_s=FLUSH_S,
-        session=SessionInfo(config_toml="rate_hz = 2000\n", schedule_hash="h123"),
+        session=SessionInfo(
+            config_toml="rate_hz = 2000\n",
+            schedule_hash="h123",
+            attachments=(("schedule.npz", "application/octet-stream", b"\x00sched\xff"),),
+        ),
         **kw,
     )
     h = RecorderHandle(cfg)
@@ -74,6 +78,9 @@ def test_round_trip_through_the_recorder_process(handles, tmp_path):
     assert [e.cause for e in log.events] == ["go", "end"] and log.events[1].cause_code == 2
     assert log.meta["session"]["schedule_hash"] == "h123"
     assert log.meta["config"]["toml"] == "rate_hz = 2000\n"
+    assert read_attachments(tmp_path / "run.mcap") == {
+        "schedule.npz": ("application/octet-stream", b"\x00sched\xff")
+    }
     assert not h.alive()
 
 
