@@ -62,44 +62,59 @@ def synthetic_cycles(n: int, seed: int) -> np.ndarray:
 
 def per_call_ns(fn, n_calls: int, repeats: int = 7) -> float:
     """Median over ``repeats`` of the mean cost of ``fn()`` over ``n_calls`` calls [ns]."""
+    return statistics.median(_means_ns(fn, n_calls, repeats))
+
+
+def _means_ns(fn, n_calls: int, repeats: int) -> list[float]:
+    """Mean cost of ``fn()`` [ns] in each of ``repeats`` runs of ``n_calls`` calls."""
     means = []
     for _ in range(repeats):
         t0 = time.perf_counter_ns()
         for _ in range(n_calls):
             fn()
         means.append((time.perf_counter_ns() - t0) / n_calls)
-    return statistics.median(means)
+    return means
+
+
+def median_and_min_ns(fn, n_calls: int, repeats: int = 15) -> tuple[float, float]:
+    """(median, min) over repeats of the mean per-call cost [ns]; min ~ the unloaded cost."""
+    means = _means_ns(fn, n_calls, repeats)
+    return statistics.median(means), min(means)
 
 
 def bench_push(out_dir: Path) -> None:
     """Push cost versus a bare numpy slot assignment."""
-    n = 20_000
+    n = 5_000
     rec = new_cycle_record()
     rec["position_meas_m"] = 1e-6
     arr = np.zeros(1 << 15, dtype=CYCLE_DTYPE)
+    slot = [0]
 
-    def bare_assign():
-        arr[7] = rec
+    def bare_assign():  # same work as a push minus the ring bookkeeping
+        slot[0] = (slot[0] + 1) & 0x7FFF
+        arr[slot[0]] = rec
 
-    bare = per_call_ns(bare_assign, n)
     ring = Ring.create(1 << 15, CYCLE_DTYPE, "bench")
 
     def ring_push():
         if not ring.push(rec):
             ring.pop_batch(1 << 15)
 
-    ring_ns = per_call_ns(ring_push, n)
+    results = {"bare numpy slot assignment": median_and_min_ns(bare_assign, n)}
+    results["Ring.push (no consumer)"] = median_and_min_ns(ring_push, n)
     ring.close()
     ring.unlink()
     handle = RecorderHandle(RecorderConfig(path=out_dir / "bench_push.mcap", ring_capacity=1 << 17))
     handle.start()
-    handle_ns = per_call_ns(lambda: handle.push(rec), n)
+    results["RecorderHandle.push, recorder on"] = median_and_min_ns(lambda: handle.push(rec), n)
     stats = handle.stop(timeout_s=30)
-    print("1. push cost (median of 7 x 20k calls)")
-    print(f"   bare numpy slot assignment      {bare:8.0f} ns  (baseline)")
-    print(f"   Ring.push                       {ring_ns:8.0f} ns  x{ring_ns / bare:.2f}")
-    print(f"   RecorderHandle.push, recorder on {handle_ns:7.0f} ns  x{handle_ns / bare:.2f}")
-    print(f"   (target <= 3000 ns; recorder dropped {stats.cycles_dropped})")
+    base_med, base_min = results["bare numpy slot assignment"]
+    print("1. push cost per call [ns], median / min of 15 x 5k calls")
+    for name, (med, low) in results.items():
+        print(
+            f"   {name:34s} {med:6.0f} / {low:5.0f}  x{med / base_med:.2f} / x{low / base_min:.2f}"
+        )
+    print(f"   (target <= 3000 ns; dropped while benchmarking: {stats.cycles_dropped})")
 
 
 def bench_encode() -> None:
