@@ -9,7 +9,7 @@ import pytest
 from rtctl.recording.live import analytics_off_env
 
 
-@pytest.fixture(autouse=True, scope="session")
+@pytest.fixture(autouse=True, scope="package")
 def _rerun_analytics_off(tmp_path_factory):
     """Point every process started by the tests at a rerun config with analytics disabled."""
     env = analytics_off_env(tmp_path_factory.mktemp("rerun-config"))
