@@ -34,6 +34,9 @@ from rtctl.commands.common import (
 from rtctl.config import Config, ConfigError, config_to_toml, load_config, model_hash
 from rtctl.design.schedule import ScheduleError, load_schedule
 
+#: Truth records written per batch in serve (in the idle half period after publish).
+SERVE_LOG_BATCH_PERIODS = 8
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="plant-sim", description="Emulated amplifier, "
@@ -116,8 +119,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     log = None
     try:
         if not args.no_log:
-            batch = max(1, round(0.005 / plant.params.period_s))   # ~5 ms per chunk
-            log = _truth_log(cfg, plant, args.log or cfg.log.dir, "plant_sim", batch)
+            log = _truth_log(cfg, plant, args.log or cfg.log.dir, "plant_sim", 1 << 30)
         if cfg.loop.gc_freeze:
             gc.collect()
             gc.freeze()
@@ -129,7 +131,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"{'' if log is None else ', truth log ' + str(log.path)}",
               file=sys.stderr, flush=True)
         report = serve(emu, busy_wait_us=cfg.loop.busy_wait_us, stop=stop,
-                       duration_s=args.duration)
+                       duration_s=args.duration, log_batch=SERVE_LOG_BATCH_PERIODS)
     finally:
         gc.enable()
         if log is not None:

@@ -109,10 +109,10 @@ class Emulator:
         m = self.plant.substeps
         self._h_ns = self.period_ns / m
         self._lat_sub = ps.sensor_latency_s * 1e9 / self._h_ns
-        size = 1 << max(4, int(np.ceil(np.log2(self._lat_sub + 2 * m + 4))))
-        self._hist = np.zeros(size)            # tip at global substep index g (mod size)
-        self._hist_mask = size - 1
+        periods = 1 << max(1, int(np.ceil(np.log2(self._lat_sub / m + 3))))
+        self._hist = np.zeros(periods * m)     # tip at global substep index g (mod size)
         self._g = 0                            # global substep index of state.t_ns
+        self._tip_index = self.plant.rod.model.elements - 1
         self._tip_counter = 0
         self._status_counter = 0
         self._stuck_nm: int | None = None
@@ -126,10 +126,11 @@ class Emulator:
         f = self._g - self._lat_sub
         if f < 0.0:
             return 0.0
+        hist, size = self._hist, self._hist.size
         i = int(f)
         w = f - i
-        y0 = self._hist[i & self._hist_mask]
-        return float(y0 if w == 0.0 else y0 + w * (self._hist[(i + 1) & self._hist_mask] - y0))
+        y0 = float(hist[i % size])
+        return y0 if w == 0.0 else y0 + w * (float(hist[(i + 1) % size]) - y0)
 
     def _draw_noise(self) -> float:
         if self._noise_i >= self._noise.size:
@@ -274,11 +275,11 @@ class Emulator:
         mask = self.faults.active_mask(t_ns)
         self.state, samples = self.plant.step(self.state, self._pending, t_ns, mask)
         self._pending = None
-        m, g, hist, hm = self.plant.substeps, self._g, self._hist, self._hist_mask
-        idx = (g + np.arange(m + 1)) & hm
-        hist[idx[:-1]] = samples.tip_m
-        hist[idx[-1]] = self.plant.tip_m(self.state)
-        self._g = g + m
+        m, hist = self.plant.substeps, self._hist
+        i = self._g % hist.size                 # a multiple of m: the period fits
+        hist[i:i + m] = samples.tip_m
+        hist[(i + m) % hist.size] = self.state.x[self._tip_index]
+        self._g += m
         if self.truth_log is not None:
             self.truth_log.append(self._cycle, t_ns, samples, mask)
         self._cycle += 1

@@ -68,10 +68,12 @@ class StopFlag:
 
 
 def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: float = 0.0,
-          clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
+          log_batch: int = 8, clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
     """Run the realtime loop until `stop.stop` (or `duration_s` of loop time, if > 0).
 
-    The emulator must have been built with t0_ns on `clock` (its first deadline)."""
+    The emulator must have been built with t0_ns on `clock` (its first deadline). Truth
+    records are written `log_batch` periods at a time in the idle window between publish
+    and consume (give the TruthLog a larger batch_periods so it never writes by itself)."""
     period = emu.period_ns
     half = period // 2
     busy_ns = int(busy_wait_us * 1000)
@@ -91,6 +93,9 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
             continue
         emu.publish(t)
         lateness.append(late)
+        log = emu.truth_log
+        if log is not None and log.pending_periods >= log_batch:
+            log.write_pending()                 # in the idle half period before consume
         wait_until(t + half, busy_ns, clock)
         emu.consume(t)
         emu.advance(t, period)

@@ -75,6 +75,11 @@ class TruthLog:
         if len(self._pending) >= self._batch_periods:
             self.write_pending()
 
+    @property
+    def pending_periods(self) -> int:
+        """Periods queued and not yet written."""
+        return len(self._pending)
+
     def write_pending(self) -> None:
         """Encode and write the queued periods as one chunk."""
         pending, self._pending = self._pending, []
