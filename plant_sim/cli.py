@@ -21,7 +21,7 @@ from plant_sim.node import Emulator
 from plant_sim.openloop import play_schedule, schedule_config, truth_tracking
 from plant_sim.params import truth_parameters
 from plant_sim.plant import TruthPlant
-from plant_sim.server import StopFlag, serve
+from plant_sim.server import StopFlag, apply_realtime_settings, serve
 from plant_sim.truthlog import TruthLog
 from rtctl.commands.common import (
     EX_CANTCREAT,
@@ -124,6 +124,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
             gc.collect()
             gc.freeze()
             gc.disable()
+        for w in apply_realtime_settings(cfg.loop):
+            print(f"plant-sim: warning: {w}", file=sys.stderr)
         t0 = time.monotonic_ns() + 20 * plant.period_ns
         emu = Emulator(cfg, bus, t0_ns=t0, truth_log=log, plant=plant)
         print(f"plant-sim: serving on {cfg.can.interface}:{cfg.can.channel} at "
@@ -144,7 +146,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     else:
         print(f"plant-sim: stopped after {report.cycles} cycles, {report.missed} missed, "
               f"lateness median {report.lateness_median_us:.1f} us max "
-              f"{report.lateness_max_us:.1f} us, {report.commands} commands, "
+              f"{report.lateness_max_us:.1f} us, work median {report.work_median_us:.1f} us, "
+              f"{report.commands} commands, "
               f"{report.rejected_frames} rejected frames", file=sys.stderr)
     return 0
 

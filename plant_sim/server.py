@@ -17,6 +17,9 @@ MCAP is finished and the exit code is 0.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import os
 import signal
 import time
 from collections.abc import Callable
@@ -25,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_sim.node import Emulator
+from rtctl.config.schema import LoopConfig
 
 
 @dataclass
@@ -35,11 +39,35 @@ class ServeReport:
     late_over_100us: int = 0
     lateness_median_us: float = 0.0
     lateness_max_us: float = 0.0
+    work_median_us: float = 0.0       # publish + consume + advance (+ log batch) per cycle
+    work_max_us: float = 0.0
     commands: int = 0
     rejected_frames: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+def apply_realtime_settings(loop: LoopConfig) -> list[str]:
+    """Honour loop.sched_fifo / priority / cpu / mlockall for this process.
+
+    Returns warnings for settings the OS refused (the loop still runs, without them)."""
+    warnings = []
+    if loop.cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {loop.cpu})
+        except (OSError, ValueError) as e:
+            warnings.append(f"loop.cpu = {loop.cpu}: {e}")
+    if loop.sched_fifo:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop.priority))
+        except (OSError, AttributeError) as e:
+            warnings.append(f"loop.sched_fifo: {e}")
+    if loop.mlockall:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        if libc.mlockall(3) != 0:              # MCL_CURRENT | MCL_FUTURE
+            warnings.append(f"loop.mlockall: {os.strerror(ctypes.get_errno())}")
+    return warnings
 
 
 def wait_until(deadline_ns: int, busy_wait_ns: int,
@@ -79,7 +107,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
     busy_ns = int(busy_wait_us * 1000)
     t = emu.state.t_ns
     end = t + int(duration_s * 1e9) if duration_s > 0 else None
-    lateness = []
+    lateness, work = [], []
     rep = ServeReport()
     while not stop.stop and (end is None or t < end):
         now = wait_until(t, busy_ns, clock)
@@ -96,9 +124,11 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         log = emu.truth_log
         if log is not None and log.pending_periods >= log_batch:
             log.write_pending()                 # in the idle half period before consume
-        wait_until(t + half, busy_ns, clock)
+        busy = clock() - now
+        woke = wait_until(t + half, busy_ns, clock)
         emu.consume(t)
         emu.advance(t, period)
+        work.append(busy + clock() - woke)
         rep.cycles += 1
         t += period
     if lateness:
@@ -106,6 +136,9 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         rep.lateness_median_us = float(np.median(lat))
         rep.lateness_max_us = float(lat.max())
         rep.late_over_100us = int(np.count_nonzero(lat > 100.0))
+        wk = np.array(work) * 1e-3
+        rep.work_median_us = float(np.median(wk))
+        rep.work_max_us = float(wk.max())
     rep.commands = emu.stats.commands
     rep.rejected_frames = int(emu.decoder.counts.sum())
     return rep

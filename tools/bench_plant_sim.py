@@ -179,7 +179,8 @@ def main() -> None:
         print(f"  realtime serve 5 kHz (FD, truth log) {args.realtime_s:.0f} s: "
               f"{rt['cycles']} cycles, {rt['missed']} missed, lateness median "
               f"{rt['lateness_median_us']:.1f} us, max {rt['lateness_max_us']:.0f} us, "
-              f"{rt['late_over_100us']} cycles > 100 us late")
+              f"{rt['late_over_100us']} cycles > 100 us late; work per cycle median "
+              f"{rt['work_median_us']:.1f} us, max {rt['work_max_us']:.0f} us (period 200 us)")
 
 
 if __name__ == "__main__":
