@@ -131,3 +131,15 @@ def test_truth_log_is_standard_protobuf_mcap_at_every_substep(rig_factory, tmp_p
         assert "toml" in meta["config"] and meta["plant_sim"]["substeps"] == str(m)
         decoded = [msg for _, _, _, msg in reader.iter_decoded_messages(topics=[TRUTH_TOPIC])]
     assert decoded[9].tip_m == rec["tip_m"][9] and decoded[-1].cycle == 29
+
+
+def test_lockstep_sessions_are_deterministic(rig_factory):
+    faults = "plant_sim.faults=['sensor_garbage@0.002:0.003', 'bus_flood@0.004:0.002']"
+    sets = (*FAST, "plant_sim.sensor_noise_m=5e-8", faults)
+    runs = []
+    for _ in range(2):
+        rig = rig_factory(*sets)
+        frames = [rig.cycle(0.03 * (k % 11)) for k in range(40)]
+        runs.append((frames, rig.decoder.counts.copy(), rig.emu.state.x.copy()))
+    assert runs[0][0] == runs[1][0]
+    assert np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])

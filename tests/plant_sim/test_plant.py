@@ -190,3 +190,30 @@ def test_unsupported_drift_and_bad_substeps_are_config_errors():
 def test_truth_never_uses_fewer_elements_than_the_design():
     assert truth_parameters(short_config("plant.elements=24")).elements == 24
     assert truth_parameters(short_config()).elements == 16
+
+
+def test_lifted_period_equals_a_plain_substep_integration():
+    """Swept HEM + lifted rod == HEM.step per node + the substep FOH recursion, on the general
+    (non-monotone) path: current loop, electronics delay, direction changes. The coil field is
+    continuous here, so its node values describe it completely."""
+    plant = plant_of("plant_sim.amplifier_bandwidth_hz=1500", "plant_sim.latency_s=0.0002",
+                     "plant_sim.amplifier_hold=zero", "plant_sim.substeps=4")
+    assert not plant._monotone and plant.delay_substeps == 2
+    currents = np.random.default_rng(3).uniform(-2.0, 2.5, 60)
+    out = run(plant, currents.tolist())
+    H = np.concatenate([s.field_A_per_m for _, s in out])
+    tip = np.concatenate([s.tip_m for _, s in out])
+    p, disc = plant.params, plant.rod.substep_model
+    hem, x = plant.hem.demagnetized(), np.zeros(plant.rod.n_states)
+    F = np.empty(H.size)
+    for n, h in enumerate(H.tolist()):
+        M, hem = plant.hem.step(hem, h)
+        F[n] = p.plant.A * p.a1 * ((p.M0_A_per_m + M) ** 2 - p.M0_A_per_m ** 2)
+    ref = np.empty(H.size)
+    for n in range(H.size):
+        ref[n] = x[p.elements - 1]
+        if n + 1 < H.size:
+            x = disc.Phi @ x + disc.Gamma0 * F[n] + disc.Gamma1 * F[n + 1]
+    np.testing.assert_allclose(np.concatenate([s.force_N for _, s in out]), F, rtol=1e-12)
+    np.testing.assert_allclose(tip, ref, rtol=0, atol=1e-14)
+    assert np.ptp(tip) > 20e-6
