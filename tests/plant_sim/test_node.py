@@ -139,7 +139,8 @@ def test_lockstep_sessions_are_deterministic(rig_factory):
     runs = []
     for _ in range(2):
         rig = rig_factory(*sets)
-        frames = [rig.cycle(0.03 * (k % 11)) for k in range(40)]
+        frames = [[f if f is None else f._replace(rx_timestamp_s=0.0)   # wall clock stamp
+                   for f in rig.cycle(0.03 * (k % 11))] for k in range(40)]
         runs.append((frames, rig.decoder.counts.copy(), rig.emu.state.x.copy()))
     assert runs[0][0] == runs[1][0]
     assert np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
