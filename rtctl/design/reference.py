@@ -5,7 +5,8 @@
   s = stroke, e(t) a smooth (raised-cosine) ramp in and out, so r starts and ends at rest with
   zero slope. The profile repeats every lobe, i.e. every 1/(rpm/60·lobes) s.
 - paper: the ramp–oscillate–ramp profile of section 4.1.1: the mean ramps linearly to s/2,
-  oscillates ±s/2 at `frequency_hz`, and ramps back to zero.
+  oscillates ±s/2 at `frequency_hz` for as many whole periods as fit between the ramps (so
+  the profile is continuous), and ramps back to zero.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ def reference_m(ref: ReferenceConfig, t_s: np.ndarray) -> np.ndarray:
     if ref.kind == "paper":
         mean = np.interp(t, [0.0, ref.ramp_s, ref.duration_s - ref.ramp_s, ref.duration_s],
                          [0.0, 1.0, 1.0, 0.0])
-        inside = (t >= ref.ramp_s) & (t <= ref.duration_s - ref.ramp_s)
+        periods = np.floor((ref.duration_s - 2 * ref.ramp_s) * ref.frequency_hz + 1e-9)
+        inside = (t >= ref.ramp_s) & (t <= ref.ramp_s + periods / ref.frequency_hz)
         osc = np.where(inside, np.sin(2 * np.pi * ref.frequency_hz * (t - ref.ramp_s)), 0.0)
         return ref.offset_m + half * (mean + osc * np.minimum(mean, 1.0))
     w = 2 * np.pi * lobe_frequency_hz(ref)

@@ -125,3 +125,14 @@ def test_cli_errors_have_exit_codes(tmp_path, capsys):
     assert main(["design", "--out", str(tmp_path / "x"), "--quiet",
                  "--set", "reference.stroke_m=0.0003"]) == 1
     assert "current_limit_A" in capsys.readouterr().err
+
+
+def test_paper_profile_is_continuous_for_any_window():
+    from rtctl.design.reference import reference_m
+    for dur in (0.5, 2.5, 3.3):
+        ref = load_config(sets=["reference.kind=paper", f"reference.duration_s={dur}",
+                                "reference.ramp_s=0.1"]).reference
+        t = np.arange(0, dur, 1e-4)
+        r = reference_m(ref, t)
+        assert np.max(np.abs(np.diff(r))) < 2 * np.pi * ref.frequency_hz * 50e-6 * 1e-4 * 1.5
+        assert r.max() == pytest.approx(100e-6, rel=0.02) or dur < 0.7
