@@ -77,6 +77,9 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("rejected", "<u4", (N_REJECT_KINDS,), "cumulative rejected CAN frames by kind [-]"),
     Field("correction_A_per_m", "<f8", (), "learning (repetitive) correction, 0 if none [A/m]"),
     Field("flags", "<u4", (), "spare bits; bit0 FLAG_SENSOR_FRESH"),
+    Field("overruns", "<u4", (), "cumulative skipped (overrun) cycles [-]"),
+    Field("dropped_records", "<u4", (), "cumulative records the ring refused [-]"),
+    Field("schedule_index", "<i8", (), "schedule sample j while RUNNING, -1 otherwise [-]"),
 )
 
 EVENT_FIELDS: tuple[Field, ...] = (

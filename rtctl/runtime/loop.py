@@ -245,6 +245,9 @@ class ControlLoop:
         rec["fault_flags"] = self.sup.faults
         rec["rejected"][:7] = self.busio.rejected
         rec["flags"] = FLAG_SENSOR_FRESH if fresh else 0
+        rec["overruns"] = self.counters.overruns
+        rec["dropped_records"] = self.counters.dropped_records
+        rec["schedule_index"] = j
         rec["compute_ns"] = time.perf_counter_ns() - wall0
         while not self.sink.push(rec):
             if not self.block_on_full or not self._recorder_ok():

@@ -19,7 +19,7 @@ from rtctl.recording.record import (
 
 def test_cycle_dtype_layout_is_packed_little_endian_and_in_table_order():
     assert CYCLE_DTYPE.names == tuple(f.name for f in CYCLE_FIELDS)
-    assert CYCLE_DTYPE.itemsize == 4 * 8 + 9 * 8 + 1 + 4 + 8 * 4 + 8 + 4  # 153 B, no padding
+    assert CYCLE_DTYPE.itemsize == 4 * 8 + 9 * 8 + 1 + 4 + 8 * 4 + 8 + 4 + 4 + 4 + 8  # 169 B
     offsets = [CYCLE_DTYPE.fields[n][1] for n in CYCLE_DTYPE.names]
     assert offsets == sorted(offsets) and offsets[0] == 0
     for name in CYCLE_DTYPE.names:

@@ -1,0 +1,98 @@
+"""`rtctl sim`: a whole simulated session against the emulator, with report and figure."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rtctl.commands.common import (
+    add_config_options,
+    config_from_args,
+    print_json,
+    progress_printer,
+)
+from rtctl.config import load_config
+from rtctl.runtime.loop import CONTROLLERS
+from rtctl.sim.run import simulate
+
+COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "sim", help="run a simulated session: controller and emulator on one bus",
+        description="Design the schedule (or reuse the cached one for this configuration), "
+                    "run the loop against the plant emulator in lockstep (deterministic, "
+                    "faster than real time), write controller.mcap, truth.mcap, report.json "
+                    "and report.png into a new folder under the log folder, print a report.")
+    add_config_options(p)
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="profile duration in seconds (sets reference.duration_s)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="nonlinear-lqg",
+                   help="nonlinear-lqg (default), nonlinear-open (schedule alone), "
+                        "linear-lq (the paper's linear design, Eqs. 31-36)")
+    p.add_argument("--compare", action="store_true",
+                   help=f"run {', '.join(COMPARE)} on this configuration, print one table")
+    p.add_argument("--log", metavar="DIR", help="log folder (default log.dir)")
+    p.add_argument("--rerun", default="", metavar="SPEC",
+                   help="live view: spawn | save:PATH | connect:URL")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    sets = list(args.sets)
+    if args.duration is not None:
+        sets.append(f"reference.duration_s={args.duration}")
+    cfg = load_config(args.config, sets) if args.duration is not None else config_from_args(args)
+    root = Path(args.log or cfg.log.dir)
+    show = progress_printer("sim", quiet=args.quiet)
+    names = COMPARE if args.compare else (args.controller,)
+    reports = {}
+    for name in names:
+        reports[name] = simulate(cfg, name, root, rerun=args.rerun,
+                                 progress=lambda text, n=name: show(n, text))
+    show.done()
+    if args.json:
+        print_json(reports if args.compare else reports[names[0]])
+    elif args.compare:
+        print_compare(reports)
+    else:
+        print_report(reports[names[0]])
+    return 0
+
+
+def _um(v) -> str:
+    return "-" if v is None else f"{v * 1e6:.3f}"
+
+
+def print_report(r: dict) -> None:
+    print(f"session      {r['controller']}  ({r['cycles']} cycles at {r['rate_hz']:.0f} Hz, "
+          f"final state {r['final_state']})")
+    print(f"truth error  RMS {_um(r['truth_rms_error_m'])} um, max {_um(r['truth_max_error_m'])}"
+          f" um (intersample)   measured RMS {_um(r['measured_rms_error_m'])} um")
+    revs = r.get("revolution_rms_error_m") or []
+    if revs:
+        print("revolutions  RMS " + " ".join(f"{v * 1e6:.2f}" for v in revs[:12])
+              + (" ..." if len(revs) > 12 else "") + " um")
+    print(f"current      peak {r['peak_current_A']:.3f} A, limit violations "
+          f"{r['limit_violations']}")
+    c, lat = r["compute_us"], r["lateness_us"]
+    print(f"timing       compute p50 {c['p50']:.1f} us p99 {c['p99']:.1f} us; lateness p50 "
+          f"{lat['p50']:.1f} us; overruns {r['overruns']}; dropped records "
+          f"{r['dropped_records']}")
+    print(f"speed        {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
+          f"({r['realtime_factor']:.1f}x real time)")
+    for f in r["faults"]:
+        print(f"fault        t = {f['t_s']:.4f} s: {f['kind']}")
+    print(f"logs         {r['log_dir']}  (figure {r['figure']})")
+
+
+def print_compare(reports: dict) -> None:
+    print(f"{'controller':<16} {'truth RMS um':>12} {'truth max um':>12} {'meas RMS um':>12} "
+          f"{'peak A':>7} {'state':>6}")
+    for name, r in reports.items():
+        print(f"{name:<16} {_um(r['truth_rms_error_m']):>12} {_um(r['truth_max_error_m']):>12} "
+              f"{_um(r['measured_rms_error_m']):>12} {r['peak_current_A']:>7.3f} "
+              f"{r['final_state']:>6}")

@@ -1,0 +1,86 @@
+"""`rtctl sim` end to end: schedule (cached by model hash), session, metrics, figure."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from rtctl.config import Config, model_hash
+from rtctl.design.pipeline import design_schedule
+from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
+from rtctl.recording.reader import read_session
+from rtctl.sim.figure import session_figure
+from rtctl.sim.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
+from rtctl.sim.session import run_lockstep
+
+SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
+                 "linear-lq": "linear", "linear-lqg": "linear"}
+
+
+def cached_schedule(cfg: Config, kind: str, cache_dir: Path,
+                    progress: Callable | None = None) -> tuple[Schedule, bool]:
+    """The schedule for (configuration, kind), designed once and cached by model hash."""
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    path = cache_dir / f"{kind}-{model_hash(cfg)[:24]}.schedule"
+    if path.exists():
+        try:
+            return load_schedule(path), True
+        except ScheduleError:
+            path.unlink()
+    sched = design_schedule(cfg, kind, progress=progress)
+    save_schedule(sched, path)
+    return sched, False
+
+
+def new_log_dir(root: Path, label: str) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    base = root / f"{stamp}-{label}"
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = Path(f"{base}-{n}")
+    return path
+
+
+def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> dict:
+    """Metrics of a finished session, from its two logs (what `rtctl inspect` shows too)."""
+    from plant_sim.truthlog import read_truth
+
+    log = read_session(controller_log)
+    cfg = log_config(log.meta)
+    truth = read_truth(truth_log)
+    window = running_window_ns(log.cycles)
+    report = controller_metrics(log.cycles, log.events, cfg)
+    report.update(truth_metrics(truth, window, cfg))
+    report["log_dir"] = str(log_dir)
+    report["controller"] = log.meta.get("session", {}).get("controller", "")
+    return report, truth, log.cycles, window, cfg
+
+
+def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
+             progress: Callable[[str], None] | None = None, learning=None) -> dict:
+    """Design (or reuse) the schedule, run one lockstep session, write report and figure."""
+    say = progress or (lambda text: None)
+    kind = SCHEDULE_KIND[controller]
+    sched, cached = cached_schedule(cfg, kind, log_root / ".cache",
+                                    lambda i, r, J: say(f"design iteration {i}, "
+                                                        f"residual {r:.2e}"))
+    say(f"schedule: {kind}, {sched.steps} steps ({'cached' if cached else 'designed'})")
+    log_dir = new_log_dir(log_root, f"sim-{controller}")
+    t0 = time.perf_counter()
+    result = run_lockstep(cfg, sched, log_dir, controller=controller, rerun=rerun,
+                          learning=learning,
+                          progress=lambda k, n: say(f"cycle {k}/{n}"))
+    wall = time.perf_counter() - t0
+    report, truth, cycles, window, log_cfg = session_report(log_dir, result.controller_log,
+                                                            result.truth_log)
+    sim_s = result.cycles / cfg.loop.rate_hz
+    report.update(wall_s=wall, simulated_s=sim_s, realtime_factor=sim_s / wall if wall else 0.0,
+                  schedule_hash=sched.content_hash, dropped_records=result.dropped_records)
+    fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
+                         f"rtctl sim — {controller}")
+    report["figure"] = str(fig)
+    (log_dir / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True))
+    return report
