@@ -1,23 +1,30 @@
 """Perturbation LQG about the optimal schedule (Eqs. 47–57), discrete, at the loop rate.
 
-Perturbation model (Eq. 47) linearized about u*: δF ≈ ḡ δu with ḡ the mean tangent gain of
-the schedule. The loop reads y_k at t_k and sends the setpoint the amplifier reaches at
-t_{k+1}, so its decision at cycle k is δu_{k+1}: one sample of input delay. In the standard
-form of the hold-matched discretization the regulator state is s_k = [δz_k; δu_k]:
+Perturbation model (Eq. 47) linearized about u*: δF_k = g_k δu_k with g_k the tangent gain
+dF/du of the schedule at sample k (Eq. 47's B linearized around u*(t) is time varying). The
+design is therefore done in *force* coordinates, where the perturbation system is exactly
+linear time-invariant, and the loop converts δF to field with the local gain,
+δu_k = δF_k / g_k (an exact linearization along the trajectory; with one mean gain ḡ the
+loop gain would vary 2× over the stroke). The loop reads y_k at t_k and sends the setpoint the
+amplifier reaches at t_{k+1}, so its decision at cycle k is δF_{k+1}: one sample of input
+delay. In the standard form of the hold-matched discretization the regulator state is
+s_k = [δz_k; δF_k]:
 
-    s_{k+1} = [[Φ, Γḡ], [0, 0]] s_k + [0; 1] δu_{k+1},     δy_k = [C, Dḡ] s_k.
+    s_{k+1} = [[Φ, Γ], [0, 0]] s_k + [0; 1] δF_{k+1},     δy_k = [C, D] s_k.
 
-Regulator (Eqs. 48–50): the cost q1 δw_N² + q2 δẇ_N² (Eq. 49, on δx = δz + Γ1 ḡ δu) plus
-R δu², sampled (× Δt), gives K_s from the DARE (Eq. 34's discrete form); δu_{k+1} = −K_s ŝ_k.
+Regulator (Eqs. 48–50): the cost q1 δw_N² + q2 δẇ_N² (Eq. 49, on δx = δz + Γ1 δF) plus
+R δu² ≈ (R/ḡ²) δF² (ḡ the mean gain), sampled (× Δt), gives K_s from the DARE (Eq. 34's
+discrete form); δF_{k+1} = −K_s ŝ_k.
 
-Estimator (Eqs. 52–56): a steady-state Kalman filter on e = [δz; δu; d] where d is an optional
+Estimator (Eqs. 52–56): a steady-state Kalman filter on e = [δz; δF; d] where d is an optional
 constant force disturbance at the tip (random walk, intensity V_d) that gives integral action:
-the loop adds −d̂/ḡ. Process noise: a white tip force of intensity V (N²·s) held per sample,
+the loop adds −d̂. Process noise: a white tip force of intensity V (N²·s) held per sample,
 cov Γ Γᵀ V/Δt; measurement noise variance W/Δt (Eq. 55's W is an intensity).
 
 Feedforward δν (Eq. 51) for a known timing offset δt: with δr_k = r(t_k + δt) − r(t_k) the
 auxiliary recursion ν_k = (A_s − B_s K_s)ᵀ ν_{k+1} + C_sᵀ q1Δt δr_k (ν_T = 0, the paper's zero
-final condition) gives δu_ff,k = B_sᵀ ν_{k+1} / (R_s + B_sᵀ Π_s B_s).
+final condition) gives δF_ff,k = B_sᵀ ν_{k+1} / (R_s + B_sᵀ Π_s B_s) (N; the schedule stores it
+as field, divided by g_k).
 """
 
 from __future__ import annotations
@@ -34,8 +41,8 @@ from rtctl.model.rod import DiscreteModel
 @dataclass(frozen=True)
 class LQGGains:
     """Everything the loop needs for the perturbation feedback."""
-    g_bar: float                 # N per A/m
-    K_fb: np.ndarray             # (n+1,) regulator gain on [δz; δu]
+    g_bar: float                 # N per A/m (mean gain; scales the field penalty only)
+    K_fb: np.ndarray             # (n+1,) regulator gain on [δz; δF], N per state unit
     kf_F: np.ndarray             # estimator transition (n_e × n_e)
     kf_B: np.ndarray             # (n_e, 1)
     kf_H: np.ndarray             # (1, n_e)
@@ -52,33 +59,33 @@ def _regulator(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int):
     n = Phi.shape[0]
     As = np.zeros((n + 1, n + 1))
     As[:n, :n] = Phi
-    As[:n, n] = Gam * g_bar
+    As[:n, n] = Gam
     Bs = np.zeros((n + 1, 1))
     Bs[n, 0] = 1.0
-    Ts = np.hstack([np.eye(n), (disc.Gamma1 * g_bar)[:, None]])   # δx = Ts s
+    Ts = np.hstack([np.eye(n), disc.Gamma1[:, None]])   # δx = Ts s
     Qx = np.zeros((n, n))
     Qx[n_tip - 1, n_tip - 1] = d.q1
     Qx[2 * n_tip - 1, 2 * n_tip - 1] = d.q2
     Qs = Ts.T @ Qx @ Ts * disc.dt_s
-    Rs = np.array([[d.R_fb * disc.dt_s]])
+    Rs = np.array([[d.R_fb * disc.dt_s / (g_bar * g_bar)]])
     Pis = solve_discrete_are(As, Bs, Qs, Rs)
     Hs = float(Rs[0, 0] + Bs[:, 0] @ Pis @ Bs[:, 0])
     K = (Bs[:, 0] @ Pis @ As) / Hs
     return As, Bs, K, Pis, Hs, Ts
 
 
-def _estimator(disc: DiscreteModel, g_bar: float, d: DesignConfig):
+def _estimator(disc: DiscreteModel, d: DesignConfig):
     Phi, Gam, C, D = disc.standard_form()
     n = Phi.shape[0]
     ne = n + 2 if d.disturbance_state else n + 1
     F = np.zeros((ne, ne))
     F[:n, :n] = Phi
-    F[:n, n] = Gam * g_bar
+    F[:n, n] = Gam
     B = np.zeros((ne, 1))
     B[n, 0] = 1.0
     H = np.zeros((1, ne))
     H[0, :n] = C
-    H[0, n] = D * g_bar
+    H[0, n] = D
     Qn = np.zeros((ne, ne))
     Qn[:n, :n] = np.outer(Gam, Gam) * d.V / disc.dt_s
     Qn[n, n] = 1e-30 * (1.0 + (Gam @ Gam) * d.V / disc.dt_s)
@@ -97,7 +104,7 @@ def _estimator(disc: DiscreteModel, g_bar: float, d: DesignConfig):
 def design_lqg(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int) -> LQGGains:
     """Regulator and steady-state Kalman gains of the perturbation system (Eqs. 48–56)."""
     _, _, K, _, _, Ts = _regulator(disc, g_bar, d, n_tip)
-    F, B, H, Qn, Rn, L, P = _estimator(disc, g_bar, d)
+    F, B, H, Qn, Rn, L, P = _estimator(disc, d)
     n = disc.Phi.shape[0]
     sel = np.zeros((2, F.shape[0]))
     sel[:, : n + 1] = Ts[[n_tip - 1, 2 * n_tip - 1], :]
@@ -106,13 +113,13 @@ def design_lqg(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int) -
 
 def delay_feedforward(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int,
                       r_m: np.ndarray, r_shifted_m: np.ndarray) -> np.ndarray:
-    """δu_ff (A/m) of Eq. 51 for δr = r(t + δt) − r(t); zeros when the two are equal."""
+    """δF_ff (N) of Eq. 51 for δr = r(t + δt) − r(t); zeros when the two are equal."""
     dr = np.asarray(r_shifted_m) - np.asarray(r_m)
     if not np.any(dr):
         return np.zeros(dr.size)
     As, Bs, K, Pis, Hs, Ts = _regulator(disc, g_bar, d, n_tip)
     Phi, Gam, C, D = disc.standard_form()
-    Cs = np.concatenate([C, [D * g_bar]])
+    Cs = np.concatenate([C, [D]])
     Acl_T = (As - Bs @ K[None, :]).T
     q = d.q1 * disc.dt_s
     T = dr.size - 1

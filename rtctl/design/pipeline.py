@@ -48,7 +48,8 @@ def design_schedule(cfg: Config, kind: str = "nonlinear",
     n_tip = cfg.plant.elements
     gains = design_lqg(model.disc, g_bar, cfg.design, n_tip)
     r_shift = reference_m(cfg.reference, t + cfg.design.delay_s)
-    du_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r, r_shift)
+    dF_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r, r_shift)
+    du_ff = dF_ff / resp.gain_N_per_A_per_m
     arrays = {
         "u_star_A_per_m": u, "x_star": resp.x, "y_star_m": resp.y_m, "r_m": r,
         "M_star_A_per_m": resp.M_A_per_m, "F_star_N": resp.force_N,

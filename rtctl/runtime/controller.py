@@ -5,12 +5,14 @@ setpoint the amplifier reaches at t_{j+1} (see `rtctl.design.lqg`):
 
     δy_j = y_j − y*_j                                   (Eq. 47, measured perturbation)
     ê_j|j = ê_j|j−1 + K_kf (δy_j − H ê_j|j−1)          (filterpy update_steadystate, Eq. 52)
-    δu_{j+1} = −K_fb [δẑ_j; δu_j] − d̂_j / ḡ + δu_ff,j+1  (Eq. 50 with δν, Eq. 51)
+    δF_{j+1} = −K_fb [δẑ_j; δF_j + d̂_j] − d̂_j          (Eq. 50, force coordinates; the
+                                                          regulator sees the total force)
+    δu_{j+1} = δF_{j+1} / g_{j+1} + δu_ff,j+1            (local tangent gain; δν, Eq. 51)
     u_{j+1} = u*_{j+1} + c_{j+1} + δu_{j+1}             (c: learned correction, if any)
-    ê_{j+1|j} = F ê_j|j + B δu_applied                  (filterpy predict_steadystate)
+    ê_{j+1|j} = F ê_j|j + B g_{j+1} δu_applied          (filterpy predict_steadystate)
 
 δu_applied is what was really sent after the current and slew limits, so the estimator always
-knows the true input. The estimator state is e = [δz; δu; d] (d: disturbance force).
+knows the true input. The estimator state is e = [δz; δF; d] (d: disturbance force, N).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ class LQGController:
         self.y_star = np.asarray(sched.y_star_m, dtype=float)
         self.r = np.asarray(sched.r_m, dtype=float)
         self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
+        self.g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float)
         self.steps = sched.steps
         self.feedback = bool(feedback)
         self.g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
@@ -52,6 +55,7 @@ class LQGController:
         kf.K = np.array(sched.kf_K, dtype=float)
         self.kf = kf
         self._z = np.zeros((1, 1))
+        self._s = np.zeros(self.n_reg)
         self._u = np.zeros((1, 1))
         self.reset()
 
@@ -72,16 +76,21 @@ class LQGController:
         if not self.feedback:
             return 0.0
         x = self.kf.x
-        du = -float(self.K_fb @ x[: self.n_reg, 0])
         if self.disturbance:
-            du -= float(x[self.n_reg, 0]) / self.g_bar
-        if j + 1 <= self.steps:
-            du += self.du_ff[j + 1]
-        return du
+            # The regulator acts on the total tip force δF + d; the loop supplies δF.
+            d = float(x[self.n_reg, 0])
+            s = self._s
+            s[:] = x[: self.n_reg, 0]
+            s[-1] += d
+            dF = -float(self.K_fb @ s) - d
+        else:
+            dF = -float(self.K_fb @ x[: self.n_reg, 0])
+        i = min(j + 1, self.steps)
+        return dF / self.g[i] + self.du_ff[i]
 
-    def predict(self, du_applied: float) -> None:
-        """Time update with the perturbation field really applied for the next sample."""
-        self._u[0, 0] = du_applied
+    def predict(self, j: int, du_applied: float) -> None:
+        """Time update with the field perturbation really applied at sample j+1."""
+        self._u[0, 0] = du_applied * self.g[min(j + 1, self.steps)]
         self.kf.predict_steadystate(self._u)
 
     def scheduled_field(self, j: int) -> float:

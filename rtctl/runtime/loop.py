@@ -25,7 +25,13 @@ import numpy as np
 from rtctl.config.schema import Config
 from rtctl.design.schedule import Schedule
 from rtctl.protocol import AmplifierMode, AmplifierState
-from rtctl.recording.record import FLAG_SENSOR_FRESH, LoopState, make_event, new_cycle_record
+from rtctl.recording.record import (
+    CYCLE_DTYPE,
+    FLAG_SENSOR_FRESH,
+    N_REJECT_KINDS,
+    LoopState,
+    make_event,
+)
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.controller import LQGController
 from rtctl.runtime.limits import CurrentLimits, clamp_current, ramp_toward_zero
@@ -75,7 +81,8 @@ class ControlLoop:
         self.limits = CurrentLimits(cfg.actuator.current_limit_A,
                                     cfg.actuator.slew_limit_A_per_s, self.period_ns * 1e-9)
         self.turns = cfg.actuator.turns_per_m
-        self.rec = new_cycle_record()
+        self._rec_arr = np.zeros(1, dtype=CYCLE_DTYPE)
+        self._rejected = np.zeros(N_REJECT_KINDS, dtype=np.uint32)
         self.counters = LoopCounters()
         self.current_A = 0.0
         self.k_start = -1
@@ -182,7 +189,7 @@ class ControlLoop:
             if abs(cmd * self.turns - field) > 1e-9 * max(abs(field), 1.0):
                 self.counters.limit_hits += 1
             du_applied = cmd * self.turns - u_star - corr
-            ctrl.predict(du_applied)
+            ctrl.predict(j, du_applied)
             if self.learning is not None:
                 self.learning.observe(j, ctrl.reference(j), self.busio.inputs.position_m)
             return cmd, True, AmplifierMode.CURRENT, (u_star, du_applied, corr, cmd * self.turns)
@@ -226,31 +233,20 @@ class ControlLoop:
         return True if alive is None else bool(alive())
 
     def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts):
-        rec = self.rec
+        """Fill the fixed-size record in one structured assignment and hand it over."""
         est_p, est_v = self.ctrl.estimate(j) if j >= 0 else (math.nan, math.nan)
-        rec["t_ns"] = t_ns
-        rec["cycle"] = k
-        rec["lateness_ns"] = lateness_ns
-        rec["position_meas_m"] = inp.position_m
-        rec["position_ref_m"] = self.ctrl.reference(j) if j >= 0 else 0.0
-        rec["u_star_A_per_m"] = parts[0]
-        rec["du_A_per_m"] = parts[1]
-        rec["correction_A_per_m"] = parts[2]
-        rec["field_A_per_m"] = parts[3]
-        rec["current_cmd_A"] = cmd
-        rec["est_position_m"] = est_p
-        rec["est_velocity_m_per_s"] = est_v
-        rec["innovation_m"] = innovation
-        rec["state"] = int(self.sup.state)
-        rec["fault_flags"] = self.sup.faults
-        rec["rejected"][:7] = self.busio.rejected
-        rec["flags"] = FLAG_SENSOR_FRESH if fresh else 0
-        rec["overruns"] = self.counters.overruns
-        rec["dropped_records"] = self.counters.dropped_records
-        rec["schedule_index"] = j
-        rec["compute_ns"] = time.perf_counter_ns() - wall0
+        rej = self._rejected
+        rej[:7] = self.busio.rejected
+        c = self.counters
+        ref = self.ctrl.reference(j) if j >= 0 else 0.0
+        self._rec_arr[0] = (
+            t_ns, k, lateness_ns, time.perf_counter_ns() - wall0, inp.position_m, ref,
+            parts[0], parts[1], parts[3], cmd, est_p, est_v, innovation, int(self.sup.state),
+            self.sup.faults, rej, parts[2], FLAG_SENSOR_FRESH if fresh else 0, c.overruns,
+            c.dropped_records, j)
+        rec = self._rec_arr[0]
         while not self.sink.push(rec):
             if not self.block_on_full or not self._recorder_ok():
-                self.counters.dropped_records += 1
+                c.dropped_records += 1
                 break
             time.sleep(0.0005)
