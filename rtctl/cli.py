@@ -12,8 +12,12 @@ import sys
 
 from rtctl.commands import (
     common,
+    compare_cmd,
     config_cmd,
     design_cmd,
+    inspect_cmd,
+    log_cmd,
+    replay_cmd,
     run_cmd,
     schedule_cmd,
     sim_cmd,
@@ -29,7 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Every command takes --config FILE and repeated --set section.key=value "
                "(e.g. --set loop.rate_hz=5000 --set plant_sim.mismatch.kL=1.1).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in (sim_cmd, design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd):
+    for module in (sim_cmd, design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd,
+                   inspect_cmd, log_cmd, replay_cmd, compare_cmd):
         module.register(sub)
     return parser
 
