@@ -101,8 +101,9 @@ class DesignConfig:
     R: float = _f(1e-10, "field penalty R (Eqs. 24, 33)", "m^2/(A^2*s)", 0, lo_open=True)
     P: float = _f(-1.0, "terminal penalty P; negative means P = C Π C^T (paper)", "1/m^2")
     q1: float = _f(1e16, "perturbation penalty on tip displacement (Eq. 49)", "1/(m^2*s)", 0)
-    q2: float = _f(1e9, "perturbation penalty on tip velocity (Eq. 49); the paper's 1e11 "
-                   "makes the 2 kHz regulator slow (pole 0.85 instead of 0.16)", "s/m^2", 0)
+    q2: float = _f(1e10, "perturbation penalty on tip velocity (Eq. 49); 1e10 keeps the loop "
+                   "stable with one unmodelled sample of delay at twice the gain (the paper's "
+                   "1e11 is slow, 1e9 fast but fragile)", "s/m^2", 0)
     R_fb: float = _f(1e-12, "perturbation field penalty R (Eq. 48)", "m^2/(A^2*s)", 0,
                      lo_open=True)
     V: float = _f(1.0, "process-noise intensity of a white tip force (δG); per-sample "
@@ -113,8 +114,8 @@ class DesignConfig:
     disturbance_state: bool = _f(True, "augment the Kalman filter with a constant-force "
                                  "disturbance state (integral action)", "")
     Vd: float = _f(1e7, "random-walk intensity of the disturbance force state", "N^2/s", 0)
-    delay_s: float = _f(0.0, "known timing offset δt compensated by the feedforward δν "
-                        "(Eq. 51)", "s", 0, 1.0)
+    delay_s: float = _f(0.0, "known command delay δt: modelled in the LQG and compensated by "
+                        "playing the schedule ahead (δν of Eq. 51 is stored too)", "s", 0, 1.0)
     tolerance: float = _f(1e-6, "relative convergence tolerance of the nonlinear solve", "",
                           0, 1, lo_open=True)
     max_iterations: int = _f(50, "iteration limit of the nonlinear solve", "", 1, 10000)

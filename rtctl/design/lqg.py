@@ -21,6 +21,12 @@ constant force disturbance at the tip (random walk, intensity V_d) that gives in
 the loop adds −d̂. Process noise: a white tip force of intensity V (N²·s) held per sample,
 cov Γ Γᵀ V/Δt; measurement noise variance W/Δt (Eq. 55's W is an intensity).
 
+A known command delay δt = design.delay_s (n_d samples) is part of the model: a delay line of
+n_d commands extends s, so regulator and estimator know when a decision takes effect, and the
+loop plays the schedule n_d samples ahead. This compensates the delay exactly and supersedes
+the paper's feedforward below, which is still computed and stored (schedule `du_ff_A_per_m`,
+used by the paper reproduction) but not added by the loop.
+
 Feedforward δν (Eq. 51) for a known timing offset δt: with δr_k = r(t_k + δt) − r(t_k) the
 auxiliary recursion ν_k = (A_s − B_s K_s)ᵀ ν_{k+1} + C_sᵀ q1Δt δr_k (ν_T = 0, the paper's zero
 final condition) gives δF_ff,k = B_sᵀ ν_{k+1} / (R_s + B_sᵀ Π_s B_s) (N; the schedule stores it
@@ -54,15 +60,38 @@ class LQGGains:
     tip_selector: np.ndarray     # (2, n_e): [tip position; tip velocity] from the estimate
 
 
-def _regulator(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int):
+def delay_samples(d: DesignConfig, dt_s: float) -> int:
+    """Known command delay (design.delay_s) in whole samples."""
+    return int(round(d.delay_s / dt_s))
+
+
+def _plant(disc: DiscreteModel, nd: int):
+    """Regulator model with an nd-sample command delay line, s = [δz; δF; q_1..q_nd].
+
+    δF is the force perturbation acting at this sample; q_i is the command that acts i samples
+    from now; the input (the cycle's decision) enters q_nd, or δF directly when nd = 0.
+    """
     Phi, Gam, C, D = disc.standard_form()
     n = Phi.shape[0]
-    As = np.zeros((n + 1, n + 1))
+    m = n + 1 + nd
+    As = np.zeros((m, m))
     As[:n, :n] = Phi
     As[:n, n] = Gam
-    Bs = np.zeros((n + 1, 1))
-    Bs[n, 0] = 1.0
-    Ts = np.hstack([np.eye(n), disc.Gamma1[:, None]])   # δx = Ts s
+    for i in range(nd):
+        As[n + i, n + i + 1] = 1.0
+    Bs = np.zeros((m, 1))
+    Bs[m - 1, 0] = 1.0
+    Cs = np.zeros(m)
+    Cs[:n], Cs[n] = C, D
+    return As, Bs, Cs, n
+
+
+def _regulator(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int, nd: int = 0):
+    As, Bs, _, n = _plant(disc, nd)
+    m = As.shape[0]
+    Ts = np.zeros((n, m))                          # δx = Ts s  (x = z + Γ1 F)
+    Ts[:, :n] = np.eye(n)
+    Ts[:, n] = disc.Gamma1
     Qx = np.zeros((n, n))
     Qx[n_tip - 1, n_tip - 1] = d.q1
     Qx[2 * n_tip - 1, 2 * n_tip - 1] = d.q2
@@ -74,26 +103,26 @@ def _regulator(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int):
     return As, Bs, K, Pis, Hs, Ts
 
 
-def _estimator(disc: DiscreteModel, d: DesignConfig):
-    Phi, Gam, C, D = disc.standard_form()
-    n = Phi.shape[0]
-    ne = n + 2 if d.disturbance_state else n + 1
+def _estimator(disc: DiscreteModel, d: DesignConfig, nd: int = 0):
+    As, Bs, Cs, n = _plant(disc, nd)
+    Gam = disc.standard_form()[1]
+    m = As.shape[0]
+    ne = m + 1 if d.disturbance_state else m
     F = np.zeros((ne, ne))
-    F[:n, :n] = Phi
-    F[:n, n] = Gam
+    F[:m, :m] = As
     B = np.zeros((ne, 1))
-    B[n, 0] = 1.0
+    B[:m] = Bs
     H = np.zeros((1, ne))
-    H[0, :n] = C
-    H[0, n] = D
+    H[0, :m] = Cs
     Qn = np.zeros((ne, ne))
     Qn[:n, :n] = np.outer(Gam, Gam) * d.V / disc.dt_s
-    Qn[n, n] = 1e-30 * (1.0 + (Gam @ Gam) * d.V / disc.dt_s)
+    for i in range(n, m):                           # known states: a tiny regularization
+        Qn[i, i] = 1e-30 * (1.0 + (Gam @ Gam) * d.V / disc.dt_s)
     if d.disturbance_state:
-        F[:n, n + 1] = Gam
-        F[n + 1, n + 1] = 1.0
-        H[0, n + 1] = D
-        Qn[n + 1, n + 1] = d.Vd * disc.dt_s
+        F[:n, m] = Gam
+        F[m, m] = 1.0
+        H[0, m] = Cs[n]
+        Qn[m, m] = d.Vd * disc.dt_s
     Rn = np.array([[d.W / disc.dt_s]])
     P = solve_discrete_are(F.T, H.T, Qn, Rn)
     P = 0.5 * (P + P.T)
@@ -103,11 +132,11 @@ def _estimator(disc: DiscreteModel, d: DesignConfig):
 
 def design_lqg(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int) -> LQGGains:
     """Regulator and steady-state Kalman gains of the perturbation system (Eqs. 48–56)."""
-    _, _, K, _, _, Ts = _regulator(disc, g_bar, d, n_tip)
-    F, B, H, Qn, Rn, L, P = _estimator(disc, d)
-    n = disc.Phi.shape[0]
+    nd = delay_samples(d, disc.dt_s)
+    _, _, K, _, _, Ts = _regulator(disc, g_bar, d, n_tip, nd)
+    F, B, H, Qn, Rn, L, P = _estimator(disc, d, nd)
     sel = np.zeros((2, F.shape[0]))
-    sel[:, : n + 1] = Ts[[n_tip - 1, 2 * n_tip - 1], :]
+    sel[:, : Ts.shape[1]] = Ts[[n_tip - 1, 2 * n_tip - 1], :]
     return LQGGains(g_bar, K, F, B, H, Qn, Rn, L, P, d.disturbance_state, sel)
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
-from rtctl.design.lqg import delay_feedforward, design_lqg
+from rtctl.design.lqg import delay_feedforward, delay_samples, design_lqg
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
 from rtctl.design.reference import reference_m, time_grid_s
 from rtctl.design.schedule import FORMAT, VERSION, Schedule
@@ -65,6 +65,7 @@ def design_schedule(cfg: Config, kind: str = "nonlinear",
         "rate_hz": cfg.loop.rate_hz, "hold": cfg.actuator.hold, "steps": int(r.size - 1),
         "model_hash": model_hash(cfg), "g_bar_N_per_A_per_m": g_bar,
         "disturbance_state": bool(cfg.design.disturbance_state),
+        "delay_samples": delay_samples(cfg.design, dt),
         "turns_per_m": cfg.actuator.turns_per_m, "elements": n_tip,
         "P": P,
         "solve": {"iterations": report.iterations, "residual": report.residual,

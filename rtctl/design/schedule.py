@@ -141,8 +141,9 @@ def _check_arrays(path: Path, data: dict, meta: dict) -> None:
             raise ScheduleError(f"{path}: {name} has shape {data[name].shape}, expected "
                                 f"({steps + 1},) for {steps} steps")
     n = data["Phi"].shape[0]
+    nd = int(meta.get("delay_samples", 0))
     expected = {"x_star": (steps + 1, n), "Phi": (n, n), "Gamma0": (n,), "Gamma1": (n,),
-                "C": (n,), "K_fb": (n + 1,)}
+                "C": (n,), "K_fb": (n + 1 + nd,)}
     for name, shape in expected.items():
         if data[name].shape != shape:
             raise ScheduleError(f"{path}: {name} has shape {data[name].shape}, expected {shape}")

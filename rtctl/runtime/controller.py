@@ -7,12 +7,13 @@ setpoint the amplifier reaches at t_{j+1} (see `rtctl.design.lqg`):
     ê_j|j = ê_j|j−1 + K_kf (δy_j − H ê_j|j−1)          (filterpy update_steadystate, Eq. 52)
     δF_{j+1} = −K_fb [δẑ_j; δF_j + d̂_j] − d̂_j          (Eq. 50, force coordinates; the
                                                           regulator sees the total force)
-    δu_{j+1} = δF_{j+1} / g_{j+1} + δu_ff,j+1            (local tangent gain; δν, Eq. 51)
+    δu_{j+1} = δF_{j+1} / g_{j+1}                        (local tangent gain)
     u_{j+1} = u*_{j+1} + c_{j+1} + δu_{j+1}             (c: learned correction, if any)
     ê_{j+1|j} = F ê_j|j + B g_{j+1} δu_applied          (filterpy predict_steadystate)
 
 δu_applied is what was really sent after the current and slew limits, so the estimator always
-knows the true input. The estimator state is e = [δz; δF; d] (d: disturbance force, N).
+knows the true input. The estimator state is e = [δz; δF; q_1..q_nd; d] (q: commands in
+flight for a known delay of nd samples, played ahead by the schedule; d: disturbance, N).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class LQGController:
         self.g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
         self.K_fb = np.asarray(sched.K_fb, dtype=float)
         self.n_reg = self.K_fb.size
+        self.lead = int(sched.meta.get("delay_samples", 0))   # known command delay
         self.disturbance = bool(sched.meta["disturbance_state"])
         self.tip_sel = np.asarray(sched.tip_selector, dtype=float)
         x_star = np.asarray(sched.x_star, dtype=float)
@@ -81,21 +83,22 @@ class LQGController:
             d = float(x[self.n_reg, 0])
             s = self._s
             s[:] = x[: self.n_reg, 0]
-            s[-1] += d
+            s[self.n_reg - 1 - self.lead:] += d      # δF and the commands in flight
             dF = -float(self.K_fb @ s) - d
         else:
             dF = -float(self.K_fb @ x[: self.n_reg, 0])
-        i = min(j + 1, self.steps)
-        return dF / self.g[i] + self.du_ff[i]
+        return dF / self.g[min(j + 1 + self.lead, self.steps)]
 
     def predict(self, j: int, du_applied: float) -> None:
         """Time update with the field perturbation really applied at sample j+1."""
-        self._u[0, 0] = du_applied * self.g[min(j + 1, self.steps)]
+        self._u[0, 0] = du_applied * self.g[min(j + 1 + self.lead, self.steps)]
         self.kf.predict_steadystate(self._u)
 
     def scheduled_field(self, j: int) -> float:
-        """u*_j (A/m), zero past the end of the schedule."""
-        return float(self.u_star[j]) if 0 <= j <= self.steps else 0.0
+        """u*_{j+lead} (A/m): the schedule played ahead by the known command delay; zero past
+        its end."""
+        i = j + self.lead
+        return float(self.u_star[i]) if 0 <= i <= self.steps else 0.0
 
     def reference(self, j: int) -> float:
         return float(self.r[min(max(j, 0), self.steps)])

@@ -159,7 +159,7 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     try:
         loop.run(stop)
         for _ in range(3):       # a few explicit disables after the ramp
-            loop.cycle(loop.counters.cycles, time.monotonic_ns())
+            loop.cycle(loop.last_k + 1, time.monotonic_ns())
     finally:
         restore_gc(cfg.loop)
         for s, h in old.items():

@@ -86,6 +86,7 @@ class ControlLoop:
         self.counters = LoopCounters()
         self.current_A = 0.0
         self.k_start = -1
+        self.last_k = -1
         self.since_sensor = 1 << 30
         self.ramp_rate_A_per_s = 0.0
         self.hb_every = max(1, int(round(cfg.loop.rate_hz / 100.0)))
@@ -146,6 +147,7 @@ class ControlLoop:
         if k % self.hb_every == 0:
             self.busio.send_heartbeat(int(sup.state), fault_code(sup.faults))
         self.current_A = cmd
+        self.last_k = k
         self.counters.cycles += 1
         self.counters.peak_current_A = max(self.counters.peak_current_A, abs(cmd))
         self.lateness_ns[k % self.lateness_ns.size] = lateness_ns

@@ -1,0 +1,151 @@
+"""`rtctl run` as a realtime daemon against `plant-sim serve`, each its own process, over
+python-can-remote bound to 127.0.0.1 (nothing leaves loopback). Overruns are counted and
+reported, never asserted to be zero on these shared machines."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plant_sim.truthlog import read_truth
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.design.schedule import save_schedule
+from rtctl.recording.reader import read_cycles
+from rtctl.recording.recover import recover
+
+pytestmark = pytest.mark.realtime
+SETS = ["loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duration_s=1.5",
+        "reference.ramp_s=0.2", "reference.rpm=600", "loop.busy_wait_us=300",
+        "safety.heartbeat_timeout_s=0.1", "safety.sensor_timeout_cycles=50",
+        "plant_sim.watchdog_s=0.05", "safety.innovation_limit_m=1e-4", "design.delay_s=0.002"]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def remote(tmp_path):
+    pytest.importorskip("can_remote", reason="python-can-remote is not installed")
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
+                             f"rt{port}", "-H", "127.0.0.1", "-p", str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 15
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                break
+        except OSError:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise RuntimeError("can_remote server did not start") from None
+            time.sleep(0.05)
+    yield f"ws://127.0.0.1:{port}/"
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+@pytest.fixture
+def schedule(tmp_path):
+    path = tmp_path / "rt.schedule"
+    save_schedule(design_schedule(load_config(sets=SETS)), path)
+    return path
+
+
+def _sets():
+    return [a for s in SETS for a in ("--set", s)]
+
+
+def _start(tmp_path, remote, schedule):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    emu = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", "serve", "--interface",
+                            "remote", "--channel", remote, "--log", str(tmp_path / "emu"),
+                            "--json", *_sets()], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, env=env)
+    assert "serving on" in emu.stderr.readline()
+    ctl = subprocess.Popen([sys.executable, "-m", "rtctl.cli", "run", "--schedule",
+                            str(schedule), "--interface", "remote", "--channel", remote,
+                            "--log", str(tmp_path / "ctl"), "--autostart", "--socket",
+                            str(tmp_path / "ctl.sock"), *_sets()],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return emu, ctl
+
+
+def _wait_for(proc, pattern: str, timeout_s: float) -> str:
+    deadline = time.monotonic() + timeout_s
+    seen = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line)
+        if re.search(pattern, line):
+            return "".join(seen)
+    raise AssertionError(f"{pattern!r} not seen; output so far: {''.join(seen)}")
+
+
+def test_realtime_session_sigterm_leaves_a_complete_log(tmp_path, remote, schedule):
+    emu, ctl = _start(tmp_path, remote, schedule)
+    try:
+        _wait_for(ctl, r"ARMED -> RUNNING", 30)
+        time.sleep(0.6)
+        ctl.send_signal(signal.SIGTERM)
+        out, err = ctl.communicate(timeout=30)
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        emu.communicate(timeout=30)
+    assert ctl.returncode == 0, err
+    m = re.search(r"(\d+) cycles, (\d+) overruns, (\d+) records written", out)
+    assert m, out
+    cycles, overruns, written = (int(g) for g in m.groups())
+    print(f"realtime 500 Hz across processes: {cycles} cycles, {overruns} overruns")
+    (log,) = sorted((tmp_path / "ctl").glob("*.mcap"))
+    c = read_cycles(log)
+    assert c.complete and c.cycles.size == written and written >= cycles - 5
+    causes = [e.cause for e in c.events]
+    # a stop, or a fault the jittery shared machine provoked: either way safe at the end
+    assert "stop requested" in causes or c.cycles["state"][-1] == 4, causes
+    assert c.cycles["current_cmd_A"][-1] == 0.0 and c.cycles["state"][-1] in (3, 4)
+    lim = 3.0 * (1 + 1e-9)
+    assert np.all(np.abs(c.cycles["current_cmd_A"]) <= lim)
+
+
+def test_sigkill_recovery_keeps_all_but_the_last_flush_window(tmp_path, remote, schedule):
+    emu, ctl = _start(tmp_path, remote, schedule)
+    try:
+        _wait_for(ctl, r"ARMED -> RUNNING", 30)
+        time.sleep(0.8)
+        ctl.kill()
+        t_kill = time.monotonic()
+        ctl.communicate(timeout=10)
+        time.sleep(0.3)
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        out, _ = emu.communicate(timeout=30)
+    (log,) = sorted((tmp_path / "ctl").glob("*.mcap"))
+    res = recover(log, tmp_path / "recovered.mcap")
+    back = read_cycles(tmp_path / "recovered.mcap")
+    assert back.complete and back.cycles.size + len(back.events) == res.messages_kept > 0
+    k = back.cycles["cycle"]
+    assert np.all(np.diff(k) >= 1)
+    # the loop ran ~0.8 s after RUNNING; allow the flush window (0.05 s) plus start-up slack
+    ran_s = (back.cycles["t_ns"][-1] - back.cycles["t_ns"][0]) * 1e-9
+    assert ran_s > 0.5, ran_s
+    # the emulator's command watchdog dropped the current after the controller died
+    truth = read_truth(next((tmp_path / "emu").glob("*.mcap")))
+    last_cmd_t = truth["t_ns"][np.nonzero(truth["current_cmd_A"])[0][-1]] * 1e-9
+    assert truth["current_A"][-1] == 0.0 and t_kill > 0
+    assert last_cmd_t < truth["t_ns"][-1] * 1e-9
+    assert Path(log).stat().st_size > 0
