@@ -44,7 +44,7 @@ def new_log_dir(root: Path, label: str) -> Path:
     return path
 
 
-def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> dict:
+def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tuple:
     """Metrics of a finished session, from its two logs (what `rtctl inspect` shows too)."""
     from plant_sim.truthlog import read_truth
 
@@ -55,20 +55,32 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> dict
     report = controller_metrics(log.cycles, log.events, cfg)
     report.update(truth_metrics(truth, window, cfg))
     report["log_dir"] = str(log_dir)
-    report["controller"] = log.meta.get("session", {}).get("controller", "")
+    report["controller"] = label_of(log.meta)
     return report, truth, log.cycles, window, cfg
 
 
+def label_of(meta: dict) -> str:
+    return meta.get("session", {}).get("controller", "")
+
+
 def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
-             progress: Callable[[str], None] | None = None, learning=None) -> dict:
-    """Design (or reuse) the schedule, run one lockstep session, write report and figure."""
+             progress: Callable[[str], None] | None = None, learning=None,
+             schedule: Schedule | None = None, label: str | None = None) -> dict:
+    """Design (or reuse) the schedule, run one lockstep session, write report and figure.
+
+    `schedule` overrides the designed one (e.g. a baseline's gains); `label` names the run.
+    """
     say = progress or (lambda text: None)
     kind = SCHEDULE_KIND[controller]
-    sched, cached = cached_schedule(cfg, kind, log_root / ".cache",
-                                    lambda i, r, J: say(f"design iteration {i}, "
-                                                        f"residual {r:.2e}"))
-    say(f"schedule: {kind}, {sched.steps} steps ({'cached' if cached else 'designed'})")
-    log_dir = new_log_dir(log_root, f"sim-{controller}")
+    if schedule is None:
+        sched, cached = cached_schedule(cfg, kind, log_root / ".cache",
+                                        lambda i, r, J: say(f"design iteration {i}, "
+                                                            f"residual {r:.2e}"))
+    else:
+        sched, cached = schedule, True
+    say(f"schedule: {sched.meta['kind']}, {sched.steps} steps "
+        f"({'cached' if cached else 'designed'})")
+    log_dir = new_log_dir(log_root, f"sim-{label or controller}")
     t0 = time.perf_counter()
     result = run_lockstep(cfg, sched, log_dir, controller=controller, rerun=rerun,
                           learning=learning,
