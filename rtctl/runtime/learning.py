@@ -4,43 +4,49 @@ The loop adds a learned table to the schedule (see `rtctl.runtime.loop`):
 
     u_{j+1} = u*_{j+1} + w_{j+1}·c[(j+1) mod N] + δu_{j+1}          (then current/slew clamp)
 
-with N the samples of one profile period (one lobe at 3000 rpm × 2 lobes at 2 kHz: N = 20) and
-w_j ∈ [0, 1] the ramp fade (1 inside the periodic window, the reference's own envelope in the
-ramps). During the periodic window the error e_j = r_j − y_j of every RUNNING cycle is stored
-at its phase (O(1)); once a whole aligned period has been seen the table is updated, once per
-period (the "plant-inversion" ILC with a zero-phase filter, all circular over the period):
+with N the samples of one profile period (one lobe: 3000 rpm × 2 lobes at 2 kHz gives N = 20)
+and w_j ∈ [0, 1] the ramp fade (1 in the periodic window, the reference's envelope in the
+ramps). In the periodic window the error e_j = r_j − y_j of each RUNNING cycle is stored at its
+phase (O(1)); when a whole aligned period has been seen, the table is updated once, on the
+period's DFT (k = 0..N/2, ω_k = 2πk/N), in force coordinates v_i = g_i c_i (N):
 
-    c ← clip( Q ∗ [ c + L·P̂⁻¹ ⊙ S_ℓ e ],  ±max_field )                                    (1)
+    V_k ← q_k [V_k + L e^{iω_k(ℓ−1)} Ĥ_k E_k],     c = clip(IDFT(V) / g, ±max_field)      (1)
+    Ĥ_k = T_k* / (|T_k|² + (β G_dc)²)                    (regularized inverse of the loop)
 
-- L = learning.gain; P̂_i = g*_i · G_dc the local static gain dy/du at setpoint phase i (m per
-  A/m): g*_i the schedule's tangent dF/du (mean over the periodic window's periods) times the
-  rod's DC gain G_dc = C (I − Φ)⁻¹ (Γ0 + Γ1) = 1/(Y A/L + kL);
-- S_ℓ the phase lead: the correction sent at cycle m−1 (for setpoint m) learns from the error
-  measured at cycle m−1+ℓ, ℓ = learning.lead_cycles. ℓ = 1 covers the loop's one-sample
-  command delay exactly (the setpoint sent at cycle j is reached at t_{j+1});
-- Q the forward-backward (squared-magnitude, zero-phase, circular) Butterworth low-pass at
-  learning.filter_hz, applied on the period's DFT: q_k = 1/(1 + (tan(πf_k/f_s)/tan(πf_c/f_s))^{2n}).
+- g_i: the schedule's tangent gain dF/du at setpoint phase i (mean over the periodic window's
+  periods; it varies 2× over the stroke). The controller converts its force command with the
+  same local gain, so in force coordinates the whole loop is time invariant;
+- T_k = T(e^{iω_k}) (m/N): the loop's response from the table's force at setpoint j to the
+  measured tip y_j: the rod model Φ, Γ0, Γ1, C (standard form) with the one-sample command
+  delay (the setpoint sent at cycle j−1 is reached at t_j) and, when feedback is on, the
+  perturbation LQG, identified by probing `LQGController` itself (so it follows the control
+  law). The LQG sees the table as an unknown force: its integral action makes T(1) = 0, so DC
+  is not learned (Ĥ_0 ≈ 0) and stays with the integrator; at the first harmonics it changes T
+  a lot (default design: |T/G_dc| ≈ 0.74 at +51° at 100 Hz, `feedback_effect` ≈ 0.84), which
+  an open-loop inverse P̂⁻¹ with a fixed lead would follow only slowly;
+- L = learning.gain, ℓ = learning.lead_cycles: ℓ = 1 is the loop's command delay, which T
+  already contains; ℓ > 1 adds ℓ − 1 samples of lead for delays the model does not know
+  (sensor latency, amplifier lag); β = 0.1 (relative to the rod's DC gain G_dc =
+  C (I − Φ)⁻¹ (Γ0 + Γ1) = 1/(YA/L + kL)) bounds the inverse where |T| is small;
+- q_k: the forward-backward (zero-phase, circular over the period) Butterworth low-pass at
+  learning.filter_hz, |H(e^{iω_k})|² = 1/(1 + (tan(πf_k/f_s)/tan(πf_c/f_s))^{2n}) (order n = 4:
+  q = 0.998 at 200 Hz, 0.5 at 400 Hz; a softer filter leaves a steady error in its passband).
 
-Stability (checked at start-up by `check_stability`, a failing setting raises `LearningError`):
-with the loop's closed-loop response T(z) from the table to the measured tip (transducer model
-Φ, Γ0, Γ1, C with the one-sample command delay z⁻¹, and the perturbation LQG when feedback is
-on), normalized by the learner's own P̂, the error at harmonic ω_k = 2πk/N contracts by
+Stability (checked at start-up by `check_stability`; a failing setting raises `LearningError`,
+a `ConfigError`, exit 78). With a truth whose gain is γ times the model's, harmonic k of the
+error contracts each period by
 
-    ρ_k = |q_k| · max_{γ ∈ {1−δ, 1+δ}} |1 − L·γ·T̃(e^{iω_k})·e^{iω_k ℓ}|,   T̃ = T / (ḡ G_dc)    (2)
+    ρ_k(γ) = q_k · |1 − L e^{iω_k(ℓ−1)} Ĥ_k T_k(γ)|                                         (2)
 
-each period; (1) converges if ρ_k < 1 for every k = 0..N/2. We require ρ_k ≤ 1 − margin with
-δ (model_uncertainty, default 0.3) the relative error of the plant gain the learner must
-tolerate (|1 − Lγa| is convex in γ, so the two ends cover the band). Because P̂ carries the local
-gain, P·P̂⁻¹ is the time-invariant rod response (the 2× gain variation along the stroke cancels);
-γ covers the truth's gain error. At DC the LQG's disturbance integrator would make T(1) = 0, but
-its time constant (reported, ≈ 10⁵ samples for the default design) is far longer than a period,
-so DC uses the open-loop response; at the other harmonics the LQG changes T by < 0.1 %
-(reported as `feedback_effect`).
+and (1) converges iff ρ_k < 1 for all k. We require max_γ ρ_k ≤ 1 − margin over γ ∈ [1 − δ,
+1 + δ] (δ = model_uncertainty, default 0.3) on every learned harmonic, and ρ_k ≤ 1 (bounded)
+on the ones the learner leaves alone (L |Ĥ_k T_k| < 0.01, e.g. DC under integral action).
 
-Learning only happens inside the periodic window (`periodic_window_s`), never in the ramps;
+Learning happens only in the periodic window (`periodic_window_s`), never in the ramps;
 `freeze()` (on FAULT) stops all updates; the loop clamps after adding the correction, so the
-limits always hold. The per-cycle cost is a table lookup (correction) and a store (observe);
-the update (1) runs inside the `observe` call that completes a period (two FFTs of N points).
+limits always hold. Per cycle: a table lookup (correction) and a store (observe); the update (1)
+runs inside the `observe` call that completes a period: one precomputed (N × 2N) matvec for
+N ≤ 128 (~5 µs at N = 20), three N-point FFTs above (see tools/bench_learning.py).
 """
 
 from __future__ import annotations
@@ -60,9 +66,13 @@ from rtctl.config import ConfigError
 from rtctl.config.schema import Config
 from rtctl.design.reference import periodic_window_s, profile_period_s
 from rtctl.design.schedule import Schedule, ScheduleError
+from rtctl.runtime.controller import LQGController
 
 TABLE_FORMAT = "rtctl-learning-table"
 TABLE_VERSION = 1
+#: Up to this period the per-period update is one precomputed (N × 2N) matvec (~4 µs at
+#: N = 20); above it, the FFT form of `update_table` (O(N log N), ~45 µs at N = 1000).
+MATRIX_MAX_SAMPLES = 128
 
 
 class LearningError(ConfigError):
@@ -82,12 +92,14 @@ class LearningDesign:
     gain: float                  # L
     lead_cycles: int             # ℓ
     filter_hz: float
-    filter_order: int
     max_field_A_per_m: float
-    q: np.ndarray                # (N//2+1,) zero-phase filter on the period's harmonics
-    lead_index: np.ndarray       # (N,) int: phase of the error that updates setpoint phase i
-    step_m_inv: np.ndarray       # (N,) L / P̂_i, A/m per m of error
-    static_gain_m_per_A_per_m: np.ndarray   # (N,) P̂_i
+    feedback: bool               # T modelled with the perturbation LQG
+    q: np.ndarray                # (N//2+1,) zero-phase filter q_k
+    learn: np.ndarray            # (N//2+1,) complex q_k L e^{iω_k(ℓ−1)} Ĥ_k, N per m
+    loop_response_m_per_N: np.ndarray   # (N//2+1,) complex T_k of the model
+    g_N_per_A_per_m: np.ndarray  # (N,) g_i at setpoint phase i
+    g_inv: np.ndarray            # (N,) 1 / g_i
+    update_matrix: np.ndarray | None   # (N, 2N) real: (1) as one matvec on [g⊙c; e], N ≤ 128
     learn_first: int             # first and last schedule index of the periodic window
     learn_last: int
     fade_in: np.ndarray          # w_j for j < learn_first
@@ -105,14 +117,13 @@ def rod_dc_gain_m_per_N(sched: Schedule) -> float:
 
 
 def zero_phase_lowpass(period_samples: int, rate_hz: float, cutoff_hz: float,
-                       order: int = 2) -> np.ndarray:
+                       order: int = 4) -> np.ndarray:
     """q_k, k = 0..N/2: |H(e^{iω_k})|² of a digital Butterworth (filtfilt, circular)."""
     k = np.arange(period_samples // 2 + 1)
     if cutoff_hz >= 0.5 * rate_hz:
         return np.ones(k.size)
-    f = k * rate_hz / period_samples
-    ratio = np.tan(np.pi * np.minimum(f, 0.5 * rate_hz * (1 - 1e-12)) / rate_hz) \
-        / np.tan(np.pi * cutoff_hz / rate_hz)
+    f = np.minimum(k * rate_hz / period_samples, 0.5 * rate_hz * (1 - 1e-12))
+    ratio = np.tan(np.pi * f / rate_hz) / np.tan(np.pi * cutoff_hz / rate_hz)
     return 1.0 / (1.0 + ratio ** (2 * order))
 
 
@@ -137,39 +148,62 @@ def _fade(cfg: Config, t_s: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 - np.cos(np.pi * x)) if ref.kind == "machining" else x
 
 
-def design_learning(cfg: Config, sched: Schedule, *, period_s: float | None = None,
-                    filter_order: int = 2) -> LearningDesign:
-    """Build the frozen structure of (1) from the configuration and the schedule."""
-    lc = cfg.learning
-    rate = sched.rate_hz
-    n = period_samples(cfg, period_s)
+def _window(cfg: Config, sched: Schedule, n: int) -> tuple[int, int]:
     lo_s, hi_s = periodic_window_s(cfg.reference)
-    first = int(math.ceil(lo_s * rate - 1e-9))
-    last = min(int(math.floor(hi_s * rate + 1e-9)), sched.steps)
+    first = int(math.ceil(lo_s * sched.rate_hz - 1e-9))
+    last = min(int(math.floor(hi_s * sched.rate_hz + 1e-9)), sched.steps)
     if last - first + 1 < n:
         raise LearningError(f"learning needs at least one whole period ({n} samples) between "
                             f"the ramps: reference.duration_s and reference.ramp_s leave "
                             f"{max(last - first + 1, 0)}")
+    return first, last
+
+
+def _phase_gain(sched: Schedule, n: int, first: int, last: int) -> np.ndarray:
+    """g_i: mean tangent gain of the schedule at each phase over the periodic window."""
     g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float)
     idx = np.arange(first, last + 1)
-    g_phase = np.bincount(idx % n, weights=g[idx], minlength=n) / np.bincount(idx % n,
-                                                                              minlength=n)
-    g_phase = np.maximum(g_phase, 0.1 * float(np.max(np.abs(g_phase))))
-    p_hat = g_phase * rod_dc_gain_m_per_N(sched)
-    if not np.all(np.isfinite(p_hat)) or np.any(p_hat <= 0):
+    gp = np.bincount(idx % n, weights=g[idx], minlength=n) / np.bincount(idx % n, minlength=n)
+    if not np.all(np.isfinite(gp)) or np.any(gp <= 0):
         raise LearningError("the schedule's tangent gain g_star is not positive over the "
                             "periodic window; learning cannot invert it")
-    lead = np.asarray((np.arange(n) - 1 + lc.lead_cycles) % n, dtype=np.intp)
-    t_in = np.arange(first) / rate
-    t_out = np.arange(sched.steps - last) / rate
+    return np.maximum(gp, 0.1 * float(np.max(gp)))
+
+
+def design_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
+                    period_s: float | None = None, filter_order: int = 4,
+                    regularization: float = 0.1) -> LearningDesign:
+    """Build the frozen structure of (1) from the configuration and the schedule.
+
+    feedback: whether the loop runs the perturbation LQG (controller "*-lqg"); T_k is then
+    the closed loop's response. period_s: the learning period (default: the profile's).
+    """
+    lc = cfg.learning
+    rate = sched.rate_hz
+    n = period_samples(cfg, period_s)
+    first, last = _window(cfg, sched, n)
+    g = _phase_gain(sched, n, first, last)
+    k = np.arange(n // 2 + 1)
+    w = 2 * np.pi * k / n
+    T = loop_response(sched, np.exp(1j * w), 1.0, feedback=feedback, j=first)
+    beta = regularization * rod_dc_gain_m_per_N(sched)
+    H = np.conj(T) / (np.abs(T) ** 2 + beta * beta)
+    q = zero_phase_lowpass(n, rate, lc.filter_hz, filter_order)
+    learn = q * lc.gain * np.exp(1j * w * (lc.lead_cycles - 1)) * H
+    matrix = None
+    if n <= MATRIX_MAX_SAMPLES:
+        unit = np.fft.rfft(np.eye(n), axis=0)
+        matrix = np.ascontiguousarray(np.hstack([
+            np.fft.irfft(q[:, None] * unit, n=n, axis=0),
+            np.fft.irfft(learn[:, None] * unit, n=n, axis=0)]))
     return LearningDesign(
         period_samples=n, rate_hz=rate, gain=lc.gain, lead_cycles=lc.lead_cycles,
-        filter_hz=lc.filter_hz, filter_order=filter_order,
-        max_field_A_per_m=lc.max_field_A_per_m,
-        q=zero_phase_lowpass(n, rate, lc.filter_hz, filter_order), lead_index=lead,
-        step_m_inv=lc.gain / p_hat, static_gain_m_per_A_per_m=p_hat,
-        learn_first=first, learn_last=last, fade_in=_fade(cfg, t_in),
-        fade_out=_fade(cfg, t_out), steps=sched.steps, schedule_hash=sched.content_hash)
+        filter_hz=lc.filter_hz, max_field_A_per_m=lc.max_field_A_per_m, feedback=feedback,
+        q=q, learn=learn, loop_response_m_per_N=T, g_N_per_A_per_m=g, g_inv=1.0 / g,
+        update_matrix=matrix,
+        learn_first=first, learn_last=last, fade_in=_fade(cfg, np.arange(first) / rate),
+        fade_out=_fade(cfg, np.arange(sched.steps - last) / rate), steps=sched.steps,
+        schedule_hash=sched.content_hash)
 
 
 # ---------------------------------------------------------------------------- update law
@@ -181,14 +215,20 @@ def update_table(design: LearningDesign, table_A_per_m: np.ndarray,
     phase p of the period just finished. Returns a new (N,) array bounded by ±max_field.
     """
     n = design.period_samples
-    v = table_A_per_m + design.step_m_inv * error_m[design.lead_index]
-    out = np.fft.irfft(design.q * np.fft.rfft(v), n=n)
+    spec = design.q * np.fft.rfft(design.g_N_per_A_per_m * table_A_per_m)
+    spec += design.learn * np.fft.rfft(error_m)
+    out = np.fft.irfft(spec, n=n)
+    out *= design.g_inv
     np.clip(out, -design.max_field_A_per_m, design.max_field_A_per_m, out=out)
     return out
 
 
 class RepetitiveLearner:
     """The loop's `learning` object: explicit, preallocated state over a frozen design.
+
+    The loop calls, per RUNNING cycle j: `correction(j + 1)` (the table for the setpoint it is
+    about to send) and `observe(j, r_j, y_j)` (y_j None when no fresh frame); `freeze()` on
+    FAULT. A pre-learned table (`load_table`) is clipped to ±max_field.
 
     State: `table` (N,) A/m, `error` (N,) m (this period's errors by phase), `run` (consecutive
     in-window samples seen), `last_j`, `frozen`, `updates` (periods learned).
@@ -205,6 +245,7 @@ class RepetitiveLearner:
                                          f"finite values")
             self.table[:] = np.clip(t, -design.max_field_A_per_m, design.max_field_A_per_m)
         self.error = np.zeros(n)
+        self._buf = np.zeros(2 * n)
         self.run = 0
         self.last_j = -2
         self.frozen = False
@@ -244,8 +285,21 @@ class RepetitiveLearner:
         self.error[p] = r_m - y_m
         self.run = self.run + 1 if contiguous else 1
         if p == self._n - 1 and self.run >= self._n:
-            self.table[:] = update_table(self.design, self.table, self.error)
+            self._update()
             self.updates += 1
+
+    def _update(self) -> None:
+        """Eq. (1) in place: `update_table`, or the same map as one matvec for small N."""
+        d, n = self.design, self._n
+        if d.update_matrix is None:
+            self.table[:] = update_table(d, self.table, self.error)
+            return
+        buf = self._buf
+        np.multiply(d.g_N_per_A_per_m, self.table, out=buf[:n])
+        buf[n:] = self.error
+        np.dot(d.update_matrix, buf, out=self.table)
+        self.table *= d.g_inv
+        np.clip(self.table, -d.max_field_A_per_m, d.max_field_A_per_m, out=self.table)
 
     def freeze(self) -> None:
         """Stop learning for good (FAULT): the table keeps its last value."""
@@ -253,127 +307,127 @@ class RepetitiveLearner:
         self.run = 0
 
 
-# ---------------------------------------------------------------------------- stability
-@dataclass(frozen=True)
-class StabilityReport:
-    """Per-harmonic contraction factors ρ_k of Eq. (2) and what they were computed from."""
-    harmonics_hz: np.ndarray
-    factor: np.ndarray           # ρ_k
-    worst: float
-    worst_hz: float
-    required: float              # 1 − margin
-    feedback_effect: float       # max_k≥1 |T_cl − T_open| / |T_open|
-    integrator_time_s: float     # LQG disturbance-integrator time constant (inf if none)
+# ---------------------------------------------------------------------------- loop model
+def controller_state_space(sched: Schedule, *, feedback: bool = True, j: int = 0):
+    """(A_c, B_c, C_c, D_c) of the perturbation controller as the loop runs it.
+
+    Probed from `LQGController` itself, so the model follows the control law: it is linear in
+    its estimate and the measurement (a feedforward is the zero-input offset and drops out).
+    The probe runs on a copy of the schedule with a constant tangent gain ḡ, so the field ↔
+    force conversion is exact whichever sample the controller converts at. Input δy_j (m),
+    state ê_{j|j−1}, output the force command δF (N) of the setpoint decided at cycle j:
+    ê_{j+1|j} = A_c ê_{j|j−1} + B_c δy_j,   δF = C_c ê_{j|j−1} + D_c δy_j.
+    """
+    g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
+    flat = Schedule(dict(sched.arrays, g_star_N_per_A_per_m=np.full(sched.steps + 1, g_bar)),
+                    sched.meta)
+    ctrl = LQGController(flat, feedback=feedback)
+    ne = ctrl.kf.F.shape[0]
+    j = min(max(j, 0), sched.steps - 1)
+    y_star = float(np.asarray(sched.y_star_m)[j])
+
+    def step(x: np.ndarray, dy: float) -> tuple[np.ndarray, float]:
+        ctrl.kf.x = x.reshape(-1, 1).copy()
+        ctrl.correct(j, y_star + dy)
+        du = ctrl.feedback_field(j)
+        ctrl.predict(j, du)
+        return np.asarray(ctrl.kf.x, dtype=float)[:, 0].copy(), du * g_bar
+
+    x0, f0 = step(np.zeros(ne), 0.0)
+    A = np.zeros((ne, ne))
+    C = np.zeros(ne)
+    for i in range(ne):
+        x1, f1 = step(np.eye(ne)[i], 0.0)
+        A[:, i], C[i] = x1 - x0, f1 - f0
+    x1, f1 = step(np.zeros(ne), 1.0)
+    return A, x1 - x0, C, f1 - f0
 
 
-def _open_loop(sched: Schedule, z: np.ndarray) -> np.ndarray:
-    """Setpoint-indexed force → tip response C (zI − Φ)⁻¹ (Γ0 + Γ1 z), m/N."""
-    Phi = np.asarray(sched.Phi, dtype=float)
-    G0, G1 = np.asarray(sched.Gamma0, dtype=float), np.asarray(sched.Gamma1, dtype=float)
-    C = np.asarray(sched.C, dtype=float)
-    eye = np.eye(Phi.shape[0])
-    return np.array([C @ np.linalg.solve(zz * eye - Phi, G0 + G1 * zz) for zz in z])
+def loop_response(sched: Schedule, z: np.ndarray, gamma: float = 1.0, *,
+                  feedback: bool = True, j: int = 0) -> np.ndarray:
+    """T(z) (m/N): table force v (added to the setpoint of sample m) → measured tip y_m.
 
+    Rod in standard form P(z) = C (zI − Φ)⁻¹ Γ + D (force at sample m → tip at t_m, z = x − Γ1F),
+    the controller K(z) = C_c (zI − A_c)⁻¹ B_c + D_c deciding the next sample's force from y_j
+    (one-sample command delay z⁻¹), a known command delay of n_d = meta `delay_samples`
+    samples on every command, and a truth gain γ × the model's:
 
-def _closed_loop_matrices(sched: Schedule, gamma: float):
-    """(A, b, c, d) of table c_j → measured y_j with the perturbation LQG, plant gain γ ḡ.
-
-    State X_j = [δz_j; δu_j; ê_{j|j−1}] (standard form z = x − Γ1 F). Per cycle (controller.py):
-    y_j = C δz_j + D g (δu_j + c_j); ê_{j|j} = ê + K (y_j − H ê); δu_{j+1} = −G ê_{j|j};
-    ê_{j+1|j} = F ê_{j|j} + B δu_{j+1}; δz_{j+1} = Φ δz_j + Γ g (δu_j + c_j).
+        y = γ z^{−n_d} P (z⁻¹ K y + v)   ⇒   T = γ z^{−n_d} P / (1 − γ z^{−n_d−1} P K).
     """
     Phi = np.asarray(sched.Phi, dtype=float)
     Gam = np.asarray(sched.Gamma0, dtype=float) + Phi @ np.asarray(sched.Gamma1, dtype=float)
     Cm = np.asarray(sched.C, dtype=float)
     D = float(Cm @ np.asarray(sched.Gamma1, dtype=float))
-    g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
-    g = gamma * g_bar
-    F, B = np.asarray(sched.kf_F, dtype=float), np.asarray(sched.kf_B, dtype=float)[:, 0]
-    H, K = np.asarray(sched.kf_H, dtype=float)[0], np.asarray(sched.kf_K, dtype=float)[:, 0]
-    k_fb = np.asarray(sched.K_fb, dtype=float)
-    n, ne = Phi.shape[0], F.shape[0]
-    G = np.zeros(ne)
-    G[: k_fb.size] = k_fb
-    if sched.meta.get("disturbance_state"):
-        G[k_fb.size] = 1.0 / g_bar
-    nx = n + 1 + ne
-    cy = np.zeros(nx)
-    cy[:n], cy[n] = Cm, D * g
-    post_x = np.outer(K, cy)
-    post_x[:, n + 1:] += np.eye(ne) - np.outer(K, H)
-    post_c = K * D * g
-    du_x, du_c = -G @ post_x, -G @ post_c
-    A = np.zeros((nx, nx))
-    b = np.zeros(nx)
-    A[:n, :n], A[:n, n], b[:n] = Phi, Gam * g, Gam * g
-    A[n], b[n] = du_x, du_c
-    A[n + 1:] = F @ post_x + np.outer(B, du_x)
-    b[n + 1:] = F @ post_c + B * du_c
-    return A, b, cy, D * g
+    nd = int(sched.meta.get("delay_samples", 0))
+    Ac, Bc, Cc, Dc = controller_state_space(sched, feedback=feedback, j=j)
+    eye_p, eye_c = np.eye(Phi.shape[0]), np.eye(Ac.shape[0])
+    out = []
+    for zz in np.atleast_1d(z):
+        P = Cm @ np.linalg.solve(zz * eye_p - Phi, Gam) + D
+        K = Cc @ np.linalg.solve(zz * eye_c - Ac, Bc) + Dc
+        delay = zz ** (-nd)
+        out.append(gamma * delay * P / (1.0 - gamma * delay / zz * P * K))
+    return np.array(out)
 
 
-def _closed_loop(sched: Schedule, gamma: float, z: np.ndarray) -> np.ndarray:
-    A, b, c, d = _closed_loop_matrices(sched, gamma)
-    eye = np.eye(A.shape[0])
-    return np.array([c @ np.linalg.solve(zz * eye - A, b) + d for zz in z])
+# ---------------------------------------------------------------------------- stability
+@dataclass(frozen=True)
+class StabilityReport:
+    """Per-harmonic contraction factors ρ_k of Eq. (2) (worst over the γ band)."""
+    harmonics_hz: np.ndarray
+    factor: np.ndarray           # max_γ ρ_k(γ)
+    learned: np.ndarray          # bool: harmonics the learner acts on
+    worst: float                 # over the learned harmonics
+    worst_hz: float
+    required: float              # 1 − margin
+    feedback_effect: float       # max_k≥1 |T_k − T_open,k| / |T_open,k| (the LQG's share)
 
 
-def _integrator_time_s(sched: Schedule) -> float:
-    if not sched.meta.get("disturbance_state"):
-        return math.inf
-    H, K = np.asarray(sched.kf_H, dtype=float)[0], np.asarray(sched.kf_K, dtype=float)[:, 0]
-    per_sample = abs(float(K[-1] * H[-1]))
-    return math.inf if per_sample <= 0 else 1.0 / (per_sample * sched.rate_hz)
-
-
-def stability_report(design: LearningDesign, sched: Schedule, *, feedback: bool = True,
+def stability_report(design: LearningDesign, sched: Schedule, *,
                      model_uncertainty: float = 0.3, margin: float = 0.05) -> StabilityReport:
     """ρ_k of Eq. (2) at the period's harmonics k = 0..N/2 from the schedule's model."""
     n = design.period_samples
     k = np.arange(n // 2 + 1)
-    w = 2 * np.pi * k / n
-    z = np.exp(1j * w)
-    norm = rod_dc_gain_m_per_N(sched)
-    t_open = _open_loop(sched, z) / norm
-    effect = 0.0
+    z = np.exp(2j * np.pi * k / n)
+    nominal = np.abs(design.learn * design.loop_response_m_per_N)
+    learned = nominal >= 0.01 * max(design.gain, 1e-12) * design.q
     worst = np.zeros(k.size)
-    for gamma in (1.0 - model_uncertainty, 1.0 + model_uncertainty):
-        t = t_open.copy()
-        if feedback:
-            cl = _closed_loop(sched, gamma, z[1:]) / (gamma * float(
-                sched.meta["g_bar_N_per_A_per_m"]) * norm)
-            effect = max(effect, float(np.max(np.abs(cl - t_open[1:]) / np.abs(t_open[1:]))))
-            t[1:] = cl
-        loop = gamma * t * np.exp(-1j * w) * np.exp(1j * w * design.lead_cycles)
-        worst = np.maximum(worst, design.q * np.abs(1.0 - design.gain * loop))
-    i = int(np.argmax(worst))
-    return StabilityReport(k * design.rate_hz / n, worst, float(worst[i]),
-                           float(k[i] * design.rate_hz / n), 1.0 - margin, effect,
-                           _integrator_time_s(sched) if feedback else math.inf)
+    for gamma in np.linspace(1.0 - model_uncertainty, 1.0 + model_uncertainty, 7):
+        T = loop_response(sched, z, gamma, feedback=design.feedback, j=design.learn_first)
+        worst = np.maximum(worst, np.abs(design.q - design.learn * T))
+    t_open = loop_response(sched, z[1:], 1.0, feedback=False)
+    effect = float(np.max(np.abs(design.loop_response_m_per_N[1:] - t_open) / np.abs(t_open)))
+    masked = np.where(learned, worst, 0.0)
+    i = int(np.argmax(masked))
+    return StabilityReport(k * design.rate_hz / n, worst, learned, float(masked[i]),
+                           float(k[i] * design.rate_hz / n), 1.0 - margin, effect)
 
 
-def check_stability(design: LearningDesign, sched: Schedule, *, feedback: bool = True,
+def check_stability(design: LearningDesign, sched: Schedule, *,
                     model_uncertainty: float = 0.3, margin: float = 0.05) -> StabilityReport:
-    """Eq. (2) at start-up; raises LearningError naming the settings if any ρ_k > 1 − margin."""
-    rep = stability_report(design, sched, feedback=feedback,
-                           model_uncertainty=model_uncertainty, margin=margin)
-    if not rep.worst <= rep.required:
-        raise LearningError(
-            f"learning.gain = {design.gain!r}, learning.lead_cycles = {design.lead_cycles!r}, "
-            f"learning.filter_hz = {design.filter_hz!r} would not converge: the error at "
-            f"{rep.worst_hz:.0f} Hz contracts by {rep.worst:.3f} per period (needs ≤ "
-            f"{rep.required:.3f}, for a plant gain within ±{model_uncertainty:.0%} of the "
-            f"model); lower learning.gain or learning.filter_hz, or set learning.lead_cycles "
-            f"to 1 (the loop's command delay)")
-    return rep
+    """Eq. (2) at start-up; raises LearningError naming the settings if it fails."""
+    rep = stability_report(design, sched, model_uncertainty=model_uncertainty, margin=margin)
+    bad = (rep.learned & (rep.factor > rep.required)) | (~rep.learned & (rep.factor > 1 + 1e-9))
+    if not np.any(bad):
+        return rep
+    i = int(np.argmax(np.where(bad, rep.factor, -1.0)))
+    hint = "" if design.lead_cycles == 1 else (
+        ", or set learning.lead_cycles = 1 (the command delay the model already covers)")
+    raise LearningError(
+        f"learning.gain = {design.gain!r}, learning.lead_cycles = {design.lead_cycles!r}, "
+        f"learning.filter_hz = {design.filter_hz!r} would not converge: the error at "
+        f"{rep.harmonics_hz[i]:.0f} Hz changes by a factor {rep.factor[i]:.3f} per period "
+        f"(needs ≤ {rep.required:.3f} with the plant gain anywhere within "
+        f"±{model_uncertainty:.0%} of the model); lower learning.gain or learning.filter_hz"
+        f"{hint}")
 
 
 def learner_from_config(cfg: Config, sched: Schedule, *, feedback: bool = True,
                         table_A_per_m: np.ndarray | None = None,
                         period_s: float | None = None) -> RepetitiveLearner:
     """Design, check (raises LearningError) and build the learner, optionally pre-learned."""
-    design = design_learning(cfg, sched, period_s=period_s)
-    check_stability(design, sched, feedback=feedback)
+    design = design_learning(cfg, sched, feedback=feedback, period_s=period_s)
+    check_stability(design, sched)
     return RepetitiveLearner(design, table_A_per_m)
 
 
@@ -441,7 +495,8 @@ def load_table(path: str | Path, sched: Schedule, period: int | None = None) -> 
                                  f"damaged")
     if meta.get("schedule_hash") != sched.content_hash:
         raise LearningTableError(f"{path}: learned for schedule "
-                                 f"{str(meta.get('schedule_hash'))[:12]}…, not this one ({sched.content_hash[:12]}…): learn again")
+                                 f"{str(meta.get('schedule_hash'))[:12]}…, not this one "
+                                 f"({sched.content_hash[:12]}…): learn again")
     n = int(meta.get("period_samples", -1))
     if table.shape != (n,) or (period is not None and n != period) or not np.all(
             np.isfinite(table)):
