@@ -15,7 +15,7 @@ from rtctl.config import load_config
 from rtctl.runtime.loop import CONTROLLERS
 from rtctl.sim.run import simulate
 
-COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq")
+COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
 
 
 def register(sub) -> None:
@@ -30,7 +30,8 @@ def register(sub) -> None:
                    help="profile duration in seconds (sets reference.duration_s)")
     p.add_argument("--controller", choices=CONTROLLERS, default="nonlinear-lqg",
                    help="nonlinear-lqg (default), nonlinear-open (schedule alone), "
-                        "linear-lq (the paper's linear design, Eqs. 31-36)")
+                        "linear-lq (the paper's linear design, Eqs. 31-36), "
+                        "nonlinear-lqg-learning (plus repetitive control across revolutions)")
     p.add_argument("--compare", action="store_true",
                    help=f"run {', '.join(COMPARE)} on this configuration, print one table")
     p.add_argument("--log", metavar="DIR", help="log folder (default log.dir)")
@@ -90,9 +91,9 @@ def print_report(r: dict) -> None:
 
 
 def print_compare(reports: dict) -> None:
-    print(f"{'controller':<16} {'truth RMS um':>12} {'truth max um':>12} {'meas RMS um':>12} "
+    print(f"{'controller':<24} {'truth RMS um':>12} {'truth max um':>12} {'meas RMS um':>12} "
           f"{'peak A':>7} {'state':>6}")
     for name, r in reports.items():
-        print(f"{name:<16} {_um(r['truth_rms_error_m']):>12} {_um(r['truth_max_error_m']):>12} "
+        print(f"{name:<24} {_um(r['truth_rms_error_m']):>12} {_um(r['truth_max_error_m']):>12} "
               f"{_um(r['measured_rms_error_m']):>12} {r['peak_current_A']:>7.3f} "
               f"{r['final_state']:>6}")

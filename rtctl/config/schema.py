@@ -204,7 +204,8 @@ class PlantSimConfig:
 class LearningConfig:
     """Repetitive control across revolutions."""
     enabled: bool = _f(False, "learn a periodic correction table", "")
-    gain: float = _f(0.5, "learning gain", "", 0, 2)
+    gain: float = _f(0.3, "learning gain (checked against the stability bound at start-up)",
+                     "", 0, 2)
     lead_cycles: int = _f(1, "phase lead in cycles", "", 0, 1000)
     filter_hz: float = _f(400.0, "zero-phase low-pass cut-off", "Hz", 0, lo_open=True)
     max_field_A_per_m: float = _f(3000.0, "bound of the correction table", "A/m", 0)

@@ -25,6 +25,7 @@ from rtctl.recording.writer import SessionInfo
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import MonotonicClock
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
+from rtctl.runtime.learning import learner_for, load_table, save_table, table_path
 from rtctl.runtime.loop import ControlLoop
 from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 from rtctl.runtime.safety import Request
@@ -84,6 +85,16 @@ class RunOptions:
     max_seconds: float | None = None
 
 
+def _learner(cfg: Config, sched: Schedule, opt: RunOptions, out):
+    """Repetitive learner (if asked for), starting from `<schedule>.learning.npz` if present."""
+    table_file = table_path(opt.schedule_path)
+    table = None
+    if (cfg.learning.enabled or opt.controller.endswith("-learning")) and table_file.exists():
+        table = load_table(table_file, sched)
+        print(f"rtctl run: starting learned from {table_file}", file=out)
+    return learner_for(cfg, sched, opt.controller, table), table_file
+
+
 def log_path(log_dir: Path, prefix: str = "rtctl") -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     return log_dir / f"{prefix}-{stamp}.mcap"
@@ -115,10 +126,11 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
                                         max_file_bytes=cfg.log.max_file_bytes,
                                         session=session, rerun=opt.rerun,
                                         rerun_every=cfg.log.rerun_decimation))
+    learner, table_file = _learner(cfg, sched, opt, out)
     rec.start()
     loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), MonotonicClock(
         int(cfg.loop.busy_wait_us * 1e3)), rec, controller=opt.controller,
-        autostart=opt.autostart)
+        autostart=opt.autostart, learning=learner)
     notifier = SystemdNotifier()
     stopping = {"flag": False, "since": 0.0}
 
@@ -167,6 +179,9 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         server.close()
         notifier.stopping()
         stats = rec.stop(timeout_s=10.0)
+    if learner is not None and loop.sup.state == LoopState.DONE:
+        save_table(learner, table_file)
+        print(f"rtctl run: learned table saved to {table_file}", file=out)
     print(f"rtctl run: stopped in {loop.sup.state.name}; {loop.counters.cycles} cycles, "
           f"{loop.counters.overruns} overruns, {stats.cycles_written} records written, "
           f"{stats.cycles_dropped} dropped; log {path}", file=out)

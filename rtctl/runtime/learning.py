@@ -432,6 +432,18 @@ def learner_from_config(cfg: Config, sched: Schedule, *, feedback: bool = True,
 
 
 # ---------------------------------------------------------------------------- file
+def learner_for(cfg: Config, sched: Schedule, controller: str,
+                table_A_per_m: np.ndarray | None = None) -> RepetitiveLearner | None:
+    """The learner when the controller (`…-learning`) or `learning.enabled` asks for one.
+
+    Raises LearningError (a ConfigError, exit 78) for a setting beyond the stability bound.
+    """
+    if not (controller.endswith("-learning") or cfg.learning.enabled):
+        return None
+    return learner_from_config(cfg, sched, feedback="lqg" in controller,
+                               table_A_per_m=table_A_per_m)
+
+
 def table_path(schedule_path: str | Path) -> Path:
     """The companion file next to a schedule: `<schedule>.learning.npz`."""
     p = Path(schedule_path)

@@ -44,7 +44,8 @@ from rtctl.runtime.safety import (
     fault_code,
 )
 
-CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg")
+CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg",
+               "nonlinear-lqg-learning")
 
 
 @dataclass
@@ -70,7 +71,7 @@ class ControlLoop:
                              f"{', '.join(CONTROLLERS)}")
         self.cfg = cfg
         self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
-        self.ctrl = LQGController(sched, feedback=controller.endswith("lqg"))
+        self.ctrl = LQGController(sched, feedback="lqg" in controller)
         self.sup = Supervisor(cfg.safety, fault_on_recorder_loss=fault_on_recorder_loss)
         self.busio = busio
         self.clock = clock
@@ -87,6 +88,7 @@ class ControlLoop:
         self.current_A = 0.0
         self.k_start = -1
         self.last_k = -1
+        self._y: float | None = None
         self.since_sensor = 1 << 30
         self.ramp_rate_A_per_s = 0.0
         self.hb_every = max(1, int(round(cfg.loop.rate_hz / 100.0)))
@@ -125,6 +127,7 @@ class ControlLoop:
         inp = self.busio.read(t_ns, sup.pending)
         self.since_sensor = 0 if inp.position_fresh else self.since_sensor + 1
         y = inp.position_m if inp.position_fresh else None
+        self._y = y
         running = sup.state == LoopState.RUNNING
         j = k - self.k_start if running else -1
         innovation = ctrl.correct(j, y) if running else 0.0
@@ -193,7 +196,7 @@ class ControlLoop:
             du_applied = cmd * self.turns - u_star - corr
             ctrl.predict(j, du_applied)
             if self.learning is not None:
-                self.learning.observe(j, ctrl.reference(j), self.busio.inputs.position_m)
+                self.learning.observe(j, ctrl.reference(j), self._y)
             return cmd, True, AmplifierMode.CURRENT, (u_star, du_applied, corr, cmd * self.turns)
         if state == LoopState.ARMED:
             cmd = clamp_current(0.0, self.current_A, self.limits)

@@ -11,12 +11,15 @@ from rtctl.config import Config, model_hash
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
 from rtctl.recording.reader import read_session
+from rtctl.runtime.learning import learner_for, save_table
 from rtctl.sim.figure import session_figure
 from rtctl.sim.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 from rtctl.sim.session import run_lockstep
 
 SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
-                 "linear-lq": "linear", "linear-lqg": "linear"}
+                 "linear-lq": "linear", "linear-lqg": "linear",
+                 "nonlinear-lqg-learning": "nonlinear"}
+
 
 
 def cached_schedule(cfg: Config, kind: str, cache_dir: Path,
@@ -80,6 +83,8 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
         sched, cached = schedule, True
     say(f"schedule: {sched.meta['kind']}, {sched.steps} steps "
         f"({'cached' if cached else 'designed'})")
+    if learning is None:
+        learning = learner_for(cfg, sched, controller)
     log_dir = new_log_dir(log_root, f"sim-{label or controller}")
     t0 = time.perf_counter()
     result = run_lockstep(cfg, sched, log_dir, controller=controller, rerun=rerun,
@@ -94,5 +99,8 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
                          f"rtctl sim — {controller}")
     report["figure"] = str(fig)
+    if learning is not None:
+        save_table(learning, log_dir / "learning.npz")
+        report["learning_table"] = str(log_dir / "learning.npz")
     (log_dir / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True))
     return report

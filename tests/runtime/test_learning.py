@@ -112,7 +112,8 @@ def test_design_model_accounts_for_the_feedback_and_leaves_dc_to_the_integrator(
     assert not rep.learned[0] and abs(design.learn[0]) < 1e-3 * abs(design.learn[1])
     open_design = design_learning(cfg_with(), sched, feedback=False)
     open_rep = check_stability(open_design, sched)
-    assert open_rep.learned[0] and open_rep.factor[0] < 0.7
+    gain = cfg_with().learning.gain
+    assert open_rep.learned[0] and open_rep.factor[0] < 1 - 0.5 * gain
 
 
 @pytest.mark.parametrize("sets", [["learning.gain=1.9"], ["learning.lead_cycles=4"],

@@ -76,3 +76,22 @@ def test_a_known_delay_is_compensated_exactly(tmp_path):
     known = run(tmp_path, "nonlinear-lqg", extra)
     assert known["final_state"] == "DONE"
     assert known["truth_rms_error_m"] < 0.5e-6 < unknown["truth_rms_error_m"]
+
+
+def test_learning_row_converges_under_mismatch(tmp_path):
+    extra = ["reference.duration_s=0.3", "plant_sim.mismatch.chi_m=0.9",
+             "plant_sim.mismatch.M0=0.9", "plant_sim.mismatch.kL=1.1",
+             "plant_sim.mismatch.cD=1.1", "plant_sim.sensor_noise_m=2e-7"]
+    cfg = load_config(sets=SHORT + extra)
+    lqg = simulate(cfg, "nonlinear-lqg", tmp_path)
+    learn = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
+    revs = learn["revolution_rms_error_m"]
+    assert len(revs) >= 10 and min(lqg["revolution_rms_error_m"]) > 2e-6
+    assert max(revs[9:]) <= 0.5e-6 and revs[0] > 2 * revs[-1]
+    assert learn["limit_violations"] == 0 and learn["final_state"] == "DONE"
+    from rtctl.runtime.learning import load_table
+    from rtctl.sim.run import cached_schedule
+    sched, _ = cached_schedule(cfg, "nonlinear", tmp_path / ".cache")
+    table = load_table(learn["learning_table"], sched)
+    assert np.max(np.abs(table)) > 100.0          # it learned something, within its bound
+    assert np.max(np.abs(table)) <= cfg.learning.max_field_A_per_m

@@ -1,0 +1,224 @@
+"""Benchmark of the realtime loop: lateness and overruns against a bare loop, recording on/off,
+compute per cycle, and the lockstep real-time factor.
+
+    python tools/bench_loop.py [--seconds 3] [--json OUT]
+
+The loop runs in realtime on a synthetic bus that hands it one valid TipPosition and one
+AmplifierStatus frame per cycle (the position follows the schedule) and swallows what it sends,
+so the figures are the loop's own: read + decode, supervise, Kalman filter, limits, frame
+build + send, record. The baseline is a bare loop with the same absolute-deadline sleep and
+busy-wait tail doing nothing, measured in the same run. These machines are shared VMs:
+compare the ratios, not the absolute numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.protocol import (
+    AmplifierState,
+    build_amplifier_status,
+    build_tip_position,
+    next_counter,
+    quantize_position_nm,
+    to_can_message,
+)
+from rtctl.recording.recorder import RecorderConfig, RecorderHandle
+from rtctl.runtime.busio import BusIO
+from rtctl.runtime.clock import MonotonicClock
+from rtctl.runtime.loop import ControlLoop
+
+
+class SyntheticBus(can.BusABC):
+    """Gives the loop a fresh sensor frame and amplifier heartbeat each cycle."""
+
+    def __init__(self, protocol, y_star, fd: bool):
+        self.proto, self.y_star, self.fd = protocol, y_star, fd
+        self._pending: list = []
+        self._tip_c = self._amp_c = 0
+        self.k = 0
+        self.channel_info = "synthetic"
+        super().__init__(channel="synthetic")
+
+    def _refill(self):
+        y = self.y_star[min(self.k, self.y_star.size - 1)]
+        nm, _ = quantize_position_nm(y)
+        st = 0 if self.fd is False else int(time.monotonic_ns() // 1000) & 0xFFFFFFFF
+        tip = build_tip_position(self.proto, nm, valid=True, counter=self._tip_c,
+                                 sample_time_us=st if self.fd else None)
+        amp = build_amplifier_status(self.proto, 0.0, state=AmplifierState.ENABLED,
+                                     fault_code=0, counter=self._amp_c)
+        self._tip_c, self._amp_c = next_counter(self._tip_c), next_counter(self._amp_c)
+        self._pending = [to_can_message(tip), to_can_message(amp)]
+        self.k += 1
+
+    def _recv_internal(self, timeout):
+        if self._pending:
+            return self._pending.pop(0), False
+        return None, False
+
+    def send(self, msg, timeout=None):
+        if msg.arbitration_id == self.proto.ids.current_command_id:
+            self._refill()                  # next cycle's frames, as the plant would answer
+
+
+class NullSink:
+    def push(self, rec):
+        return True
+
+    def push_event(self, ev):
+        return True
+
+
+def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int) -> dict:
+    clock = MonotonicClock(busy_wait_ns)
+    period = int(round(1e9 / rate_hz))
+    n = int(seconds * rate_hz)
+    late = np.empty(n, dtype=np.int64)
+    t0 = clock.now_ns() + period
+    k = i = 0
+    overruns = 0
+    while i < n:
+        deadline = t0 + k * period
+        wake = clock.sleep_until(deadline)
+        d = wake - deadline
+        if d >= period:
+            skip = d // period
+            overruns += int(skip)
+            k += int(skip)
+            d -= skip * period
+        late[i] = d
+        i += 1
+        k += 1
+    return _summary(late, overruns, n, None)
+
+
+def _summary(late_ns, overruns, cycles, compute_ns) -> dict:
+    out = {"cycles": int(cycles), "overruns": int(overruns),
+           "overrun_rate": overruns / max(cycles, 1),
+           "lateness_p50_us": float(np.percentile(late_ns, 50)) / 1e3,
+           "lateness_p99_us": float(np.percentile(late_ns, 99)) / 1e3}
+    if compute_ns is not None:
+        out["compute_p50_us"] = float(np.percentile(compute_ns, 50)) / 1e3
+        out["compute_p99_us"] = float(np.percentile(compute_ns, 99)) / 1e3
+    return out
+
+
+class CollectSink:
+    """Wraps a sink and keeps lateness/compute of every record (cheap numpy copies)."""
+
+    def __init__(self, inner, n):
+        self.inner, self.late, self.comp, self.i = inner, np.zeros(n, np.int64), \
+            np.zeros(n, np.int64), 0
+
+    def push(self, rec):
+        if self.i < self.late.size:
+            self.late[self.i] = rec["lateness_ns"]
+            self.comp[self.i] = rec["compute_ns"]
+            self.i += 1
+        return self.inner.push(rec)
+
+    def push_event(self, ev):
+        return self.inner.push_event(ev)
+
+    def alive(self):
+        alive = getattr(self.inner, "alive", None)
+        return True if alive is None else alive()
+
+
+def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path) -> dict:
+    fd = cfg.can.fd
+    busio = BusIO(SyntheticBus(None, sched.y_star_m, fd), cfg.can)
+    bus = busio.bus
+    bus.proto = busio.protocol
+    bus._refill()
+    n = int(seconds * cfg.loop.rate_hz)
+    rec = None
+    inner = NullSink()
+    if record:
+        rec = RecorderHandle(RecorderConfig(path=tmp / f"bench-{cfg.loop.rate_hz:.0f}.mcap"))
+        rec.start()
+        inner = rec
+    sink = CollectSink(inner, n)
+    loop = ControlLoop(cfg, sched, busio, MonotonicClock(int(cfg.loop.busy_wait_us * 1e3)),
+                       sink, autostart=True)
+    try:
+        loop.run(lambda: sink.i >= n)
+    finally:
+        if rec is not None:
+            stats = rec.stop(10.0)
+    out = _summary(sink.late[:sink.i], loop.counters.overruns, sink.i, sink.comp[:sink.i])
+    out["final_state"] = loop.sup.state.name
+    if rec is not None:
+        out["records_written"] = stats.cycles_written
+        out["records_dropped"] = stats.cycles_dropped
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--json", metavar="OUT")
+    args = ap.parse_args(argv)
+    results = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                           "python": sys.version.split()[0], "numpy": np.__version__},
+               "date": time.strftime("%Y-%m-%d"), "command": " ".join(["python"] + sys.argv)}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate, fd in ((2000.0, False), (5000.0, True)):
+            sets = [f"loop.rate_hz={rate}", f"can.fd={'true' if fd else 'false'}",
+                    f"reference.duration_s={max(args.seconds * 2, 1.0)}"]
+            cfg = load_config(sets=sets)
+            sched = design_schedule(cfg)
+            bare = bare_loop(rate, args.seconds, int(cfg.loop.busy_wait_us * 1e3))
+            off = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp))
+            on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp))
+            results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on}
+            rows.append((rate, bare, off, on))
+    print(render(rows, results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 0
+
+
+def _ratio(a, b):
+    return a / b if b > 0 else float("inf")
+
+
+def render(rows, results) -> str:
+    m = results["machine"]
+    lines = [f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy "
+             f"{m['numpy']}; {results['date']}; `{results['command']}`", "",
+             "| rate | loop | lateness p50 µs | p99 µs | overrun rate | compute p50 µs | "
+             "p99 µs | p50 ratio vs bare | p99 ratio vs bare |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for rate, bare, off, on in rows:
+        for name, r in (("bare busy-wait", bare), ("rtctl, recording off", off),
+                        ("rtctl, recording on", on)):
+            comp = (f"{r['compute_p50_us']:.1f} | {r['compute_p99_us']:.1f}"
+                    if "compute_p50_us" in r else "– | –")
+            lines.append(
+                f"| {rate:.0f} Hz | {name} | {r['lateness_p50_us']:.2f} | "
+                f"{r['lateness_p99_us']:.1f} | {r['overrun_rate']:.4f} | {comp} | "
+                f"{_ratio(r['lateness_p50_us'], bare['lateness_p50_us']):.2f} | "
+                f"{_ratio(r['lateness_p99_us'], bare['lateness_p99_us']):.2f} |")
+        lines.append(f"| {rate:.0f} Hz | recording on / off | | | | | | "
+                     f"{_ratio(on['lateness_p50_us'], off['lateness_p50_us']):.2f} | "
+                     f"{_ratio(on['lateness_p99_us'], off['lateness_p99_us']):.2f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
