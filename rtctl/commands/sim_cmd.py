@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from rtctl.commands.common import (
+    CommandError,
     add_config_options,
     config_from_args,
     print_json,
@@ -13,7 +14,8 @@ from rtctl.commands.common import (
 )
 from rtctl.config import load_config
 from rtctl.runtime.loop import CONTROLLERS
-from rtctl.sim.run import simulate
+from rtctl.sim.realtime import RealtimeError
+from rtctl.sim.run import simulate, simulate_realtime
 
 COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
 
@@ -37,6 +39,11 @@ def register(sub) -> None:
     p.add_argument("--log", metavar="DIR", help="log folder (default log.dir)")
     p.add_argument("--rerun", default="", metavar="SPEC",
                    help="live view: spawn | save:PATH | connect:URL")
+    p.add_argument("--realtime", action="store_true",
+                   help="run controller and emulator as separate processes in real time on "
+                        "SocketCAN vcan0 where it exists, else python-can-remote on 127.0.0.1")
+    p.add_argument("--interface", help="with --realtime: python-can interface to use")
+    p.add_argument("--channel", help="with --realtime: python-can channel to use")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
@@ -52,6 +59,14 @@ def run(args: argparse.Namespace) -> int:
     names = COMPARE if args.compare else (args.controller,)
     reports = {}
     for name in names:
+        if args.realtime:
+            try:
+                reports[name] = simulate_realtime(cfg, name, root, interface=args.interface,
+                                                  channel=args.channel,
+                                                  progress=lambda text, n=name: show(n, text))
+            except RealtimeError as e:
+                raise CommandError(str(e), e.exit_code) from None
+            continue
         reports[name] = simulate(cfg, name, root, rerun=args.rerun,
                                  progress=lambda text, n=name: show(n, text))
     show.done()
@@ -83,8 +98,11 @@ def print_report(r: dict) -> None:
     print(f"timing       compute p50 {c['p50']:.1f} us p99 {c['p99']:.1f} us; lateness p50 "
           f"{lat['p50']:.1f} us; overruns {r['overruns']}; dropped records "
           f"{r['dropped_records']}")
-    print(f"speed        {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
-          f"({r['realtime_factor']:.1f}x real time)")
+    if "realtime_factor" in r:
+        print(f"speed        {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
+              f"({r['realtime_factor']:.1f}x real time)")
+    else:
+        print(f"realtime     {r.get('bus', '')}, {r['wall_s']:.1f} s wall")
     for f in r["faults"]:
         print(f"fault        t = {f['t_s']:.4f} s: {f['kind']}")
     print(f"logs         {r['log_dir']}  (figure {r['figure']})")

@@ -62,6 +62,31 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
     return report, truth, log.cycles, window, cfg
 
 
+def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
+                      interface: str | None = None, channel: str | None = None,
+                      progress: Callable[[str], None] | None = None) -> dict:
+    """The realtime variant: `plant-sim serve` and `rtctl run` as two processes."""
+    from rtctl.sim.realtime import run_realtime
+
+    say = progress or (lambda text: None)
+    kind = SCHEDULE_KIND[controller]
+    sched, _ = cached_schedule(cfg, kind, log_root / ".cache")
+    sched_path = log_root / ".cache" / f"{kind}-{model_hash(cfg)[:24]}.schedule"
+    log_dir = new_log_dir(log_root, f"sim-realtime-{controller}")
+    t0 = time.perf_counter()
+    res = run_realtime(cfg, sched_path, log_dir, controller=controller, interface=interface,
+                       channel=channel, say=say)
+    wall = time.perf_counter() - t0
+    report, truth, cycles, window, log_cfg = session_report(log_dir, res["controller_log"],
+                                                            res["truth_log"])
+    report.update(wall_s=wall, mode="realtime", bus=res["bus"],
+                  schedule_hash=sched.content_hash)
+    report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,
+                                          log_cfg, f"rtctl sim --realtime — {controller}"))
+    (log_dir / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True))
+    return report
+
+
 def label_of(meta: dict) -> str:
     return meta.get("session", {}).get("controller", "")
 
