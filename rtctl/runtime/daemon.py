@@ -127,7 +127,19 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
                                         session=session, rerun=opt.rerun,
                                         rerun_every=cfg.log.rerun_decimation))
     learner, table_file = _learner(cfg, sched, opt, out)
-    rec.start()
+    loop_ref: list = []
+    server = ControlServer(opt.socket_path or default_socket_path(), lambda: {
+        **loop_ref[0].status(), "log": str(path)}, lambda cmd: loop_ref[0].sup.request(_REQ[cmd]))
+    try:
+        server.start()
+    except OSError as e:
+        raise DaemonError(f"control socket {server.path}: cannot listen ({e}); choose a "
+                          f"shorter --socket path", 73) from None
+    try:
+        rec.start()
+    except BaseException:
+        server.close()
+        raise
     loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), MonotonicClock(
         int(cfg.loop.busy_wait_us * 1e3)), rec, controller=opt.controller,
         autostart=opt.autostart, learning=learner)
@@ -150,11 +162,9 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
             notifier.status(f"{loop.sup.state.name} cycles={loop.counters.cycles} "
                             f"overruns={loop.counters.overruns}")
 
+    loop_ref.append(loop)
     loop.on_transition = on_transition
     loop.tick = tick
-    server = ControlServer(opt.socket_path or default_socket_path(), lambda: {
-        **loop.status(), "log": str(path)}, lambda cmd: loop.sup.request(_REQ[cmd]))
-    server.start()
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     t_end = time.monotonic() + opt.max_seconds if opt.max_seconds else None
     notes = apply_realtime_settings(cfg.loop)

@@ -107,7 +107,7 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
                                 str(cfg_file), "--schedule", str(schedule_path), "--interface",
                                 iface, "--channel", chan, "--log", str(log_dir), "--autostart",
                                 "--controller", controller, "--socket",
-                                str(log_dir / "control.sock"), "--max-seconds", str(limit)],
+                                str(_socket_path()), "--max-seconds", str(limit)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                env=env)
         out = _follow(ctl, say, cfg)
@@ -134,6 +134,12 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
     shutil.move(truth[0], log_dir / "truth.mcap")
     return {"controller_log": final, "truth_log": log_dir / "truth.mcap", "output": out,
             "bus": f"{iface} {chan}"}
+
+
+def _socket_path() -> Path:
+    """A short control-socket path (AF_UNIX paths are limited to ~100 bytes)."""
+    from rtctl.runtime.control_socket import default_socket_path
+    return default_socket_path().with_name(f"sim-{os.getpid()}.sock")
 
 
 def _follow(ctl: subprocess.Popen, say, cfg: Config) -> str:
