@@ -34,6 +34,9 @@ def register(sub) -> None:
                    help="feedback on (…-lqg) or schedule alone (…-open / linear-lq)")
     p.add_argument("--socket", metavar="PATH", help="control socket (default "
                    "$XDG_RUNTIME_DIR/rtctl/control.sock or /tmp/rtctl-$UID/control.sock)")
+    p.add_argument("--capture", metavar="FILE.log",
+                   help="also capture all CAN traffic in candump format (play it back with "
+                        "`rtctl can play`)")
     p.add_argument("--max-seconds", type=float, metavar="S",
                    help="stop by itself after S seconds (tests, soak runs)")
     p.set_defaults(func=run)
@@ -43,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     opt = RunOptions(args.schedule, args.interface, args.channel, args.log, args.rerun,
                      args.autostart, args.check, args.controller,
-                     Path(args.socket) if args.socket else None, args.max_seconds)
+                     Path(args.socket) if args.socket else None, args.max_seconds,
+                     args.capture)
     try:
         return run_daemon(cfg, opt)
     except DaemonError as e:

@@ -23,6 +23,7 @@ from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.recording.writer import SessionInfo
 from rtctl.runtime.busio import BusIO
+from rtctl.runtime.capture import CapturingBus
 from rtctl.runtime.clock import MonotonicClock
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
 from rtctl.runtime.learning import learner_for, load_table, save_table, table_path
@@ -83,6 +84,7 @@ class RunOptions:
     controller: str = "nonlinear-lqg"
     socket_path: Path | None = None
     max_seconds: float | None = None
+    capture: str | None = None
 
 
 def _learner(cfg: Config, sched: Schedule, opt: RunOptions, out):
@@ -104,6 +106,8 @@ def run_daemon(cfg: Config, opt: RunOptions, out=sys.stdout) -> int:
     sched = load_schedule(opt.schedule_path)
     check_schedule(cfg, sched, opt.schedule_path)
     bus = open_bus(cfg, opt.interface, opt.channel)
+    if opt.capture and not opt.check:
+        bus = CapturingBus(bus, opt.capture)
     try:
         if opt.check:
             print(f"check ok: schedule {opt.schedule_path} ({sched.steps} steps at "
