@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One-command set-up and run on a fresh machine (see README):
-#   bash tools/run.sh main   -> install into .venv, then the main job on the default scenario
+#   bash tools/run.sh main   -> install into .venv, then `rtctl sim` on the default scenario
 #   bash tools/run.sh test   -> install into .venv (with dev extras), lint, run the test suite
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,9 +27,7 @@ if command -v rerun >/dev/null 2>&1; then rerun analytics disable >/dev/null 2>&
 case "$job" in
     main)
         shift || true
-        mkdir -p logs
-        rtctl design --out logs/machining.schedule "$@"
-        python tools/reproduce_paper.py --out logs/paper
+        exec rtctl sim "$@"
         ;;
     test)
         shift || true

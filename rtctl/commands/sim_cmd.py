@@ -100,7 +100,8 @@ def print_report(r: dict) -> None:
           f"{r['dropped_records']}")
     if "realtime_factor" in r:
         print(f"speed        {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
-              f"({r['realtime_factor']:.1f}x real time)")
+              f"({r['realtime_factor']:.2f}x real time end to end; the cycles alone "
+              f"{r['stepping_s']:.2f} s, {r['stepping_realtime_factor']:.2f}x)")
     else:
         print(f"realtime     {r.get('bus', '')}, {r['wall_s']:.1f} s wall")
     for f in r["faults"]:

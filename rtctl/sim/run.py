@@ -120,6 +120,8 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
                                                             result.truth_log)
     sim_s = result.cycles / cfg.loop.rate_hz
     report.update(wall_s=wall, simulated_s=sim_s, realtime_factor=sim_s / wall if wall else 0.0,
+                  stepping_s=result.stepping_s,
+                  stepping_realtime_factor=sim_s / result.stepping_s if result.stepping_s else 0.0,
                   schedule_hash=sched.content_hash, dropped_records=result.dropped_records)
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
                          f"rtctl sim — {controller}")

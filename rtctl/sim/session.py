@@ -14,6 +14,7 @@ instead of drops, since nothing here is realtime); the emulator writes its truth
 
 from __future__ import annotations
 
+import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -52,6 +53,7 @@ class SessionResult:
     dropped_records: int
     limit_hits: int
     transitions: list = field(default_factory=list)
+    stepping_s: float = 0.0           # wall time of the cycles alone (no start-up, no report)
 
 
 def session_cycles(cfg: Config, sched: Schedule) -> int:
@@ -81,7 +83,8 @@ def run_lockstep(cfg: Config, sched: Schedule, log_dir: Path, *,
     rec = RecorderHandle(RecorderConfig(path=log_dir / CONTROLLER_LOG,
                                         flush_period_s=cfg.log.flush_s, session=session,
                                         rerun=rerun, rerun_every=cfg.log.rerun_decimation,
-                                        ring_capacity=1 << 15))
+                                        ring_capacity=1 << 15,
+                                        start_method="forkserver"))
     clock = SimClock(0)
     loop = None
     try:
@@ -92,6 +95,7 @@ def run_lockstep(cfg: Config, sched: Schedule, log_dir: Path, *,
         total = cycles or session_cycles(cfg, sched)
         period = emu.period_ns
         tail = int(round(0.005 * cfg.loop.rate_hz))      # let the plant settle, 5 ms
+        t_wall = time.perf_counter()
         for k in range(total):
             t = k * period
             clock.advance_to(t)
@@ -105,6 +109,7 @@ def run_lockstep(cfg: Config, sched: Schedule, log_dir: Path, *,
                 tail -= 1
                 if tail <= 0:
                     break
+        stepping = time.perf_counter() - t_wall
     finally:
         stats = rec.stop(timeout_s=30.0)
         emu.close()
@@ -115,4 +120,4 @@ def run_lockstep(cfg: Config, sched: Schedule, log_dir: Path, *,
                          loop.sup.state.name if loop else "IDLE",
                          loop.counters.overruns if loop else 0,
                          stats.cycles_dropped, loop.counters.limit_hits if loop else 0,
-                         list(loop.transitions) if loop else [])
+                         list(loop.transitions) if loop else [], stepping)
