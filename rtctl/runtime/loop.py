@@ -135,6 +135,7 @@ class ControlLoop:
             t_ns=t_ns, cycles_since_sensor=self.since_sensor, position_m=inp.position_m,
             amp_age_ns=t_ns - inp.amp_t_ns,
             amp_faulted=inp.amp_state == AmplifierState.FAULT, overrun=overrun,
+            missed=k - self.last_k - 1 if overrun and self.last_k >= 0 else 0,
             innovation_m=innovation, recorder_ok=self._recorder_poll(k),
             schedule_done=running and j >= ctrl.steps)
         if self.autostart and sup.state == LoopState.ARMED:

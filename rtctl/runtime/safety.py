@@ -61,6 +61,7 @@ class CycleInputs:
     amp_age_ns: int = 1 << 62
     amp_faulted: bool = False
     overrun: bool = False
+    missed: int = 0              # deadlines missed (skipped) just before this cycle
     innovation_m: float = 0.0
     nonfinite: bool = False
     recorder_ok: bool = True
@@ -119,8 +120,12 @@ class Supervisor:
                 and c.envelope_min_m <= x.position_m <= c.envelope_max_m)
 
     def step(self, x: CycleInputs) -> list[Transition]:
-        """Advance one cycle; returns the transitions taken (usually none)."""
-        self.overrun_streak = self.overrun_streak + 1 if x.overrun else 0
+        """Advance one cycle; returns the transitions taken (usually none).
+
+        The overrun streak counts missed deadlines in a row: a late cycle that skipped m
+        deadlines adds m (at least 1), an on-time cycle resets it. A stall of the loop for
+        max_overrun_streak + 1 periods therefore faults, however it is split into wake-ups."""
+        self.overrun_streak = self.overrun_streak + max(1, x.missed) if x.overrun else 0
         out: list[Transition] = []
         requests, self.pending = self.pending, []
         for req in requests:
