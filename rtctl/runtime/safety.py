@@ -6,8 +6,10 @@ state allows: zero current (IDLE), zero with the amplifier enabled (ARMED), the 
 feedback (RUNNING), and a ramp to zero followed by disable (DONE, FAULT).
 
 Transitions
-- IDLE → ARMED   when a valid sensor frame is recent, the amplifier heartbeat is recent and
-                 the amplifier is not in fault (re-arming after a clear also waits for this).
+- IDLE → ARMED   when a valid sensor frame is recent, the amplifier heartbeat is recent, the
+                 amplifier is not in fault, the reading is inside the envelope, the cycle is
+                 on time and the recorder is alive (re-arming after a clear also waits for
+                 this, so a clear during the fault's cause stays IDLE).
 - ARMED → RUNNING on a start request (`--autostart`, Control frame, `rtctl start`).
 - RUNNING → DONE at the end of the schedule or on a stop request.
 - any → FAULT    on a fault bit (ARMED, RUNNING: all checks; IDLE, DONE: none — IDLE is
@@ -114,10 +116,13 @@ class Supervisor:
         return bits
 
     def ready(self, x: CycleInputs) -> bool:
+        """IDLE → ARMED: no cause of an ARMED fault is present (none would trip at once)."""
         c = self.cfg
         return (x.cycles_since_sensor <= c.sensor_timeout_cycles
                 and x.amp_age_ns <= c.heartbeat_timeout_s * 1e9 and not x.amp_faulted
-                and c.envelope_min_m <= x.position_m <= c.envelope_max_m)
+                and c.envelope_min_m <= x.position_m <= c.envelope_max_m
+                and self.overrun_streak == 0
+                and (x.recorder_ok or not self.fault_on_recorder_loss))
 
     def step(self, x: CycleInputs) -> list[Transition]:
         """Advance one cycle; returns the transitions taken (usually none).
