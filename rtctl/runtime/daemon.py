@@ -18,7 +18,7 @@ import can
 
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
-from rtctl.design.schedule import Schedule, load_schedule
+from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
 from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.recording.writer import SessionInfo
@@ -32,7 +32,7 @@ from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 from rtctl.runtime.safety import Request
 from rtctl.runtime.sdnotify import SystemdNotifier
 
-EX_UNAVAILABLE, EX_CONFIG = 69, 78
+EX_DATAERR, EX_UNAVAILABLE, EX_CONFIG = 65, 69, 78
 _REQ = {"start": Request.START, "stop": Request.STOP, "clear": Request.CLEAR,
         "arm": Request.ARM}
 
@@ -102,8 +102,20 @@ def log_path(log_dir: Path, prefix: str = "rtctl") -> Path:
     return log_dir / f"{prefix}-{stamp}.mcap"
 
 
+def read_schedule(path: str) -> Schedule:
+    """`load_schedule` with every failure as exit 65 (ScheduleError is a ValueError, which the
+    CLI maps to 64; a damaged archive can also raise from zipfile or numpy directly)."""
+    try:
+        return load_schedule(path)
+    except ScheduleError as e:
+        raise DaemonError(f"schedule error: {e}", EX_DATAERR) from None
+    except Exception as e:  # noqa: BLE001 - no input file may end in a traceback
+        raise DaemonError(f"schedule error: {path}: not a readable schedule file "
+                          f"({type(e).__name__}: {e})", EX_DATAERR) from None
+
+
 def run_daemon(cfg: Config, opt: RunOptions, out=sys.stdout) -> int:
-    sched = load_schedule(opt.schedule_path)
+    sched = read_schedule(opt.schedule_path)
     check_schedule(cfg, sched, opt.schedule_path)
     bus = open_bus(cfg, opt.interface, opt.channel)
     if opt.capture and not opt.check:
