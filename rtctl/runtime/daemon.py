@@ -114,7 +114,8 @@ def read_schedule(path: str) -> Schedule:
                           f"({type(e).__name__}: {e})", EX_DATAERR) from None
 
 
-def run_daemon(cfg: Config, opt: RunOptions, out=sys.stdout) -> int:
+def run_daemon(cfg: Config, opt: RunOptions, out=None) -> int:
+    out = sys.stdout if out is None else out      # the current one (tests replace it)
     sched = read_schedule(opt.schedule_path)
     check_schedule(cfg, sched, opt.schedule_path)
     bus = open_bus(cfg, opt.interface, opt.channel)
