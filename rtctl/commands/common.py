@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable
 
@@ -56,6 +57,12 @@ def run_command(func: Callable[[argparse.Namespace], int], args: argparse.Namesp
     except KeyboardInterrupt:
         print("rtctl: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:              # e.g. `rtctl inspect --json LOG | head`
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
 
 
 def print_json(obj) -> None:
