@@ -23,6 +23,7 @@ from rtctl.commands import (
     schedule_cmd,
     sim_cmd,
     status_cmd,
+    sweep_cmd,
 )
 
 
@@ -35,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
                "(e.g. --set loop.rate_hz=5000 --set plant_sim.mismatch.kL=1.1).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in (sim_cmd, design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd,
-                   inspect_cmd, log_cmd, replay_cmd, compare_cmd, can_cmd):
+                   inspect_cmd, log_cmd, replay_cmd, compare_cmd, can_cmd, sweep_cmd):
         module.register(sub)
     return parser
 

@@ -1,0 +1,1 @@
+"""Baselines to compare rtctl against: controllers a user would otherwise build."""

@@ -1,0 +1,77 @@
+"""The python-control baseline: same gains and conventions as rtctl's, usable by the loop."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from rtctl.baselines.python_control import (
+    BASELINE_NAME,
+    BaselineError,
+    estimator_model,
+    python_control_gains,
+)
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.design.schedule import load_schedule, save_schedule
+from rtctl.sim.run import simulate
+
+control = pytest.importorskip("control")
+
+SHORT = ["reference.duration_s=0.1", "reference.ramp_s=0.02"]
+GAINS = ("K_fb", "kf_F", "kf_B", "kf_H", "kf_Q", "kf_R", "kf_K", "kf_P")
+
+
+@pytest.mark.parametrize("extra", [[], ["design.delay_s=0.001"],
+                                   ["design.disturbance_state=false"]])
+def test_gains_match_rtctl_in_shape_meaning_and_value(extra):
+    cfg = load_config(sets=SHORT + extra)
+    own = design_schedule(cfg, "linear")
+    pc = python_control_gains(own, cfg.design)
+    for name in GAINS:
+        assert pc.arrays[name].shape == own.arrays[name].shape, name
+        np.testing.assert_allclose(pc.arrays[name], own.arrays[name], rtol=1e-8,
+                                   atol=1e-12 * np.max(np.abs(own.arrays[name])), err_msg=name)
+    assert np.array_equal(pc.u_star_A_per_m, own.u_star_A_per_m)
+    assert pc.meta["kind"] == "linear" and pc.meta["baseline"]["name"] == BASELINE_NAME
+    assert pc.meta["baseline"]["source_content_hash"] == own.content_hash
+    assert pc.content_hash != own.content_hash
+
+
+def test_kalman_gain_is_the_filter_form_of_dlqe_predictor_gain():
+    cfg = load_config(sets=SHORT)
+    pc = python_control_gains(design_schedule(cfg, "linear"), cfg.design)
+    F, _, H, Qn, Rn = estimator_model(pc, cfg.design, 0)
+    L, P, _ = control.dlqe(F, np.eye(F.shape[0]), H, Qn, Rn)
+    K = pc.kf_K
+    np.testing.assert_allclose(K, pc.kf_P @ H.T / float((H @ pc.kf_P @ H.T + Rn)[0, 0]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(F @ K, L, rtol=1e-6, atol=1e-9 * np.max(np.abs(L)))
+    assert not np.allclose(K, L)            # the predictor gain would be the wrong one
+
+
+def test_baseline_schedule_round_trips_through_the_file_format(tmp_path):
+    cfg = load_config(sets=SHORT)
+    pc = python_control_gains(design_schedule(cfg, "linear"), cfg.design)
+    digest = save_schedule(pc, tmp_path / "pc.schedule")
+    back = load_schedule(tmp_path / "pc.schedule")         # validates shapes and hash
+    assert digest == pc.content_hash == back.content_hash
+    assert back.meta["baseline"]["name"] == BASELINE_NAME
+
+
+def test_missing_python_control_is_a_clear_error(monkeypatch):
+    cfg = load_config(sets=SHORT)
+    sched = design_schedule(cfg, "linear")
+    monkeypatch.setitem(sys.modules, "control", None)
+    with pytest.raises(BaselineError, match="pip install"):
+        python_control_gains(sched, cfg.design)
+
+
+def test_loop_runs_the_baseline_and_matches_rtctls_own_linear_lqg(tmp_path):
+    cfg = load_config(sets=SHORT)
+    pc = python_control_gains(design_schedule(cfg, "linear"), cfg.design)
+    a = simulate(cfg, "linear-lqg", tmp_path, schedule=pc, label="pc")
+    b = simulate(cfg, "linear-lqg", tmp_path)
+    assert a["schedule_hash"] == pc.content_hash != b["schedule_hash"]
+    assert a["truth_rms_error_m"] == pytest.approx(b["truth_rms_error_m"], rel=1e-6)
+    assert a["truth_rms_error_m"] > 1e-6     # the linear design misses the quadratic coupling
