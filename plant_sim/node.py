@@ -43,9 +43,9 @@ from rtctl.protocol import (
     ControlFrame,
     CurrentCommandFrame,
     FrameDecoder,
-    ProtocolIds,
     build_amplifier_status,
     build_tip_position,
+    ids_from_can_config,
     load_protocol,
     next_counter,
     quantize_position_nm,
@@ -61,10 +61,7 @@ _SENSOR_FRAME_FAULTS = (_B["sensor_stop"] | _B["sensor_garbage"] | _B["bad_crc"]
 
 def protocol_from_config(cfg: Config):
     """The rtctl protocol at the configured IDs, classic or FD (can.fd)."""
-    c = cfg.can
-    ids = ProtocolIds(c.control_id, c.tip_position_id, c.current_command_id,
-                      c.amplifier_status_id, c.controller_heartbeat_id)
-    return load_protocol(ids, fd=c.fd)
+    return load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
 
 
 @dataclass

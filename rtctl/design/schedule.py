@@ -86,17 +86,25 @@ def save_schedule(sched: Schedule, path: str | Path) -> str:
                                     dtype=np.uint8)
     payload["content_hash"] = np.frombuffer(digest.encode(), dtype=np.uint8)
     np.savez(buf, **payload)
+    try:
+        write_atomic(path, buf.getvalue())
+    except OSError as e:
+        raise ScheduleError(f"{path}: cannot write schedule ({e.strerror})") from None
+    return digest
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write `data` to a temp file beside `path`, fsync, rename over `path` (raises OSError)."""
     tmp = path.with_name(path.name + ".tmp")
     try:
         with open(tmp, "wb") as f:
-            f.write(buf.getvalue())
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError as e:
+    except OSError:
         tmp.unlink(missing_ok=True)
-        raise ScheduleError(f"{path}: cannot write schedule ({e.strerror})") from None
-    return digest
+        raise
 
 
 def load_schedule(path: str | Path) -> Schedule:

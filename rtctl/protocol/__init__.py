@@ -48,6 +48,7 @@ from rtctl.protocol.spec import (
     Protocol,
     ProtocolIds,
     default_dbc_path,
+    ids_from_can_config,
     load_dbc,
     load_protocol,
 )
@@ -80,6 +81,7 @@ __all__ = [
     "build_tip_position",
     "current_uA_from_A",
     "default_dbc_path",
+    "ids_from_can_config",
     "encode_frame",
     "load_dbc",
     "load_protocol",

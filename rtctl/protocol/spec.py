@@ -164,6 +164,12 @@ def _check_e2e_slots(layout: MessageLayout) -> None:
         raise ValueError(f"{layout.name}: counter must be an unsigned 4-bit signal")
 
 
+def ids_from_can_config(can_cfg) -> ProtocolIds:
+    """ProtocolIds from a `[can]` configuration section (anything with the five *_id fields)."""
+    return ProtocolIds(can_cfg.control_id, can_cfg.tip_position_id, can_cfg.current_command_id,
+                       can_cfg.amplifier_status_id, can_cfg.controller_heartbeat_id)
+
+
 def load_protocol(
     ids: ProtocolIds | None = None, fd: bool = False, dbc_path: Path | None = None
 ) -> Protocol:

@@ -22,10 +22,10 @@ from rtctl.protocol import (
     ControlFrame,
     ControllerState,
     FrameDecoder,
-    ProtocolIds,
     TipPositionFrame,
     build_controller_heartbeat,
     build_current_command,
+    ids_from_can_config,
     load_protocol,
     next_counter,
     time_us_from_ns,
@@ -49,17 +49,12 @@ class BusInputs:
     amp_current_A: float = 0.0
 
 
-def protocol_ids(can_cfg: CanConfig) -> ProtocolIds:
-    return ProtocolIds(can_cfg.control_id, can_cfg.tip_position_id, can_cfg.current_command_id,
-                       can_cfg.amplifier_status_id, can_cfg.controller_heartbeat_id)
-
-
 class BusIO:
     """Controller-side bus adapter (owns the decoder state and the tx counters)."""
 
     def __init__(self, bus: can.BusABC, can_cfg: CanConfig, max_frames_per_cycle: int = 256):
         self.bus = bus
-        self.protocol = load_protocol(protocol_ids(can_cfg), fd=can_cfg.fd)
+        self.protocol = load_protocol(ids_from_can_config(can_cfg), fd=can_cfg.fd)
         self.decoder = FrameDecoder(self.protocol, max_counter_delta=can_cfg.max_counter_delta)
         self.fd = can_cfg.fd
         self.inputs = BusInputs()

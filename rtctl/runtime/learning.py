@@ -55,7 +55,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,7 +64,7 @@ import numpy as np
 from rtctl.config import ConfigError
 from rtctl.config.schema import Config
 from rtctl.design.reference import periodic_window_s, profile_period_s
-from rtctl.design.schedule import Schedule, ScheduleError
+from rtctl.design.schedule import Schedule, ScheduleError, write_atomic
 from rtctl.runtime.controller import LQGController
 
 TABLE_FORMAT = "rtctl-learning-table"
@@ -471,15 +470,9 @@ def save_table(learner: RepetitiveLearner, path: str | Path) -> str:
     np.savez(buf, table_A_per_m=table,
              meta=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8),
              content_hash=np.frombuffer(digest.encode(), dtype=np.uint8))
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, "wb") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        write_atomic(path, buf.getvalue())
     except OSError as e:
-        tmp.unlink(missing_ok=True)
         raise LearningTableError(f"{path}: cannot write learned table ({e.strerror})") from None
     return digest
 
