@@ -19,6 +19,7 @@ import hashlib
 import io
 import json
 import os
+import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,8 +95,12 @@ def save_schedule(sched: Schedule, path: str | Path) -> str:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to a temp file beside `path`, fsync, rename over `path` (raises OSError)."""
-    tmp = path.with_name(path.name + ".tmp")
+    """Write `data` to a temp file beside `path`, fsync, rename over `path` (raises OSError).
+
+    The temp name is unique per process and thread, so concurrent writers of the same file
+    (sweep workers sharing a cached schedule) never collide; the last rename wins whole.
+    """
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         with open(tmp, "wb") as f:
             f.write(data)
