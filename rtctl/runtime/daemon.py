@@ -146,7 +146,8 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     learner, table_file = _learner(cfg, sched, opt, out)
     loop_ref: list = []
     server = ControlServer(opt.socket_path or default_socket_path(), lambda: {
-        **loop_ref[0].status(), "log": str(path)}, lambda cmd: loop_ref[0].sup.request(_REQ[cmd]))
+        **loop_ref[0].status(), "log": str(path), "recorder_error": rec.error()},
+        lambda cmd: loop_ref[0].sup.request(_REQ[cmd]))
     try:
         server.start()
     except OSError as e:
@@ -173,11 +174,17 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
             notifier.ready(f"ARMED, log {path}")
         print(f"{tr.from_state.name} -> {tr.to_state.name}: {tr.cause}", file=out, flush=True)
 
+    reported = []
+
     def tick(k):
         notifier.watchdog()
         if k % 200 == 0:
             notifier.status(f"{loop.sup.state.name} cycles={loop.counters.cycles} "
                             f"overruns={loop.counters.overruns}")
+            if not reported and (err := rec.error()):     # e.g. disk full: report once;
+                reported.append(err)                        # the loop is not affected
+                print(f"rtctl run: recorder error: {err}; the loop keeps running, records "
+                      f"are discarded from here on", file=out, flush=True)
 
     loop_ref.append(loop)
     loop.on_transition = on_transition
@@ -212,6 +219,9 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     print(f"rtctl run: stopped in {loop.sup.state.name}; {loop.counters.cycles} cycles, "
           f"{loop.counters.overruns} overruns, {stats.cycles_written} records written, "
           f"{stats.cycles_dropped} dropped; log {path}", file=out)
+    if stats.error_text:
+        print(f"rtctl run: recorder error: {stats.error_text}; {stats.cycles_discarded} "
+              f"records discarded, the log is incomplete", file=out)
     return 0
 
 
