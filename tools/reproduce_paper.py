@@ -15,13 +15,18 @@ Cases (the paper's figure each one stands in for):
   (Eq. 28, as the paper did) and applied to the quadratic model (Eq. 11); and designed with the
   quadratic coupling (rtctl's default) on the same model;
 - Fig. 7: the open-loop schedule started δt = 0.03 s late relative to the reference;
-- Fig. 8: the same with perturbation LQG (Eqs. 47–57) — a steady-state filterpy Kalman filter
-  on δy = y_meas − y* and δu_{k+1} = −K_fb·[ẑ_k; δu_k] − d̂_k/ḡ (+ δν feedforward, Eq. 50),
-  without and with measurement noise; plus an estimator whose W matches the simulated sensor.
+- Fig. 8: the same with perturbation LQG (Eqs. 47–57) — rtctl's runtime control law
+  (`rtctl.runtime.controller.LQGController`: a steady-state filterpy Kalman filter on
+  δy = y_meas − y*, the regulator designed in force coordinates, δF_{k+1} =
+  −K_fb·[ẑ_k; δF_k + d̂_k] − d̂_k, converted to field with the schedule's local tangent gain,
+  δu_{k+1} = δF_{k+1}/g*_{k+1}) (+ the paper's δν feedforward, Eqs. 50–51), without and with
+  measurement noise; plus an estimator whose W matches the simulated sensor.
 
-The closed-loop simulation steps the plant and the estimator one sample at a time (pure step
-functions over explicit state); at cycle k the controller measures y_k and decides δu_{k+1}
-(one sample of input delay, see `rtctl.design.lqg`).
+The closed-loop simulation steps the plant one sample at a time (a pure step function over
+explicit state) and calls the controller exactly as `rtctl.runtime.loop.ControlLoop` does: at
+cycle k it measures y_k and decides δu_{k+1} (one sample of input delay, see
+`rtctl.design.lqg`). The paper cases set design.delay_s = 0: the delay of Figs. 7–8 is the
+fault being simulated, and its compensation here is the paper's δν, not rtctl's delay model.
 """
 
 from __future__ import annotations
@@ -37,22 +42,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from filterpy.kalman import KalmanFilter  # noqa: E402
 
 from rtctl.config import Config, load_config  # noqa: E402
-from rtctl.design.lqg import delay_feedforward  # noqa: E402
+from rtctl.design.lqg import delay_feedforward, delay_samples, design_lqg  # noqa: E402
 from rtctl.design.pipeline import design_schedule  # noqa: E402
 from rtctl.design.reference import reference_m, time_grid_s  # noqa: E402
 from rtctl.design.schedule import Schedule  # noqa: E402
 from rtctl.model.hysteresis import HEMState  # noqa: E402
 from rtctl.model.transducer import SampledTransducer  # noqa: E402
+from rtctl.runtime.controller import LQGController  # noqa: E402
 
 #: The paper's numerical settings (sections 4.1.1, 4.2.1, 4.3.1) as config overrides.
 PAPER_SETS = (
     "loop.rate_hz=100", "reference.kind=paper",
     "design.Q=1e12", "design.R=1e-10", "design.P=-1",
     "design.q1=1e16", "design.q2=1e11", "design.R_fb=1e-12",
-    "design.V=1e8", "design.W=1e-7",
+    "design.V=1e8", "design.W=1e-7", "design.delay_s=0",
 )
 DELAY_S = 0.03                  # the paper's δt (section 4.3.1)
 NOISE_AMPLITUDE_M = 1e-6        # Fig. 8(b) caption: "random signal with an amplitude of 1 µm"
@@ -150,30 +155,9 @@ def plant_step(plant: SampledTransducer, s: PlantState, u_A_per_m: float,
     return float(d.C @ x), M, PlantState(hem, x, F)
 
 
-def make_estimator(sched: Schedule) -> KalmanFilter:
-    """filterpy KalmanFilter with the schedule's steady-state gain (Eqs. 52–56)."""
-    kf = KalmanFilter(dim_x=sched.kf_F.shape[0], dim_z=1)
-    kf.F, kf.B, kf.H = sched.kf_F, sched.kf_B, sched.kf_H
-    kf.Q, kf.R, kf.K, kf.P = sched.kf_Q, sched.kf_R, sched.kf_K, sched.kf_P
-    return kf
-
-
-def controller_step(kf: KalmanFilter, sched: Schedule, dy_m: float,
-                    ff_next_A_per_m: float) -> float:
-    """Update with δy_k, decide δu_{k+1} = −K_fb ŝ_k − d̂_k/ḡ + δν_{k+1}, predict with it."""
-    kf.update_steadystate(np.array([[dy_m]]))
-    xh = kf.x[:, 0]
-    n_s = sched.K_fb.size
-    du = -float(sched.K_fb @ xh[:n_s]) + ff_next_A_per_m
-    if sched.meta["disturbance_state"]:
-        du -= float(xh[n_s]) / sched.meta["g_bar_N_per_A_per_m"]
-    kf.predict_steadystate(np.array([[du]]))
-    return du
-
-
 @dataclass(frozen=True)
 class LoopSettings:
-    """Delayed-schedule loop: plant input u_k = u*_{k−d} + δu_k."""
+    """Delayed-schedule loop: plant input u_k = u*_{k−d} + δu_k (+ δν_k)."""
     delay_steps: int
     feedback: bool
     feedforward_A_per_m: np.ndarray | None
@@ -185,54 +169,86 @@ def simulate_delayed_loop(sched: Schedule, plant: SampledTransducer,
                           ls: LoopSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run the loop over the schedule; returns (y_m, u_A_per_m, M_A_per_m) per sample.
 
-    The schedule starts `delay_steps` late relative to the reference (the paper's δt); the
-    feedback path itself is not delayed. Measurement noise is uniform in ±amplitude (seeded).
+    Each cycle is `rtctl.runtime.loop.ControlLoop._command` with the runtime's own
+    `LQGController` (no current or slew limits, so the field applied is the field commanded):
+    correct with y_j, δu_{j+1} = feedback_field(j), command u*_{j+1} + δu_{j+1} (+ the δν
+    feedforward of this reproduction, added like the loop's learned correction), predict with
+    the δu really applied. The simulated fault is that the plant receives the schedule
+    `delay_steps` late relative to the reference (the paper's δt): the controller does not
+    know it; the feedback path itself is not delayed. Measurement noise is uniform in
+    ±amplitude (seeded).
     """
     rng = np.random.default_rng(ls.seed)
-    T = sched.r_m.size - 1
+    T = sched.steps
     us = sched.u_star_A_per_m
-    y, u, M = np.zeros(T + 1), np.zeros(T + 1), np.zeros(T + 1)
-    kf = make_estimator(sched)
+    nd = ls.delay_steps
+
+    def late(i: int) -> float:                      # what the late schedule delivers at t_i
+        return float(us[i - nd]) if i >= nd else 0.0
+
+    ctrl = LQGController(sched, feedback=ls.feedback)
     ff = np.zeros(T + 1) if ls.feedforward_A_per_m is None else ls.feedforward_A_per_m
+    y, u, M = np.zeros(T + 1), np.zeros(T + 1), np.zeros(T + 1)
     s = plant_start(plant)
-    du_next = 0.0
-    for k in range(T + 1):
-        u[k] = (us[k - ls.delay_steps] if k >= ls.delay_steps else 0.0) + du_next
-        y[k], M[k], s = plant_step(plant, s, u[k], k == 0)
+    u[0] = late(0)
+    for j in range(T + 1):
+        y[j], M[j], s = plant_step(plant, s, u[j], j == 0)
         noise = ls.noise_amplitude_m * rng.uniform(-1.0, 1.0)
-        if ls.feedback and k < T:
-            du_next = controller_step(kf, sched, y[k] + noise - sched.y_star_m[k], ff[k + 1])
-        elif k < T:
-            du_next = ff[k + 1]
+        if j == T:
+            break
+        ctrl.correct(j, y[j] + noise)
+        u_star = ctrl.scheduled_field(j + 1)
+        du = ctrl.feedback_field(j)
+        field = u_star + ff[j + 1] + du             # what the loop sends
+        ctrl.predict(j, field - u_star - ff[j + 1])  # δu applied, as in ControlLoop
+        u[j + 1] = field - u_star + late(j + 1)     # the plant gets the schedule δt late
     return y, u, M
 
 
-def loop_spectral_radius(sched: Schedule, gain_scale: float = 1.0) -> float:
-    """Largest |eigenvalue| of the linear perturbation loop (plant gain = scale · ḡ).
-
-    Closed loop of s_{k+1} = A_s s_k + e δu_{k+1}, δy_k = C_s s_k with the steady-state filter
-    and δu_{k+1} = G x̂_{k|k}; state [s_k; x̂_{k|k−1}]. A radius near 1 means the feedback is
-    inert (time constant −Δt/ln ρ).
-    """
-    Phi, G0, G1, C = sched.Phi, sched.Gamma0, sched.Gamma1, sched.C
-    g = sched.meta["g_bar_N_per_A_per_m"] * gain_scale
-    n = Phi.shape[0]
-    As = np.zeros((n + 1, n + 1))
-    As[:n, :n] = Phi
-    As[:n, n] = (G0 + Phi @ G1) * g
-    Cs = np.concatenate([C, [float(C @ G1) * g]])[None, :]
-    F, B, H, L = sched.kf_F, sched.kf_B, sched.kf_H, sched.kf_K
-    ne = F.shape[0]
+def _loop_radius(K_fb: np.ndarray, F: np.ndarray, B: np.ndarray, H: np.ndarray,
+                 L: np.ndarray, lead: int, disturbance: bool, gain_scale: float) -> float:
+    K = np.asarray(K_fb, dtype=float)
+    m, ne = K.size, F.shape[0]
+    As, Bs, Cs = F[:m, :m], B[:m] * gain_scale, H[:, :m]
     Gc = np.zeros((1, ne))
-    Gc[0, : n + 1] = -sched.K_fb
-    if sched.meta["disturbance_state"]:
-        Gc[0, n + 1] = -1.0 / sched.meta["g_bar_N_per_A_per_m"]
-    e = np.zeros((n + 1, 1))
-    e[n, 0] = 1.0
+    Gc[0, :m] = -K
+    if disturbance:
+        Gc[0, m] = -float(np.sum(K[m - 1 - lead:])) - 1.0
     post_s, post_x = L @ Cs, np.eye(ne) - L @ H
-    top = np.hstack([As + e @ Gc @ post_s, e @ Gc @ post_x])
+    top = np.hstack([As + Bs @ Gc @ post_s, Bs @ Gc @ post_x])
     bot = np.hstack([(F + B @ Gc) @ post_s, (F + B @ Gc) @ post_x])
     return float(np.max(np.abs(np.linalg.eigvals(np.vstack([top, bot])))))
+
+
+def loop_spectral_radius(sched: Schedule, gain_scale: float = 1.0) -> float:
+    """Largest |eigenvalue| of the linear perturbation loop (plant force = scale · commanded).
+
+    In force coordinates (`rtctl.design.lqg`) the perturbation plant is the estimator's own
+    model without the disturbance state: s_{k+1} = A_s s_k + B_s δF_{k+1}, δy_k = C_s s_k,
+    s = [δz; δF; q_1..q_nd]. The controller is `LQGController.feedback_field` in force:
+    δF_{k+1} = −K_fb (ŝ + d̂ on δF and on the commands in flight) − d̂, from x̂_{k|k}; the loop
+    converts it to field with the local gain, so a plant whose gain is `gain_scale` × the
+    schedule's turns it into scale · δF. State [s_k; x̂_{k|k−1}]. A radius near 1 means the
+    feedback is inert (time constant −Δt/ln ρ).
+    """
+    return _loop_radius(sched.K_fb, sched.kf_F, sched.kf_B, sched.kf_H, sched.kf_K,
+                        int(sched.meta.get("delay_samples", 0)),
+                        bool(sched.meta["disturbance_state"]), gain_scale)
+
+
+def default_weights_loop(profile: Profile, g_bar: float) -> tuple[float, float, Config]:
+    """rtctl's default q2, V, W, Vd at its default rate: (loop radius, Kalman gain on d, cfg).
+
+    The gains depend on the schedule only through ḡ (the field penalty's scale), so the
+    paper schedule's ḡ is used and no second schedule is designed.
+    """
+    cfg = load_config(None, ("reference.kind=paper",) + profile.sets()
+                      + (f"reference.stroke_m={LARGE_STROKE_M}",))
+    g = design_lqg(SampledTransducer.from_config(cfg).disc, g_bar, cfg.design,
+                   cfg.plant.elements)
+    rho = _loop_radius(g.K_fb, g.kf_F, g.kf_B, g.kf_H, g.kf_K,
+                       delay_samples(cfg.design, cfg.dt_s), g.disturbance_state, 1.0)
+    return rho, float(g.kf_K[-1, 0]), cfg
 
 
 # --------------------------------------------------------------------------- cases
@@ -291,17 +307,20 @@ class LoopCase:
 
 
 def backward_delay_feedforward(sched: Schedule, cfg: Config, delay_s: float) -> np.ndarray:
-    """δν feedforward (Eq. 51) for a schedule that starts δt late: δr = r(t) − r(t − δt).
+    """δν feedforward (Eq. 51) as field (A/m) for a schedule that starts δt late.
 
-    rtctl's `du_ff_A_per_m` (design.delay_s) uses δr = r(t + δt) − r(t), right when the whole
-    command path is delayed; here only the schedule is, so the feedforward looks backwards.
+    `rtctl.design.lqg.delay_feedforward` gives the force δF_ff (N) for δr = r(t) − r(t − δt)
+    (what the late schedule misses); the local tangent gain g*_k of the schedule converts it
+    to field, as the loop converts its feedback. rtctl's own loop does not use δν: a known
+    command delay (design.delay_s) is modelled in the LQG and the schedule is played ahead.
     """
     t = time_grid_s(cfg.reference, cfg.dt_s)
     r = reference_m(cfg.reference, t)
     r_late = np.where(t >= delay_s, reference_m(cfg.reference, t - delay_s), 0.0)
     model = SampledTransducer.from_config(cfg)
-    return delay_feedforward(model.disc, sched.meta["g_bar_N_per_A_per_m"], cfg.design,
-                             cfg.plant.elements, r_late, r)
+    dF = delay_feedforward(model.disc, sched.meta["g_bar_N_per_A_per_m"], cfg.design,
+                           cfg.plant.elements, r_late, r)
+    return dF / np.asarray(sched.g_star_N_per_A_per_m, dtype=float)
 
 
 def run_loop_case(case: LoopCase, sched: Schedule, cfg: Config, seed: int) -> Trace:
@@ -450,28 +469,39 @@ def parse_error_table(text: str) -> dict[str, tuple[float, float]]:
 
 @dataclass(frozen=True)
 class Diagnostics:
-    """Numbers the text quotes: loop radii, gain spread, Φ, runtime."""
+    """Numbers the text quotes: loop radii, gains, gain spread, Φ, runtime."""
     rho_paper: float
     rho_matched: float
     rho_matched_low_gain: float
+    rho_matched_high_gain: float
     kf_d_gain_paper: float
     kf_d_gain_matched: float
+    k_dz_max: float              # largest |K_fb| on δz (N per state unit), paper weights
+    k_dF: float                  # K_fb on δF (N/N), paper weights
     gain_ratio: float
     phi_radius: float
     dt_s: float
+    Vd: float                    # disturbance random-walk intensity of the paper cases
+    rho_default: float           # rtctl's default weights at its default rate
+    kf_d_gain_default: float
+    default_cfg: Config
     runtime_s: float
     quick: bool
     profile: Profile
 
 
-def diagnostics(s_quad: Schedule, s_matched: Schedule, dt_s: float, runtime_s: float,
+def diagnostics(s_quad: Schedule, s_matched: Schedule, cfg: Config, runtime_s: float,
                 quick: bool, profile: Profile) -> Diagnostics:
     g = s_quad.g_star_N_per_A_per_m[1:]
+    n = s_quad.Phi.shape[0]
+    rho_def, kd_def, cfg_def = default_weights_loop(profile, s_quad.meta["g_bar_N_per_A_per_m"])
     return Diagnostics(
         loop_spectral_radius(s_quad), loop_spectral_radius(s_matched),
-        loop_spectral_radius(s_matched, 0.5), float(s_quad.kf_K[-1, 0]),
-        float(s_matched.kf_K[-1, 0]), float(np.max(g) / np.min(g)),
-        float(np.max(np.abs(np.linalg.eigvals(s_quad.Phi)))), dt_s, runtime_s, quick, profile)
+        loop_spectral_radius(s_matched, 0.5), loop_spectral_radius(s_matched, 2.0),
+        float(s_quad.kf_K[-1, 0]), float(s_matched.kf_K[-1, 0]),
+        float(np.max(np.abs(s_quad.K_fb[:n]))), float(s_quad.K_fb[n]),
+        float(np.max(g) / np.min(g)), float(np.max(np.abs(np.linalg.eigvals(s_quad.Phi)))),
+        cfg.dt_s, cfg.design.Vd, rho_def, kd_def, cfg_def, runtime_s, quick, profile)
 
 
 def _irreversible_A_per_m(tr: Trace) -> float:
@@ -494,9 +524,14 @@ def _sci(x: float) -> str:
     return m if int(e) == 0 else f"{m}e{int(e)}"
 
 
+def _neg(x: float, digits: int) -> str:
+    """A number with a typographic minus."""
+    return f"{x:.{digits}f}".replace("-", "−")
+
+
 def _um(x_m: float) -> str:
     """A length in µm to three significant digits."""
-    return f"{x_m * 1e6:.3g} µm"
+    return f"{x_m * 1e6:#.3g} µm".replace(". µm", " µm")
 
 
 def _change(before: Trace, after: Trace) -> str:
@@ -532,12 +567,20 @@ def _settings_rows(dg: Diagnostics) -> list[tuple[str, str, str]]:
          f"`design.V=1e8`, `design.W=1e-7`. rtctl reads V as the intensity of a white tip "
          f"force (N²·s; per-sample covariance ΓΓᵀ V/Δt, σ_F = {_sci(sf)} N) and W as a "
          f"measurement intensity (m²·s; variance W/Δt, σ_w = {sw * 1e3:.3g} mm), and adds a "
-         f"constant-force disturbance state (`design.Vd=1e6` N²/s, rtctl's default). Read as "
+         f"constant-force disturbance state (`design.Vd={_sci(dg.Vd)}` N²/s, rtctl's "
+         f"default). Read as "
          f"a plain variance, W = 1e-7 m² is still σ_w = 316 µm: in either reading the filter "
          f"is told the sensor is ≥ 500× noisier than the ±1 µm of Fig. 8(b)."),
+        ("perturbation feedback", "Eqs. 47–50 in field coordinates δu",
+         "rtctl's runtime law (`LQGController`), designed in force coordinates: "
+         "s = [δz; δF], δF_(k+1) = −K_fb·[ẑ_k; δF_k + d̂_k] − d̂_k, sent as "
+         "δu_(k+1) = δF_(k+1)/g*_(k+1) with the schedule's local tangent gain g* = dF/du "
+         "(the perturbation system is then exactly linear; field penalty R scaled by the "
+         "mean gain ḡ)"),
         ("delay", "δt = 0.03 s",
-         "the schedule u* starts 3 samples late relative to r; the feedback path is not "
-         "delayed"),
+         "the schedule u* starts 3 samples late relative to r, unknown to the controller; "
+         "the feedback path is not delayed; `design.delay_s=0` (rtctl's delay model, which "
+         "plays the schedule ahead, is not what the paper does)"),
         ("noise", "Fig. 8(b) caption: amplitude 1 µm; the text of 4.3.1 says 100 µm",
          "uniform in ±1 µm (RMS 0.58 µm), seeded; we follow the caption"),
         ("initial state", "\"a large input field\" magnetizes the rod first",
@@ -604,16 +647,24 @@ The Eq. 11 schedule applied 3 samples late: {_e(tr, 'fig7')}. The error is the p
 
 ![Fig. 8](figures/{f['8']})
 
-Steady-state Kalman filter (filterpy, the schedule's `kf_F`, `kf_B`, `kf_H`, `kf_K`) on
-δy = y_meas − y*, δu_(k+1) = −K_fb·[ẑ_k; δu_k] − d̂_k/ḡ, the paper's q1, q2, R, V, W.
+rtctl's runtime control law, `rtctl.runtime.controller.LQGController`, called each cycle as
+`rtctl.runtime.loop.ControlLoop` calls it (correct with y_k, feedback, command, predict with
+the δu applied): a steady-state filterpy Kalman filter (the schedule's `kf_F`, `kf_B`, `kf_H`,
+`kf_K`) on δy = y_meas − y*, and δF_(k+1) = −K_fb·[ẑ_k; δF_k + d̂_k] − d̂_k sent as
+δu_(k+1) = δF_(k+1)/g*_(k+1), with the paper's q1, q2, R, V, W.
 (a) no noise: {_e(tr, 'fig8a')} — against the open loop, {_change(tr['fig7'], tr['fig8a'])};
 (b) 1 µm noise: {_e(tr, 'fig8b')}.
 
 ![Fig. 8 with δν](figures/{f['8cd']})
 
 Eq. 50 also contains the feedforward δν of Eq. 51, computed from the known δt (here
-δr = r(t) − r(t − δt), what the late schedule misses): (c) no noise {_e(tr, 'fig8c')}, (d)
-1 µm noise {_e(tr, 'fig8d')} — {_change(tr['fig7'], tr['fig8c'])} against the open loop.
+δr = r(t) − r(t − δt), what the late schedule misses) as a force by
+`rtctl.design.lqg.delay_feedforward`, converted to field with g*_k and added to the command
+the way the loop adds its learned correction (the estimator is told only the feedback δu):
+(c) no noise {_e(tr, 'fig8c')}, (d) 1 µm noise {_e(tr, 'fig8d')} —
+{_change(tr['fig7'], tr['fig8c'])} against the open loop. rtctl's own loop does not use δν:
+a known command delay (`design.delay_s`) is modelled in its LQG as a delay line and
+compensated by playing the schedule ahead.
 
 ![Fig. 8 with a matched estimator](figures/{f['8e']})
 
@@ -627,6 +678,7 @@ action alone.
 def _disagree_md(tr: dict[str, Trace], dg: Diagnostics) -> str:
     tau_p = _tau_s(dg.rho_paper, dg.dt_s)
     tau_m = _tau_s(dg.rho_matched, dg.dt_s)
+    sub = ", under one sample" if tau_m < dg.dt_s else ""
     fast = ""
     if "2k-fb" in tr:
         fast = (f" The rate is not the cause: at 2 kHz with the same V, W the open loop is "
@@ -654,7 +706,8 @@ def _disagree_md(tr: dict[str, Trace], dg: Diagnostics) -> str:
    degradation of Fig. 5 to hysteresis; in this model the coupling dominates.
 3. **The perturbation feedback has no authority with the paper's V, W (Fig. 8).** At
    Δt = 0.01 s the rod is static between samples (|eig Φ| ≤ {_sci(dg.phi_radius)}), so the
-   perturbation state carries no memory and the regulator gain on ẑ is ≈ 0; what remains is
+   perturbation state carries no memory and the regulator gain on ẑ is ≈ 0 (|K_fb| ≤
+   {_sci(dg.k_dz_max)} N per state unit; {_neg(dg.k_dF, 3)} on δF); what remains is
    the disturbance state, whose Kalman gain is {_sci(dg.kf_d_gain_paper)} N per metre of
    innovation because V/Δt (σ_F = {_sci(np.sqrt(1e8 / dg.dt_s))} N of white tip force) and W/Δt
    (σ_w = {np.sqrt(1e-7 / dg.dt_s) * 1e3:.1f} mm) drown it. The linear perturbation loop's
@@ -663,9 +716,10 @@ def _disagree_md(tr: dict[str, Trace], dg: Diagnostics) -> str:
    With the paper's V, W the improvement the paper shows appears only with the δν feedforward of
    Eqs. 50–51, i.e. with δt known in advance: {_e(tr, 'fig8c')}. A filter whose W matches the
    1 µm sensor (and V ≈ 0) has a disturbance gain of {_sci(dg.kf_d_gain_matched)} N/m, a loop
-   radius of {dg.rho_matched:.3f} (τ = {tau_m * 1e3:.0f} ms) and reaches {_e(tr, 'fig8e')}
+   radius of {dg.rho_matched:.3f} (τ = {tau_m * 1e3:.0f} ms{sub}) and reaches {_e(tr, 'fig8e')}
    without knowing δt — but that is our choice, not the paper's numbers (the loop stays
-   stable with the plant gain at 0.5 ḡ: radius {dg.rho_matched_low_gain:.3f}). This is DESIGN.md's
+   stable with the plant gain at 0.5× and 2× the schedule's g*: radius
+   {dg.rho_matched_low_gain:.3f} and {dg.rho_matched_high_gain:.3f}). This is DESIGN.md's
    "what feedback can and cannot do": against a timing offset the useful feedback is integral
    action, and it needs an estimator that trusts the sensor.
 4. **"The Kalman filter limits the error to approximately the amplitude of w(t)" (Fig. 8(b)).**
@@ -673,6 +727,27 @@ def _disagree_md(tr: dict[str, Trace], dg: Diagnostics) -> str:
    ({_e(tr, 'fig8a')} without, {_e(tr, 'fig8b')} with 1 µm noise); the error stays at the
    open-loop delay error, {noise_ratio:.0f}× the noise amplitude. The noise amplitude itself is
    inconsistent in the paper: 100 µm in the text of section 4.3.1, 1 µm in the caption.
+"""
+
+
+def _rtctl_md(dg: Diagnostics) -> str:
+    d, dd = dg.default_cfg.design, dg.default_cfg
+    tau = _tau_s(dg.rho_default, dd.dt_s)
+    return f"""## rtctl's own loop versus the paper's LQG
+
+The cases above set the paper's q2, V, W explicitly; rtctl's defaults differ. Its
+perturbation feedback is designed in force coordinates (δF = g*·δu, so the perturbation
+system is linear time-invariant although g* varies {dg.gain_ratio:.1f}× over the stroke), the
+regulator acts on the total force δF + d̂, a known command delay is modelled rather than
+fed forward, and the weights are `design.q2={_sci(d.q2)}` (the config documents the paper's
+1e11 as slow and 1e10 as keeping the loop stable with one unmodelled sample of delay at twice
+the gain), `design.V={_sci(d.V)}` N²·s and `design.W={_sci(d.W)}` m²·s (a filter that trusts
+a sensor of {np.sqrt(d.W * dd.loop.rate_hz) * 1e6:.1f} µm RMS at {dd.loop.rate_hz:g} Hz,
+instead of the paper's V, W, which leave it no authority: item 3 below) and
+`design.Vd={_sci(d.Vd)}` N²/s, at {dd.loop.rate_hz:g} Hz. With these the same linear
+perturbation loop has a spectral radius of {dg.rho_default:.3f} (τ = {tau * 1e3:.1f} ms) and a
+disturbance Kalman gain of {_sci(dg.kf_d_gain_default)} N/m, against {dg.rho_paper:.5f} and
+{_sci(dg.kf_d_gain_paper)} N/m with the paper's weights at 0.01 s.
 """
 
 
@@ -690,7 +765,7 @@ Actuators Operating in Nonlinear and Hysteretic Regimes"; equation numbers are i
     table = "## Tracking errors\n\nAt the sample instants, over the whole run.\n\n"
     table += error_table(traces) + "\n"
     body = head + _settings_md(dg) + "\n" + _figures_md(tr, figs) + "\n" + table + "\n"
-    path.write_text(body + _disagree_md(tr, dg))
+    path.write_text(body + _rtctl_md(dg) + "\n" + _disagree_md(tr, dg))
 
 
 # --------------------------------------------------------------------------- main
@@ -706,7 +781,7 @@ def reproduce(out_dir: Path, quick: bool) -> list[Trace]:
         traces += fast_rate_cases(profile)
     figs = write_figures({t.key: t for t in traces}, out_dir / "figures")
     _, s_matched = matched_estimator(profile)
-    dg = diagnostics(s_quad, s_matched, cfg_quad.dt_s, time.perf_counter() - t0, quick,
+    dg = diagnostics(s_quad, s_matched, cfg_quad, time.perf_counter() - t0, quick,
                      profile)
     write_markdown(out_dir / "paper_reproduction.md", traces, figs, dg)
     return traces

@@ -3,7 +3,9 @@
 The qualitative results checked here are the ones docs/paper_reproduction.md argues from:
 linear LQ fails on the hysteretic model, the nonlinear design fixes it, the linearized coupling
 (Eq. 28) leaves tens of µm on the quadratic plant, and with the paper's V, W the perturbation
-feedback does not change the delayed-schedule error while the δν feedforward does.
+feedback does not change the delayed-schedule error while the δν feedforward does. The loop is
+rtctl's runtime `LQGController` (force coordinates); its linear loop radius is checked against
+the controller's own decay.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -98,3 +101,30 @@ def test_loop_without_delay_reproduces_the_schedule(quick_run):
         y, u, _ = tool.simulate_delayed_loop(sched, plant, ls)
         assert abs(y - sched.y_star_m).max() < 1e-9
         assert abs(u - sched.u_star_A_per_m).max() < 1e-3
+
+
+def test_loop_radius_is_the_runtime_controllers_decay(quick_run):
+    """loop_spectral_radius (force coordinates, d̂ on the total force) is the decay rate of
+    `LQGController` closing the loop on the linear perturbation plant, at 0.5× and 2× gain."""
+    tool, *_ = quick_run
+    _, sched = tool.matched_estimator(tool.QUICK_PROFILE)
+    F, B, H = sched.kf_F, sched.kf_B, sched.kf_H
+    g = sched.g_star_N_per_A_per_m
+    for scale in (0.5, 2.0):
+        ctrl = tool.LQGController(sched)
+        x = np.zeros(F.shape[0])
+        x[-1] = 1.0                                       # a constant 1 N tip force
+        dy = np.zeros(60)
+        for j in range(dy.size):
+            dy[j] = float(H[0] @ x)
+            ctrl.correct(j, sched.y_star_m[j] + dy[j])
+            du = ctrl.feedback_field(j)
+            ctrl.predict(j, du)
+            x = F @ x + B[:, 0] * (scale * du * g[j + 1])
+        rate = (abs(dy[50]) / abs(dy[20])) ** (1 / 30)
+        rho = tool.loop_spectral_radius(sched, scale)
+        assert 0.3 < rho < 0.9
+        assert abs(rate - rho) < 0.03, (scale, rate, rho)
+    paper = tool.design_schedule(tool.paper_config(tool.QUICK_PROFILE, tool.LARGE_STROKE_M),
+                                 "nonlinear")
+    assert tool.loop_spectral_radius(paper) > 0.999     # paper V, W: inert
