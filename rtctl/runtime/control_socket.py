@@ -58,8 +58,8 @@ class ControlServer:
                 try:
                     line = conn.makefile("r").readline()
                     reply = self.handle(line)
-                except (OSError, ValueError) as e:
-                    reply = {"ok": False, "error": str(e)}
+                except Exception as e:  # noqa: BLE001 - the server thread must not die
+                    reply = {"ok": False, "error": f"{type(e).__name__}: {e}"}
                 try:
                     conn.sendall((json.dumps(reply) + "\n").encode())
                 except OSError:

@@ -144,10 +144,13 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
                                         session=session, rerun=opt.rerun,
                                         rerun_every=cfg.log.rerun_decimation))
     learner, table_file = _learner(cfg, sched, opt, out)
-    loop_ref: list = []
+    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), MonotonicClock(
+        int(cfg.loop.busy_wait_us * 1e3)), rec, controller=opt.controller,
+        autostart=opt.autostart, learning=learner)     # before the socket: it answers at once
     server = ControlServer(opt.socket_path or default_socket_path(), lambda: {
-        **loop_ref[0].status(), "log": str(path), "recorder_error": rec.error()},
-        lambda cmd: loop_ref[0].sup.request(_REQ[cmd]))
+        **loop.status(), "log": str(path),
+        "recorder_error": rec.error() if rec.pid is not None else ""},
+        lambda cmd: loop.sup.request(_REQ[cmd]))
     try:
         server.start()
     except OSError as e:
@@ -158,9 +161,6 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     except BaseException:
         server.close()
         raise
-    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), MonotonicClock(
-        int(cfg.loop.busy_wait_us * 1e3)), rec, controller=opt.controller,
-        autostart=opt.autostart, learning=learner)
     notifier = SystemdNotifier()
     stopping = {"flag": False, "since": 0.0}
 
@@ -186,7 +186,6 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
                 print(f"rtctl run: recorder error: {err}; the loop keeps running, records "
                       f"are discarded from here on", file=out, flush=True)
 
-    loop_ref.append(loop)
     loop.on_transition = on_transition
     loop.tick = tick
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
