@@ -19,7 +19,8 @@ COMMANDS = ("status", "start", "stop", "clear", "arm")
 
 
 class ControlServer:
-    """Serves requests on `path` (created 0600, in a folder created 0700 if missing)."""
+    """Serves requests on `path` (created 0600, in a folder created 0700 if missing; an
+    existing folder must be owned by this user and writable by nobody else)."""
 
     def __init__(self, path: Path, snapshot: Callable[[], dict],
                  request: Callable[[str], None]) -> None:
@@ -32,6 +33,7 @@ class ControlServer:
 
     def start(self) -> None:
         self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        _check_folder(self.path.parent)
         if self.path.exists() or self.path.is_socket():
             self.path.unlink()
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -85,6 +87,19 @@ class ControlServer:
             self._sock.close()
         if self.path.is_socket():
             self.path.unlink()
+
+
+def _check_folder(folder: Path) -> None:
+    """The socket's folder must be ours and writable by nobody else: whoever can write it
+    can replace the socket with their own (raises PermissionError naming the problem)."""
+    st = os.stat(folder)
+    if st.st_uid != os.getuid():
+        raise PermissionError(f"control socket folder {folder} is owned by uid {st.st_uid}, "
+                              f"not by this user ({os.getuid()})")
+    if st.st_mode & 0o022:
+        raise PermissionError(f"control socket folder {folder} has mode "
+                              f"{stat.S_IMODE(st.st_mode):o}: group or others can write it; "
+                              f"use a private folder (mode 700)")
 
 
 def send_command(path: Path, cmd: str, timeout_s: float = 2.0) -> dict:

@@ -154,8 +154,9 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     try:
         server.start()
     except OSError as e:
-        raise DaemonError(f"control socket {server.path}: cannot listen ({e}); choose a "
-                          f"shorter --socket path", 73) from None
+        hint = "" if isinstance(e, PermissionError) else "; choose a shorter --socket path"
+        raise DaemonError(f"control socket {server.path}: cannot listen ({e}){hint}",
+                          73) from None
     try:
         rec.start()
     except BaseException:
