@@ -91,6 +91,16 @@ class BusIO:
                     requests.append(req)
         return inp
 
+    def discard_pending(self, max_frames: int = 1 << 20) -> int:
+        """Drop every frame queued so far, unread (call once, just before the first cycle).
+
+        What arrived while the daemon was starting is stale: reading it 256 frames a cycle
+        would make the first cycles overrun and act on old positions. Returns the count."""
+        n = 0
+        while n < max_frames and self.bus.recv(0.0) is not None:
+            n += 1
+        return n
+
     @property
     def rejected(self) -> np.ndarray:
         return self.decoder.counts

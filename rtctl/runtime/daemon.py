@@ -203,6 +203,7 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
             return loop.safe or time.monotonic() - stopping["since"] > timeout
         return False
     try:
+        loop.busio.discard_pending()      # frames queued while starting are stale
         loop.run(stop)
         for _ in range(3):       # a few explicit disables after the ramp
             loop.cycle(loop.last_k + 1, time.monotonic_ns())
