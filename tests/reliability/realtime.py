@@ -1,0 +1,200 @@
+"""Cross-process rig for the kill and resource tests: `plant-sim serve` and `rtctl run`, each
+its own process, on a python-can-remote server bound to 127.0.0.1 (nothing leaves loopback).
+
+Both processes' output is read by threads into line lists, so a test can wait for a line with
+a timeout without blocking on a pipe. Times: the loop and the emulator both run on
+CLOCK_MONOTONIC, so `time.monotonic_ns()` in the test is on the logs' clock.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import psutil
+
+#: 500 Hz with a light truth plant: the rig keeps its deadlines on a shared 2-core VM.
+SETS = ("loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duration_s=1.5",
+        "reference.ramp_s=0.2", "reference.rpm=600", "loop.busy_wait_us=300",
+        "safety.heartbeat_timeout_s=0.1", "safety.sensor_timeout_cycles=50",
+        "plant_sim.watchdog_s=0.05", "safety.innovation_limit_m=1e-4", "design.delay_s=0.002",
+        "log.flush_s=0.05")
+PERIOD_S = 1 / 500
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_remote_server() -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
+                             f"rel{port}", "-H", "127.0.0.1", "-p", str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 15
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return proc, f"ws://127.0.0.1:{port}/"
+        except OSError:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                proc.kill()
+                raise RuntimeError("can_remote server did not start") from None
+            time.sleep(0.05)
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+class Proc:
+    """A child process whose stdout and stderr are collected line by line by threads."""
+
+    def __init__(self, argv: list[str], **popen) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.p = subprocess.Popen([str(a) for a in argv], stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True, env=env, **popen)
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._cv = threading.Condition()
+        self._threads = [threading.Thread(target=self._pump, args=(s, dst), daemon=True)
+                         for s, dst in ((self.p.stdout, self.out), (self.p.stderr, self.err))]
+        for t in self._threads:
+            t.start()
+
+    def _pump(self, stream, dst: list[str]) -> None:
+        for line in stream:
+            with self._cv:
+                dst.append(line)
+                self._cv.notify_all()
+
+    @property
+    def pid(self) -> int:
+        return self.p.pid
+
+    def wait_for(self, pattern: str, timeout_s: float, stream: str = "out") -> str:
+        """The first line matching `pattern` (waits for it); AssertionError on timeout."""
+        lines = self.out if stream == "out" else self.err
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                for line in lines:
+                    if rx.search(line):
+                        return line
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.p.poll() is not None and not self._alive_threads()):
+                    raise AssertionError(f"{pattern!r} not seen in {timeout_s} s; stdout: "
+                                         f"{''.join(self.out)}\nstderr: {''.join(self.err)}")
+                self._cv.wait(min(left, 0.05))
+
+    def _alive_threads(self) -> bool:
+        return any(t.is_alive() for t in self._threads)
+
+    def finish(self, timeout_s: float = 30.0) -> int:
+        """Wait for the exit; returns the exit code (output collected)."""
+        rc = self.p.wait(timeout_s)
+        for t in self._threads:
+            t.join(5.0)
+        return rc
+
+    @property
+    def stdout(self) -> str:
+        return "".join(self.out)
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+
+class Rig:
+    """Emulator and daemon on one remote bus; logs under `root`."""
+
+    def __init__(self, root: Path, remote: str, schedule: Path, *, autostart: bool = True,
+                 sets: tuple[str, ...] = (), log_dir: Path | None = None,
+                 new_session: bool = False, emulator_sets: tuple[str, ...] = ()) -> None:
+        self.root = root
+        self.remote = remote
+        self.schedule = schedule
+        self.emu_dir = root / "emu"
+        self.log_dir = log_dir or root / "ctl"
+        self._sock_dir = Path(tempfile.mkdtemp(prefix="rel-"))      # short path for AF_UNIX
+        self.socket = self._sock_dir / "ctl.sock"
+        self.sets = (*SETS, *sets)
+        self.emu = Proc([sys.executable, "-m", "plant_sim.cli", "serve", "--interface",
+                         "remote", "--channel", remote, "--log", self.emu_dir, "--json",
+                         *_flags((*self.sets, *emulator_sets))])
+        self.emu.wait_for("serving on", 30, stream="err")
+        self.ctl = Proc([sys.executable, "-m", "rtctl.cli", "run", "--schedule", schedule,
+                         "--interface", "remote", "--channel", remote, "--log", self.log_dir,
+                         "--socket", self.socket, *(["--autostart"] if autostart else []),
+                         *_flags(self.sets)], start_new_session=new_session)
+
+    # ---------------------------------------------------------------- processes
+    def recorder_pid(self, timeout_s: float = 10.0) -> int:
+        """The daemon's recorder child (multiprocessing spawn, not the resource tracker)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for child in psutil.Process(self.ctl.pid).children():
+                cmd = " ".join(child.cmdline())
+                if "spawn_main" in cmd and "resource_tracker" not in cmd:
+                    return child.pid
+            time.sleep(0.05)
+        raise AssertionError("no recorder process found")
+
+    def signal(self, sig: int) -> int:
+        """Send `sig` to the daemon; returns the monotonic time just before [ns]."""
+        t = time.monotonic_ns()
+        os.kill(self.ctl.pid, sig)
+        return t
+
+    def close(self) -> None:
+        """Stop whatever still runs (daemon first, its whole session if it has one)."""
+        for proc in (self.ctl, self.emu):
+            if proc.p.poll() is None:
+                proc.p.send_signal(signal.SIGTERM)
+                try:
+                    proc.finish(30)
+                except subprocess.TimeoutExpired:
+                    proc.p.kill()
+                    proc.finish(10)
+        for p in self._sock_dir.glob("*"):
+            p.unlink()
+        self._sock_dir.rmdir()
+
+    # ---------------------------------------------------------------- outputs
+    def controller_log(self) -> Path:
+        (log,) = sorted(self.log_dir.glob("*.mcap"))
+        return log
+
+    def truth_log(self) -> Path:
+        (log,) = sorted(self.emu_dir.glob("*.mcap"))
+        return log
+
+
+def _flags(sets) -> list[str]:
+    return [a for s in sets for a in ("--set", s)]
+
+
+def final_counts(stdout: str) -> dict[str, int]:
+    """Counts of the daemon's last line ('N cycles, M overruns, W records written, D dropped')."""
+    m = re.search(r"(\d+) cycles, (\d+) overruns, (\d+) records written, (\d+) dropped", stdout)
+    assert m, stdout
+    return dict(zip(("cycles", "overruns", "written", "dropped"), map(int, m.groups()),
+                    strict=True))

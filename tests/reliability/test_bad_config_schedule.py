@@ -1,0 +1,249 @@
+"""Bad configuration and schedule files for `rtctl run --check` and `rtctl run`: a clear
+one-line message, the documented exit code (78 configuration, 65 schedule data, 78 schedule
+designed for another configuration), and nothing energized: no CurrentCommand with enable = 1
+on the bus (a listener on the same virtual channel sees every frame the daemon sends)."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import can
+import pytest
+
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.design.schedule import save_schedule
+from rtctl.protocol import (
+    AmplifierState,
+    CurrentCommandFrame,
+    FrameDecoder,
+    build_amplifier_status,
+    build_tip_position,
+    load_protocol,
+    next_counter,
+    to_can_message,
+)
+from tests.logtools.helpers import run_cli
+
+SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01"]
+#: settings outside the model hash: a slow feeder thread is enough to arm the daemon
+LENIENT = ["safety.sensor_timeout_cycles=100000", "safety.heartbeat_timeout_s=5"]
+
+
+def _sets(extra=()):
+    return [a for s in (*SETS, *extra) for a in ("--set", s)]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("bad-files")
+    good = d / "good.schedule"
+    save_schedule(design_schedule(load_config(sets=SETS)), good)
+    raw = good.read_bytes()
+    out = {"good": good}
+
+    def put(name: str, data: bytes) -> None:
+        out[name] = d / name
+        out[name].write_bytes(data)
+
+    put("empty.schedule", b"")
+    put("truncated.schedule", raw[: len(raw) // 2])
+    mid = bytearray(raw)
+    i = raw.index(b"u_star_A_per_m.npy") + 200         # inside the first array's data
+    mid[i] ^= 0x01
+    put("altered.schedule", bytes(mid))
+    cd = raw.index(b"PK\x01\x02")                       # first central-directory entry
+    version = bytearray(raw)
+    version[cd + 6] = 188                               # "version needed to extract" 18.8
+    put("zip-version.schedule", bytes(version))
+    method = bytearray(raw)
+    method[cd + 10] = 99                                # unknown compression method
+    put("zip-method.schedule", bytes(method))
+    shape = raw.index(b"'shape': (", raw.index(b"x_star.npy")) + len(b"'shape': (")
+    header = bytearray(raw)
+    header[raw.index(b",", shape) - 1] = ord("]")     # (101, 16) -> (10], 16): bad literal
+    put("npy-header.schedule", bytes(header))
+    put("random.schedule", bytes(range(256)) * 8)
+    other = d / "other-rate.schedule"
+    save_schedule(design_schedule(load_config(sets=[*SETS, "loop.rate_hz=1000"])), other)
+    out["other-rate.schedule"] = other
+    other2 = d / "other-model.schedule"
+    save_schedule(design_schedule(load_config(sets=[*SETS, "plant.kL=1.6e7"])), other2)
+    out["other-model.schedule"] = other2
+    (d / "malformed.toml").write_text("[loop\nrate_hz = 2000\n")
+    (d / "wrong-type.toml").write_text('[loop]\nrate_hz = "fast"\n')
+    (d / "out-of-range.toml").write_text("[safety]\nramp_down_s = -1.0\n")
+    (d / "not-a-table.toml").write_text("loop = 5\n")
+    (d / "binary.toml").write_bytes(b"\xff\xfe\x00\x80garbage")
+    for name in ("malformed", "wrong-type", "out-of-range", "not-a-table", "binary"):
+        out[f"{name}.toml"] = d / f"{name}.toml"
+    return out
+
+
+class Listener:
+    """Every frame on the channel, decoded; `energized` = a CurrentCommand with enable."""
+
+    def __init__(self, channel: str) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.decoder = FrameDecoder(load_protocol(), max_counter_delta=15)
+
+    def frames(self) -> list:
+        out = []
+        while (m := self.bus.recv(0.0)) is not None:
+            out.append(self.decoder.decode(m))
+        return out
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def _energized(frames) -> int:
+    return sum(1 for f in frames if isinstance(f, CurrentCommandFrame) and f.enable)
+
+
+def _run(capsys, tmp_path, schedule: Path, check: bool, args=(), extra_sets=()):
+    channel = f"rel-cfg-{uuid.uuid4().hex}"
+    listener = Listener(channel)
+    try:
+        argv = ["run", "--schedule", schedule, "--interface", "virtual", "--channel", channel,
+                "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
+                *_sets(extra_sets), *args, *(["--check"] if check else [])]
+        rc, out, err = run_cli(argv, capsys)
+        return rc, out, err, listener.frames()
+    finally:
+        listener.close()
+
+
+def _one_line(err: str) -> str:
+    assert "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+CONFIG_CASES = [
+    ("malformed.toml", "not valid TOML"),
+    ("wrong-type.toml", "loop.rate_hz"),
+    ("out-of-range.toml", "safety.ramp_down_s"),
+    ("not-a-table.toml", "must be a table"),
+    pytest.param("binary.toml", "configuration", marks=pytest.mark.xfail(
+        strict=True, reason="rtctl/config/load.py: a non-UTF-8 --config file raises "
+        "UnicodeDecodeError (traceback, exit 1); catch it beside OSError")),
+]
+SET_CASES = [
+    ("loop.rate_hz=0", "loop.rate_hz"),
+    ('loop.rate_hz="fast"', "loop.rate_hz"),
+    ("safety.max_overrun_streak=0", "safety.max_overrun_streak"),
+    ("loop.no_such_key=1", "no_such_key"),
+    ("can.fd=maybe", "can.fd"),
+]
+SCHEDULE_CASES = [
+    ("empty.schedule", 65), ("truncated.schedule", 65), ("altered.schedule", 65),
+    ("random.schedule", 65), ("zip-version.schedule", 65), ("zip-method.schedule", 65),
+    ("npy-header.schedule", 65), ("missing.schedule", 65),
+    ("other-rate.schedule", 78), ("other-model.schedule", 78),
+]
+
+
+@pytest.mark.parametrize("check", [True, False], ids=["check", "run"])
+@pytest.mark.parametrize("name, says", CONFIG_CASES)
+def test_bad_config_file(capsys, tmp_path, files, check, name, says):
+    rc, out, err, frames = _run(capsys, tmp_path, files["good"], check,
+                                ["--config", files[name]])
+    line = _one_line(err)
+    assert rc == 78 and "configuration error" in line and says in line, (rc, line)
+    assert frames == []                                  # the bus was never opened
+
+
+@pytest.mark.parametrize("check", [True, False], ids=["check", "run"])
+@pytest.mark.parametrize("setting, says", SET_CASES)
+def test_bad_config_override(capsys, tmp_path, files, check, setting, says):
+    rc, out, err, frames = _run(capsys, tmp_path, files["good"], check, ["--set", setting])
+    line = _one_line(err)
+    assert rc == 78 and says in line, (rc, line)
+    assert frames == []
+
+
+@pytest.mark.parametrize("check", [True, False], ids=["check", "run"])
+@pytest.mark.parametrize("name, code", SCHEDULE_CASES)
+def test_bad_schedule(capsys, tmp_path, files, check, name, code):
+    path = files.get(name, tmp_path / name)
+    rc, out, err, frames = _run(capsys, tmp_path, path, check)
+    line = _one_line(err)
+    assert rc == code, (rc, line)
+    assert str(path) in line or path.name in line, line
+    if code == 78:
+        assert "does not match the configuration" in line
+    assert _energized(frames) == 0 and frames == []
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
+
+
+def test_check_with_a_good_schedule_energizes_nothing(capsys, tmp_path, files):
+    rc, out, err, frames = _run(capsys, tmp_path, files["good"], True)
+    assert rc == 0 and "nothing energized" in out, err
+    assert frames == []
+
+
+def _feeder(channel: str, stop: threading.Event) -> None:
+    """Plays sensor and amplifier: valid TipPosition and AmplifierStatus frames every 2 ms."""
+    p = load_protocol()
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    c = 0
+    try:
+        while not stop.is_set():
+            c = next_counter(c)
+            bus.send(to_can_message(build_tip_position(p, 0, valid=True, counter=c)))
+            bus.send(to_can_message(build_amplifier_status(
+                p, 0.0, state=AmplifierState.ENABLED, fault_code=0, counter=c)))
+            time.sleep(0.002)
+    finally:
+        bus.shutdown()
+
+
+def test_listener_sees_an_armed_daemon_energize(capsys, tmp_path, files):
+    """The control: with a good schedule and a live sensor the daemon arms (enable = 1), so
+    the listener would have caught a bad file that energized the amplifier."""
+    channel = f"rel-cfg-{uuid.uuid4().hex}"
+    listener = Listener(channel)
+    stop = threading.Event()
+    feeder = threading.Thread(target=_feeder, args=(channel, stop), daemon=True)
+    feeder.start()
+    try:
+        argv = ["run", "--schedule", files["good"], "--interface", "virtual", "--channel",
+                channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
+                "--max-seconds", "1.0", *_sets(LENIENT)]
+        rc, out, err = run_cli(argv, capsys)
+    finally:
+        stop.set()
+        feeder.join(2.0)
+    frames = listener.frames()
+    listener.close()
+    assert rc == 0, err
+    assert "IDLE -> ARMED" in out, out
+    assert _energized(frames) > 0
+
+
+_LOAD_SCHEDULE_GAP = pytest.mark.xfail(
+    strict=True, reason="rtctl/design/schedule.py load_schedule lets NotImplementedError "
+    "(zipfile) and TokenError/SyntaxError (numpy header) escape: a traceback in "
+    "`rtctl schedule show` (rtctl run guards it, exit 65)")
+
+
+@pytest.mark.parametrize("name", [
+    "empty.schedule", "truncated.schedule", "altered.schedule", "random.schedule",
+    "missing.schedule",
+    pytest.param("zip-version.schedule", marks=_LOAD_SCHEDULE_GAP),
+    pytest.param("zip-method.schedule", marks=_LOAD_SCHEDULE_GAP),
+    pytest.param("npy-header.schedule", marks=_LOAD_SCHEDULE_GAP),
+])
+def test_schedule_show_on_a_bad_schedule(capsys, tmp_path, files, name):
+    path = files.get(name, tmp_path / name)
+    try:
+        rc, out, err = run_cli(["schedule", "show", path], capsys)
+    except Exception as e:  # noqa: BLE001 - an escaping exception is the traceback
+        pytest.fail(f"traceback: {type(e).__name__}: {e}")
+    line = _one_line(err)
+    assert rc == 65 and "schedule error" in line, (rc, line)

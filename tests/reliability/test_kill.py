@@ -1,0 +1,167 @@
+"""Kill tests on the realtime rig (daemon and emulator as processes on a loopback bus).
+
+- SIGTERM at seeded points (ARMED, just after RUNNING starts, somewhere while RUNNING): exit
+  0, a complete MCAP file holding every cycle, the last record at zero current.
+- SIGKILL of the daemon: `rtctl log recover` keeps everything but the last flush window
+  (≤ 100 ms), and the emulator's amplifier watchdog drops the current within its timeout.
+- SIGKILL of the recorder: the loop faults (recorder_lost) and ramps to zero, says so, and the
+  log up to the kill is recoverable.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from plant_sim.truthlog import read_truth
+from rtctl.recording.reader import read_cycles
+from rtctl.recording.record import LoopState
+from rtctl.runtime.control_socket import send_command
+from rtctl.runtime.safety import Fault
+from tests.logtools.helpers import run_cli
+from tests.reliability.realtime import PERIOD_S, SETS, Rig, final_counts
+
+pytestmark = pytest.mark.realtime
+WATCHDOG_S = 0.05          # plant_sim.watchdog_s of the rig
+FLUSH_WINDOW_S = 0.1       # what a SIGKILL may cost: log.flush_s (50 ms) + poll + slack
+assert f"plant_sim.watchdog_s={WATCHDOG_S}" in SETS
+
+RNG = np.random.default_rng(2024)
+POINTS = [("armed", float(RNG.uniform(0.05, 0.4))),
+          ("just_running", float(RNG.uniform(0.0, 0.02))),
+          ("running", float(RNG.uniform(0.1, 1.2)))]
+
+
+def _check_complete_safe_log(rig: Rig, stdout: str) -> np.ndarray:
+    n = final_counts(stdout)
+    log = read_cycles(rig.controller_log())
+    c = log.cycles
+    assert log.complete, "the MCAP file was not finished"
+    assert c.size == n["written"] == n["cycles"] and n["dropped"] == 0
+    assert int(np.sum(np.diff(c["cycle"]) - 1)) == int(c["overruns"][-1])   # every cycle
+    assert c["current_cmd_A"][-1] == 0.0
+    assert c["state"][-1] in (LoopState.DONE, LoopState.FAULT, LoopState.IDLE)
+    assert np.all(np.abs(c["current_cmd_A"]) <= 3.0 * (1 + 1e-9))
+    return c
+
+
+@pytest.mark.parametrize("point, delay_s", POINTS, ids=[p for p, _ in POINTS])
+def test_sigterm_at_seeded_points(tmp_path, remote, rt_schedule, point, delay_s):
+    rig = Rig(tmp_path, remote, rt_schedule, autostart=point != "armed")
+    try:
+        rig.ctl.wait_for(r"IDLE -> ARMED" if point == "armed" else r"ARMED -> RUNNING", 60)
+        time.sleep(delay_s)
+        t_term = rig.signal(signal.SIGTERM)
+        rc = rig.ctl.finish(30)
+    finally:
+        rig.close()
+    assert rc == 0, rig.ctl.stderr
+    assert "Traceback" not in rig.ctl.stderr, rig.ctl.stderr
+    c = _check_complete_safe_log(rig, rig.ctl.stdout)
+    ev = read_cycles(rig.controller_log()).events
+    stop = [e for e in ev if e.cause == "stop requested"]
+    faults = [e for e in ev if int(e.to_state) == LoopState.FAULT]
+    assert stop or faults, [e.cause for e in ev]       # stopped, or the machine jittered
+    end = (stop or faults)[0]
+    if stop:
+        assert 0 <= end.t_ns - t_term <= 0.1e9          # handled at the next cycle
+        assert int(end.from_state) == (LoopState.ARMED if point == "armed"
+                                       else LoopState.RUNNING)
+    after = np.abs(c[c["t_ns"] >= end.t_ns]["current_cmd_A"])
+    assert np.all(np.diff(after) <= 1e-12)              # ramps down, never up
+    truth = read_truth(rig.truth_log())
+    assert truth["current_A"][-1] == 0.0
+    print(f"SIGTERM {point} +{delay_s * 1e3:.0f} ms: {c.size} cycles, "
+          f"{int(c['overruns'][-1])} overruns, exit {rc}")
+
+
+def _watchdog_dropped_current(rig: Rig, t_kill_ns: int) -> None:
+    truth = read_truth(rig.truth_log())
+    t = truth["t_ns"]
+    before = truth[t < t_kill_ns]
+    assert np.any(before["current_A"] != 0.0), "the amplifier was not driven before the kill"
+    late = truth[t > t_kill_ns + (WATCHDOG_S + 3 * PERIOD_S) * 1e9]
+    assert late.size and np.all(late["current_A"] == 0.0), "the watchdog did not drop it"
+
+
+def _recover(capsys, tmp_path, log) -> tuple[int, np.ndarray, str]:
+    out = tmp_path / "recovered.mcap"
+    rc, stdout, err = run_cli(["log", "recover", log, out], capsys)
+    assert "Traceback" not in err and err.strip() == "", err
+    back = read_cycles(out)
+    assert back.complete and back.cycles.size > 0
+    assert np.all(np.diff(back.cycles["cycle"]) >= 1)
+    return rc, back.cycles, stdout
+
+
+def _sigkill_and_recover(capsys, tmp_path, remote, rt_schedule, whole_group: bool):
+    rig = Rig(tmp_path, remote, rt_schedule, new_session=whole_group)
+    try:
+        rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
+        time.sleep(0.6)
+        recorder = rig.recorder_pid()
+        t_kill = time.monotonic_ns()
+        if whole_group:                 # power cut, OOM kill of the unit: all at once
+            os.killpg(rig.ctl.pid, signal.SIGKILL)
+        else:
+            os.kill(rig.ctl.pid, signal.SIGKILL)
+        rig.ctl.finish(10)
+        deadline = time.monotonic() + 10
+        while os.path.exists(f"/proc/{recorder}") and time.monotonic() < deadline:
+            time.sleep(0.05)            # the orphaned recorder drains and finishes the file
+        time.sleep(WATCHDOG_S + 0.2)
+    finally:
+        rig.close()
+    rc, cycles, stdout = _recover(capsys, tmp_path, rig.controller_log())
+    lost_s = (t_kill - cycles["t_ns"][-1]) * 1e-9
+    assert lost_s <= FLUSH_WINDOW_S, f"recover lost {lost_s * 1e3:.0f} ms before the kill"
+    _watchdog_dropped_current(rig, t_kill)
+    return rc, lost_s, stdout
+
+
+def test_sigkill_of_the_daemon(capsys, tmp_path, remote, rt_schedule):
+    """The orphaned recorder notices its parent is gone and finishes the file itself."""
+    rc, lost_s, out = _sigkill_and_recover(capsys, tmp_path, remote, rt_schedule, False)
+    assert rc == 0, out                           # the file was complete: nothing to cut
+    print(f"SIGKILL daemon: log ends {lost_s * 1e3:.1f} ms before the kill")
+
+
+def test_sigkill_of_daemon_and_recorder(capsys, tmp_path, remote, rt_schedule):
+    rc, lost_s, out = _sigkill_and_recover(capsys, tmp_path, remote, rt_schedule, True)
+    assert rc == 3 and "cut short" in out, out     # lossy: the tail after the last flush
+    print(f"SIGKILL daemon+recorder: recovered log ends {lost_s * 1e3:.1f} ms before the kill")
+
+
+def test_recorder_killed_mid_run(capsys, tmp_path, remote, rt_schedule):
+    rig = Rig(tmp_path, remote, rt_schedule)
+    try:
+        rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
+        time.sleep(0.4)
+        t_kill = time.monotonic_ns()
+        os.kill(rig.recorder_pid(), signal.SIGKILL)
+        line = rig.ctl.wait_for(r"-> FAULT: .*recorder_lost", 5)
+        assert line.startswith("RUNNING -> FAULT"), line
+        time.sleep(0.05)
+        s = send_command(rig.socket, "status")["status"]
+        assert s["state"] == "FAULT" and s["faults"] & Fault.RECORDER_LOST, s
+        assert s["current_A"] == 0.0 and "recorder_lost" in s["last_fault"], s
+        rig.ctl.p.send_signal(signal.SIGTERM)
+        rc = rig.ctl.finish(30)
+        rig.emu.p.send_signal(signal.SIGTERM)
+        rig.emu.finish(30)
+    finally:
+        rig.close()
+    assert rc == 0, rig.ctl.stderr
+    assert "stopped in FAULT" in rig.ctl.stdout, rig.ctl.stdout
+    truth = read_truth(rig.truth_log())
+    bound = t_kill + (1 / 20 + 0.01 + 3 * PERIOD_S) * 1e9    # detection + ramp_down_s
+    late = truth[truth["t_ns"] > bound]
+    assert np.all(late["current_A"] == 0.0), "the loop did not ramp to zero"
+    assert np.any(late["current_cmd_A"] == 0.0)
+    rc, cycles, out = _recover(capsys, tmp_path, rig.controller_log())
+    assert rc == 3, out
+    assert (t_kill - cycles["t_ns"][-1]) * 1e-9 <= FLUSH_WINDOW_S
