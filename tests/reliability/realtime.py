@@ -19,8 +19,6 @@ import threading
 import time
 from pathlib import Path
 
-import psutil
-
 #: 500 Hz with a light truth plant: the rig keeps its deadlines on a shared 2-core VM.
 SETS = ("loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duration_s=1.5",
         "reference.ramp_s=0.2", "reference.rpm=600", "loop.busy_wait_us=300",
@@ -151,10 +149,10 @@ class Rig:
         """The daemon's recorder child (multiprocessing spawn, not the resource tracker)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for child in psutil.Process(self.ctl.pid).children():
-                cmd = " ".join(child.cmdline())
+            for pid in children(self.ctl.pid):
+                cmd = cmdline(pid)
                 if "spawn_main" in cmd and "resource_tracker" not in cmd:
-                    return child.pid
+                    return pid
             time.sleep(0.05)
         raise AssertionError("no recorder process found")
 
@@ -186,6 +184,24 @@ class Rig:
     def truth_log(self) -> Path:
         (log,) = sorted(self.emu_dir.glob("*.mcap"))
         return log
+
+
+def children(pid: int) -> list[int]:
+    """Child process ids (Linux /proc)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return out
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
 
 
 def _flags(sets) -> list[str]:

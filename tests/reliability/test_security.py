@@ -15,7 +15,7 @@ import pytest
 
 from rtctl.recording.live import DEFAULT_CONNECT_URL, LiveView, RerunSpec
 from rtctl.runtime.control_socket import ControlServer, default_socket_path, send_command
-from tests.reliability.realtime import Rig
+from tests.reliability.realtime import Rig, children
 
 ROOT = Path(__file__).resolve().parents[2]
 LISTEN = "0A"                         # TCP state LISTEN in /proc/net/tcp*
@@ -94,13 +94,6 @@ def _is_loopback(table: str, local: str) -> bool:
     return addr.endswith("7F")                                             # 127.x.x.x
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
-
-
 def test_running_daemon_listens_on_nothing_but_its_unix_socket(tmp_path, remote, rt_schedule):
     rig = Rig(tmp_path, remote, rt_schedule, autostart=False)
     try:
@@ -108,7 +101,7 @@ def test_running_daemon_listens_on_nothing_but_its_unix_socket(tmp_path, remote,
         sock = rig.socket
         assert stat.S_IMODE(sock.stat().st_mode) == 0o600
         assert stat.S_IMODE(sock.parent.stat().st_mode) == 0o700
-        daemon = {rig.ctl.pid, *_children(rig.ctl.pid)}               # loop + recorder
+        daemon = {rig.ctl.pid, *children(rig.ctl.pid)}               # loop + recorder
         assert len(daemon) >= 2
         rows = _inet_sockets()
         for who, pids in (("daemon", daemon), ("emulator", {rig.emu.pid})):
