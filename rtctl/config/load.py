@@ -100,9 +100,12 @@ def load_config(path: str | Path | None = None, sets: list[str] | tuple = ()) ->
     if path is not None:
         p = Path(path)
         try:
-            text = p.read_text()
+            text = p.read_text(encoding="utf-8")
         except OSError as e:
             raise ConfigError(f"--config {p}: cannot read ({e.strerror})") from None
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"--config {p}: not a UTF-8 text (TOML) file ({e.reason} at "
+                              f"byte {e.start})") from None
         try:
             file_data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:

@@ -20,6 +20,7 @@ import io
 import json
 import os
 import threading
+import tokenize
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,9 +121,10 @@ def load_schedule(path: str | Path) -> Schedule:
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, NotImplementedError,
+            SyntaxError, tokenize.TokenError, KeyError, TypeError) as e:
         raise ScheduleError(f"{path}: not a readable schedule archive (truncated or not a "
-                            f"schedule: {e})") from None
+                            f"schedule: {type(e).__name__}: {e})") from None
     for key in ("meta", "content_hash"):
         if key not in data:
             raise ScheduleError(f"{path}: not an rtctl schedule (missing {key!r})")

@@ -35,7 +35,12 @@ import numpy as np
 from rtctl.design.reference import reference_m
 from rtctl.logtools.report import fault_onsets
 from rtctl.logtools.source import LoadedLog
-from rtctl.recording.live import RerunSpec, analytics_off_env, default_config_home
+from rtctl.recording.live import (
+    RerunSpec,
+    analytics_off_env,
+    default_config_home,
+    spawn_loopback_viewer,
+)
 from rtctl.recording.record import LoopState
 from rtctl.sim.metrics import log_config, running_window_ns
 
@@ -223,7 +228,7 @@ def _open_stream(rr, spec: RerunSpec, application_id: str, blueprint):
     if spec.kind == "save":
         rec.save(spec.arg, default_blueprint=blueprint)
     elif spec.kind == "spawn":
-        rec.spawn(default_blueprint=blueprint)
+        spawn_loopback_viewer(rec, blueprint)
     elif spec.kind == "connect":
         rec.connect_grpc(spec.arg, default_blueprint=blueprint)
     else:

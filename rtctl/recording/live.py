@@ -132,7 +132,7 @@ class LiveView:
         if spec.kind == "save":
             self.rec.save(spec.arg, default_blueprint=bp)
         elif spec.kind == "spawn":
-            self.rec.spawn(default_blueprint=bp)
+            spawn_loopback_viewer(self.rec, bp)
         elif spec.kind == "connect":
             self.rec.connect_grpc(spec.arg, default_blueprint=bp)
         else:
@@ -157,3 +157,12 @@ class LiveView:
         """Flush and disconnect."""
         self.rec.flush(timeout_sec=5.0)
         self.rec.disconnect()
+
+
+def spawn_loopback_viewer(rec, blueprint, port: int = 9876) -> None:
+    """Start a local rerun viewer bound to 127.0.0.1 (the CLI's default bind is 0.0.0.0, and
+    `rr.spawn` cannot pass `--bind`), then stream `rec` to it."""
+    import rerun_bindings
+
+    rerun_bindings.spawn(port=port, extra_args=["--bind", "127.0.0.1"])
+    rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy", default_blueprint=blueprint)

@@ -129,9 +129,7 @@ CONFIG_CASES = [
     ("wrong-type.toml", "loop.rate_hz"),
     ("out-of-range.toml", "safety.ramp_down_s"),
     ("not-a-table.toml", "must be a table"),
-    pytest.param("binary.toml", "configuration", marks=pytest.mark.xfail(
-        strict=True, reason="rtctl/config/load.py: a non-UTF-8 --config file raises "
-        "UnicodeDecodeError (traceback, exit 1); catch it beside OSError")),
+    ("binary.toml", "not a UTF-8"),
 ]
 SET_CASES = [
     ("loop.rate_hz=0", "loop.rate_hz"),
@@ -226,18 +224,10 @@ def test_listener_sees_an_armed_daemon_energize(capsys, tmp_path, files):
     assert _energized(frames) > 0
 
 
-_LOAD_SCHEDULE_GAP = pytest.mark.xfail(
-    strict=True, reason="rtctl/design/schedule.py load_schedule lets NotImplementedError "
-    "(zipfile) and TokenError/SyntaxError (numpy header) escape: a traceback in "
-    "`rtctl schedule show` (rtctl run guards it, exit 65)")
-
-
 @pytest.mark.parametrize("name", [
     "empty.schedule", "truncated.schedule", "altered.schedule", "random.schedule",
     "missing.schedule",
-    pytest.param("zip-version.schedule", marks=_LOAD_SCHEDULE_GAP),
-    pytest.param("zip-method.schedule", marks=_LOAD_SCHEDULE_GAP),
-    pytest.param("npy-header.schedule", marks=_LOAD_SCHEDULE_GAP),
+    "zip-version.schedule", "zip-method.schedule", "npy-header.schedule",
 ])
 def test_schedule_show_on_a_bad_schedule(capsys, tmp_path, files, name):
     path = files.get(name, tmp_path / name)

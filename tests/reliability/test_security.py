@@ -126,9 +126,6 @@ def test_rerun_connect_default_is_loopback():
     assert re.match(r"rerun\+http://127\.0\.0\.1:\d+/", DEFAULT_CONNECT_URL)
 
 
-@pytest.mark.xfail(strict=True, reason="rtctl/recording/live.py (and logtools/replay.py): "
-                   "spawn starts `rerun` without --bind, whose default is 0.0.0.0: the "
-                   "viewer's gRPC server listens on every interface")
 def test_spawned_viewer_binds_loopback_and_has_analytics_off(tmp_path, monkeypatch):
     import rerun_bindings
 
