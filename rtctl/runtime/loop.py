@@ -129,7 +129,7 @@ class ControlLoop:
         y = inp.position_m if inp.position_fresh else None
         self._y = y
         running = sup.state == LoopState.RUNNING
-        j = k - self.k_start if running else -1
+        j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
         innovation = ctrl.correct(j, y) if running else 0.0
         x = CycleInputs(
             t_ns=t_ns, cycles_since_sensor=self.since_sensor, position_m=inp.position_m,

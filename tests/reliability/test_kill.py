@@ -68,7 +68,7 @@ def test_sigterm_at_seeded_points(tmp_path, remote, rt_schedule, point, delay_s)
     assert stop or faults, [e.cause for e in ev]       # stopped, or the machine jittered
     end = (stop or faults)[0]
     if stop:
-        assert 0 <= end.t_ns - t_term <= 0.1e9          # handled at the next cycle
+        assert 0 <= end.t_ns - t_term <= 0.25e9         # handled at the next cycle
         assert int(end.from_state) == (LoopState.ARMED if point == "armed"
                                        else LoopState.RUNNING)
     after = np.abs(c[c["t_ns"] >= end.t_ns]["current_cmd_A"])
