@@ -19,6 +19,7 @@ import can
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
+from rtctl.protocol import AmplifierMode
 from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.recording.writer import SessionInfo
@@ -207,6 +208,13 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         loop.run(stop)
         for _ in range(3):       # a few explicit disables after the ramp
             loop.cycle(loop.last_k + 1, time.monotonic_ns())
+    except Exception:
+        # a bug in the loop: do not leave the amplifier at its last setpoint until its
+        # watchdog; disable it at once (no ramp: the code that ramps just failed)
+        loop.busio.send_command(0.0, False, AmplifierMode.OFF, time.monotonic_ns())
+        print("rtctl run: internal error in the loop; amplifier disabled", file=out,
+              flush=True)
+        raise
     finally:
         restore_gc(cfg.loop)
         for s, h in old.items():

@@ -6,31 +6,19 @@ on the bus (a listener on the same virtual channel sees every frame the daemon s
 from __future__ import annotations
 
 import threading
-import time
 import uuid
 from pathlib import Path
 
-import can
 import pytest
 
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import save_schedule
 from rtctl.protocol import (
-    AmplifierState,
     CurrentCommandFrame,
-    FrameDecoder,
-    build_amplifier_status,
-    build_tip_position,
-    load_protocol,
-    next_counter,
-    to_can_message,
 )
 from tests.logtools.helpers import run_cli
-
-SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01"]
-#: settings outside the model hash: a slow feeder thread is enough to arm the daemon
-LENIENT = ["safety.sensor_timeout_cycles=100000", "safety.heartbeat_timeout_s=5"]
+from tests.reliability.busprobe import LENIENT, SETS, Listener, feeder
 
 
 def _sets(extra=()):
@@ -81,23 +69,6 @@ def files(tmp_path_factory) -> dict[str, Path]:
     for name in ("malformed", "wrong-type", "out-of-range", "not-a-table", "binary"):
         out[f"{name}.toml"] = d / f"{name}.toml"
     return out
-
-
-class Listener:
-    """Every frame on the channel, decoded; `energized` = a CurrentCommand with enable."""
-
-    def __init__(self, channel: str) -> None:
-        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        self.decoder = FrameDecoder(load_protocol(), max_counter_delta=15)
-
-    def frames(self) -> list:
-        out = []
-        while (m := self.bus.recv(0.0)) is not None:
-            out.append(self.decoder.decode(m))
-        return out
-
-    def close(self) -> None:
-        self.bus.shutdown()
 
 
 def _energized(frames) -> int:
@@ -185,30 +156,14 @@ def test_check_with_a_good_schedule_energizes_nothing(capsys, tmp_path, files):
     assert frames == []
 
 
-def _feeder(channel: str, stop: threading.Event) -> None:
-    """Plays sensor and amplifier: valid TipPosition and AmplifierStatus frames every 2 ms."""
-    p = load_protocol()
-    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    c = 0
-    try:
-        while not stop.is_set():
-            c = next_counter(c)
-            bus.send(to_can_message(build_tip_position(p, 0, valid=True, counter=c)))
-            bus.send(to_can_message(build_amplifier_status(
-                p, 0.0, state=AmplifierState.ENABLED, fault_code=0, counter=c)))
-            time.sleep(0.002)
-    finally:
-        bus.shutdown()
-
-
 def test_listener_sees_an_armed_daemon_energize(capsys, tmp_path, files):
     """The control: with a good schedule and a live sensor the daemon arms (enable = 1), so
     the listener would have caught a bad file that energized the amplifier."""
     channel = f"rel-cfg-{uuid.uuid4().hex}"
     listener = Listener(channel)
     stop = threading.Event()
-    feeder = threading.Thread(target=_feeder, args=(channel, stop), daemon=True)
-    feeder.start()
+    thread = threading.Thread(target=feeder, args=(channel, stop), daemon=True)
+    thread.start()
     try:
         argv = ["run", "--schedule", files["good"], "--interface", "virtual", "--channel",
                 channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
@@ -216,7 +171,7 @@ def test_listener_sees_an_armed_daemon_energize(capsys, tmp_path, files):
         rc, out, err = run_cli(argv, capsys)
     finally:
         stop.set()
-        feeder.join(2.0)
+        thread.join(2.0)
     frames = listener.frames()
     listener.close()
     assert rc == 0, err

@@ -1,0 +1,59 @@
+"""In-process bus probes for `rtctl run` tests on a virtual channel: a listener that decodes
+every frame the daemon sends, and a feeder thread playing sensor and amplifier."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import can
+
+from rtctl.protocol import (
+    AmplifierState,
+    FrameDecoder,
+    build_amplifier_status,
+    build_tip_position,
+    load_protocol,
+    next_counter,
+    to_can_message,
+)
+
+SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01"]
+#: settings outside the model hash: a slow feeder thread is enough to arm the daemon
+LENIENT = ["safety.sensor_timeout_cycles=100000", "safety.heartbeat_timeout_s=5",
+           "safety.innovation_limit_m=1.0"]
+
+
+class Listener:
+    """Every frame on the channel, decoded; `energized` = a CurrentCommand with enable."""
+
+    def __init__(self, channel: str) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.decoder = FrameDecoder(load_protocol(), max_counter_delta=15)
+
+    def frames(self) -> list:
+        out = []
+        while (m := self.bus.recv(0.0)) is not None:
+            out.append(self.decoder.decode(m))
+        return out
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def feeder(channel: str, stop: threading.Event) -> None:
+    """Plays sensor and amplifier: valid TipPosition and AmplifierStatus frames every 2 ms."""
+    p = load_protocol()
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    c = 0
+    try:
+        while not stop.is_set():
+            c = next_counter(c)
+            bus.send(to_can_message(build_tip_position(p, 0, valid=True, counter=c)))
+            bus.send(to_can_message(build_amplifier_status(
+                p, 0.0, state=AmplifierState.ENABLED, fault_code=0, counter=c)))
+            time.sleep(0.002)
+    finally:
+        bus.shutdown()
+
+

@@ -1,0 +1,60 @@
+"""A bug in the loop (an exception escaping `ControlLoop.cycle`) while the amplifier is
+energized: the daemon disables the amplifier at once instead of leaving it at its last
+setpoint until the amplifier's own watchdog, then fails loudly."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+
+import pytest
+
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.design.schedule import save_schedule
+from rtctl.protocol import AmplifierMode, CurrentCommandFrame
+from rtctl.runtime.controller import LQGController
+from tests.logtools.helpers import run_cli
+from tests.reliability.busprobe import LENIENT, SETS, Listener, feeder
+
+
+@pytest.fixture(scope="module")
+def schedule(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bug") / "good.schedule"
+    save_schedule(design_schedule(load_config(sets=SETS)), path)
+    return path
+
+
+def test_exception_in_the_loop_disables_the_amplifier(capsys, tmp_path, schedule, monkeypatch):
+    real = LQGController.correct
+    calls = {"n": 0}
+
+    def failing(self, j, y):
+        calls["n"] += 1
+        if calls["n"] > 20:
+            raise RuntimeError("injected bug")
+        return real(self, j, y)
+
+    monkeypatch.setattr(LQGController, "correct", failing)
+    channel = f"rel-bug-{uuid.uuid4().hex}"
+    listener = Listener(channel)
+    stop = threading.Event()
+    thread = threading.Thread(target=feeder, args=(channel, stop), daemon=True)
+    thread.start()
+    try:
+        argv = ["run", "--schedule", schedule, "--interface", "virtual", "--channel",
+                channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
+                "--autostart", "--max-seconds", "5",
+                *[a for x in (*SETS, *LENIENT) for a in ("--set", x)]]
+        with pytest.raises(RuntimeError, match="injected bug"):
+            run_cli(argv, capsys)
+    finally:
+        stop.set()
+        thread.join(2.0)
+    out = capsys.readouterr().out
+    cmds = [f for f in listener.frames() if isinstance(f, CurrentCommandFrame)]
+    listener.close()
+    assert "ARMED -> RUNNING" in out and "amplifier disabled" in out, out
+    assert any(f.enable and f.current_A != 0.0 for f in cmds)       # it was energized
+    last = cmds[-1]
+    assert not last.enable and last.mode == AmplifierMode.OFF and last.current_A == 0.0
