@@ -217,11 +217,13 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         raise
     finally:
         restore_gc(cfg.loop)
-        for s, h in old.items():
-            signal.signal(s, h)
         server.close()
         notifier.stopping()
-        stats = rec.stop(timeout_s=10.0)
+        try:
+            stats = rec.stop(timeout_s=10.0)
+        finally:           # only now: a second SIGTERM while the recorder drains is ignored
+            for s, h in old.items():
+                signal.signal(s, h)
     if learner is not None and loop.sup.state == LoopState.DONE:
         save_table(learner, table_file)
         print(f"rtctl run: learned table saved to {table_file}", file=out)

@@ -165,3 +165,23 @@ def test_recorder_killed_mid_run(capsys, tmp_path, remote, rt_schedule):
     rc, cycles, out = _recover(capsys, tmp_path, rig.controller_log())
     assert rc == 3, out
     assert (t_kill - cycles["t_ns"][-1]) * 1e-9 <= FLUSH_WINDOW_S
+
+
+def test_second_sigterm_while_shutting_down(tmp_path, remote, rt_schedule):
+    """Ctrl-C twice, or a supervisor repeating SIGTERM: the second one, while the recorder
+    drains, must not kill the daemon before it has finished (exit 0, complete log)."""
+    rig = Rig(tmp_path, remote, rt_schedule)
+    try:
+        rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
+        time.sleep(0.2)
+        rig.signal(signal.SIGTERM)
+        rig.ctl.wait_for(r"RUNNING -> DONE: stop requested", 10)
+        for _ in range(5):                   # into the shutdown: ramp, disables, drain
+            time.sleep(0.01)
+            if rig.ctl.p.poll() is None:
+                rig.signal(signal.SIGTERM)
+        rc = rig.ctl.finish(30)
+    finally:
+        rig.close()
+    assert rc == 0, (rc, rig.ctl.stderr)
+    _check_complete_safe_log(rig, rig.ctl.stdout)

@@ -118,6 +118,7 @@ def test_running_daemon_listens_on_nothing_but_its_unix_socket(tmp_path, remote,
         assert json.loads(json.dumps(send_command(sock, "status")))["ok"]
     finally:
         rig.ctl.p.send_signal(signal.SIGTERM)
+        rig.ctl.finish(30)
         rig.close()
     assert rig.ctl.p.returncode == 0, rig.ctl.stderr
 
@@ -177,5 +178,6 @@ def test_control_socket_answers_from_the_moment_it_exists(tmp_path, remote, rt_s
         assert late["ok"] and late["status"]["state"] == "ARMED", late
     finally:
         rig.ctl.p.send_signal(signal.SIGTERM)
+        rig.ctl.finish(30)
         rig.close()
     assert rig.ctl.p.returncode == 0, rig.ctl.stderr
