@@ -30,10 +30,33 @@ import numpy as np
 from plant_sim.node import Emulator
 from rtctl.config.schema import LoopConfig
 
+#: Cycles whose lateness and work the medians are taken over (the most recent ones); max
+#: and the count of late cycles cover every cycle. Bounded: serve runs for hours.
+STATS_WINDOW = 1 << 16
+
+
+class _RecentNs:
+    """Fixed-size ring of the most recent values (ns) plus the exact maximum."""
+
+    def __init__(self, size: int = STATS_WINDOW) -> None:
+        self.buf = np.zeros(size, dtype=np.int64)
+        self.n = 0
+        self.max = 0
+
+    def add(self, value_ns: int) -> None:
+        self.buf[self.n % self.buf.size] = value_ns
+        self.n += 1
+        if value_ns > self.max:
+            self.max = value_ns
+
+    def median_us(self) -> float:
+        return float(np.median(self.buf[:min(self.n, self.buf.size)])) * 1e-3
+
 
 @dataclass
 class ServeReport:
-    """What the realtime loop did (lateness of the publish instants, in µs)."""
+    """What the realtime loop did (lateness of the publish instants, in µs; medians over the
+    last STATS_WINDOW cycles, maxima and counts over all)."""
     cycles: int = 0
     missed: int = 0
     late_over_100us: int = 0
@@ -107,7 +130,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
     busy_ns = int(busy_wait_us * 1000)
     t = emu.state.t_ns
     end = t + int(duration_s * 1e9) if duration_s > 0 else None
-    lateness, work = [], []
+    lateness, work = _RecentNs(), _RecentNs()       # bounded: no growth over a long run
     rep = ServeReport()
     while not stop.stop and (end is None or t < end):
         now = wait_until(t, busy_ns, clock)
@@ -120,7 +143,9 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
                 rep.missed += 1
             continue
         emu.publish(t)
-        lateness.append(late)
+        lateness.add(late)
+        if late > 100_000:
+            rep.late_over_100us += 1
         log = emu.truth_log
         if log is not None and log.pending_periods >= log_batch:
             log.write_pending()                 # in the idle half period before consume
@@ -128,17 +153,14 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         woke = wait_until(t + half, busy_ns, clock)
         emu.consume(t)
         emu.advance(t, period)
-        work.append(busy + clock() - woke)
+        work.add(busy + clock() - woke)
         rep.cycles += 1
         t += period
-    if lateness:
-        lat = np.array(lateness) * 1e-3
-        rep.lateness_median_us = float(np.median(lat))
-        rep.lateness_max_us = float(lat.max())
-        rep.late_over_100us = int(np.count_nonzero(lat > 100.0))
-        wk = np.array(work) * 1e-3
-        rep.work_median_us = float(np.median(wk))
-        rep.work_max_us = float(wk.max())
+    if lateness.n:
+        rep.lateness_median_us = lateness.median_us()
+        rep.lateness_max_us = lateness.max * 1e-3
+        rep.work_median_us = work.median_us()
+        rep.work_max_us = work.max * 1e-3
     rep.commands = emu.stats.commands
     rep.rejected_frames = int(emu.decoder.counts.sum())
     return rep
