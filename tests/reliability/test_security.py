@@ -171,7 +171,13 @@ def test_control_socket_answers_from_the_moment_it_exists(tmp_path, remote, rt_s
         while not rig.socket.exists():
             assert time.monotonic() < deadline and rig.ctl.p.poll() is None, rig.ctl.stderr
             time.sleep(0.002)
-        early = send_command(rig.socket, "status")
+        early = None
+        while early is None:                  # bind() makes the file just before listen()
+            try:
+                early = send_command(rig.socket, "status")
+            except ConnectionRefusedError:
+                assert time.monotonic() < deadline
+                time.sleep(0.001)
         assert early["ok"] and early["status"]["state"] in ("IDLE", "ARMED"), early
         rig.ctl.wait_for(r"IDLE -> ARMED", 60)
         late = send_command(rig.socket, "status")
