@@ -29,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -290,6 +291,7 @@ def per_10k(overruns: int, cycles: int) -> float:
 
 def markdown(r: dict) -> str:
     f, lg = r["final"], r["log"]
+    causes = ", ".join(f"{c} {n}" for c, n in Counter(r["fault_causes"]).most_common())
     lines = [
         f"### Soak: {r['minutes']:g} min realtime session at {r['rate_hz']:g} Hz",
         "",
@@ -327,8 +329,8 @@ def markdown(r: dict) -> str:
         f"Records: {f.get('written', '?')} written, {f.get('dropped', '?')} dropped by the ring, "
         f"{lg.get('missing_cycles', '?')} cycles missing from the log beyond the skipped "
         f"deadlines; the MCAP file is {'complete' if lg.get('complete') else 'NOT complete'} "
-        f"({lg.get('bytes', 0) / 1e6:.1f} MB). Faults: {r['faults']}"
-        f"{' (' + ', '.join(r['fault_causes']) + ')' if r['fault_causes'] else ''}; daemon "
+        f"({lg.get('bytes', 0) / 1e6:.1f} MB). Faults (cleared, play resumed): {r['faults']}"
+        f"{' (' + causes + ')' if causes else ''}; daemon "
         f"exit {r['daemon_exit']}. Load average (1 min) before / mean during / after: "
         f"{' / '.join(f'{x:.2f}' for x in r['load_1min'])} (the rig itself keeps ~2 cores "
         f"busy; more means other work shared the machine).",
