@@ -44,4 +44,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"current {s['current_A']:.4f} A  faults {s['faults']:#x}  last fault "
           f"{s['last_fault'] or '-'}")
     print(f"log {s.get('log', '-')}")
+    if s.get("recorder_error"):
+        print(f"recorder error: {s['recorder_error']} (the loop runs on; records are being "
+              f"discarded)")
     return 0

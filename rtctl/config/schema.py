@@ -161,7 +161,7 @@ class SafetyConfig:
     envelope_max_m: float = _f(150e-6, "highest allowed tip position", "m")
     innovation_limit_m: float = _f(20e-6, "largest allowed estimator innovation", "m", 0,
                                    lo_open=True)
-    max_overrun_streak: int = _f(20, "consecutive overruns before FAULT", "", 1, 100000)
+    max_overrun_streak: int = _f(20, "missed deadlines in a row before FAULT", "", 1, 100000)
     ramp_down_s: float = _f(0.01, "time to ramp the current to zero on FAULT/stop", "s", 0,
                             lo_open=True)
 
