@@ -160,7 +160,7 @@ class LiveView:
 
 
 def spawn_loopback_viewer(rec, blueprint, port: int = 9876) -> None:
-    """Start a local rerun viewer bound to 127.0.0.1 (the CLI's default bind is 0.0.0.0, and
+    """Start a local rerun viewer bound to 127.0.0.1 (the CLI's default bind is every interface, and
     `rr.spawn` cannot pass `--bind`), then stream `rec` to it."""
     import rerun_bindings
 

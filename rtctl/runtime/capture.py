@@ -35,7 +35,8 @@ class CapturingBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.inner.send(msg, timeout)
         if not msg.timestamp:
-            msg.timestamp = time.time()
+            # candump logs carry wall-clock (epoch) stamps; loop timing never uses this
+            msg.timestamp = time.clock_gettime(time.CLOCK_REALTIME)
         self.writer.on_message_received(msg)
         self.frames += 1
 
