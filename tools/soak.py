@@ -24,7 +24,6 @@ import json
 import os
 import platform
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -104,28 +103,14 @@ def recorder_pid(daemon: int) -> int | None:
     return None
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def start_remote(log: Path) -> tuple[subprocess.Popen, str]:
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                             f"soak{port}", "-H", "127.0.0.1", "-p", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=open(log, "w"))
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return proc, f"ws://127.0.0.1:{port}/"
-        except OSError:
-            if proc.poll() is not None:
-                break
-            time.sleep(0.05)
-    proc.kill()
-    raise SystemExit("soak: the python-can-remote server on 127.0.0.1 did not start")
+    """The loopback python-can-remote server `rtctl sim --realtime` uses (log in log's folder)."""
+    from rtctl.sim.realtime import RealtimeError, start_remote_server
+
+    try:
+        return start_remote_server(log.parent)
+    except RealtimeError as e:
+        raise SystemExit(f"soak: {e}") from None
 
 
 def stop(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:

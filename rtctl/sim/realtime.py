@@ -48,7 +48,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start_remote_server(log_dir: Path) -> tuple[subprocess.Popen, str]:
+def start_remote_server(log_dir: Path) -> tuple[subprocess.Popen, str]:
+    """A python-can-remote server bound to 127.0.0.1 on a free port: (process, ws URL)."""
     try:
         import can_remote  # noqa: F401
     except ImportError:
@@ -79,7 +80,7 @@ def choose_bus(interface: str | None, channel: str | None, log_dir: Path):
         return interface, channel or "vcan0", None
     if socketcan_available("vcan0"):
         return "socketcan", "vcan0", None
-    proc, url = _start_remote_server(log_dir)
+    proc, url = start_remote_server(log_dir)
     return "remote", url, proc
 
 
