@@ -14,11 +14,12 @@ s_k = [δz_k; δF_k]:
 
 Regulator (Eqs. 48–50): the cost q1 δw_N² + q2 δẇ_N² (Eq. 49, on δx = δz + Γ1 δF) plus
 R δu² ≈ (R/ḡ²) δF² (ḡ the mean gain), sampled (× Δt), gives K_s from the DARE (Eq. 34's
-discrete form); δF_{k+1} = −K_s ŝ_k.
+discrete form); δF_{k+1} = −K_s ŝ_k, where ŝ carries the total force δF + d̂ (see below).
 
 Estimator (Eqs. 52–56): a steady-state Kalman filter on e = [δz; δF; d] where d is an optional
 constant force disturbance at the tip (random walk, intensity V_d) that gives integral action:
-the loop adds −d̂. Process noise: a white tip force of intensity V (N²·s) held per sample,
+the regulator acts on the total force and the loop subtracts d̂ from its command, which
+cancels the disturbance at the input. Process noise: a white tip force of intensity V (N²·s) held per sample,
 cov Γ Γᵀ V/Δt; measurement noise variance W/Δt (Eq. 55's W is an intensity).
 
 A known command delay δt = design.delay_s (n_d samples) is part of the model: a delay line of
