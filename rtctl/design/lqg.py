@@ -19,8 +19,8 @@ discrete form); δF_{k+1} = −K_s ŝ_k, where ŝ carries the total force δF + 
 Estimator (Eqs. 52–56): a steady-state Kalman filter on e = [δz; δF; d] where d is an optional
 constant force disturbance at the tip (random walk, intensity V_d) that gives integral action:
 the regulator acts on the total force and the loop subtracts d̂ from its command, which
-cancels the disturbance at the input. Process noise: a white tip force of intensity V (N²·s) held per sample,
-cov Γ Γᵀ V/Δt; measurement noise variance W/Δt (Eq. 55's W is an intensity).
+cancels the disturbance at the input. Process noise: a white tip force of intensity V (N²·s)
+held per sample, cov Γ Γᵀ V/Δt; measurement noise variance W/Δt (Eq. 55's W is an intensity).
 
 A known command delay δt = design.delay_s (n_d samples) is part of the model: a delay line of
 n_d commands extends s, so regulator and estimator know when a decision takes effect, and the
