@@ -25,14 +25,13 @@ from plant_sim.server import StopFlag, apply_realtime_settings, serve
 from plant_sim.truthlog import TruthLog
 from rtctl.commands.common import (
     EX_CANTCREAT,
-    EX_CONFIG,
-    EX_DATAERR,
     EX_UNAVAILABLE,
     CommandError,
     add_config_options,
+    run_command,
 )
-from rtctl.config import Config, ConfigError, config_to_toml, load_config, model_hash
-from rtctl.design.schedule import ScheduleError, load_schedule
+from rtctl.config import Config, config_to_toml, load_config, model_hash
+from rtctl.design.schedule import load_schedule
 
 #: Truth records written per batch in serve (in the idle half period after publish).
 SERVE_LOG_BATCH_PERIODS = 8
@@ -201,20 +200,7 @@ _COMMANDS = {"serve": cmd_serve, "open-loop": cmd_open_loop}
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return int(_COMMANDS[args.command](args) or 0)
-    except ConfigError as e:
-        print(f"plant-sim: configuration error: {e}", file=sys.stderr)
-        return EX_CONFIG
-    except ScheduleError as e:
-        print(f"plant-sim: schedule error: {e}", file=sys.stderr)
-        return EX_DATAERR
-    except CommandError as e:
-        print(f"plant-sim: {e}", file=sys.stderr)
-        return e.exit_code
-    except KeyboardInterrupt:
-        print("plant-sim: interrupted", file=sys.stderr)
-        return 130
+    return run_command(_COMMANDS[args.command], args, prog="plant-sim")
 
 
 if __name__ == "__main__":

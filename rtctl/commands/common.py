@@ -38,24 +38,26 @@ def config_from_args(args: argparse.Namespace) -> Config:
     return load_config(args.config, args.sets)
 
 
-def run_command(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
-    """Run a subcommand, mapping known errors to a one-line message and an exit code."""
+def run_command(func: Callable[[argparse.Namespace], int], args: argparse.Namespace,
+                prog: str = "rtctl") -> int:
+    """Run a subcommand, mapping known errors to a one-line message and an exit code
+    (shared by `rtctl` and `plant-sim`; `prog` starts the message)."""
     try:
         return int(func(args) or 0)
     except ConfigError as e:
-        print(f"rtctl: configuration error: {e}", file=sys.stderr)
+        print(f"{prog}: configuration error: {e}", file=sys.stderr)
         return EX_CONFIG
     except ScheduleError as e:
-        print(f"rtctl: schedule error: {e}", file=sys.stderr)
+        print(f"{prog}: schedule error: {e}", file=sys.stderr)
         return EX_DATAERR
     except DesignError as e:
-        print(f"rtctl: design failed: {e}", file=sys.stderr)
+        print(f"{prog}: design failed: {e}", file=sys.stderr)
         return EX_FAIL
     except CommandError as e:
-        print(f"rtctl: {e}", file=sys.stderr)
+        print(f"{prog}: {e}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
-        print("rtctl: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:              # e.g. `rtctl inspect --json LOG | head`
         try:

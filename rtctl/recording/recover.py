@@ -13,15 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.records import Attachment, Channel, DataEnd, Header, Message, Metadata, Schema
-from mcap.writer import CompressionType, Writer
+from mcap.writer import Writer
 
 from rtctl.recording.scan import LogError, ScanState, check_mcap_file, scan_records
-
-_COMPRESSION = {
-    "lz4": CompressionType.LZ4,
-    "zstd": CompressionType.ZSTD,
-    "none": CompressionType.NONE,
-}
+from rtctl.recording.writer import COMPRESSION
 
 
 @dataclass(frozen=True)
@@ -95,7 +90,7 @@ class _Copier:
 
 def _copy_all(in_path: Path, state: ScanState, stream, compression: str, chunk_size_bytes: int):
     """Scan ``in_path`` and copy its data-section records into a new MCAP on ``stream``."""
-    writer = Writer(stream, chunk_size=chunk_size_bytes, compression=_COMPRESSION[compression])
+    writer = Writer(stream, chunk_size=chunk_size_bytes, compression=COMPRESSION[compression])
     copier = _Copier(writer)
     started = in_summary = False
     for record in scan_records(in_path, state):

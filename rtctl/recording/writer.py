@@ -96,7 +96,7 @@ def now_wall_iso() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat()
 
 
-_COMPRESSION = {
+COMPRESSION = {
     "lz4": CompressionType.LZ4,
     "zstd": CompressionType.ZSTD,
     "none": CompressionType.NONE,
@@ -134,8 +134,8 @@ class McapLogWriter:
         attachments: tuple[tuple[str, str, bytes], ...] = (),
     ) -> None:
         """Open the first segment immediately (``attachments`` go into it only)."""
-        if config.compression not in _COMPRESSION:
-            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}")
+        if config.compression not in COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(COMPRESSION)}")
         self.config = config
         self._metadata = metadata
         self._attachments = attachments
@@ -157,7 +157,7 @@ class McapLogWriter:
         writer = Writer(
             self._stream,
             chunk_size=self.config.chunk_size_bytes,
-            compression=_COMPRESSION[self.config.compression],
+            compression=COMPRESSION[self.config.compression],
         )
         writer.start(
             profile=PROFILE, library=f"rtctl/{_version('rtctl')} mcap-python/{_version('mcap')}"
