@@ -2,33 +2,17 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 from pathlib import Path
 
 import pytest
 
 from rtctl.config import load_config
-from rtctl.recording.live import analytics_off_env
 from rtctl.sim.run import simulate
 from tests.logtools.helpers import truncate
 
 #: A short machining session (120 ms, 20 ms ramps); 1 ms flushes give many chunks to cut.
 SHORT = ["reference.duration_s=0.12", "reference.ramp_s=0.02", "log.flush_s=0.001"]
-
-
-@pytest.fixture(autouse=True, scope="package")
-def _rerun_analytics_off(tmp_path_factory):
-    """Point rerun (imported by the replay tests) at a config with analytics disabled."""
-    env = analytics_off_env(tmp_path_factory.mktemp("rerun-config"))
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    yield
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
 
 
 @pytest.fixture(scope="package")

@@ -5,7 +5,6 @@ written by another program (an unrelated JSON channel). Each gets a clear one-li
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -14,23 +13,12 @@ from mcap.writer import Writer
 
 from rtctl.config import config_to_toml, load_config
 from rtctl.design.pipeline import design_schedule
-from rtctl.recording.live import analytics_off_env
 from rtctl.recording.writer import McapLogWriter, SessionInfo, WriterConfig, session_metadata
 from rtctl.runtime.safety import Request
 from tests.logtools.helpers import run_cli
 from tests.reliability.lockstep import Lockstep
 
 SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01"]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _no_analytics(tmp_path_factory):
-    env = analytics_off_env(tmp_path_factory.mktemp("rerun-config"))
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    yield
-    for k, v in saved.items():
-        os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
 
 
 def _controller_log(path: Path) -> None:
