@@ -37,7 +37,7 @@ from rtctl.protocol import (
 )
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.runtime.busio import BusIO
-from rtctl.runtime.clock import MonotonicClock
+from rtctl.runtime.clock import MonotonicClock, wait_for_cycle
 from rtctl.runtime.loop import ControlLoop
 
 
@@ -91,14 +91,8 @@ def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int) -> dict:
     k = i = 0
     overruns = 0
     while i < n:
-        deadline = t0 + k * period
-        wake = clock.sleep_until(deadline)
-        d = wake - deadline
-        if d >= period:
-            skip = d // period
-            overruns += int(skip)
-            k += int(skip)
-            d -= skip * period
+        k, _, d, skipped = wait_for_cycle(clock, t0, k, period)
+        overruns += int(skipped)
         late[i] = d
         i += 1
         k += 1

@@ -42,7 +42,7 @@ SETS = ("plant_sim.hysteresis_points=32", "reference.duration_s=2.0", "reference
 # ----------------------------------------------------------------- bare loop
 def bare_loop(seconds: float, rate_hz: float, busy_wait_us: float) -> dict:
     """The loop's timing skeleton doing nothing: overruns = deadlines skipped."""
-    from rtctl.runtime.clock import MonotonicClock
+    from rtctl.runtime.clock import MonotonicClock, wait_for_cycle
 
     clock = MonotonicClock(int(busy_wait_us * 1e3))
     period = int(round(1e9 / rate_hz))
@@ -51,15 +51,9 @@ def bare_loop(seconds: float, rate_hz: float, busy_wait_us: float) -> dict:
     k = cycles = overruns = episodes = 0
     late = np.zeros(n_total + 1, dtype=np.int64)
     while k < n_total:
-        deadline = t0 + k * period
-        wake = clock.sleep_until(deadline)
-        lateness = wake - deadline
-        if lateness >= period:
-            skipped = lateness // period
-            overruns += int(skipped)
-            episodes += 1
-            k += int(skipped)
-            lateness -= skipped * period
+        k, _, lateness, skipped = wait_for_cycle(clock, t0, k, period)
+        overruns += int(skipped)
+        episodes += int(skipped > 0)
         late[cycles] = lateness
         cycles += 1
         k += 1

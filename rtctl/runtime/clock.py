@@ -34,6 +34,21 @@ class MonotonicClock:
         return now
 
 
+def wait_for_cycle(clock, t0_ns: int, k: int, period_ns: int) -> tuple[int, int, int, int]:
+    """Sleep to the absolute deadline t0 + k·period; a wake a period or more late skips the
+    missed deadlines (counted, never bursted).
+
+    Returns (k, wake_ns, lateness_ns, skipped): k advanced past the skipped deadlines and the
+    lateness against the deadline of that k. The loop and its benchmark baselines share it, so
+    a baseline has exactly the loop's timing skeleton.
+    """
+    deadline = t0_ns + k * period_ns
+    wake = clock.sleep_until(deadline)
+    late = wake - deadline
+    skipped = late // period_ns if late >= period_ns else 0
+    return k + skipped, wake, late - skipped * period_ns, skipped
+
+
 class SimClock:
     """Simulated time: `sleep_until` jumps to the deadline; `advance_to` moves it on."""
 

@@ -33,6 +33,7 @@ from rtctl.recording.record import (
     make_event,
 )
 from rtctl.runtime.busio import BusIO
+from rtctl.runtime.clock import wait_for_cycle
 from rtctl.runtime.controller import LQGController
 from rtctl.runtime.limits import CurrentLimits, clamp_current, ramp_toward_zero
 from rtctl.runtime.safety import (
@@ -107,16 +108,9 @@ class ControlLoop:
         t0 = self.clock.now_ns() + period
         k = 0
         while not stop() and (max_cycles is None or k < max_cycles):
-            deadline = t0 + k * period
-            wake = self.clock.sleep_until(deadline)
-            late = wake - deadline
-            overrun = late >= period
-            if overrun:
-                skipped = late // period
-                self.counters.overruns += int(skipped)
-                k += int(skipped)
-                late -= skipped * period
-            self.cycle(k, wake, late, overrun)
+            k, wake, late, skipped = wait_for_cycle(self.clock, t0, k, period)
+            self.counters.overruns += int(skipped)
+            self.cycle(k, wake, late, skipped > 0)
             k += 1
 
     # ------------------------------------------------------------------ one cycle

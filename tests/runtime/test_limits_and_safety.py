@@ -113,3 +113,20 @@ def test_clocks():
     m = MonotonicClock(busy_wait_ns=100_000)
     t = m.now_ns() + 2_000_000
     assert m.sleep_until(t) >= t
+
+
+def test_wait_for_cycle_skips_missed_deadlines_without_bursting():
+    from rtctl.runtime.clock import wait_for_cycle
+
+    class LateClock:
+        def __init__(self, late_ns):
+            self.late_ns = late_ns
+
+        def sleep_until(self, deadline_ns):
+            return deadline_ns + self.late_ns
+
+    period = 500_000
+    assert wait_for_cycle(LateClock(1_000), 0, 4, period) == (4, 4 * period + 1_000, 1_000, 0)
+    k, wake, late, skipped = wait_for_cycle(LateClock(2 * period + 250_000), 0, 4, period)
+    assert (k, skipped, late) == (6, 2, 250_000) and wake == 6 * period + 250_000
+    assert wait_for_cycle(SimClock(0), 100, 3, period) == (3, 100 + 3 * period, 0, 0)
