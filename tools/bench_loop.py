@@ -31,6 +31,8 @@ from rtctl.protocol import (
     AmplifierState,
     build_amplifier_status,
     build_tip_position,
+    ids_from_can_config,
+    load_protocol,
     next_counter,
     quantize_position_nm,
     to_can_message,
@@ -42,36 +44,44 @@ from rtctl.runtime.loop import ControlLoop
 
 
 class SyntheticBus(can.BusABC):
-    """Gives the loop a fresh sensor frame and amplifier heartbeat each cycle."""
+    """Gives the loop a fresh sensor frame and amplifier heartbeat each cycle.
 
-    def __init__(self, protocol, y_star, fd: bool):
-        self.proto, self.y_star, self.fd = protocol, y_star, fd
-        self._pending: list = []
-        self._tip_c = self._amp_c = 0
-        self.k = 0
+    Every frame is built before the clock starts (the peer's work is not the loop's): a
+    command frame releases the next cycle's pair. The position follows the schedule's y*, so
+    the loop runs its full RUNNING path with small innovations. FD sample times count up by
+    one period."""
+
+    def __init__(self, protocol, y_star, fd: bool, period_ns: int, cycles: int):
+        self.proto = protocol
         self.channel_info = "synthetic"
+        self._frames: list[tuple[can.Message, can.Message]] = []
+        tip_c = amp_c = 0
+        for k in range(cycles + 2):
+            nm, _ = quantize_position_nm(float(y_star[min(k, y_star.size - 1)]))
+            st = (k * period_ns // 1000) & 0xFFFFFFFF if fd else None
+            tip = build_tip_position(protocol, nm, valid=True, counter=tip_c, sample_time_us=st)
+            amp = build_amplifier_status(protocol, 0.0, state=AmplifierState.ENABLED,
+                                         fault_code=0, counter=amp_c)
+            tip_c, amp_c = next_counter(tip_c), next_counter(amp_c)
+            self._frames.append((to_can_message(tip), to_can_message(amp)))
+        self._next = 0
+        self._pending: list = []
         super().__init__(channel="synthetic")
+        self._release()
 
-    def _refill(self):
-        y = self.y_star[min(self.k, self.y_star.size - 1)]
-        nm, _ = quantize_position_nm(y)
-        st = 0 if self.fd is False else int(time.monotonic_ns() // 1000) & 0xFFFFFFFF
-        tip = build_tip_position(self.proto, nm, valid=True, counter=self._tip_c,
-                                 sample_time_us=st if self.fd else None)
-        amp = build_amplifier_status(self.proto, 0.0, state=AmplifierState.ENABLED,
-                                     fault_code=0, counter=self._amp_c)
-        self._tip_c, self._amp_c = next_counter(self._tip_c), next_counter(self._amp_c)
-        self._pending = [to_can_message(tip), to_can_message(amp)]
-        self.k += 1
+    def _release(self):
+        pair = self._frames[min(self._next, len(self._frames) - 1)]
+        self._pending = [pair[1], pair[0]]         # popped from the end: tip first
+        self._next += 1
 
     def _recv_internal(self, timeout):
         if self._pending:
-            return self._pending.pop(0), False
+            return self._pending.pop(), False
         return None, False
 
     def send(self, msg, timeout=None):
         if msg.arbitration_id == self.proto.ids.current_command_id:
-            self._refill()                  # next cycle's frames, as the plant would answer
+            self._release()                 # next cycle's frames, as the plant would answer
 
 
 class NullSink:
@@ -133,12 +143,11 @@ class CollectSink:
 
 
 def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path) -> dict:
-    fd = cfg.can.fd
-    busio = BusIO(SyntheticBus(None, sched.y_star_m, fd), cfg.can)
-    bus = busio.bus
-    bus.proto = busio.protocol
-    bus._refill()
     n = int(seconds * cfg.loop.rate_hz)
+    protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
+    bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd,
+                       int(round(1e9 / cfg.loop.rate_hz)), n + 10)
+    busio = BusIO(bus, cfg.can)
     rec = None
     inner = NullSink()
     if record:

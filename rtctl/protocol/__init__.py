@@ -1,5 +1,6 @@
 """rtctl CAN protocol: one DBC (rtctl.dbc), E2E protection (counter + CRC-8), pure frame
-builders and a counting, never-raising decoder.  Reference: docs/protocol.md.
+builders (with pre-bound `FrameEncoder`s for hot paths) and a counting, never-raising
+decoder.  Reference: docs/protocol.md.
 
     protocol = load_protocol(ProtocolIds(), fd=False)
     frame = build_tip_position(protocol, -1234, valid=True, counter=0)
@@ -27,6 +28,7 @@ from rtctl.protocol.decoder import (
     FrameDecoder,
     RejectKind,
 )
+from rtctl.protocol.encoder import FrameEncoder
 from rtctl.protocol.frames import (
     AmplifierMode,
     AmplifierState,
@@ -68,6 +70,7 @@ __all__ = [
     "Decoded",
     "Frame",
     "FrameDecoder",
+    "FrameEncoder",
     "MessageKind",
     "MessageSpec",
     "Protocol",

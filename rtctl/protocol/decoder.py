@@ -59,6 +59,10 @@ class RejectKind(IntEnum):
 
 REJECT_KINDS: tuple[str, ...] = tuple(k.name.lower() for k in RejectKind)
 
+# Plain ints of RejectKind for the hot path (an IntEnum index costs a conversion).
+_UNKNOWN_ID, _BAD_LENGTH, _BAD_CRC, _COUNTER_JUMP, _STALE_REPEAT, _OUT_OF_RANGE, \
+    _WRONG_FORMAT = (int(k) for k in RejectKind)
+
 DEFAULT_MAX_COUNTER_DELTA = 3  # tolerates up to 2 consecutive lost frames
 
 # Enum members indexed by raw value (values are contiguous from 0; checked in tests).
@@ -143,6 +147,14 @@ class FrameDecoder:
         self._by_id = dict(protocol.by_id)
         self._table = protocol.crc_table
         self._xorout = protocol.crc_params.xorout
+        # Per ID, everything `check` needs in one tuple (one dict lookup a frame):
+        # (kind index, is_fd, length, crc seed, counter index, extract, range checks).
+        self._plan = {
+            arb: (spec.index, spec.layout.is_fd, spec.layout.length_bytes, spec.crc_seed,
+                  spec.counter_index, spec.layout.extract,
+                  tuple((i, f.minimum, f.maximum, f.choices) for i, f in spec.layout.checks))
+            for arb, spec in protocol.by_id.items()
+        }
 
     @property
     def last_counters(self) -> tuple[int, ...]:
@@ -157,40 +169,64 @@ class FrameDecoder:
         """Rejections as {kind name: count} (not for the hot path)."""
         return {name: int(n) for name, n in zip(REJECT_KINDS, self.counts, strict=True)}
 
-    def _reject(self, kind: RejectKind) -> None:
-        self.counts[kind] += 1
+    def check(self, msg: can.Message) -> tuple[int, list[int], int] | None:
+        """The checks of the module docstring without building a frame object.
 
-    def decode(self, msg: can.Message) -> Decoded | None:
-        """Decoded result of `msg`, or None after counting the rejection kind."""
-        spec = self._by_id.get(msg.arbitration_id)
-        if spec is None or msg.is_extended_id:
-            return self._reject(RejectKind.UNKNOWN_ID)
-        if msg.is_fd != spec.layout.is_fd or msg.is_remote_frame or msg.is_error_frame:
-            return self._reject(RejectKind.WRONG_FORMAT)
+        Returns (message kind index, raw values in the layout's signal order, frames lost)
+        for an accepted frame, or None after counting the rejection kind. This is the hot
+        path of both bus ends; `decode` is `check` plus the typed frame."""
+        plan = self._plan.get(msg.arbitration_id)
+        if plan is None or msg.is_extended_id:
+            self.counts[_UNKNOWN_ID] += 1
+            return None
+        index, is_fd, length, reg, counter_index, extract, checks = plan
+        if msg.is_fd != is_fd or msg.is_remote_frame or msg.is_error_frame:
+            self.counts[_WRONG_FORMAT] += 1
+            return None
         data = msg.data
-        if data is None or len(data) != spec.layout.length_bytes:
-            return self._reject(RejectKind.BAD_LENGTH)
+        if data is None or len(data) != length:
+            self.counts[_BAD_LENGTH] += 1
+            return None
         table = self._table
-        reg = spec.crc_seed
-        for byte in data[1:]:
-            reg = table[reg ^ byte]
+        for i in range(1, length):
+            reg = table[reg ^ data[i]]
         if reg ^ self._xorout != data[0]:
-            return self._reject(RejectKind.BAD_CRC)
-        raws = spec.layout.unpack(data)
-        counter = raws[spec.counter_index]
-        index = spec.index
+            self.counts[_BAD_CRC] += 1
+            return None
+        word = int.from_bytes(data, "little")
+        raws = []
+        for shift, mask, sign in extract:
+            raw = (word >> shift) & mask
+            if raw & sign:
+                raw -= mask + 1
+            raws.append(raw)
+        counter = raws[counter_index]
         last = self._last[index]
         lost = 0
         if last >= 0:
             delta = (counter - last) & 0xF
             if delta == 0:
-                return self._reject(RejectKind.STALE_REPEAT)
+                self.counts[_STALE_REPEAT] += 1
+                return None
             if delta > self.max_counter_delta:
                 self._last[index] = counter
-                return self._reject(RejectKind.COUNTER_JUMP)
+                self.counts[_COUNTER_JUMP] += 1
+                return None
             lost = delta - 1
         self._last[index] = counter
-        if spec.layout.checks and spec.layout.first_violation(raws) is not None:
-            return self._reject(RejectKind.OUT_OF_RANGE)
+        for i, lo, hi, choices in checks:
+            raw = raws[i]
+            if raw < lo or raw > hi or (choices is not None and raw not in choices):
+                self.counts[_OUT_OF_RANGE] += 1
+                return None
         self.accepted[index] += 1
-        return _CONVERTERS[index](raws, counter, lost, msg.timestamp)
+        return index, raws, lost
+
+    def decode(self, msg: can.Message) -> Decoded | None:
+        """Decoded result of `msg`, or None after counting the rejection kind."""
+        checked = self.check(msg)
+        if checked is None:
+            return None
+        index, raws, lost = checked
+        return _CONVERTERS[index](raws, raws[self._plan[msg.arbitration_id][4]], lost,
+                                  msg.timestamp)

@@ -1,0 +1,74 @@
+"""`FrameEncoder`: one message kind's encoder with everything pre-bound, for the hot paths.
+
+The builders (`rtctl.protocol.builders`) are the reference: keyword arguments, enum and type
+checks, a `Frame` value. A loop that sends the same message every cycle pays for that
+generality each time (~2.5 µs a frame here); a `FrameEncoder` looks the layout, the CRC table
+and the bounds up once and turns the raw values straight into payload bytes (~1 µs). It
+produces the same bytes as the builders (tests/protocol/test_encoder.py checks that over
+random values of every message) and raises ValueError for the same out-of-range values.
+
+    enc = FrameEncoder(protocol, MessageKind.CURRENT_COMMAND)
+    data = enc.payload((counter, enable, mode, current_uA))      # + (command_time_us,) if FD
+    bus.send(enc.message(data))
+
+Raw values follow the DBC layout order after the CRC byte: counter first, then the signals
+as the builder lists them (`MessageLayout.names[1:]`). They must be ints.
+"""
+
+from __future__ import annotations
+
+import can
+
+from rtctl.protocol.spec import MessageKind, Protocol
+
+
+class FrameEncoder:
+    """Pre-bound encoder of one message kind (see the module docstring)."""
+
+    __slots__ = ("arbitration_id", "is_fd", "names", "_fields", "_enums", "_length",
+                 "_seed", "_table", "_xorout", "_layout")
+
+    def __init__(self, protocol: Protocol, kind: MessageKind) -> None:
+        spec = protocol.specs[kind]
+        layout = spec.layout
+        if spec.counter_index != 1:
+            raise ValueError(f"{spec.dbc_name}: the counter must follow the CRC byte")
+        self.arbitration_id = spec.arbitration_id
+        self.is_fd = spec.is_fd
+        self.names = layout.names[1:]
+        # (shift, mask, min, max) per signal after the CRC; enum sets checked separately.
+        self._fields = tuple((shift, mask, lo, hi) for (shift, mask, _sign), (lo, hi, _c)
+                             in zip(layout.extract[1:], layout.bounds[1:], strict=True))
+        self._enums = tuple((i - 1, choices) for i, (_lo, _hi, choices)
+                            in enumerate(layout.bounds) if i > 0 and choices is not None)
+        self._length = layout.length_bytes
+        self._seed = spec.crc_seed
+        self._table = protocol.crc_table
+        self._xorout = protocol.crc_params.xorout
+        self._layout = layout
+
+    def payload(self, raws: tuple[int, ...]) -> bytes:
+        """Payload bytes (CRC in byte 0) of raw values in layout order, counter first."""
+        if len(raws) != len(self._fields):
+            raise ValueError(f"{self._layout.name}: {len(self._fields)} values "
+                             f"({', '.join(self.names)}) expected, got {len(raws)}")
+        word = 0
+        for (shift, mask, lo, hi), raw in zip(self._fields, raws, strict=True):
+            if raw < lo or raw > hi:
+                self._layout.check_all((0, *raws))      # raises, naming the signal
+            word |= (raw & mask) << shift
+        for i, choices in self._enums:
+            if raws[i] not in choices:
+                self._layout.check_all((0, *raws))
+        length = self._length
+        data = word.to_bytes(length, "little")
+        table, reg = self._table, self._seed
+        for i in range(1, length):
+            reg = table[reg ^ data[i]]
+        return (word | (reg ^ self._xorout)).to_bytes(length, "little")
+
+    def message(self, data: bytes, timestamp_s: float = 0.0) -> can.Message:
+        """python-can Message carrying `data` (FD frames with bit-rate switching)."""
+        return can.Message(timestamp=timestamp_s, arbitration_id=self.arbitration_id,
+                           is_extended_id=False, data=data, is_fd=self.is_fd,
+                           bitrate_switch=self.is_fd)
