@@ -43,6 +43,7 @@ from rtctl.protocol.frames import (
     TipPositionFrame,
 )
 from rtctl.protocol.markdown import render_protocol_markdown
+from rtctl.protocol.poll import nonblocking_poll
 from rtctl.protocol.spec import (
     MESSAGE_KINDS,
     MessageKind,
@@ -89,6 +90,7 @@ __all__ = [
     "load_dbc",
     "load_protocol",
     "next_counter",
+    "nonblocking_poll",
     "quantize_position_nm",
     "render_protocol_markdown",
     "time_us_from_ns",

@@ -2,8 +2,10 @@
 
 Reading keeps only what the cycle needs: the newest valid tip position (and whether it is
 fresh), the newest amplifier status, and operator requests from Control frames. Rejected
-frames are counted by kind in the decoder (never raised). Sending builds each frame with the
-protocol's pure builders and makes exactly one `bus.send` per frame.
+frames are counted by kind in the decoder (never raised). This is the loop's hot path, so it
+polls with `nonblocking_poll` (no generic recv machinery), checks frames with
+`FrameDecoder.check` (no frame objects) and encodes the command with a pre-bound
+`FrameEncoder` (the builders' bytes); exactly one `bus.send` per frame.
 """
 
 from __future__ import annotations
@@ -17,24 +19,23 @@ from rtctl.config.schema import CanConfig
 from rtctl.protocol import (
     AmplifierMode,
     AmplifierState,
-    AmplifierStatusFrame,
     ControlCommand,
-    ControlFrame,
-    ControllerState,
     FrameDecoder,
-    TipPositionFrame,
-    build_controller_heartbeat,
-    build_current_command,
+    FrameEncoder,
+    MessageKind,
+    current_uA_from_A,
     ids_from_can_config,
     load_protocol,
-    next_counter,
+    nonblocking_poll,
     time_us_from_ns,
-    to_can_message,
 )
 from rtctl.runtime.safety import Request
 
-_REQUESTS = {ControlCommand.ARM: Request.ARM, ControlCommand.START: Request.START,
-             ControlCommand.STOP: Request.STOP, ControlCommand.CLEAR_FAULT: Request.CLEAR}
+_REQUESTS = {int(ControlCommand.ARM): Request.ARM, int(ControlCommand.START): Request.START,
+             int(ControlCommand.STOP): Request.STOP,
+             int(ControlCommand.CLEAR_FAULT): Request.CLEAR}
+_TIP, _AMP, _CONTROL = (int(MessageKind.TIP_POSITION), int(MessageKind.AMPLIFIER_STATUS),
+                        int(MessageKind.CONTROL))
 
 
 @dataclass
@@ -59,6 +60,15 @@ class BusIO:
         self.fd = can_cfg.fd
         self.inputs = BusInputs()
         self.max_frames = int(max_frames_per_cycle)
+        self._poll = nonblocking_poll(bus)
+        self._cmd = FrameEncoder(self.protocol, MessageKind.CURRENT_COMMAND)
+        self._hb = FrameEncoder(self.protocol, MessageKind.CONTROLLER_HEARTBEAT)
+        specs = self.protocol.specs
+        tip, amp = specs[MessageKind.TIP_POSITION].layout, specs[_AMP].layout
+        self._tip_i = (tip.index("valid"), tip.index("sensor_fault"), tip.index("position_nm"))
+        self._amp_i = (amp.index("state"), amp.index("measured_current_uA"),
+                       amp.index("fault_code"))
+        self._ctl_i = specs[_CONTROL].layout.index("command")
         self._cmd_counter = 0
         self._hb_counter = 0
         self.tx_errors = 0
@@ -67,26 +77,29 @@ class BusIO:
         """Drain pending frames (at most max_frames_per_cycle, so a flood cannot stall us)."""
         inp = self.inputs
         inp.position_fresh = False
-        recv, decode = self.bus.recv, self.decoder.decode
+        poll, check = self._poll, self.decoder.check
         for _ in range(self.max_frames):
-            msg = recv(0.0)
+            msg = poll()
             if msg is None:
                 break
-            d = decode(msg)
-            if d is None:
+            checked = check(msg)
+            if checked is None:
                 continue
-            if isinstance(d, TipPositionFrame):
-                if d.valid and not d.sensor_fault:
-                    inp.position_m = d.position_m
+            kind, raws, _lost = checked
+            if kind == _TIP:
+                valid, fault, position = self._tip_i
+                if raws[valid] == 1 and raws[fault] == 0:
+                    inp.position_m = raws[position] / 1e9
                     inp.position_fresh = True
                     inp.last_position_t_ns = t_ns
-            elif isinstance(d, AmplifierStatusFrame):
+            elif kind == _AMP:
+                state, current, code = self._amp_i
                 inp.amp_t_ns = t_ns
-                inp.amp_state = int(d.state)
-                inp.amp_fault_code = int(d.fault_code)
-                inp.amp_current_A = d.measured_current_A
-            elif isinstance(d, ControlFrame):
-                req = _REQUESTS.get(d.command)
+                inp.amp_state = raws[state]
+                inp.amp_fault_code = raws[code]
+                inp.amp_current_A = raws[current] / 1e6
+            elif kind == _CONTROL:
+                req = _REQUESTS.get(raws[self._ctl_i])
                 if req is not None:
                     requests.append(req)
         return inp
@@ -97,7 +110,7 @@ class BusIO:
         What arrived while the daemon was starting is stale: reading it 256 frames a cycle
         would make the first cycles overrun and act on old positions. Returns the count."""
         n = 0
-        while n < max_frames and self.bus.recv(0.0) is not None:
+        while n < max_frames and self._poll() is not None:
             n += 1
         return n
 
@@ -107,21 +120,21 @@ class BusIO:
 
     def send_command(self, current_A: float, enable: bool, mode: AmplifierMode,
                      t_ns: int) -> None:
-        frame = build_current_command(self.protocol, current_A, enable=enable, mode=mode,
-                                      counter=self._cmd_counter,
-                                      command_time_us=time_us_from_ns(t_ns) if self.fd else None)
-        self._cmd_counter = next_counter(self._cmd_counter)
-        self._send(frame)
+        """One CurrentCommand frame (current in A; FD frames carry the cycle time)."""
+        raws = (self._cmd_counter, 1 if enable else 0, int(mode), current_uA_from_A(current_A))
+        if self.fd:
+            raws += (time_us_from_ns(t_ns),)
+        self._cmd_counter = (self._cmd_counter + 1) & 0xF
+        self._send(self._cmd, self._cmd.payload(raws))
 
     def send_heartbeat(self, state: int, fault_code: int) -> None:
-        frame = build_controller_heartbeat(self.protocol, ControllerState(state),
-                                           fault_code=min(fault_code, 255),
-                                           counter=self._hb_counter)
-        self._hb_counter = next_counter(self._hb_counter)
-        self._send(frame)
+        """ControllerHeartbeat (state, fault code capped at 255)."""
+        raws = (self._hb_counter, int(state), min(int(fault_code), 255))
+        self._hb_counter = (self._hb_counter + 1) & 0xF
+        self._send(self._hb, self._hb.payload(raws))
 
-    def _send(self, frame) -> None:
+    def _send(self, encoder: FrameEncoder, data: bytes) -> None:
         try:
-            self.bus.send(to_can_message(frame), timeout=0.0)
+            self.bus.send(encoder.message(data), timeout=0.0)
         except can.CanError:
             self.tx_errors += 1

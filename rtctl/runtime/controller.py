@@ -25,14 +25,18 @@ from rtctl.design.schedule import Schedule
 
 
 class LQGController:
-    """Holds the schedule arrays, the gains and the filterpy KalmanFilter (its state)."""
+    """Holds the schedule arrays, the gains and the filterpy KalmanFilter (its state).
+
+    Per-cycle values are read from Python lists (indexing a list and float arithmetic cost a
+    fraction of numpy scalar operations), and the feedback force and the estimate's tip
+    position and velocity come from one product `G ê` with G = [k_F; tip selector]."""
 
     def __init__(self, sched: Schedule, feedback: bool = True) -> None:
-        self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float)
-        self.y_star = np.asarray(sched.y_star_m, dtype=float)
-        self.r = np.asarray(sched.r_m, dtype=float)
+        self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float).tolist()
+        self.y_star = np.asarray(sched.y_star_m, dtype=float).tolist()
+        self.r = np.asarray(sched.r_m, dtype=float).tolist()
         self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
-        self.g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float)
+        self.g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float).tolist()
         self.steps = sched.steps
         self.feedback = bool(feedback)
         self.g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
@@ -44,8 +48,8 @@ class LQGController:
         x_star = np.asarray(sched.x_star, dtype=float)
         n = sched.Phi.shape[0]
         tip = n // 2 - 1
-        self.tip_pos_star = x_star[:, tip]
-        self.tip_vel_star = x_star[:, n - 1]
+        self.tip_pos_star = x_star[:, tip].tolist()
+        self.tip_vel_star = x_star[:, n - 1].tolist()
         ne = sched.kf_F.shape[0]
         kf = KalmanFilter(dim_x=ne, dim_z=1, dim_u=1)
         kf.F = np.array(sched.kf_F, dtype=float)
@@ -56,10 +60,24 @@ class LQGController:
         kf.P = np.array(sched.kf_P, dtype=float)
         kf.K = np.array(sched.kf_K, dtype=float)
         self.kf = kf
+        self.G = np.vstack([self.force_gain_row(ne), self.tip_sel])
+        self.tip_estimate = (float("nan"), float("nan"))
         self._z = np.zeros((1, 1))
-        self._s = np.zeros(self.n_reg)
         self._u = np.zeros((1, 1))
         self.reset()
+
+    def force_gain_row(self, ne: int) -> np.ndarray:
+        """k_F with δF_{j+1} = k_F ê_j|j (Eq. 50 in force coordinates, module docstring).
+
+        With a disturbance state d the regulator acts on the total force: its input is
+        s = ê[:n_reg] with d added to δF and to the commands in flight, and the loop supplies
+        δF = −K_fb s − d, so k_F[:n_reg] = −K_fb and k_F[d] = −(Σ K_fb[tail] + 1)."""
+        row = np.zeros(ne)
+        row[: self.n_reg] = -self.K_fb
+        if self.disturbance:
+            tail = self.K_fb[self.n_reg - 1 - self.lead:]
+            row[self.n_reg] = -(float(tail.sum()) + 1.0)
+        return row
 
     def reset(self) -> None:
         """Zero the perturbation estimate (start of a run)."""
@@ -74,19 +92,15 @@ class LQGController:
         return float(self.kf.y[0, 0])
 
     def feedback_field(self, j: int) -> float:
-        """δu_{j+1} (A/m) from the current estimate (0 when feedback is off)."""
+        """δu_{j+1} (A/m) from the current estimate (0 when feedback is off).
+
+        Also leaves the estimate's tip position (m) and velocity (m/s) at t_j in
+        `tip_estimate` (the same product; call it after `correct`, before `predict`)."""
+        dF, dp, dv = (self.G @ self.kf.x)[:, 0].tolist()
+        jj = min(max(j, 0), self.steps)
+        self.tip_estimate = (self.tip_pos_star[jj] + dp, self.tip_vel_star[jj] + dv)
         if not self.feedback:
             return 0.0
-        x = self.kf.x
-        if self.disturbance:
-            # The regulator acts on the total tip force δF + d; the loop supplies δF.
-            d = float(x[self.n_reg, 0])
-            s = self._s
-            s[:] = x[: self.n_reg, 0]
-            s[self.n_reg - 1 - self.lead:] += d      # δF and the commands in flight
-            dF = -float(self.K_fb @ s) - d
-        else:
-            dF = -float(self.K_fb @ x[: self.n_reg, 0])
         return dF / self.g[min(j + 1 + self.lead, self.steps)]
 
     def predict(self, j: int, du_applied: float) -> None:
@@ -98,13 +112,14 @@ class LQGController:
         """u*_{j+lead} (A/m): the schedule played ahead by the known command delay; zero past
         its end."""
         i = j + self.lead
-        return float(self.u_star[i]) if 0 <= i <= self.steps else 0.0
+        return self.u_star[i] if 0 <= i <= self.steps else 0.0
 
     def reference(self, j: int) -> float:
-        return float(self.r[min(max(j, 0), self.steps)])
+        return self.r[min(max(j, 0), self.steps)]
 
     def estimate(self, j: int) -> tuple[float, float]:
-        """Estimated tip position (m) and velocity (m/s) at schedule index j."""
+        """Estimated tip position (m) and velocity (m/s) at schedule index j, from the
+        current estimate (not for the hot path: `feedback_field` leaves it for free)."""
         jj = min(max(j, 0), self.steps)
         d = self.tip_sel @ self.kf.x[:, 0]
-        return float(self.tip_pos_star[jj] + d[0]), float(self.tip_vel_star[jj] + d[1])
+        return self.tip_pos_star[jj] + float(d[0]), self.tip_vel_star[jj] + float(d[1])

@@ -33,6 +33,20 @@ def clamp_current(request_A: float, previous_A: float, limits: CurrentLimits) ->
     return min(max(req, -lim), lim)
 
 
+#: The command's resolution on the wire (CurrentCommand carries µA).
+WIRE_RESOLUTION_A = 1e-6
+
+
+def ramp_rate_for(current_A: float, ramp_down_s: float, limits: CurrentLimits) -> float:
+    """Rate of the ramp to zero that starts at `current_A` (DONE, FAULT, IDLE entry).
+
+    |I| / ramp_down_s, but at least one wire step (1 µA) a period: rounding can leave a
+    residue of ~1e-18 A after the last whole step, and a state change at that moment would
+    otherwise start a new ramp from the residue, keeping the amplifier enabled for a whole
+    ramp_down_s more."""
+    return max(abs(current_A) / ramp_down_s, WIRE_RESOLUTION_A / limits.period_s)
+
+
 def ramp_toward_zero(previous_A: float, ramp_rate_A_per_s: float, limits: CurrentLimits) -> float:
     """One cycle of the safe ramp to zero: at `ramp_rate` but never faster than the slew."""
     rate = min(abs(ramp_rate_A_per_s), limits.slew_limit_A_per_s)

@@ -24,9 +24,10 @@ import numpy as np
 
 from rtctl.config.schema import Config
 from rtctl.design.schedule import Schedule
-from rtctl.protocol import AmplifierMode, AmplifierState
+from rtctl.protocol import REJECT_KINDS, AmplifierMode, AmplifierState
 from rtctl.recording.record import (
     CYCLE_DTYPE,
+    CYCLE_STRUCT,
     FLAG_SENSOR_FRESH,
     N_REJECT_KINDS,
     LoopState,
@@ -35,7 +36,12 @@ from rtctl.recording.record import (
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import wait_for_cycle
 from rtctl.runtime.controller import LQGController
-from rtctl.runtime.limits import CurrentLimits, clamp_current, ramp_toward_zero
+from rtctl.runtime.limits import (
+    CurrentLimits,
+    clamp_current,
+    ramp_rate_for,
+    ramp_toward_zero,
+)
 from rtctl.runtime.safety import (
     CycleInputs,
     Fault,
@@ -44,6 +50,14 @@ from rtctl.runtime.safety import (
     Transition,
     fault_code,
 )
+
+_RUNNING, _ARMED = LoopState.RUNNING, LoopState.ARMED
+_NO_ESTIMATE = (math.nan, math.nan)
+_REJECT_PAD = (0,) * (N_REJECT_KINDS - len(REJECT_KINDS))   # spare slots of `rejected`
+_U32 = 0xFFFFFFFF                                          # u4 counters wrap, as uint32 do
+
+_MODE_CURRENT = AmplifierMode.CURRENT
+_AMP_FAULT = int(AmplifierState.FAULT)
 
 CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg",
                "nonlinear-lqg-learning")
@@ -84,7 +98,9 @@ class ControlLoop:
                                     cfg.actuator.slew_limit_A_per_s, self.period_ns * 1e-9)
         self.turns = cfg.actuator.turns_per_m
         self._rec_arr = np.zeros(1, dtype=CYCLE_DTYPE)
-        self._rejected = np.zeros(N_REJECT_KINDS, dtype=np.uint32)
+        self._rec_bytes = self._rec_arr.view(np.uint8)     # CYCLE_STRUCT packs into it
+        self._rec = self._rec_arr[0]                        # a view: what the sink gets
+        self._inputs = CycleInputs()                        # refilled every cycle
         self.counters = LoopCounters()
         self.current_A = 0.0
         self.k_start = -1
@@ -119,37 +135,44 @@ class ControlLoop:
         wall0 = time.perf_counter_ns()
         sup, ctrl = self.sup, self.ctrl
         inp = self.busio.read(t_ns, sup.pending)
-        self.since_sensor = 0 if inp.position_fresh else self.since_sensor + 1
-        y = inp.position_m if inp.position_fresh else None
+        fresh = inp.position_fresh
+        self.since_sensor = 0 if fresh else self.since_sensor + 1
+        y = inp.position_m if fresh else None
         self._y = y
-        running = sup.state == LoopState.RUNNING
+        running = sup.state == _RUNNING
         j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
         innovation = ctrl.correct(j, y) if running else 0.0
-        x = CycleInputs(
-            t_ns=t_ns, cycles_since_sensor=self.since_sensor, position_m=inp.position_m,
-            amp_age_ns=t_ns - inp.amp_t_ns,
-            amp_faulted=inp.amp_state == AmplifierState.FAULT, overrun=overrun,
-            missed=k - self.last_k - 1 if overrun and self.last_k >= 0 else 0,
-            innovation_m=innovation, recorder_ok=self._recorder_poll(k),
-            schedule_done=running and j >= ctrl.steps)
-        if self.autostart and sup.state == LoopState.ARMED:
+        x = self._inputs
+        x.t_ns = t_ns
+        x.cycles_since_sensor = self.since_sensor
+        x.position_m = inp.position_m
+        x.amp_age_ns = t_ns - inp.amp_t_ns
+        x.amp_faulted = inp.amp_state == _AMP_FAULT
+        x.overrun = overrun
+        x.missed = k - self.last_k - 1 if overrun and self.last_k >= 0 else 0
+        x.innovation_m = innovation
+        x.recorder_ok = self._recorder_poll(k)
+        x.schedule_done = running and j >= ctrl.steps
+        if self.autostart and sup.state == _ARMED:
             sup.request(Request.START)
             self.autostart = False
         for tr in sup.step(x):
             self._enter(tr, k)
-        if sup.state == LoopState.RUNNING and j < 0:      # started this cycle
+        if sup.state == _RUNNING and j < 0:      # started this cycle
             j = 0
             innovation = ctrl.correct(0, y)
         cmd, enable, mode, parts = self._command(j)
         self.busio.send_command(cmd, enable, mode, t_ns)
         if k % self.hb_every == 0:
-            self.busio.send_heartbeat(int(sup.state), fault_code(sup.faults))
+            self.busio.send_heartbeat(sup.state, fault_code(sup.faults))
         self.current_A = cmd
         self.last_k = k
-        self.counters.cycles += 1
-        self.counters.peak_current_A = max(self.counters.peak_current_A, abs(cmd))
+        c = self.counters
+        c.cycles += 1
+        if abs(cmd) > c.peak_current_A:
+            c.peak_current_A = abs(cmd)
         self.lateness_ns[k % self.lateness_ns.size] = lateness_ns
-        self._record(k, t_ns, lateness_ns, wall0, inp, y is not None, j, innovation, cmd, parts)
+        self._record(k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts)
         if self.tick is not None and k % self.tick_every == 0:
             self.tick(k)
 
@@ -175,37 +198,41 @@ class ControlLoop:
         }
 
     def _command(self, j: int):
-        """Current command, enable, mode and (u*, δu, c, field) for the state."""
+        """Current command, enable, mode and (u*, δu, c, field, est. tip, est. velocity)."""
         state, ctrl = self.sup.state, self.ctrl
-        if state == LoopState.RUNNING:
+        if state == _RUNNING:
             u_star = ctrl.scheduled_field(j + 1)
             corr = self.learning.correction(j + 1) if self.learning is not None else 0.0
             du = ctrl.feedback_field(j)
+            est_p, est_v = ctrl.tip_estimate
             field = u_star + corr + du
             if not math.isfinite(field):
                 self._trip(Fault.NONFINITE, "non-finite field command")
                 return self._command(j)
-            cmd = clamp_current(field / self.turns, self.current_A, self.limits)
-            if abs(cmd * self.turns - field) > 1e-9 * max(abs(field), 1.0):
+            turns = self.turns
+            cmd = clamp_current(field / turns, self.current_A, self.limits)
+            if abs(cmd * turns - field) > 1e-9 * max(abs(field), 1.0):
                 self.counters.limit_hits += 1
-            du_applied = cmd * self.turns - u_star - corr
+            du_applied = cmd * turns - u_star - corr
             ctrl.predict(j, du_applied)
             if self.learning is not None:
                 self.learning.observe(j, ctrl.reference(j), self._y)
-            return cmd, True, AmplifierMode.CURRENT, (u_star, du_applied, corr, cmd * self.turns)
-        if state == LoopState.ARMED:
+            return cmd, True, _MODE_CURRENT, (u_star, du_applied, corr, cmd * turns, est_p, est_v)
+        est_p, est_v = ctrl.estimate(j) if j >= 0 else _NO_ESTIMATE
+        if state == _ARMED:
             cmd = clamp_current(0.0, self.current_A, self.limits)
-            return cmd, True, AmplifierMode.CURRENT, (0.0, 0.0, 0.0, cmd * self.turns)
+            return cmd, True, _MODE_CURRENT, (0.0, 0.0, 0.0, cmd * self.turns, est_p, est_v)
         cmd = ramp_toward_zero(self.current_A, self.ramp_rate_A_per_s, self.limits)
         mode = AmplifierMode.RAMP_DOWN if cmd != 0.0 else AmplifierMode.OFF
-        return cmd, cmd != 0.0, mode, (0.0, 0.0, 0.0, cmd * self.turns)
+        return cmd, cmd != 0.0, mode, (0.0, 0.0, 0.0, cmd * self.turns, est_p, est_v)
 
     def _enter(self, tr: Transition, k: int) -> None:
         if tr.to_state == LoopState.RUNNING:
             self.k_start = k
             self.ctrl.reset()
         if tr.to_state in (LoopState.DONE, LoopState.FAULT, LoopState.IDLE):
-            self.ramp_rate_A_per_s = abs(self.current_A) / self.cfg.safety.ramp_down_s
+            self.ramp_rate_A_per_s = ramp_rate_for(self.current_A, self.cfg.safety.ramp_down_s,
+                                                   self.limits)
         if tr.to_state == LoopState.FAULT:
             self.counters.last_fault = tr.cause
             if self.learning is not None:
@@ -233,18 +260,17 @@ class ControlLoop:
         return True if alive is None else bool(alive())
 
     def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts):
-        """Fill the fixed-size record in one structured assignment and hand it over."""
-        est_p, est_v = self.ctrl.estimate(j) if j >= 0 else (math.nan, math.nan)
-        rej = self._rejected
-        rej[:7] = self.busio.rejected
+        """Pack the fixed-size record in place (one `CYCLE_STRUCT.pack_into`), hand it over."""
         c = self.counters
-        ref = self.ctrl.reference(j) if j >= 0 else 0.0
-        self._rec_arr[0] = (
-            t_ns, k, lateness_ns, time.perf_counter_ns() - wall0, inp.position_m, ref,
-            parts[0], parts[1], parts[3], cmd, est_p, est_v, innovation, int(self.sup.state),
-            self.sup.faults, rej, parts[2], FLAG_SENSOR_FRESH if fresh else 0, c.overruns,
-            c.dropped_records, j)
-        rec = self._rec_arr[0]
+        sup = self.sup
+        u_star, du, corr, field, est_p, est_v = parts
+        CYCLE_STRUCT.pack_into(
+            self._rec_bytes, 0, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,
+            inp.position_m, self.ctrl.reference(j) if j >= 0 else 0.0, u_star, du, field, cmd,
+            est_p, est_v, innovation, sup.state, sup.faults,
+            *[n & _U32 for n in self.busio.rejected.tolist()], *_REJECT_PAD, corr,
+            FLAG_SENSOR_FRESH if fresh else 0, c.overruns & _U32, c.dropped_records & _U32, j)
+        rec = self._rec
         while not self.sink.push(rec):
             if not self.block_on_full or not self._recorder_ok():
                 c.dropped_records += 1

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from rtctl.recording.record import (
     CYCLE_DTYPE,
     CYCLE_FIELDS,
+    CYCLE_STRUCT,
     EVENT_CAUSE_BYTES,
     EVENT_DTYPE,
     LoopState,
@@ -14,6 +16,7 @@ from rtctl.recording.record import (
     events_from_array,
     make_event,
     new_cycle_record,
+    struct_format,
 )
 
 
@@ -57,3 +60,32 @@ def test_events_round_trip_through_the_array_form():
     assert [e.cause for e in events] == ["arm", "watchdog ✗", ""]
     assert events[1].to_state is LoopState.FAULT and events[1].cause_code == 4
     assert events[2].to_state == 9  # unknown state kept as an int
+
+
+def test_cycle_struct_packs_the_dtype_layout():
+    """CYCLE_STRUCT.pack_into (the loop's fill) gives the bytes of a structured assignment."""
+    rng = np.random.default_rng(3)
+    by_struct = np.zeros(1, dtype=CYCLE_DTYPE)
+    for _ in range(20):
+        values, ref = [], []
+        for f in CYCLE_FIELDS:
+            kind = np.dtype(f.dtype)
+            n = int(np.prod(f.shape)) if f.shape else 1
+            if kind.kind == "f":
+                vals = rng.normal(size=n).tolist()
+            else:
+                hi = min(np.iinfo(kind).max, 2**40)
+                lo = max(np.iinfo(kind).min, -(2**40))
+                vals = rng.integers(lo, hi, size=n).tolist()
+            values += vals
+            ref.append(vals if f.shape else vals[0])
+        CYCLE_STRUCT.pack_into(by_struct.view(np.uint8), 0, *values)
+        by_assign = np.zeros(1, dtype=CYCLE_DTYPE)
+        by_assign[0] = tuple(ref)
+        assert by_struct.tobytes() == by_assign.tobytes()
+
+
+def test_struct_format_refuses_what_it_cannot_pack():
+    with pytest.raises(ValueError, match="no struct code"):
+        struct_format(np.dtype([("x", "<c16")]))
+    assert struct_format(EVENT_DTYPE) == "<qqBBI48s"

@@ -9,7 +9,12 @@ from hypothesis import strategies as st
 from rtctl.config import default_config
 from rtctl.recording.record import LoopState
 from rtctl.runtime.clock import MonotonicClock, SimClock
-from rtctl.runtime.limits import CurrentLimits, clamp_current, ramp_toward_zero
+from rtctl.runtime.limits import (
+    CurrentLimits,
+    clamp_current,
+    ramp_rate_for,
+    ramp_toward_zero,
+)
 from rtctl.runtime.safety import CycleInputs, Fault, Request, Supervisor, fault_code
 
 anything = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -39,6 +44,39 @@ def test_ramp_reaches_zero_monotonically_within_its_bound(prev, rate):
         assert abs(nxt) <= abs(cur) and abs(nxt - cur) <= limits.max_step_A + 1e-12
         cur, n = nxt, n + 1
     assert cur == 0.0
+
+
+@settings(max_examples=1000, deadline=None)
+@given(start=st.floats(1e-3, 3.0), ramp_s=st.floats(1e-3, 0.5), switch=st.integers(0, 2000))
+def test_ramp_ends_on_zero_even_when_a_state_change_restarts_it(start, ramp_s, switch):
+    """The loop's ramps: FAULT entry sets rate = ramp_rate_for(I); a later state change (the
+    clear: FAULT → IDLE) recomputes it from the current then, and the ramp takes at most
+    ramp_down_s (+ a cycle) from there. Rounding can leave a 1e-18 A residue after the last
+    whole step; a restart at that moment must not ramp the residue for another ramp_down_s
+    (the amplifier stays enabled while the command is not 0.0)."""
+    limits = CurrentLimits(3.0, 2e4, 5e-4)
+
+    def cycles_to_zero(current_A, rate):
+        return math.ceil(abs(current_A) / (min(rate, limits.slew_limit_A_per_s)
+                                           * limits.period_s)) + 1
+
+    rate = ramp_rate_for(start, ramp_s, limits)
+    cur, n, bound = start, 0, cycles_to_zero(start, rate)
+    while cur != 0.0 and n < bound:
+        if n == switch:
+            rate = ramp_rate_for(cur, ramp_s, limits)
+            bound = n + cycles_to_zero(cur, rate)
+            assert bound - n <= math.ceil(ramp_s / limits.period_s) + 2   # + rounding
+        nxt = ramp_toward_zero(cur, rate, limits)
+        assert abs(nxt) <= abs(cur) and abs(nxt - cur) <= limits.max_step_A + 1e-12
+        cur, n = nxt, n + 1
+    assert cur == 0.0, (n, bound, cur)
+
+
+def test_ramp_restarted_on_a_rounding_residue_ends_next_cycle():
+    limits = CurrentLimits(3.0, 2e4, 5e-4)
+    residue = -6.938893903907228e-18         # seen after a FAULT ramp, cleared at once
+    assert ramp_toward_zero(residue, ramp_rate_for(residue, 0.01, limits), limits) == 0.0
 
 
 def ready(t_ns=0, **kw):

@@ -1,0 +1,50 @@
+"""What the loop writes into each cycle record (the hot path packs it with one struct call)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.recording.record import FLAG_SENSOR_FRESH, LoopState
+from rtctl.runtime.safety import Request
+from tests.reliability.lockstep import Lockstep
+
+
+def test_record_fields_follow_the_control_law_and_the_posterior_estimate():
+    cfg = load_config(sets=["reference.duration_s=0.03", "reference.ramp_s=0.01",
+                            "plant_sim.sensor_noise_m=2e-8", "plant_sim.seed=5"])
+    sched = design_schedule(cfg)
+    ls = Lockstep(cfg, sched)
+    ctrl = ls.loop.ctrl
+    checked = 0
+    try:
+        ls.run_until(0.005)
+        ls.request(Request.START)
+        for _ in range(40):
+            ls.step()
+            rec = ls.sink.records[-1]
+            if rec["state"] != LoopState.RUNNING:
+                assert math.isnan(rec["est_position_m"]) or rec["schedule_index"] >= 0
+                continue
+            j = int(rec["schedule_index"])
+            # the estimate is the posterior at t_j (filterpy keeps it in x_post), at x*_j
+            post = ctrl.tip_sel @ ctrl.kf.x_post[:, 0]
+            assert rec["est_position_m"] == ctrl.tip_pos_star[j] + post[0]
+            assert rec["est_velocity_m_per_s"] == ctrl.tip_vel_star[j] + post[1]
+            assert rec["innovation_m"] == ctrl.kf.y[0, 0]
+            assert rec["position_ref_m"] == sched.r_m[j]
+            assert rec["u_star_A_per_m"] == sched.u_star_A_per_m[j + 1]
+            assert math.isclose(rec["field_A_per_m"], rec["current_cmd_A"]
+                                * cfg.actuator.turns_per_m, rel_tol=1e-15)
+            assert math.isclose(rec["u_star_A_per_m"] + rec["du_A_per_m"],
+                                rec["field_A_per_m"], rel_tol=1e-12, abs_tol=1e-9)
+            assert rec["flags"] & FLAG_SENSOR_FRESH
+            assert rec["compute_ns"] > 0 and rec["cycle"] == ls.k - 1
+            assert np.all(rec["rejected"] == 0)
+            checked += 1
+    finally:
+        ls.close()
+    assert checked >= 30
