@@ -13,13 +13,29 @@ A sequence that changes direction is split into monotone runs.
 
 from __future__ import annotations
 
+from bisect import bisect_left as _bisect_left
+from bisect import bisect_right as _bisect_right
+
 import numpy as np
 
 from rtctl.model.hysteresis import HEM, HEMState
 
 
 class SweepHEM(HEM):
-    """HEM with `sweep`: ξ-sums after each of a sequence of field values, pure."""
+    """HEM with `sweep`: ξ-sums after each of a sequence of field values, pure.
+
+    Hot-path structure (built once): the sorted thresholds also as Python lists (a `bisect`
+    finds the previous field's position ~2× faster than a scalar `searchsorted`) and one
+    int64 scratch buffer for the candidates' running ξ-sum, overwritten by every call (no
+    state is kept in it between calls; not for concurrent use from several threads).
+    """
+
+    def __init__(self, chi_m: float, MR_A_per_m: float, Hc_A_per_m: float, c: float,
+                 b_A_per_m: float, points: int) -> None:
+        super().__init__(chi_m, MR_A_per_m, Hc_A_per_m, c, b_A_per_m, points)
+        self._up_list = self._up_sorted.tolist()
+        self._dn_list = self._dn_sorted.tolist()
+        self._cx = np.zeros(self.n_hysterons + 1, dtype=np.int64)
 
     def sweep(self, state: HEMState, H_A_per_m: np.ndarray,
               monotone: bool = False) -> tuple[np.ndarray, HEMState]:
@@ -48,13 +64,24 @@ class SweepHEM(HEM):
 
     def _run(self, xi: np.ndarray, s: int, H_prev: float, seg: np.ndarray, direction: int,
              copy: bool) -> tuple[np.ndarray, HEMState]:
-        """One monotone run: ξ-sums after each value of seg; copies ξ first if `copy`."""
+        """One monotone run: ξ-sums after each value of seg; copies ξ first if `copy`.
+
+        Candidates are the sorted positions [i0, i1) (rising: α ∈ (H_prev, max h], falling:
+        β ∈ [min h, H_prev)); sample j reaches position idx_j. With cx[p] = Σ ξ over the
+        candidates at sorted positions [i0, p) (the scratch buffer, cx[i0] = 0), the number
+        of candidates not yet at the target among positions [i0, p) is (p − i0 − d·cx[p])/2:
+
+            rising:  sum_j = s + (idx_j − i0) − cx[idx_j]
+            falling: sum_j = s − (i1 − idx_j) − (cx[i1] − cx[idx_j])
+
+        (2 × the flips; integer arithmetic, so the grouping below is exact).
+        """
         if direction > 0:
-            i0 = int(self._up_sorted.searchsorted(H_prev, side="right"))
+            i0 = _bisect_right(self._up_list, H_prev)
             idx = self._up_sorted.searchsorted(seg, side="right")
             i1 = int(idx[-1])
         else:
-            i1 = int(self._dn_sorted.searchsorted(H_prev, side="left"))
+            i1 = _bisect_left(self._dn_list, H_prev)
             idx = self._dn_sorted.searchsorted(seg, side="left")
             i0 = int(idx[-1])
         if i1 <= i0:
@@ -62,16 +89,15 @@ class SweepHEM(HEM):
         ids = (self._up_order if direction > 0 else self._dn_order)[i0:i1]
         if copy:
             xi = xi.copy()
-        # cx[k] = Σ ξ over the first k candidates (sorted by threshold); the number of
-        # candidates not yet at the target among the first k is (k − direction·cx[k]) / 2.
-        cx = np.zeros(i1 - i0 + 1, dtype=np.int64)
-        _accumulate(xi[ids].astype(np.int64), out=cx[1:])
-        k = idx - i0
+        cx = self._cx
+        cx[i0] = 0
+        _accumulate(xi[ids].astype(np.int64), out=cx[i0 + 1:i1 + 1])
         if direction > 0:
-            sums = s + (k - cx[k])           # 2·(flips among α ∈ (H_prev, h])
+            sums = idx - cx.take(idx)
+            sums += s - i0
         else:
-            n, c_end = i1 - i0, int(cx[-1])
-            sums = s - ((n - k) + (c_end - cx[k]))   # 2·(flips among β ∈ [h, H_prev))
+            sums = idx + cx.take(idx)
+            sums += s - i1 - int(cx[i1])
         xi[ids] = direction
         return sums, HEMState(xi, float(seg[-1]), int(sums[-1]))
 

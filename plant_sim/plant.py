@@ -106,7 +106,8 @@ class TruthPlant:
         self.watchdog_ns = int(round(p.watchdog_s * 1e9))
         self.node_offsets_ns = np.array([j * p.period_ns // m for j in range(m)], dtype=np.int64)
         frac = np.arange(m + 1) / m
-        self._ramp = np.stack((frac[:-1], frac[1:]), axis=1)      # (m, 2) start/end fractions
+        # Substep intervals as flat (2m,) arrays s_0, e_0, s_1, e_1, … (the rod's input order).
+        self._ramp = _frozen(np.stack((frac[:-1], frac[1:]), axis=1).ravel())
         self._M0_rest_sq = p.M0_A_per_m ** 2
         self._loop = _current_loop(p.bandwidth_hz, self.h_s, m)
         self._linear = p.hold == "linear"
@@ -119,8 +120,19 @@ class TruthPlant:
         self._a_a1 = p.plant.A * p.a1
         self._drifts = bool(p.drift_per_s)
         self._disturbed = p.disturbance_force_N != 0.0
-        self._zeros = _frozen(np.zeros((m, 2)))
         self._zeros_se = _frozen(np.zeros(2 * m))
+        self._zeros_m = _frozen(np.zeros(m))
+        # The constants of the per-substep algebra as (2m,) arrays: an array–array ufunc is
+        # ~0.15 µs cheaper than one with a Python scalar, and the products are the same
+        # IEEE operations (bit-for-bit the scalar forms).
+        self._turns_v = _const(p.turns_per_m, m)
+        self._chi_v = _const(self._chi, m)
+        self._M0_v = _const(self._M0, m)
+        self._mr_v = _const(self._mr_n, m)
+        self._M0sq_v = _const(self._M0_rest_sq, m)
+        self._aa1_v = _const(self._a_a1, m)
+        self._W_dot = self.rod.W.dot
+        self._n_x = self.rod.n_states
 
     # ----------------------------------------------------------------- states
     def rest_state(self, t_ns: int = 0) -> PlantState:
@@ -153,48 +165,63 @@ class TruthPlant:
     def step(self, state: PlantState, command: AmpCommand | None, t_ns: int,
              fault_mask: int = 0) -> tuple[PlantState, PeriodSamples]:
         """Advance one control period from t_ns = state.t_ns; `command` is the newest one
-        received at t_ns (None: none arrived, the previous stays in force). Pure."""
+        received at t_ns (None: none arrived, the previous stays in force). Pure.
+
+        Substep quantities are flat (2m,) arrays of interval start/end values s_0, e_0, …;
+        the samples are their starts (every other value)."""
         if t_ns != state.t_ns:
             raise ValueError(f"step at t_ns = {t_ns} but the state is at {state.t_ns}")
-        p = self.params
         cmd_in = state.command if command is None else command
         on = (cmd_in.enable and t_ns - cmd_in.t_ns <= self.watchdog_ns
               and not fault_mask & AMP_FAULT_BIT)
         if on:
-            target = min(max(cmd_in.current_A, -p.current_limit_A), p.current_limit_A)
+            limit = self.params.current_limit_A
+            target = min(max(cmd_in.current_A, -limit), limit)
             if self._linear:
                 start = state.ramp_end_A
-                cmd = start + (target - start) * self._ramp
+                cmd = self._ramp * (target - start)        # = start + (target − start)·frac
+                cmd += start
             else:
-                cmd = np.full((self.substeps, 2), target)
+                cmd = np.full(2 * self.substeps, target)
         else:
             target = 0.0
-            cmd = self._zeros
+            cmd = self._zeros_se
         if self._loop is None:
             out, current_end = cmd, target
         else:
             out, current_end = self._loop.respond(state.current_A, cmd)
         if self.delay_substeps:
-            seq = np.concatenate((state.delay_line, out))
-            coil, delay_line = seq[:self.substeps], seq[self.substeps:]
+            seq = np.concatenate((state.delay_line.ravel(), out))
+            n_coil = 2 * self.substeps
+            coil, delay_line = seq[:n_coil], seq[n_coil:].reshape(-1, 2)
         else:
             coil, delay_line = out, state.delay_line
-        H = p.turns_per_m * coil.ravel()
+        H = coil * self._turns_v
         sums, hem = self.hem.sweep(state.hem, H, self._monotone)
         if self._drifts:
             M, F_mag = self._force_drifting(H, sums, t_ns * 1e-9)
         else:
-            M = self._M0 + self._chi * H + self._mr_n * sums
-            F_mag = self._a_a1 * (M * M - self._M0_rest_sq)
-        if self._disturbed:
+            M = H * self._chi_v                  # M = M0 + χ_m H + (M_R/n) Σξ
+            M += self._M0_v
+            M += sums * self._mr_v
+            F_mag = M * M                        # F = A a1 (M² − M0_rest²)
+            F_mag -= self._M0sq_v
+            F_mag *= self._aa1_v
+        n = self._n_x                            # LiftedRod.propagate, inlined:
+        if self._disturbed:                      # rod_out = W [x_0; s_0; e_0; …] = [x_m; y; v]
             F_dist = self._disturbance(t_ns)
-            x, tip, vel = self.rod.propagate(state.x, F_mag + F_dist)
+            rod_out = self._W_dot(np.concatenate((state.x, F_mag + F_dist)))
+            dist_samples = F_dist[0::2]
         else:
-            F_dist = self._zeros_se
-            x, tip, vel = self.rod.propagate(state.x, F_mag)
-        new = PlantState(t_ns + self.period_ns, hem, x, target, current_end, delay_line, cmd_in)
-        return new, PeriodSamples(tip, vel, H[0::2], M[0::2], F_mag[0::2], F_dist[0::2],
-                                  cmd[:, 0], out[:, 0])
+            rod_out = self._W_dot(np.concatenate((state.x, F_mag)))
+            dist_samples = self._zeros_m
+        m = self.substeps
+        new = PlantState(t_ns + self.period_ns, hem, rod_out[:n], target, current_end,
+                         delay_line, cmd_in)
+        cmd_samples = cmd[0::2]
+        return new, PeriodSamples(rod_out[n:n + m], rod_out[n + m:], H[0::2], M[0::2],
+                                  F_mag[0::2], dist_samples, cmd_samples,
+                                  cmd_samples if out is cmd else out[0::2])
 
     def _force_drifting(self, H: np.ndarray, sums: np.ndarray,
                         t_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -221,6 +248,11 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _const(value: float, substeps: int) -> np.ndarray:
+    """A read-only (2·substeps,) array of one value."""
+    return _frozen(np.full(2 * substeps, float(value)))
+
+
 class _CurrentLoop:
     """First-order current loop di/dt = ω (i_cmd − i), exact per substep for a ramp input.
 
@@ -238,11 +270,13 @@ class _CurrentLoop:
             L[j + 1, 2 * j + 1] += beta
         self.powers = a ** np.arange(m + 1)
         self.L = L
+        self._pairs = np.arange(1, 2 * m + 1) // 2        # node of s_0, e_0, s_1, …: 0, 1, 1, 2…
 
     def respond(self, i0_A: float, cmd: np.ndarray) -> tuple[np.ndarray, float]:
-        """Output intervals (m, 2) (continuous: end of j = start of j+1) and end current."""
-        nodes = self.powers * i0_A + self.L @ cmd.ravel()
-        return np.stack((nodes[:-1], nodes[1:]), axis=1), float(nodes[-1])
+        """Output intervals, flat (2m,) s_0, e_0, … (continuous: e_j = s_{j+1}), and the end
+        current. cmd: flat (2m,) commanded interval start/end currents."""
+        nodes = self.powers * i0_A + self.L @ cmd
+        return nodes.take(self._pairs), float(nodes[-1])
 
 
 def _current_loop(bandwidth_hz: float, h_s: float, m: int) -> _CurrentLoop | None:
