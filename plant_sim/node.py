@@ -12,8 +12,11 @@ cycle k at t_k = t0 + k·Δt (Δt = `Emulator.period_ns`):
 
 Under a simulated clock on python-can's `virtual` bus this is the lockstep mode
 (deterministic, faster than real time); `plant_sim.server` calls the same three methods from
-its own fixed-rate loop. Frames are built by the pure builders of `rtctl.protocol` and the
-received ones checked by its `FrameDecoder` (rejections are counted in `decoder.counts`).
+its own fixed-rate loop. Frames are encoded by pre-bound `rtctl.protocol.FrameEncoder`s (the
+builders' bytes, without their per-call lookups) and the received ones checked by
+`FrameDecoder.check` (rejections are counted in `decoder.counts`); the bus is polled without
+python-can's generic `recv` wrapper where that is equivalent (`nonblocking_poll`). Without
+injected faults a cycle takes the lean path: no fault-mask evaluation, no `Frame` objects.
 
 Sensor (at publish): position = tip(t_k − plant_sim.sensor_latency_s) + noise
 (plant_sim.sensor_noise_m RMS, seeded by plant_sim.seed) quantized to 1 nm; the tip between
@@ -22,6 +25,7 @@ substep nodes is interpolated linearly. Faults act here (see `plant_sim.faults`)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -40,14 +44,12 @@ from plant_sim.truthlog import TruthLog
 from rtctl.config import Config
 from rtctl.protocol import (
     AmplifierMode,
-    ControlFrame,
-    CurrentCommandFrame,
     FrameDecoder,
-    build_amplifier_status,
-    build_tip_position,
+    FrameEncoder,
+    MessageKind,
+    current_uA_from_A,
     ids_from_can_config,
     load_protocol,
-    next_counter,
     quantize_position_nm,
     time_us_from_ns,
     to_can_message,
@@ -59,9 +61,36 @@ _SENSOR_FRAME_FAULTS = (_B["sensor_stop"] | _B["sensor_garbage"] | _B["bad_crc"]
                         | _B["counter_jump"] | _B["sensor_delay"])
 
 
+_CURRENT_COMMAND = int(MessageKind.CURRENT_COMMAND)
+_CONTROL = int(MessageKind.CONTROL)
+_MODE_OFF = int(AmplifierMode.OFF)
+
+
 def protocol_from_config(cfg: Config):
     """The rtctl protocol at the configured IDs, classic or FD (can.fd)."""
     return load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
+
+
+def nonblocking_poll(bus: can.BusABC) -> Callable[[], can.Message | None]:
+    """A function returning the next received frame, or None when none is waiting.
+
+    `BusABC.recv(0.0)` wraps the interface's `_recv_internal(timeout)` in a generic loop (it
+    reads the clock, applies the software filters, logs every frame). For a bus that keeps
+    the base class's `recv` and has no software filters, a poll with timeout 0 is exactly
+    `_recv_internal(0.0)[0]`, so that is used; any other bus is polled with `recv(0.0)`.
+    The bus's filters must not be changed after the poll is made (the emulator never does).
+    """
+    if type(bus).recv is can.BusABC.recv and not getattr(bus, "_filters", None):
+        recv_internal = bus._recv_internal
+
+        def poll() -> can.Message | None:
+            return recv_internal(0.0)[0]
+    else:
+        recv = bus.recv
+
+        def poll() -> can.Message | None:
+            return recv(0.0)
+    return poll
 
 
 @dataclass
@@ -109,6 +138,8 @@ class Emulator:
         periods = 1 << max(1, int(np.ceil(np.log2(self._lat_sub / m + 3))))
         self._hist = np.zeros(periods * m)     # tip at global substep index g (mod size)
         self._g = 0                            # global substep index of state.t_ns
+        self._no_lag = self._lat_sub == 0.0    # the sensor reads the tip at t: no history
+        self._tip_now = 0.0                    # true tip at state.t_ns (m)
         self._tip_index = self.plant.rod.model.elements - 1
         self._tip_counter = 0
         self._status_counter = 0
@@ -116,10 +147,18 @@ class Emulator:
         self._delayed: list[tuple[int, Frame]] = []   # (due cycle, frame)
         self._cycle = 0
         self._flood_ids = np.array(sorted(set(range(0x800)) - set(self.protocol.by_id)))
+        self._tip_enc = FrameEncoder(self.protocol, MessageKind.TIP_POSITION)
+        self._status_enc = FrameEncoder(self.protocol, MessageKind.AMPLIFIER_STATUS)
+        self._sample_lag_ns = round(self._lat_sub * self._h_ns)   # sensor latency, ns
+        self._has_faults = bool(self.faults.windows)
+        self._poll = nonblocking_poll(bus)
+        self._bus_send = bus.send
 
     # ----------------------------------------------------------------- sensor
     def _tip_at_latency(self) -> float:
         """True tip at t − sensor latency, linear between substep nodes (rest before t0)."""
+        if self._no_lag:
+            return self._tip_now
         f = self._g - self._lat_sub
         if f < 0.0:
             return 0.0
@@ -150,25 +189,30 @@ class Emulator:
     # ----------------------------------------------------------------- publish
     def publish(self, t_ns: int) -> None:
         """Send the frames of cycle t_ns: TipPosition, AmplifierStatus (and injected faults)."""
-        self._check_time(t_ns)
-        mask = self.faults.active_mask(t_ns)
-        send = self._send
-        self.stats.cycles += 1
+        if t_ns != self.state.t_ns:
+            self._check_time(t_ns)
+        mask = self.faults.active_mask(t_ns) if self._has_faults else 0
+        stats = self.stats
+        stats.cycles += 1
         if mask & _SENSOR_FRAME_FAULTS or self._delayed:
             self._publish_faulty_tip(t_ns, mask)
         else:
-            send(self._tip_frame(t_ns, mask, 1))
-            self.stats.tip_frames_sent += 1
+            tip = self._tip_enc
+            self._bus_send(tip.message(self._tip_payload(t_ns, mask, 1)))
+            stats.tip_frames_sent += 1
         if not mask & _B["amp_heartbeat_loss"]:
-            amp_state, code = self.plant.amplifier_status(self.state, t_ns, mask)
-            self._status_counter = next_counter(self._status_counter)
-            send(build_amplifier_status(self.protocol, self.state.current_A, state=amp_state,
-                                        fault_code=code, counter=self._status_counter))
-            self.stats.status_frames_sent += 1
+            state = self.state
+            amp_state, code = self.plant.amplifier_status(state, t_ns, mask)
+            self._status_counter = counter = (self._status_counter + 1) & 0xF
+            status = self._status_enc
+            self._bus_send(status.message(status.payload(
+                (counter, int(amp_state), current_uA_from_A(state.current_A), code))))
+            stats.status_frames_sent += 1
         if mask & _B["bus_flood"]:
             self._flood()
 
-    def _tip_frame(self, t_ns: int, mask: int, counter_step: int) -> Frame:
+    def _tip_payload(self, t_ns: int, mask: int, counter_step: int) -> bytes:
+        """TipPosition payload of cycle t_ns (advances the sensor's rolling counter)."""
         if mask & _B["sensor_stuck"]:
             if self._stuck_nm is None:
                 self._stuck_nm = self.measure_nm(mask)
@@ -176,13 +220,16 @@ class Emulator:
         else:
             self._stuck_nm = None
             position_nm, saturated = self.measure_nm(mask)
-        self._tip_counter = (self._tip_counter + counter_step) & 0xF
-        sample_us = None
+        self._tip_counter = counter = (self._tip_counter + counter_step) & 0xF
         if self._fd:
-            sample_ns = max(0, t_ns - round(self._lat_sub * self._h_ns))
-            sample_us = time_us_from_ns(sample_ns)
-        return build_tip_position(self.protocol, position_nm, valid=True, saturated=saturated,
-                                  counter=self._tip_counter, sample_time_us=sample_us)
+            sample_us = time_us_from_ns(max(0, t_ns - self._sample_lag_ns))
+            return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm,
+                                          sample_us))
+        return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm))
+
+    def _tip_frame(self, t_ns: int, mask: int, counter_step: int) -> Frame:
+        enc = self._tip_enc
+        return Frame(enc.arbitration_id, self._tip_payload(t_ns, mask, counter_step), enc.is_fd)
 
     def _publish_faulty_tip(self, t_ns: int, mask: int) -> None:
         send = self._send
@@ -243,39 +290,45 @@ class Emulator:
         A valid CurrentCommand becomes the amplifier's newest command, stamped t_ns (the
         watchdog counts from it); enable = enable bit and mode ≠ OFF. Control and other
         frames are counted and ignored; invalid frames are counted by `decoder`."""
-        recv, decode = self.bus.recv, self.decoder.decode
+        poll, check, stats = self._poll, self.decoder.check, self.stats
         n = 0
-        while True:
-            msg = recv(0.0)
-            if msg is None:
-                return n
+        while (msg := poll()) is not None:
             n += 1
-            d = decode(msg)
-            if isinstance(d, CurrentCommandFrame):
+            checked = check(msg)
+            if checked is None:
+                continue
+            kind, raws, _lost = checked
+            if kind == _CURRENT_COMMAND:      # raws: crc, counter, enable, mode, current_uA…
                 if self._pending is not None:
-                    self.stats.commands_superseded += 1
-                self._pending = AmpCommand(d.current_A, d.enable and d.mode != AmplifierMode.OFF,
+                    stats.commands_superseded += 1
+                self._pending = AmpCommand(raws[4] / 1e6, raws[2] == 1 and raws[3] != _MODE_OFF,
                                            int(t_ns))
-                self.stats.commands += 1
-            elif isinstance(d, ControlFrame):
-                self.stats.control_frames += 1
-            elif d is not None:
-                self.stats.other_frames += 1
+                stats.commands += 1
+            elif kind == _CONTROL:
+                stats.control_frames += 1
+            else:
+                stats.other_frames += 1
+        return n
 
     # ----------------------------------------------------------------- advance
     def advance(self, t_ns: int, period_ns: int) -> None:
         """Integrate the plant over [t_ns, t_ns + period_ns] with the newest command."""
-        self._check_time(t_ns)
+        if t_ns != self.state.t_ns:
+            self._check_time(t_ns)
         if period_ns != self.period_ns:
             raise ValueError(f"advance by {period_ns} ns: this emulator steps exactly one "
                              f"control period of {self.period_ns} ns")
-        mask = self.faults.active_mask(t_ns)
+        mask = self.faults.active_mask(t_ns) if self._has_faults else 0
         self.state, samples = self.plant.step(self.state, self._pending, t_ns, mask)
         self._pending = None
-        m, hist = self.plant.substeps, self._hist
-        i = self._g % hist.size                 # a multiple of m: the period fits
-        hist[i:i + m] = samples.tip_m
-        hist[(i + m) % hist.size] = self.state.x[self._tip_index]
+        m = self.plant.substeps
+        if self._no_lag:
+            self._tip_now = float(self.state.x[self._tip_index])
+        else:
+            hist = self._hist
+            i = self._g % hist.size             # a multiple of m: the period fits
+            hist[i:i + m] = samples.tip_m
+            hist[(i + m) % hist.size] = self.state.x[self._tip_index]
         self._g += m
         if self.truth_log is not None:
             self.truth_log.append(self._cycle, t_ns, samples, mask)
