@@ -36,6 +36,22 @@ from mcap.records import (
 
 MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 _MESSAGE_HEAD = 2 + 4 + 8 + 8   # channel_id, sequence, log_time, publish_time
+#: A Message record up to its data: opcode, record length, channel_id, sequence, log_time,
+#: publish_time (MCAP spec, little-endian).
+MESSAGE_HEADER = (("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"),
+                  ("pub", "<u8"))
+
+
+def message_dtype(payload: np.dtype) -> np.dtype:
+    """Whole Message records with a fixed-size payload: MESSAGE_HEADER fields + "data"."""
+    return np.dtype([*MESSAGE_HEADER, ("data", payload)])
+
+
+def fill_message_header(rec: np.ndarray, channel_id: int) -> None:
+    """Set the constant fields (opcode, length, channel) of message_dtype records."""
+    rec["op"] = Opcode.MESSAGE
+    rec["len"] = _MESSAGE_HEAD + rec.dtype["data"].itemsize
+    rec["ch"] = channel_id
 
 
 class BulkMcapWriter:
@@ -97,17 +113,22 @@ class BulkMcapWriter:
         if n == 0:
             return
         log = np.asarray(log_time_ns, dtype="<u8")
-        rec = np.empty(n, dtype=np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"),
-                                          ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8"),
-                                          ("data", "u1", (size,))]))
-        rec["op"] = Opcode.MESSAGE
-        rec["len"] = _MESSAGE_HEAD + size
-        rec["ch"] = channel_id
+        rec = np.empty(n, dtype=message_dtype(np.dtype(("u1", (size,)))))
+        fill_message_header(rec, channel_id)
         rec["seq"] = np.asarray(sequence, dtype=np.int64) & 0xFFFF_FFFF
         rec["log"] = log
         rec["pub"] = log
         rec["data"] = payloads
+        self.write_messages(channel_id, rec)
+
+    def write_messages(self, channel_id: int, rec: np.ndarray) -> None:
+        """One chunk of whole Message records (`message_dtype`, every field set, the channel's
+        id in "ch"): the records' bytes are the chunk's data as they are."""
+        n = rec.size
+        if n == 0:
+            return
         chunk_data = rec.tobytes()
+        log = rec["log"]
         t0, t1 = int(log.min()), int(log.max())
         compressed = lz4.frame.compress(chunk_data) if self._compression == "lz4" else chunk_data
         chunk = Chunk(compression="lz4" if self._compression == "lz4" else "",

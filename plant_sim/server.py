@@ -4,9 +4,11 @@ The loop owns time (STYLE #2): absolute deadlines t_k = t0 + k·Δt on `time.mon
 each reached by a sleep and a short busy-wait tail (loop.busy_wait_us). Per cycle:
 
     at t_k:          publish(t_k)          TipPosition + AmplifierStatus
+                     [encode a truth batch] every log_batch cycles (TruthLog.encode_pending)
     at t_k + Δt/2:   consume(t_k)          commands that arrived (the controller replies to
                                            the position within half a period)
-                     advance(t_k, Δt)      physics over [t_k, t_{k+1}]; truth log batches
+                     advance(t_k, Δt)      physics over [t_k, t_{k+1}]
+                     [write the batch]     TruthLog.write_encoded: one chunk, flushed
 
 so a command sent in reply to the position of cycle k is ramped in over [t_k, t_{k+1}] exactly as
 in lockstep. A cycle whose deadline has already passed by a whole period is not published
@@ -123,8 +125,9 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
     """Run the realtime loop until `stop.stop` (or `duration_s` of loop time, if > 0).
 
     The emulator must have been built with t0_ns on `clock` (its first deadline). Truth
-    records are written `log_batch` periods at a time in the idle window between publish
-    and consume (give the TruthLog a larger batch_periods so it never writes by itself)."""
+    records go out `log_batch` periods at a time, the work split over both idle windows of a
+    cycle: encoded after publish, written after advance (give the TruthLog a larger
+    batch_periods so it never writes by itself)."""
     period = emu.period_ns
     half = period // 2
     busy_ns = int(busy_wait_us * 1000)
@@ -148,11 +151,13 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
             rep.late_over_100us += 1
         log = emu.truth_log
         if log is not None and log.pending_periods >= log_batch:
-            log.write_pending()                 # in the idle half period before consume
+            log.encode_pending()                # in the idle half period before consume
         busy = clock() - now
         woke = wait_until(t + half, busy_ns, clock)
         emu.consume(t)
         emu.advance(t, period)
+        if log is not None:
+            log.write_encoded()                 # in the idle time before the next deadline
         work.add(busy + clock() - woke)
         rep.cycles += 1
         t += period

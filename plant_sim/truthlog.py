@@ -6,6 +6,11 @@ intersample motion. Protobuf schema `rtctl.PlantTruth` derived from the dtype
 Metadata: `config` {toml: the effective configuration}, `plant_sim` {substeps, period_ns,
 latency, points, elements, ...}. Records are buffered and written one chunk per batch
 (`plant_sim.mcap_bulk`): ~0.3 µs a record instead of ~5 µs through `mcap.writer`.
+
+The records are encoded straight into the codec's fixed wire layout (`RecordCodec.wire_dtype`,
+tag bytes taken once from the codec's own encoding of a zero record): one strided copy per
+field and no intermediate `TRUTH_DTYPE` batch or per-record `bytes`; the same bytes as
+`RecordCodec.encode` (tests/plant_sim/test_truthlog.py).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
-from plant_sim.mcap_bulk import BulkMcapWriter
+from plant_sim.mcap_bulk import BulkMcapWriter, fill_message_header, message_dtype
 from plant_sim.plant import PeriodSamples, TruthPlant
 from rtctl.recording.codec import RecordCodec
 
@@ -49,8 +54,17 @@ class TruthLog:
                  session: dict[str, str] | None = None, batch_periods: int = 1024) -> None:
         self.path = Path(path)
         self._codec = RecordCodec(TRUTH_DTYPE, TRUTH_MESSAGE)
+        if self._codec.wire_dtype is None:
+            raise ValueError("TRUTH_DTYPE must have a fixed wire layout (numeric fields only)")
+        # One encoded record: its tag bytes are every record's (the values are overwritten).
+        self._template = np.frombuffer(self._codec.encode(np.zeros(1, TRUTH_DTYPE))[0],
+                                       dtype=self._codec.wire_dtype)
+        self._rec_dtype = message_dtype(self._codec.wire_dtype)
+        self._rec = np.empty(0, dtype=self._rec_dtype)   # Message records, grown, reused
+        self._encoded = 0                                # records encoded, not yet written
         self._offsets = plant.node_offsets_ns
         self._m = plant.substeps
+        self._substep = np.arange(self._m, dtype=np.uint32)
         self._batch_periods = int(batch_periods)
         self._pending: list[tuple[int, int, PeriodSamples, int]] = []
         self.records_written = 0
@@ -77,29 +91,64 @@ class TruthLog:
 
     @property
     def pending_periods(self) -> int:
-        """Periods queued and not yet written."""
+        """Periods queued and not yet encoded."""
         return len(self._pending)
 
     def write_pending(self) -> None:
-        """Encode and write the queued periods as one chunk."""
+        """Encode the queued periods and write everything encoded as one chunk."""
+        self.encode_pending()
+        self.write_encoded()
+
+    def encode_pending(self) -> None:
+        """First half of `write_pending`: the queued periods into the reused Message-record
+        buffer (~half the cost; the realtime loop does it in one idle window and
+        `write_encoded` in the next). A chunk encoded before and not yet written is written
+        first."""
         pending, self._pending = self._pending, []
         if not pending:
             return
-        m, n = self._m, len(pending) * self._m
-        batch = np.empty(n, dtype=TRUTH_DTYPE)
+        self.write_encoded()
+        m, k = self._m, len(pending)
+        n = k * m
+        rec = self._records(n)
+        wire = rec["data"]
+
+        def per_period(a: np.ndarray) -> np.ndarray:    # (k, m) view of an (n,) field
+            view = a.view()
+            view.shape = (k, m)                          # raises rather than copying
+            return view
+
         cycles = np.array([e[0] for e in pending], dtype=np.int64)
-        t0 = np.array([e[1] for e in pending], dtype=np.int64)
-        batch["t_ns"] = (t0[:, None] + self._offsets[None, :]).ravel()
-        batch["cycle"] = np.repeat(cycles, m)
-        batch["substep"] = np.tile(np.arange(m, dtype=np.uint32), len(pending))
+        t = per_period(wire["t_ns"])
+        t[...] = np.array([e[1] for e in pending], dtype=np.int64)[:, None] + self._offsets
+        per_period(rec["log"])[...] = t
+        per_period(rec["pub"])[...] = t
+        per_period(rec["seq"])[...] = (cycles & 0xFFFF_FFFF)[:, None]
+        per_period(wire["cycle"])[...] = cycles[:, None]
+        per_period(wire["substep"])[...] = self._substep
         for i, name in enumerate(_FLOAT_FIELDS):
-            batch[name] = np.concatenate([e[2][i] for e in pending])
-        batch["fault_mask"] = np.repeat(np.array([e[3] for e in pending], dtype=np.uint32), m)
-        datas = self._codec.encode(batch)
-        payload = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(n, -1)
-        self._w.write_batch(self._channel, batch["t_ns"], batch["cycle"], payload)
-        self._w.flush()
-        self.records_written += n
+            np.concatenate([e[2][i] for e in pending], out=wire[name])
+        per_period(wire["fault_mask"])[...] = np.array([e[3] for e in pending],
+                                                       dtype=np.uint32)[:, None]
+        self._encoded = n
+
+    def write_encoded(self) -> None:
+        """Second half of `write_pending`: the encoded records as one chunk, flushed."""
+        n, self._encoded = self._encoded, 0
+        if n:
+            self._w.write_messages(self._channel, self._rec[:n])
+            self._w.flush()
+            self.records_written += n
+
+    def _records(self, n: int) -> np.ndarray:
+        """The first n records of the reused Message buffer (header constants and tag bytes
+        are set when it is allocated; every other field is written per batch)."""
+        if self._rec.size < n:
+            rec = np.empty(max(n, 2 * self._rec.size), dtype=self._rec_dtype)
+            fill_message_header(rec, self._channel)
+            rec["data"] = self._template[0]
+            self._rec = rec
+        return self._rec[:n]
 
     def close(self) -> None:
         """Write what is queued and finish the file (summary, index, footer)."""
