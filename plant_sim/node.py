@@ -15,8 +15,9 @@ Under a simulated clock on python-can's `virtual` bus this is the lockstep mode
 its own fixed-rate loop. Frames are encoded by pre-bound `rtctl.protocol.FrameEncoder`s (the
 builders' bytes, without their per-call lookups) and the received ones checked by
 `FrameDecoder.check` (rejections are counted in `decoder.counts`); the bus is polled without
-python-can's generic `recv` wrapper where that is equivalent (`nonblocking_poll`). Without
-injected faults a cycle takes the lean path: no fault-mask evaluation, no `Frame` objects.
+python-can's generic `recv` wrapper where that is equivalent (`rtctl.protocol.nonblocking_poll`).
+Without injected faults a cycle takes the lean path: no fault-mask evaluation, no `Frame`
+objects.
 
 Sensor (at publish): position = tip(t_k − plant_sim.sensor_latency_s) + noise
 (plant_sim.sensor_noise_m RMS, seeded by plant_sim.seed) quantized to 1 nm; the tip between
@@ -25,7 +26,6 @@ substep nodes is interpolated linearly. Faults act here (see `plant_sim.faults`)
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -50,6 +50,7 @@ from rtctl.protocol import (
     current_uA_from_A,
     ids_from_can_config,
     load_protocol,
+    nonblocking_poll,
     quantize_position_nm,
     time_us_from_ns,
     to_can_message,
@@ -69,28 +70,6 @@ _MODE_OFF = int(AmplifierMode.OFF)
 def protocol_from_config(cfg: Config):
     """The rtctl protocol at the configured IDs, classic or FD (can.fd)."""
     return load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
-
-
-def nonblocking_poll(bus: can.BusABC) -> Callable[[], can.Message | None]:
-    """A function returning the next received frame, or None when none is waiting.
-
-    `BusABC.recv(0.0)` wraps the interface's `_recv_internal(timeout)` in a generic loop (it
-    reads the clock, applies the software filters, logs every frame). For a bus that keeps
-    the base class's `recv` and has no software filters, a poll with timeout 0 is exactly
-    `_recv_internal(0.0)[0]`, so that is used; any other bus is polled with `recv(0.0)`.
-    The bus's filters must not be changed after the poll is made (the emulator never does).
-    """
-    if type(bus).recv is can.BusABC.recv and not getattr(bus, "_filters", None):
-        recv_internal = bus._recv_internal
-
-        def poll() -> can.Message | None:
-            return recv_internal(0.0)[0]
-    else:
-        recv = bus.recv
-
-        def poll() -> can.Message | None:
-            return recv(0.0)
-    return poll
 
 
 @dataclass

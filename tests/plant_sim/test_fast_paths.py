@@ -1,6 +1,6 @@
 """The hot paths equal their plain forms: the truth step against a one-field-at-a-time
 reference (bit for bit), the truth log's direct wire encoding against `RecordCodec.encode`,
-the encode/write split of the truth log, and the non-blocking bus poll."""
+the encode/write split of the truth log, and the non-blocking bus poll the node uses."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from plant_sim.node import nonblocking_poll
 from plant_sim.params import truth_parameters
 from plant_sim.plant import AmpCommand, TruthPlant
 from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC, TruthLog, read_truth
 from rtctl.config import config_to_toml, load_config
+from rtctl.protocol import nonblocking_poll
 from rtctl.recording.codec import RecordCodec
 
 _channels = itertools.count()
