@@ -1,17 +1,25 @@
 """Benchmark of the plant emulator (prints results; writes nothing).
 
 Measured at 2 kHz with 64 × 64 HEM points, 16 elements, 8 substeps, on python-can's
-`virtual` bus, each figure the best of several repeats (shared 2-core VMs are noisy):
+`virtual` bus, each figure over R repeats of the same deterministic session:
 
 1. physics: `TruthPlant.step` alone, per control period;
-2. emulator: publish + consume + advance per period inside a lockstep loop (frames built,
-   sent, received and decoded; a controller peer replies with one CurrentCommand);
-3. baseline: a bare loop sending and receiving the same three frames per period (prebuilt
-   messages, no building or decoding) — the bus cost any emulator pays;
-4. lockstep loop total (emulator + peer) with and without the truth MCAP;
-5. realtime: `serve` at 5 kHz (CAN FD) for a few seconds: missed cycles and lateness.
+2. emulator: publish + consume + advance per period inside a lockstep loop (frames encoded,
+   sent, received and checked; a controller peer replies with one CurrentCommand);
+3. baselines, same run: the bare virtual bus carrying the same three frames a period (2 out,
+   1 back, prebuilt, no codec), and its emulator-side share alone (the two sends and the
+   emulator's polls) — what any emulator pays python-can's `virtual` bus, which deep-copies
+   every frame it carries; "emulator, own" is the emulator minus that share;
+4. the lockstep loop total (emulator + peer) with and without the truth MCAP; the peer is a
+   controller's hot path (pre-bound FrameEncoder, FrameDecoder.check, non-blocking poll);
+5. realtime: `serve` at 5 kHz (CAN FD, truth log on) for a few seconds against the same
+   `serve` loop driving a node that does nothing (its bare skeleton: absolute deadlines,
+   sleep + busy-wait tail, same run): missed cycles, lateness and work.
 
-Real-time factor = period / cost per period. Goal: ≥ 10× in lockstep, 5 kHz in realtime.
+Two statistics per row: "best" = the fastest repeat's mean (what a run achieves), and
+"floor" = the mean over periods of each period's fastest repeat (filters preemption on a
+shared machine: the quiet-machine cost). Real-time factor = period / cost per period.
+Goals: ≥ 10× in lockstep, 5 kHz in realtime.
 
     python tools/bench_plant_sim.py [--periods N] [--repeats R] [--realtime-s S]
 """
@@ -20,9 +28,13 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
+import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import can
 import numpy as np
@@ -36,13 +48,15 @@ from rtctl.config import config_to_toml, load_config
 from rtctl.protocol import (
     AmplifierMode,
     FrameDecoder,
-    TipPositionFrame,
-    build_current_command,
-    to_can_message,
+    FrameEncoder,
+    MessageKind,
+    nonblocking_poll,
 )
 
 SETS = ["loop.rate_hz=2000", "plant_sim.hysteresis_points=64"]
 # All loops run with the garbage collector frozen and disabled, as `serve` does.
+_TIP = int(MessageKind.TIP_POSITION)
+_CURRENT = int(AmplifierMode.CURRENT)
 
 
 def profile_A(n: int, rate_hz: float) -> np.ndarray:
@@ -51,18 +65,23 @@ def profile_A(n: int, rate_hz: float) -> np.ndarray:
     return 0.9 - 0.7 * np.cos(2 * np.pi * 100.0 * t)
 
 
-def bench_physics(cfg, n: int) -> float:
+def bench_physics(cfg, n: int) -> np.ndarray:
+    """Seconds per period of `TruthPlant.step`, one entry per period."""
     plant = TruthPlant(truth_parameters(cfg))
     u = profile_A(n, cfg.loop.rate_hz).tolist()
     st = plant.rest_state()
-    t0 = time.perf_counter()
-    for i in u:
-        st, _ = plant.step(st, AmpCommand(i, True, st.t_ns), st.t_ns)
-    return (time.perf_counter() - t0) / n
+    out = np.empty(n)
+    pc = time.perf_counter
+    for k, i in enumerate(u):
+        cmd = AmpCommand(i, True, st.t_ns)
+        a = pc()
+        st, _ = plant.step(st, cmd, st.t_ns)
+        out[k] = pc() - a
+    return out
 
 
 def bench_lockstep(cfg, n: int, channel: str, log_dir: Path | None) -> dict:
-    """Lockstep loop; returns per-period seconds: emulator, peer, total."""
+    """Lockstep loop; per-period seconds (arrays): emulator, total; the peer is the rest."""
     emu_bus = can.Bus(interface="virtual", channel=channel)
     ctl_bus = can.Bus(interface="virtual", channel=channel)
     log = None
@@ -71,72 +90,111 @@ def bench_lockstep(cfg, n: int, channel: str, log_dir: Path | None) -> dict:
         log = TruthLog(log_dir / f"{channel}.mcap", plant, config_toml=config_to_toml(cfg))
     emu = Emulator(cfg, emu_bus, truth_log=log, plant=plant)
     protocol = protocol_from_config(cfg)
-    dec = FrameDecoder(protocol)
+    check = FrameDecoder(protocol).check
+    enc = FrameEncoder(protocol, MessageKind.CURRENT_COMMAND)
+    poll, send = nonblocking_poll(ctl_bus), ctl_bus.send
     u = profile_A(n, cfg.loop.rate_hz).tolist()
     period, t, counter = emu.period_ns, 0, 0
     pc = time.perf_counter
-    t_emu = 0.0
-    t_start = pc()
-    for i in u:
+    t_emu, t_all = np.empty(n), np.empty(n)
+    for k, i in enumerate(u):
         a = pc()
         emu.publish(t)
         b = pc()
-        while (msg := ctl_bus.recv(0.0)) is not None:
-            if isinstance(dec.decode(msg), TipPositionFrame):
+        while (msg := poll()) is not None:
+            checked = check(msg)
+            if checked is not None and checked[0] == _TIP:
                 counter = (counter + 1) & 0xF
-                ctl_bus.send(to_can_message(build_current_command(
-                    protocol, i, enable=True, mode=AmplifierMode.CURRENT, counter=counter)))
+                send(enc.message(enc.payload((counter, 1, _CURRENT, round(i * 1e6)))))
         c = pc()
         emu.consume(t)
         emu.advance(t, period)
-        t_emu += (b - a) + (pc() - c)
+        d = pc()
+        t_emu[k], t_all[k] = (b - a) + (d - c), d - a
         t += period
-    emu.close()          # includes writing the remaining truth records
-    total = pc() - t_start
+    a = pc()
+    emu.close()          # writes the remaining truth records: charged to the last period
+    t_all[-1] += pc() - a
     emu_bus.shutdown()
     ctl_bus.shutdown()
-    return {"emulator": t_emu / n, "total": total / n, "peer": (total - t_emu) / n}
+    return {"emulator": t_emu, "total": t_all}
 
 
-def bench_baseline(n: int, channel: str) -> float:
-    """Bare loop: the same 3 frames a period (2 out, 1 back), prebuilt, no codec."""
+def bench_bus(n: int, channel: str) -> dict:
+    """Bare virtual bus, the same 3 frames a period (2 out, 1 back), prebuilt, no codec,
+    polled as the emulator and the peer poll. Per-period seconds: all, emulator side."""
     a = can.Bus(interface="virtual", channel=channel)
     b = can.Bus(interface="virtual", channel=channel)
     tip = can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False)
     status = can.Message(arbitration_id=0x130, data=bytes(8), is_extended_id=False)
     cmd = can.Message(arbitration_id=0x120, data=bytes(8), is_extended_id=False)
-    t0 = time.perf_counter()
-    for _ in range(n):
+    poll_a, poll_b = nonblocking_poll(a), nonblocking_poll(b)
+    pc = time.perf_counter
+    t_all, t_emu = np.empty(n), np.empty(n)
+    for k in range(n):
+        s = pc()
         a.send(tip)
         a.send(status)
-        while b.recv(0.0) is not None:
+        m = pc()
+        while poll_b() is not None:
             pass
         b.send(cmd)
-        while a.recv(0.0) is not None:
+        r = pc()
+        while poll_a() is not None:
             pass
-    dt = (time.perf_counter() - t0) / n
+        e = pc()
+        t_all[k], t_emu[k] = e - s, (m - s) + (e - r)
     a.shutdown()
     b.shutdown()
-    return dt
+    return {"total": t_all, "emulator": t_emu}
 
 
-def bench_realtime(seconds: float) -> dict:
+class _IdleNode:
+    """What `serve` drives, doing nothing: the bare loop skeleton of the realtime baseline."""
+
+    def __init__(self, period_ns: int, t0_ns: int) -> None:
+        self.period_ns = period_ns
+        self.state = SimpleNamespace(t_ns=t0_ns)
+        self.truth_log = None
+        self.stats = SimpleNamespace(commands=0)
+        self.decoder = SimpleNamespace(counts=np.zeros(1, dtype=np.int64))
+
+    def publish(self, t_ns: int) -> None:
+        pass
+
+    def consume(self, t_ns: int) -> None:
+        pass
+
+    def advance(self, t_ns: int, period_ns: int) -> None:
+        pass
+
+
+def bench_realtime(seconds: float, bare: bool) -> dict:
+    """`serve` at 5 kHz (CAN FD) with the truth log, or (bare) with a node doing nothing."""
     cfg = load_config(None, ["loop.rate_hz=5000", "can.fd=true",
                              "plant_sim.hysteresis_points=64"])
+    plant = TruthPlant(truth_parameters(cfg))
+    t0 = time.monotonic_ns() + 10 * plant.period_ns
+    busy = cfg.loop.busy_wait_us
+    if bare:
+        return serve(_IdleNode(plant.period_ns, t0), busy_wait_us=busy, stop=StopFlag(),
+                     duration_s=seconds).as_dict()
     bus = can.Bus(interface="virtual", channel="bench_rt", fd=True)
     peer = can.Bus(interface="virtual", channel="bench_rt", fd=True)   # frames go somewhere
-    plant = TruthPlant(truth_parameters(cfg))
     with tempfile.TemporaryDirectory() as d:
         log = TruthLog(Path(d) / "rt.mcap", plant, config_toml=config_to_toml(cfg),
                        batch_periods=1 << 30)
-        emu = Emulator(cfg, bus, t0_ns=time.monotonic_ns() + 10 * plant.period_ns,
-                       truth_log=log, plant=plant)
-        rep = serve(emu, busy_wait_us=cfg.loop.busy_wait_us, stop=StopFlag(),
-                    duration_s=seconds, log_batch=8)
+        emu = Emulator(cfg, bus, t0_ns=t0, truth_log=log, plant=plant)
+        rep = serve(emu, busy_wait_us=busy, stop=StopFlag(), duration_s=seconds, log_batch=8)
         log.close()
     bus.shutdown()
     peer.shutdown()
     return rep.as_dict()
+
+
+def stats(runs: list[np.ndarray]) -> tuple[float, float]:
+    """(best: the fastest repeat's mean, floor: mean of each period's fastest repeat), s."""
+    return min(float(r.mean()) for r in runs), float(np.min(runs, axis=0).mean())
 
 
 def main() -> None:
@@ -152,35 +210,47 @@ def main() -> None:
     gc.disable()
     n, R = args.periods, args.repeats
     bench_physics(cfg, 200)                                     # warm-up
-    phys = min(bench_physics(cfg, n) for _ in range(R))
-    base = min(bench_baseline(n, f"bench_base_{r}") for r in range(R))
+    phys = [bench_physics(cfg, n) for _ in range(R)]
+    bus = [bench_bus(n, f"bench_bus_{r}") for r in range(R)]
     runs = [bench_lockstep(cfg, n, f"bench_ls_{r}", None) for r in range(R)]
     with tempfile.TemporaryDirectory() as d:
         logged = [bench_lockstep(cfg, n, f"bench_log_{r}", Path(d)) for r in range(R)]
-    best = min(runs, key=lambda r: r["total"])
-    best_log = min(logged, key=lambda r: r["total"])
+    rows = {
+        "physics  TruthPlant.step": stats(phys),
+        "baseline bare virtual bus, 3 frames": stats([b["total"] for b in bus]),
+        "baseline  its emulator side (2 out + polls)": stats([b["emulator"] for b in bus]),
+        "emulator publish+consume+advance": stats([r["emulator"] for r in runs]),
+        "emulator  own (minus its bus side)": (0.0, 0.0),
+        "lockstep loop (emulator + peer)": stats([r["total"] for r in runs]),
+        "lockstep loop + truth MCAP": stats([r["total"] for r in logged]),
+        "  emulator with truth MCAP": stats([r["emulator"] for r in logged]),
+    }
+    emu = rows["emulator publish+consume+advance"]
+    side = rows["baseline  its emulator side (2 out + polls)"]
+    rows["emulator  own (minus its bus side)"] = (emu[0] - side[0], emu[1] - side[1])
     us = 1e6
     print(f"plant_sim benchmark: {cfg.loop.rate_hz:g} Hz (period {period_s * us:.0f} us), "
-          f"64x64 HEM points, 16 elements, 8 substeps, virtual bus; best of {R} x {n} periods")
-    print(f"  physics  TruthPlant.step             {phys * us:7.1f} us/period  "
-          f"RTF {period_s / phys:6.1f}x")
-    print(f"  baseline bare CAN loop (3 frames)    {base * us:7.1f} us/period  "
-          f"RTF {period_s / base:6.1f}x")
-    print(f"  emulator publish+consume+advance     {best['emulator'] * us:7.1f} us/period  "
-          f"RTF {period_s / best['emulator']:6.1f}x  "
-          f"({best['emulator'] / base:.2f}x the bare CAN loop)")
-    print(f"  lockstep loop (emulator + peer)      {best['total'] * us:7.1f} us/period  "
-          f"RTF {period_s / best['total']:6.1f}x  (peer {best['peer'] * us:.1f} us)")
-    print(f"  lockstep loop + truth MCAP           {best_log['total'] * us:7.1f} us/period  "
-          f"RTF {period_s / best_log['total']:6.1f}x  "
-          f"(emulator {best_log['emulator'] * us:.1f} us)")
+          f"64x64 HEM points, 16 elements, 8 substeps, virtual bus; {R} repeats x {n} periods")
+    print(f"  machine: {platform.platform()}, {os.cpu_count()} CPUs, Python "
+          f"{sys.version.split()[0]}, numpy {np.__version__}, python-can {can.__version__}; "
+          f"{time.strftime('%Y-%m-%d')}")
+    print(f"  {'':45s} {'best us':>8s} {'RTF':>6s} {'floor us':>9s} {'RTF':>6s}")
+    for label, (best, floor) in rows.items():
+        print(f"  {label:45s} {best * us:8.1f} {period_s / best:5.1f}x "
+              f"{floor * us:9.1f} {period_s / floor:5.1f}x")
+    base = rows["baseline bare virtual bus, 3 frames"]
+    print(f"  emulator / bare virtual bus: best {emu[0] / base[0]:.2f}, "
+          f"floor {emu[1] / base[1]:.2f}")
     if args.realtime_s > 0:
-        rt = bench_realtime(args.realtime_s)
-        print(f"  realtime serve 5 kHz (FD, truth log) {args.realtime_s:.0f} s: "
-              f"{rt['cycles']} cycles, {rt['missed']} missed, lateness median "
-              f"{rt['lateness_median_us']:.1f} us, max {rt['lateness_max_us']:.0f} us, "
-              f"{rt['late_over_100us']} cycles > 100 us late; work per cycle median "
-              f"{rt['work_median_us']:.1f} us, max {rt['work_max_us']:.0f} us (period 200 us)")
+        for name, bare in (("bare serve loop", True), ("realtime serve 5 kHz", False)):
+            rt = bench_realtime(args.realtime_s, bare)
+            total = rt["cycles"] + rt["missed"]
+            print(f"  {name:21s} {args.realtime_s:g} s: {total} periods, {rt['missed']} "
+                  f"missed ({rt['missed'] / max(total, 1):.2%}), lateness median "
+                  f"{rt['lateness_median_us']:.1f} us, max {rt['lateness_max_us']:.0f} us, "
+                  f"{rt['late_over_100us']} > 100 us late; work median "
+                  f"{rt['work_median_us']:.1f} us, max {rt['work_max_us']:.0f} us "
+                  f"(period 200 us{', FD, truth log' if not bare else ''})")
 
 
 if __name__ == "__main__":

@@ -13,5 +13,6 @@ def test_bench_tool_smoke():
     out = subprocess.run([sys.executable, str(TOOL), "--periods", "50", "--repeats", "1",
                           "--realtime-s", "0.1"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    for label in ("physics", "baseline", "emulator", "lockstep loop", "realtime serve"):
+    for label in ("physics", "baseline", "emulator", "own", "lockstep loop", "bare serve loop",
+                  "realtime serve"):
         assert label in out.stdout
