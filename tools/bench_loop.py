@@ -1,14 +1,16 @@
-"""Benchmark of the realtime loop: lateness and overruns against a bare loop, recording on/off,
-compute per cycle, and the lockstep real-time factor.
+"""Benchmark of the realtime loop: lateness and overruns against a bare loop, recording and
+rerun on/off, compute per cycle.
 
-    python tools/bench_loop.py [--seconds 3] [--json OUT]
+    python tools/bench_loop.py [--seconds 3] [--fifo] [--json OUT]
 
 The loop runs in realtime on a synthetic bus that hands it one valid TipPosition and one
 AmplifierStatus frame per cycle (the position follows the schedule) and swallows what it sends,
 so the figures are the loop's own: read + decode, supervise, Kalman filter, limits, frame
 build + send, record. The baseline is a bare loop with the same absolute-deadline sleep and
-busy-wait tail doing nothing, measured in the same run. These machines are shared VMs:
-compare the ratios, not the absolute numbers.
+busy-wait tail doing nothing, measured in the same run. Every row runs with the daemon's
+realtime settings from `[loop]` (gc frozen and disabled; `--fifo` adds SCHED_FIFO for the
+whole benchmark, so the bare loop and the rtctl loop are treated alike). These machines are
+shared VMs: compare the ratios, not the absolute numbers.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import MonotonicClock, wait_for_cycle
 from rtctl.runtime.loop import ControlLoop
+from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 
 
 class SyntheticBus(can.BusABC):
@@ -142,7 +145,7 @@ class CollectSink:
         return True if alive is None else alive()
 
 
-def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path) -> dict:
+def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str = "") -> dict:
     n = int(seconds * cfg.loop.rate_hz)
     protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
     bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd,
@@ -151,7 +154,8 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path) -> dict:
     rec = None
     inner = NullSink()
     if record:
-        rec = RecorderHandle(RecorderConfig(path=tmp / f"bench-{cfg.loop.rate_hz:.0f}.mcap"))
+        rec = RecorderHandle(RecorderConfig(path=tmp / f"bench-{cfg.loop.rate_hz:.0f}.mcap",
+                                            rerun=rerun))
         rec.start()
         inner = rec
     sink = CollectSink(inner, n)
@@ -173,11 +177,16 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--fifo", action="store_true",
+                    help="run the whole benchmark under SCHED_FIFO (needs root or CAP_SYS_NICE)")
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args(argv)
+    rt = load_config(sets=[f"loop.sched_fifo={'true' if args.fifo else 'false'}"]).loop
+    notes = apply_realtime_settings(rt)
     results = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                            "python": sys.version.split()[0], "numpy": np.__version__},
-               "date": time.strftime("%Y-%m-%d"), "command": " ".join(["python"] + sys.argv)}
+               "date": time.strftime("%Y-%m-%d"), "command": " ".join(["python"] + sys.argv),
+               "realtime": notes}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for rate, fd in ((2000.0, False), (5000.0, True)):
@@ -188,8 +197,12 @@ def main(argv=None) -> int:
             bare = bare_loop(rate, args.seconds, int(cfg.loop.busy_wait_us * 1e3))
             off = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp))
             on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp))
-            results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on}
-            rows.append((rate, bare, off, on))
+            viewer = f"save:{Path(tmp) / f'bench-{rate:.0f}.rrd'}"
+            rr = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rerun=viewer)
+            results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on,
+                                      "record_rerun_on": rr}
+            rows.append((rate, bare, off, on, rr))
+    restore_gc(rt)
     print(render(rows, results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
@@ -203,13 +216,14 @@ def _ratio(a, b):
 def render(rows, results) -> str:
     m = results["machine"]
     lines = [f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy "
-             f"{m['numpy']}; {results['date']}; `{results['command']}`", "",
+             f"{m['numpy']}; {results['date']}; `{results['command']}`; "
+             f"{'; '.join(results['realtime'])}", "",
              "| rate | loop | lateness p50 µs | p99 µs | overrun rate | compute p50 µs | "
              "p99 µs | p50 ratio vs bare | p99 ratio vs bare |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for rate, bare, off, on in rows:
+    for rate, bare, off, on, rr in rows:
         for name, r in (("bare busy-wait", bare), ("rtctl, recording off", off),
-                        ("rtctl, recording on", on)):
+                        ("rtctl, recording on", on), ("rtctl, recording + rerun on", rr)):
             comp = (f"{r['compute_p50_us']:.1f} | {r['compute_p99_us']:.1f}"
                     if "compute_p50_us" in r else "– | –")
             lines.append(
@@ -217,9 +231,10 @@ def render(rows, results) -> str:
                 f"{r['lateness_p99_us']:.1f} | {r['overrun_rate']:.4f} | {comp} | "
                 f"{_ratio(r['lateness_p50_us'], bare['lateness_p50_us']):.2f} | "
                 f"{_ratio(r['lateness_p99_us'], bare['lateness_p99_us']):.2f} |")
-        lines.append(f"| {rate:.0f} Hz | recording on / off | | | | | | "
-                     f"{_ratio(on['lateness_p50_us'], off['lateness_p50_us']):.2f} | "
-                     f"{_ratio(on['lateness_p99_us'], off['lateness_p99_us']):.2f} |")
+        for name, r in (("recording on / off", on), ("recording + rerun on / off", rr)):
+            lines.append(f"| {rate:.0f} Hz | {name} | | | | | | "
+                         f"{_ratio(r['lateness_p50_us'], off['lateness_p50_us']):.2f} | "
+                         f"{_ratio(r['lateness_p99_us'], off['lateness_p99_us']):.2f} |")
     return "\n".join(lines)
 
 

@@ -148,10 +148,10 @@ class FrameDecoder:
         self._table = protocol.crc_table
         self._xorout = protocol.crc_params.xorout
         # Per ID, everything `check` needs in one tuple (one dict lookup a frame):
-        # (kind index, is_fd, length, crc seed, counter index, extract, range checks).
+        # (kind index, is_fd, length, crc seed, counter index, unpack, range checks).
         self._plan = {
             arb: (spec.index, spec.layout.is_fd, spec.layout.length_bytes, spec.crc_seed,
-                  spec.counter_index, spec.layout.extract,
+                  spec.counter_index, spec.layout.unpack_word,
                   tuple((i, f.minimum, f.maximum, f.choices) for i, f in spec.layout.checks))
             for arb, spec in protocol.by_id.items()
         }
@@ -179,7 +179,7 @@ class FrameDecoder:
         if plan is None or msg.is_extended_id:
             self.counts[_UNKNOWN_ID] += 1
             return None
-        index, is_fd, length, reg, counter_index, extract, checks = plan
+        index, is_fd, length, reg, counter_index, unpack, checks = plan
         if msg.is_fd != is_fd or msg.is_remote_frame or msg.is_error_frame:
             self.counts[_WRONG_FORMAT] += 1
             return None
@@ -188,18 +188,12 @@ class FrameDecoder:
             self.counts[_BAD_LENGTH] += 1
             return None
         table = self._table
-        for i in range(1, length):
-            reg = table[reg ^ data[i]]
+        for byte in data[1:]:
+            reg = table[reg ^ byte]
         if reg ^ self._xorout != data[0]:
             self.counts[_BAD_CRC] += 1
             return None
-        word = int.from_bytes(data, "little")
-        raws = []
-        for shift, mask, sign in extract:
-            raw = (word >> shift) & mask
-            if raw & sign:
-                raw -= mask + 1
-            raws.append(raw)
+        raws = unpack(int.from_bytes(data, "little"))
         counter = raws[counter_index]
         last = self._last[index]
         lost = 0

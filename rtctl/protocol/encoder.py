@@ -63,8 +63,8 @@ class FrameEncoder:
         length = self._length
         data = word.to_bytes(length, "little")
         table, reg = self._table, self._seed
-        for i in range(1, length):
-            reg = table[reg ^ data[i]]
+        for byte in data[1:]:
+            reg = table[reg ^ byte]
         return (word | (reg ^ self._xorout)).to_bytes(length, "little")
 
     def message(self, data: bytes, timestamp_s: float = 0.0) -> can.Message:

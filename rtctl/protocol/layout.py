@@ -12,7 +12,7 @@ of defined enum values.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from cantools.database.can import Message
@@ -63,6 +63,7 @@ class MessageLayout:
     extract: tuple[tuple[int, int, int], ...]  # (shift, mask, sign_bit or 0) per field
     bounds: tuple[tuple[int, int, frozenset[int] | None], ...]  # (min, max, choices) per field
     checks: tuple[tuple[int, FieldLayout], ...]  # (index, field) of constraining fields
+    unpack_word: Callable[[int], list[int]]  # payload as a little-endian int -> raw values
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -74,14 +75,7 @@ class MessageLayout:
 
     def unpack(self, data: bytes | bytearray) -> list[int]:
         """Raw signal values from a payload of `length_bytes` bytes (not checked here)."""
-        word = int.from_bytes(data, "little")
-        out = []
-        for shift, mask, sign in self.extract:
-            raw = (word >> shift) & mask
-            if raw & sign:
-                raw -= mask + 1
-            out.append(raw)
-        return out
+        return self.unpack_word(int.from_bytes(data, "little"))
 
     def first_violation(self, raws: Sequence[int]) -> str | None:
         """Name of the first signal whose raw value the DBC rejects, or None when all pass.
@@ -145,6 +139,23 @@ def compile_field(message: Message, name: str) -> FieldLayout:
     )
 
 
+def compile_unpack(extract: Sequence[tuple[int, int, int]]) -> Callable[[int], list[int]]:
+    """One expression per signal, no loop: `word -> [raw, ...]` for an `extract` table.
+
+    Generated from the table (ints only, so nothing but shifts and masks reaches `eval`); a
+    signed field subtracts 2^length when its top bit is set. ~2× cheaper than a loop over
+    the table, and the decoder runs it for every received frame."""
+    terms = []
+    for shift, mask, sign in extract:
+        shift, mask, sign = int(shift), int(mask), int(sign)
+        term = f"(w >> {shift}) & {mask:#x}"
+        if sign:
+            top = shift + mask.bit_length() - 1
+            term = f"({term}) - ((w >> {top}) & 1) * {mask + 1:#x}"
+        terms.append(term)
+    return eval(f"lambda w: [{', '.join(terms)}]", {"__builtins__": {}})  # noqa: S307
+
+
 def compile_layout(message: Message, names: Sequence[str]) -> MessageLayout:
     """Compile `message` into a layout whose raw tuples follow the order `names`.
 
@@ -171,4 +182,5 @@ def compile_layout(message: Message, names: Sequence[str]) -> MessageLayout:
         extract=extract,
         bounds=bounds,
         checks=checks,
+        unpack_word=compile_unpack(extract),
     )

@@ -38,7 +38,7 @@ _TIP, _AMP, _CONTROL = (int(MessageKind.TIP_POSITION), int(MessageKind.AMPLIFIER
                         int(MessageKind.CONTROL))
 
 
-@dataclass
+@dataclass(slots=True)
 class BusInputs:
     """The newest of everything, kept across cycles."""
     position_m: float = float("nan")

@@ -61,6 +61,8 @@ class LQGController:
         kf.K = np.array(sched.kf_K, dtype=float)
         self.kf = kf
         self.G = np.vstack([self.force_gain_row(ne), self.tip_sel])
+        self._Gx = np.zeros((3, 1))
+        self._Gx_flat = self._Gx.reshape(3)         # a view: what np.dot(..., out=) fills
         self.tip_estimate = (float("nan"), float("nan"))
         self._z = np.zeros((1, 1))
         self._u = np.zeros((1, 1))
@@ -96,7 +98,8 @@ class LQGController:
 
         Also leaves the estimate's tip position (m) and velocity (m/s) at t_j in
         `tip_estimate` (the same product; call it after `correct`, before `predict`)."""
-        dF, dp, dv = (self.G @ self.kf.x)[:, 0].tolist()
+        np.dot(self.G, self.kf.x, out=self._Gx)
+        dF, dp, dv = self._Gx_flat.tolist()
         jj = min(max(j, 0), self.steps)
         self.tip_estimate = (self.tip_pos_star[jj] + dp, self.tip_vel_star[jj] + dv)
         if not self.feedback:

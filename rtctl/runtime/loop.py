@@ -63,7 +63,7 @@ CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg",
                "nonlinear-lqg-learning")
 
 
-@dataclass
+@dataclass(slots=True)
 class LoopCounters:
     """Counters the status socket and the session report read."""
     cycles: int = 0

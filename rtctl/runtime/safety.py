@@ -54,7 +54,7 @@ def fault_code(bits: int) -> int:
     return 0 if bits == 0 else (bits & -bits).bit_length()
 
 
-@dataclass
+@dataclass(slots=True)
 class CycleInputs:
     """What the supervisor looks at each cycle (filled by the loop)."""
     t_ns: int = 0
@@ -79,7 +79,7 @@ class Transition:
     cause_code: int
 
 
-@dataclass
+@dataclass(slots=True)
 class Supervisor:
     """The state machine; holds only its state, latched faults and the overrun streak."""
     cfg: SafetyConfig

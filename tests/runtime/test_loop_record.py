@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
@@ -32,8 +33,10 @@ def test_record_fields_follow_the_control_law_and_the_posterior_estimate():
             j = int(rec["schedule_index"])
             # the estimate is the posterior at t_j (filterpy keeps it in x_post), at x*_j
             post = ctrl.tip_sel @ ctrl.kf.x_post[:, 0]
-            assert rec["est_position_m"] == ctrl.tip_pos_star[j] + post[0]
-            assert rec["est_velocity_m_per_s"] == ctrl.tip_vel_star[j] + post[1]
+            assert rec["est_position_m"] == pytest.approx(ctrl.tip_pos_star[j] + post[0],
+                                                          rel=1e-12, abs=1e-18)
+            assert rec["est_velocity_m_per_s"] == pytest.approx(ctrl.tip_vel_star[j] + post[1],
+                                                                rel=1e-12, abs=1e-15)
             assert rec["innovation_m"] == ctrl.kf.y[0, 0]
             assert rec["position_ref_m"] == sched.r_m[j]
             assert rec["u_star_A_per_m"] == sched.u_star_A_per_m[j + 1]
