@@ -11,6 +11,10 @@ Spec strings (``RecorderConfig.rerun``):
 Every ``every``-th cycle (chosen by ``cycle % every == 0``, so independent of batch
 boundaries) is sent with ``send_columns`` on timeline ``t`` (loop clock, as a duration):
 positions and tracking error in um, fields in A/m, current in A, lateness/compute in us.
+Rows are buffered and sent at most every ``send_period_s`` (default 50 ms, a 20 Hz refresh):
+each ``send_columns`` call costs the same whether it carries one row or a hundred, and the
+recorder drains its rings every ~2 ms, so sending per pass cost ~80 % of a core at 2 kHz.
+``close`` sends what is left.
 
 No analytics: before rerun is imported, the recorder process points ``XDG_CONFIG_HOME`` at a
 private directory (``$TMPDIR/rtctl-rerun-config``) holding ``rerun/analytics.json`` with
@@ -24,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,6 +121,7 @@ class LiveView:
         every: int,
         application_id: str = "rtctl",
         config_home: Path | None = None,
+        send_period_s: float = 0.05,
     ) -> None:
         """Open the stream as ``spec`` says; raises on rerun errors (caller reports them).
 
@@ -127,6 +133,9 @@ class LiveView:
 
         self._rr = rr
         self.every = max(1, int(every))
+        self.send_period_s = float(send_period_s)
+        self._pending: list[np.ndarray] = []
+        self._last_send = time.monotonic()
         self.rec = rr.RecordingStream(application_id)
         bp = blueprint()
         if spec.kind == "save":
@@ -139,10 +148,22 @@ class LiveView:
             raise ValueError(f"no live view for spec kind {spec.kind!r}")
 
     def send(self, batch: np.ndarray) -> int:
-        """Send every ``every``-th record of a ``CYCLE_DTYPE`` batch; returns rows sent."""
+        """Queue every ``every``-th record of a ``CYCLE_DTYPE`` batch; send the queue when
+        ``send_period_s`` has passed since the last send. Returns rows sent now."""
         sel = batch[batch["cycle"] % self.every == 0]
-        if len(sel) == 0:
+        if len(sel):
+            self._pending.append(sel)
+        now = time.monotonic()
+        if now - self._last_send < self.send_period_s:
             return 0
+        self._last_send = now
+        return self._send_pending()
+
+    def _send_pending(self) -> int:
+        if not self._pending:
+            return 0
+        sel = np.concatenate(self._pending)
+        self._pending = []
         rr = self._rr
         times = [rr.TimeColumn("t", duration=sel["t_ns"].astype("timedelta64[ns]"))]
         for path, scale, source in _SERIES:
@@ -154,7 +175,8 @@ class LiveView:
         return len(sel)
 
     def close(self) -> None:
-        """Flush and disconnect."""
+        """Send what is queued, flush and disconnect."""
+        self._send_pending()
         self.rec.flush(timeout_sec=5.0)
         self.rec.disconnect()
 

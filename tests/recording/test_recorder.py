@@ -217,3 +217,26 @@ def _pid_alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return True
+
+
+def test_live_view_batches_sends_and_loses_no_row(tmp_path, monkeypatch):
+    """Rows are queued and sent at most every send_period_s; close sends the rest. Every
+    10th cycle reaches the .rrd exactly once, in far fewer send_columns calls than passes."""
+    from rtctl.recording.live import LiveView, RerunSpec
+    from tests.logtools.test_replay import rrd_rows
+
+    rrd = tmp_path / "batched.rrd"
+    live = LiveView(RerunSpec("save", str(rrd)), 10, config_home=tmp_path / "cfg",
+                    send_period_s=3600.0)
+    calls = []
+    real = live.rec.send_columns
+    monkeypatch.setattr(live.rec, "send_columns", lambda *a, **k: (calls.append(a[0]),
+                                                                   real(*a, **k)))
+    cycles = random_cycles(4000, seed=27)
+    cycles["cycle"] = np.arange(4000)
+    sent_early = sum(live.send(cycles[i:i + 4]) for i in range(0, 4000, 4))   # 1000 passes
+    assert sent_early == 0 and calls == []
+    live.close()
+    rows = rrd_rows(rrd)
+    assert rows["/position_um/measured"] == 400 and rows["/timing_us/compute"] == 400
+    assert len(calls) == 10                        # one call per series for the whole run
