@@ -4,8 +4,9 @@ Runs in its own process (``recorder_main`` is the target); the loop's process on
 Recorder pass (every ``poll_period_s``, or back to back while a full batch is waiting):
 pop up to ``max_batch`` events and cycles, write them, and if ``flush_period_s`` has elapsed
 close the open chunk and hand it to the OS. A SIGKILL therefore loses at most about
-``flush_period_s + poll_period_s`` of records (default 50 + 2 ms), plus whatever the loop
-pushed that the recorder had not yet popped.
+``flush_period_s + poll_period_s`` of records (default 50 + 5 ms), plus whatever the loop
+pushed that the recorder had not yet popped. A 5 ms poll keeps the recorder at ~7 % of a core
+at 2 kHz (2 ms: ~13 %); the 8 s ring makes the poll period irrelevant to drops.
 
 Stopping: ``stop_requested`` in the status block, SIGTERM, or the parent process dying all
 make the recorder drain both rings, finish the file (summary, index) and exit. SIGINT is
@@ -62,7 +63,7 @@ class RecorderConfig:
     ring_capacity: int = 1 << 14
     event_capacity: int = 256
     flush_period_s: float = 0.05
-    poll_period_s: float = 0.002
+    poll_period_s: float = 0.005
     max_batch: int = 4096
     chunk_size_bytes: int = 256 * 1024
     compression: str = "lz4"
