@@ -33,7 +33,7 @@ from rtctl.commands.common import (
 from rtctl.config import Config, config_to_toml, load_config, model_hash
 from rtctl.design.schedule import load_schedule
 
-#: Truth records written per batch in serve (in the idle half period after publish).
+#: Truth periods per batch in serve (encoded after publish, written after advance).
 SERVE_LOG_BATCH_PERIODS = 8
 
 
