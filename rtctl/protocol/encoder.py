@@ -26,7 +26,7 @@ class FrameEncoder:
     """Pre-bound encoder of one message kind (see the module docstring)."""
 
     __slots__ = ("arbitration_id", "is_fd", "names", "_fields", "_enums", "_length",
-                 "_seed", "_table", "_xorout", "_layout")
+                 "_seed", "_table", "_xorout", "_layout", "_pack")
 
     def __init__(self, protocol: Protocol, kind: MessageKind) -> None:
         spec = protocol.specs[kind]
@@ -46,20 +46,17 @@ class FrameEncoder:
         self._table = protocol.crc_table
         self._xorout = protocol.crc_params.xorout
         self._layout = layout
+        self._pack = _compile_pack(self._fields, self._enums)
 
     def payload(self, raws: tuple[int, ...]) -> bytes:
         """Payload bytes (CRC in byte 0) of raw values in layout order, counter first."""
-        if len(raws) != len(self._fields):
+        try:
+            word = self._pack(raws)
+        except ValueError:                              # wrong number of values
             raise ValueError(f"{self._layout.name}: {len(self._fields)} values "
-                             f"({', '.join(self.names)}) expected, got {len(raws)}")
-        word = 0
-        for (shift, mask, lo, hi), raw in zip(self._fields, raws, strict=True):
-            if raw < lo or raw > hi:
-                self._layout.check_all((0, *raws))      # raises, naming the signal
-            word |= (raw & mask) << shift
-        for i, choices in self._enums:
-            if raws[i] not in choices:
-                self._layout.check_all((0, *raws))
+                             f"({', '.join(self.names)}) expected, got {len(raws)}") from None
+        if word is None:
+            self._layout.check_all((0, *raws))          # raises, naming the signal
         length = self._length
         data = word.to_bytes(length, "little")
         table, reg = self._table, self._seed
@@ -72,3 +69,23 @@ class FrameEncoder:
         return can.Message(timestamp=timestamp_s, arbitration_id=self.arbitration_id,
                            is_extended_id=False, data=data, is_fd=self.is_fd,
                            bitrate_switch=self.is_fd)
+
+
+def _compile_pack(fields: tuple[tuple[int, int, int, int], ...],
+                  enums: tuple[tuple[int, frozenset[int]], ...]):
+    """`raws -> word`, or None when a value is outside its DBC range or enum set.
+
+    One generated expression instead of a loop over the fields (like the layout's unpack):
+    the bounds test and the shifts are written out with the table's integers."""
+    names = [f"r{i}" for i in range(len(fields))]
+    bad = [f"{n} < {int(lo)} or {n} > {int(hi)}" for n, (_s, _m, lo, hi) in zip(
+        names, fields, strict=True)]
+    bad += [f"r{int(i)} not in E{int(i)}" for i, _choices in enums]
+    word = " | ".join(f"(({n} & {int(mask):#x}) << {int(shift)})"
+                      for n, (shift, mask, _lo, _hi) in zip(names, fields, strict=True))
+    src = (f"def pack(raws):\n    {', '.join(names)}, = raws\n"
+           f"    if {' or '.join(bad)}:\n        return None\n    return {word}\n")
+    scope: dict = {"__builtins__": {}}
+    scope.update({f"E{int(i)}": frozenset(int(c) for c in choices) for i, choices in enums})
+    exec(src, scope)  # noqa: S102 -- ints only, from the compiled layout
+    return scope["pack"]
