@@ -3,7 +3,8 @@
 A thin layer over the pure `TruthPlant`. The caller owns time (STYLE #2) and calls, per control
 cycle k at t_k = t0 + k·Δt (Δt = `Emulator.period_ns`):
 
-    emu.publish(t_k)            # TipPosition measured at t_k, AmplifierStatus heartbeat
+    emu.publish(t_k)            # TipPosition measured at t_k; AmplifierStatus at
+                                # plant_sim.status_rate_hz and on any state/fault change
     ... the controller reads, computes and sends one CurrentCommand ...
     emu.consume(t_k)            # read every pending frame; the newest CurrentCommand wins
     emu.advance(t_k, Δt)        # physics over [t_k, t_{k+1}]: with the linear hold the
@@ -122,6 +123,9 @@ class Emulator:
         self._tip_index = self.plant.rod.model.elements - 1
         self._tip_counter = 0
         self._status_counter = 0
+        self._status_every = max(1, int(round(1e9 / (cfg.plant_sim.status_rate_hz
+                                                     * self.period_ns))))
+        self._status_sent: tuple[int, int] | None = None     # (state, code) last sent
         self._stuck_nm: int | None = None
         self._delayed: list[tuple[int, Frame]] = []   # (due cycle, frame)
         self._cycle = 0
@@ -167,7 +171,9 @@ class Emulator:
 
     # ----------------------------------------------------------------- publish
     def publish(self, t_ns: int) -> None:
-        """Send the frames of cycle t_ns: TipPosition, AmplifierStatus (and injected faults)."""
+        """Send the frames of cycle t_ns: TipPosition every cycle, AmplifierStatus every
+        `status_rate_hz` period and at once when its state or fault code changes (the
+        protocol's 100 Hz heartbeat, docs/protocol.md), and injected faults."""
         if t_ns != self.state.t_ns:
             self._check_time(t_ns)
         mask = self.faults.active_mask(t_ns) if self._has_faults else 0
@@ -182,11 +188,14 @@ class Emulator:
         if not mask & _B["amp_heartbeat_loss"]:
             state = self.state
             amp_state, code = self.plant.amplifier_status(state, t_ns, mask)
-            self._status_counter = counter = (self._status_counter + 1) & 0xF
-            status = self._status_enc
-            self._bus_send(status.message(status.payload(
-                (counter, int(amp_state), current_uA_from_A(state.current_A), code))))
-            stats.status_frames_sent += 1
+            report = (int(amp_state), code)
+            if self._cycle % self._status_every == 0 or report != self._status_sent:
+                self._status_sent = report
+                self._status_counter = counter = (self._status_counter + 1) & 0xF
+                status = self._status_enc
+                self._bus_send(status.message(status.payload(
+                    (counter, report[0], current_uA_from_A(state.current_A), code))))
+                stats.status_frames_sent += 1
         if mask & _B["bus_flood"]:
             self._flood()
 

@@ -193,6 +193,8 @@ class PlantSimConfig:
     elements: int = _f(16, "truth finite elements", "", 1, 256)
     substeps: int = _f(8, "truth integration substeps per control period", "", 1, 1000)
     watchdog_s: float = _f(0.01, "amplifier command watchdog", "s", 0, lo_open=True)
+    status_rate_hz: float = _f(100.0, "AmplifierStatus heartbeat rate (also sent at once on a "
+                               "state or fault-code change)", "Hz", 0, 20000, lo_open=True)
     seed: int = _f(1, "random seed of noise and faults", "", 0)
     faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'", "")
     drift: dict = _f({}, "slow drifts, e.g. drift.M0_per_s = -0.01 (relative per second)", "")

@@ -19,7 +19,7 @@ from rtctl.config import FAULT_KINDS
 from rtctl.protocol import AmplifierState, AmplifierStatusFrame, RejectKind
 from tests.plant_sim.conftest import tip_positions
 
-FAST = ("plant_sim.hysteresis_points=32",)
+FAST = ("plant_sim.hysteresis_points=32", "plant_sim.status_rate_hz=2000")   # status every cycle
 WINDOW = range(10, 20)
 N = 30
 

@@ -14,7 +14,7 @@ from rtctl.config import config_to_toml, load_config
 from rtctl.protocol import AmplifierState, AmplifierStatusFrame
 from tests.plant_sim.conftest import rms, tip_positions
 
-FAST = ("plant_sim.hysteresis_points=32",)
+FAST = ("plant_sim.hysteresis_points=32", "plant_sim.status_rate_hz=2000")   # status every cycle
 
 
 def test_each_cycle_sends_one_position_and_one_heartbeat(rig_factory):
@@ -144,3 +144,22 @@ def test_lockstep_sessions_are_deterministic(rig_factory):
         runs.append((frames, rig.decoder.counts.copy(), rig.emu.state.x.copy()))
     assert runs[0][0] == runs[1][0]
     assert np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
+
+
+def test_status_at_its_rate_and_at_once_on_a_change(rig_factory):
+    """AmplifierStatus is the protocol's 100 Hz heartbeat (every 20th cycle at 2 kHz), and an
+    amplifier fault is reported in the cycle it starts and in the cycle it ends."""
+    rig = rig_factory("plant_sim.hysteresis_points=32",
+                      "plant_sim.faults=['amp_fault@0.0152:0.005']")
+    sent = []
+    for k in range(60):
+        got = rig.cycle(0.01)
+        status = [f for f in got if isinstance(f, AmplifierStatusFrame)]
+        sent += [(k, s.state) for s in status]
+    ks = [k for k, _ in sent]
+    # 0, 20, 40: the heartbeat; 1: enabled by the first command; 31: the fault starts
+    # (15.2 ms, seen at 15.5 ms); 41: it is over (20.2 ms)
+    assert ks == [0, 1, 20, 31, 40, 41]
+    assert [s for k, s in sent if k in (31, 40)] == [AmplifierState.FAULT] * 2
+    assert dict(sent)[41] != AmplifierState.FAULT
+    assert rig.decoder.counts.sum() == 0       # rolling counter stays in sequence

@@ -41,7 +41,7 @@ def test_capture_then_play_back(tmp_path, capsys):
     cap.shutdown()
     emu_bus.shutdown()
     text = (tmp_path / "run.log").read_text().splitlines()
-    assert len(text) == frames >= 40 * 3                 # tip + status in, command out
+    assert len(text) == frames >= 40 * 2 + 2             # tip in, command out; status at 100 Hz
     assert text[0].startswith("(") and "#" in text[0]    # candump -L: (ts) iface id#data
     ids = {line.split()[2].split("#")[0] for line in text}
     assert {"110", "120", "130"} <= {i.lstrip("0") or "0" for i in ids}
