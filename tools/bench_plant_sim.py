@@ -6,10 +6,11 @@ Measured at 2 kHz with 64 × 64 HEM points, 16 elements, 8 substeps, on python-c
 1. physics: `TruthPlant.step` alone, per control period;
 2. emulator: publish + consume + advance per period inside a lockstep loop (frames encoded,
    sent, received and checked; a controller peer replies with one CurrentCommand);
-3. baselines, same run: the bare virtual bus carrying the same three frames a period (2 out,
-   1 back, prebuilt, no codec), and its emulator-side share alone (the two sends and the
-   emulator's polls) — what any emulator pays python-can's `virtual` bus, which deep-copies
-   every frame it carries; "emulator, own" is the emulator minus that share;
+3. baselines, same run: the bare virtual bus carrying the same frames (each period a tip
+   position out and a command back, the amplifier status out every `status_rate_hz` period;
+   prebuilt, no codec), and its emulator-side share alone (the sends and the emulator's
+   polls) — what any emulator pays python-can's `virtual` bus, which deep-copies every frame
+   it carries; "emulator, own" is the emulator minus that share;
 4. the lockstep loop total (emulator + peer) with and without the truth MCAP; the peer is a
    controller's hot path (pre-bound FrameEncoder, FrameDecoder.check, non-blocking poll);
 5. realtime: `serve` at 5 kHz (CAN FD, truth log on) for a few seconds against the same
@@ -120,9 +121,10 @@ def bench_lockstep(cfg, n: int, channel: str, log_dir: Path | None) -> dict:
     return {"emulator": t_emu, "total": t_all}
 
 
-def bench_bus(n: int, channel: str) -> dict:
-    """Bare virtual bus, the same 3 frames a period (2 out, 1 back), prebuilt, no codec,
-    polled as the emulator and the peer poll. Per-period seconds: all, emulator side."""
+def bench_bus(n: int, channel: str, status_every: int) -> dict:
+    """Bare virtual bus, the emulator's frames (tip out and command back each period, status
+    out every `status_every`), prebuilt, no codec, polled as the emulator and the peer poll.
+    Per-period seconds: all, emulator side."""
     a = can.Bus(interface="virtual", channel=channel)
     b = can.Bus(interface="virtual", channel=channel)
     tip = can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False)
@@ -134,7 +136,8 @@ def bench_bus(n: int, channel: str) -> dict:
     for k in range(n):
         s = pc()
         a.send(tip)
-        a.send(status)
+        if k % status_every == 0:
+            a.send(status)
         m = pc()
         while poll_b() is not None:
             pass
@@ -211,14 +214,15 @@ def main() -> None:
     n, R = args.periods, args.repeats
     bench_physics(cfg, 200)                                     # warm-up
     phys = [bench_physics(cfg, n) for _ in range(R)]
-    bus = [bench_bus(n, f"bench_bus_{r}") for r in range(R)]
+    status_every = max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz))
+    bus = [bench_bus(n, f"bench_bus_{r}", status_every) for r in range(R)]
     runs = [bench_lockstep(cfg, n, f"bench_ls_{r}", None) for r in range(R)]
     with tempfile.TemporaryDirectory() as d:
         logged = [bench_lockstep(cfg, n, f"bench_log_{r}", Path(d)) for r in range(R)]
     rows = {
         "physics  TruthPlant.step": stats(phys),
-        "baseline bare virtual bus, 3 frames": stats([b["total"] for b in bus]),
-        "baseline  its emulator side (2 out + polls)": stats([b["emulator"] for b in bus]),
+        "baseline bare virtual bus, same frames": stats([b["total"] for b in bus]),
+        "baseline  its emulator side (sends, polls)": stats([b["emulator"] for b in bus]),
         "emulator publish+consume+advance": stats([r["emulator"] for r in runs]),
         "emulator  own (minus its bus side)": (0.0, 0.0),
         "lockstep loop (emulator + peer)": stats([r["total"] for r in runs]),
@@ -226,7 +230,7 @@ def main() -> None:
         "  emulator with truth MCAP": stats([r["emulator"] for r in logged]),
     }
     emu = rows["emulator publish+consume+advance"]
-    side = rows["baseline  its emulator side (2 out + polls)"]
+    side = rows["baseline  its emulator side (sends, polls)"]
     rows["emulator  own (minus its bus side)"] = (emu[0] - side[0], emu[1] - side[1])
     us = 1e6
     print(f"plant_sim benchmark: {cfg.loop.rate_hz:g} Hz (period {period_s * us:.0f} us), "
@@ -238,7 +242,7 @@ def main() -> None:
     for label, (best, floor) in rows.items():
         print(f"  {label:45s} {best * us:8.1f} {period_s / best:5.1f}x "
               f"{floor * us:9.1f} {period_s / floor:5.1f}x")
-    base = rows["baseline bare virtual bus, 3 frames"]
+    base = rows["baseline bare virtual bus, same frames"]
     print(f"  emulator / bare virtual bus: best {emu[0] / base[0]:.2f}, "
           f"floor {emu[1] / base[1]:.2f}")
     if args.realtime_s > 0:
