@@ -39,6 +39,7 @@ from rtctl.protocol import (
     quantize_position_nm,
     to_can_message,
 )
+from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import MonotonicClock, wait_for_cycle
@@ -47,14 +48,16 @@ from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 
 
 class SyntheticBus(can.BusABC):
-    """Gives the loop a fresh sensor frame and amplifier heartbeat each cycle.
+    """Gives the loop what the emulator sends: a fresh sensor frame each cycle and the
+    amplifier heartbeat every `status_every` cycles (plant_sim.status_rate_hz).
 
     Every frame is built before the clock starts (the peer's work is not the loop's): a
-    command frame releases the next cycle's pair. The position follows the schedule's y*, so
-    the loop runs its full RUNNING path with small innovations. FD sample times count up by
-    one period."""
+    command frame releases the next cycle's frames. The position follows the schedule's y*,
+    so the loop runs its full RUNNING path with small innovations. FD sample times count up
+    by one period."""
 
-    def __init__(self, protocol, y_star, fd: bool, period_ns: int, cycles: int):
+    def __init__(self, protocol, y_star, fd: bool, period_ns: int, cycles: int,
+                 status_every: int = 1):
         self.proto = protocol
         self.channel_info = "synthetic"
         self._frames: list[tuple[can.Message, can.Message]] = []
@@ -65,16 +68,20 @@ class SyntheticBus(can.BusABC):
             tip = build_tip_position(protocol, nm, valid=True, counter=tip_c, sample_time_us=st)
             amp = build_amplifier_status(protocol, 0.0, state=AmplifierState.ENABLED,
                                          fault_code=0, counter=amp_c)
-            tip_c, amp_c = next_counter(tip_c), next_counter(amp_c)
-            self._frames.append((to_can_message(tip), to_can_message(amp)))
+            tip_c = next_counter(tip_c)
+            if k % status_every == 0:
+                amp_c = next_counter(amp_c)
+                self._frames.append((to_can_message(tip), to_can_message(amp)))
+            else:
+                self._frames.append((to_can_message(tip),))
         self._next = 0
         self._pending: list = []
         super().__init__(channel="synthetic")
         self._release()
 
     def _release(self):
-        pair = self._frames[min(self._next, len(self._frames) - 1)]
-        self._pending = [pair[1], pair[0]]         # popped from the end: tip first
+        frames = self._frames[min(self._next, len(self._frames) - 1)]
+        self._pending = list(reversed(frames))      # popped from the end: tip first
         self._next += 1
 
     def _recv_internal(self, timeout):
@@ -124,16 +131,18 @@ def _summary(late_ns, overruns, cycles, compute_ns) -> dict:
 
 
 class CollectSink:
-    """Wraps a sink and keeps lateness/compute of every record (cheap numpy copies)."""
+    """Wraps a sink and keeps lateness, compute and state of every record."""
 
     def __init__(self, inner, n):
-        self.inner, self.late, self.comp, self.i = inner, np.zeros(n, np.int64), \
-            np.zeros(n, np.int64), 0
+        self.inner, self.i = inner, 0
+        self.late, self.comp = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        self.state = np.zeros(n, np.uint8)
 
     def push(self, rec):
         if self.i < self.late.size:
             self.late[self.i] = rec["lateness_ns"]
             self.comp[self.i] = rec["compute_ns"]
+            self.state[self.i] = rec["state"]
             self.i += 1
         return self.inner.push(rec)
 
@@ -149,7 +158,8 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str =
     n = int(seconds * cfg.loop.rate_hz)
     protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
     bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd,
-                       int(round(1e9 / cfg.loop.rate_hz)), n + 10)
+                       int(round(1e9 / cfg.loop.rate_hz)), n + 10,
+                       max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)))
     busio = BusIO(bus, cfg.can)
     rec = None
     inner = NullSink()
@@ -168,6 +178,8 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str =
             stats = rec.stop(10.0)
     out = _summary(sink.late[:sink.i], loop.counters.overruns, sink.i, sink.comp[:sink.i])
     out["final_state"] = loop.sup.state.name
+    out["last_fault"] = loop.counters.last_fault
+    out["running_fraction"] = float(np.mean(sink.state[:sink.i] == LoopState.RUNNING))
     if rec is not None:
         out["records_written"] = stats.cycles_written
         out["records_dropped"] = stats.cycles_dropped
@@ -190,8 +202,15 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for rate, fd in ((2000.0, False), (5000.0, True)):
+            # The synthetic peer answers each command, cycle by cycle, and cannot know which
+            # deadlines the loop skipped: after an overrun its position lags the schedule and
+            # its heartbeat the clock. Relax the innovation, heartbeat and overrun-streak
+            # trips, or one VM stall would end the RUNNING path and the rest of the run would
+            # time the cheaper FAULT path (the "cycles RUNNING" column shows it did not).
             sets = [f"loop.rate_hz={rate}", f"can.fd={'true' if fd else 'false'}",
-                    f"reference.duration_s={max(args.seconds * 2, 1.0)}"]
+                    f"reference.duration_s={max(args.seconds * 3, 1.0)}",
+                    "safety.innovation_limit_m=1.0", "safety.max_overrun_streak=100000",
+                    "safety.heartbeat_timeout_s=10.0"]
             cfg = load_config(sets=sets)
             sched = design_schedule(cfg)
             bare = bare_loop(rate, args.seconds, int(cfg.loop.busy_wait_us * 1e3))
@@ -219,22 +238,23 @@ def render(rows, results) -> str:
              f"{m['numpy']}; {results['date']}; `{results['command']}`; "
              f"{'; '.join(results['realtime'])}", "",
              "| rate | loop | lateness p50 µs | p99 µs | overrun rate | compute p50 µs | "
-             "p99 µs | p50 ratio vs bare | p99 ratio vs bare |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "p99 µs | p50 ratio vs bare | p99 ratio vs bare | cycles RUNNING |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for rate, bare, off, on, rr in rows:
         for name, r in (("bare busy-wait", bare), ("rtctl, recording off", off),
                         ("rtctl, recording on", on), ("rtctl, recording + rerun on", rr)):
             comp = (f"{r['compute_p50_us']:.1f} | {r['compute_p99_us']:.1f}"
                     if "compute_p50_us" in r else "– | –")
+            running = f"{r['running_fraction']:.0%}" if "running_fraction" in r else "–"
             lines.append(
                 f"| {rate:.0f} Hz | {name} | {r['lateness_p50_us']:.2f} | "
                 f"{r['lateness_p99_us']:.1f} | {r['overrun_rate']:.4f} | {comp} | "
                 f"{_ratio(r['lateness_p50_us'], bare['lateness_p50_us']):.2f} | "
-                f"{_ratio(r['lateness_p99_us'], bare['lateness_p99_us']):.2f} |")
+                f"{_ratio(r['lateness_p99_us'], bare['lateness_p99_us']):.2f} | {running} |")
         for name, r in (("recording on / off", on), ("recording + rerun on / off", rr)):
             lines.append(f"| {rate:.0f} Hz | {name} | | | | | | "
                          f"{_ratio(r['lateness_p50_us'], off['lateness_p50_us']):.2f} | "
-                         f"{_ratio(r['lateness_p99_us'], off['lateness_p99_us']):.2f} |")
+                         f"{_ratio(r['lateness_p99_us'], off['lateness_p99_us']):.2f} | |")
     return "\n".join(lines)
 
 
