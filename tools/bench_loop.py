@@ -42,7 +42,7 @@ from rtctl.protocol import (
 from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.runtime.busio import BusIO
-from rtctl.runtime.clock import MonotonicClock, wait_for_cycle
+from rtctl.runtime.clock import MonotonicClock, SimClock, wait_for_cycle
 from rtctl.runtime.loop import ControlLoop
 from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 
@@ -186,6 +186,24 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str =
     return out
 
 
+def lockstep_compute(cfg, sched, cycles: int) -> dict:
+    """The same loop and synthetic bus stepped back to back under a simulated clock: compute
+    per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees."""
+    protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
+    period = int(round(1e9 / cfg.loop.rate_hz))
+    bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd, period, cycles + 10,
+                       max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)))
+    sink = CollectSink(NullSink(), cycles)
+    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True)
+    for k in range(cycles):
+        loop.cycle(k, k * period)
+    comp = sink.comp[: sink.i]
+    run = sink.state[: sink.i] == LoopState.RUNNING
+    return {"cycles": int(sink.i), "running_fraction": float(run.mean()),
+            "compute_p50_us": float(np.percentile(comp[run], 50)) / 1e3,
+            "compute_p99_us": float(np.percentile(comp[run], 99)) / 1e3}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0)
@@ -218,11 +236,19 @@ def main(argv=None) -> int:
             on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp))
             viewer = f"save:{Path(tmp) / f'bench-{rate:.0f}.rrd'}"
             rr = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rerun=viewer)
+            warm = lockstep_compute(cfg, sched, int(args.seconds * rate))
             results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on,
-                                      "record_rerun_on": rr}
+                                      "record_rerun_on": rr, "lockstep": warm}
             rows.append((rate, bare, off, on, rr))
     restore_gc(rt)
     print(render(rows, results))
+    print()
+    print("| rate | compute per cycle, lockstep back to back (warm caches) | p50 µs | p99 µs |")
+    print("|---|---|---|---|")
+    for rate, *_ in rows:
+        w = results[f"{rate:.0f}"]["lockstep"]
+        print(f"| {rate:.0f} Hz | {w['cycles']} cycles, {w['running_fraction']:.0%} RUNNING | "
+              f"{w['compute_p50_us']:.1f} | {w['compute_p99_us']:.1f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0
