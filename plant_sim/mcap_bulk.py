@@ -70,6 +70,7 @@ class BulkMcapWriter:
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}
         self._t_start, self._t_end, self._n_messages = 0, 0, 0
+        self._size = 0
         self._f.write(MAGIC)
         self._write_record(Header(profile=profile, library=library))
 
@@ -158,6 +159,10 @@ class BulkMcapWriter:
         self._n_messages += n
         self._counts[channel_id] += n
 
+    def tell(self) -> int:
+        """Bytes written so far (the file position; the file's size once finished)."""
+        return self._size if self._f.closed else self._f.tell()
+
     def flush(self) -> None:
         """Push written chunks to the OS (they survive a crash of this process)."""
         self._f.flush()
@@ -193,4 +198,5 @@ class BulkMcapWriter:
         self._write_record(Footer(summary_start=summary_start,
                                   summary_offset_start=summary_offset_start, summary_crc=0))
         self._f.write(MAGIC)
+        self._size = self._f.tell()
         self._f.close()

@@ -11,12 +11,19 @@ The records are encoded straight into the codec's fixed wire layout (`RecordCode
 tag bytes taken once from the codec's own encoding of a zero record): one strided copy per
 field and no intermediate `TRUTH_DTYPE` batch or per-record `bytes`; the same bytes as
 `RecordCodec.encode` (tests/plant_sim/test_truthlog.py).
+
+Two ways in: `append` one period at a time (lockstep, open-loop: the writer lives in the
+plant's process) or `write_periods` a block of `period_dtype` records (the truth writer
+process of `plant-sim serve`, `plant_sim.truth_writer`, fed through a shared-memory ring).
+Both encode the same records; `TruthLayout` is what the log needs of the plant, picklable so
+that the writer process does not rebuild the plant.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
@@ -47,11 +54,39 @@ TRUTH_DTYPE = np.dtype([(name, typ) for name, typ, _ in TRUTH_FIELDS])
 _FLOAT_FIELDS = PeriodSamples._fields
 
 
+def period_dtype(substeps: int) -> np.dtype:
+    """One control period of truth as a fixed-size record (the serve ring's slot): cycle k,
+    t_k [ns], fault mask, and the PeriodSamples fields in order, (fields, substeps) float64."""
+    return np.dtype([("cycle", "<i8"), ("t_ns", "<i8"), ("fault_mask", "<i8"),
+                     ("samples", "<f8", (len(_FLOAT_FIELDS), int(substeps)))])
+
+
+class TruthLayout(NamedTuple):
+    """What the truth log needs of the plant: substeps m, period [ns], node offsets
+    j·Δt/m [ns] and the `plant_sim` metadata (without the session's additions)."""
+    substeps: int
+    period_ns: int
+    node_offsets_ns: tuple[int, ...]
+    meta: dict[str, str]
+
+
+def truth_layout(plant: TruthPlant) -> TruthLayout:
+    """The plant's `TruthLayout` (what `TruthLog` writes into the file's metadata)."""
+    p = plant.params
+    meta = {"substeps": str(plant.substeps), "period_ns": str(plant.period_ns),
+            "latency_s": repr(plant.latency_s), "hysteresis_points": str(p.points),
+            "elements": str(p.elements), "hold": p.hold,
+            "bandwidth_hz": repr(p.bandwidth_hz)}
+    return TruthLayout(int(plant.substeps), int(plant.period_ns),
+                       tuple(int(o) for o in plant.node_offsets_ns), meta)
+
+
 class TruthLog:
     """Buffered `/truth` writer. append() per period (cheap); records go out in batches."""
 
-    def __init__(self, path: str | Path, plant: TruthPlant, *, config_toml: str,
+    def __init__(self, path: str | Path, plant: TruthPlant | TruthLayout, *, config_toml: str,
                  session: dict[str, str] | None = None, batch_periods: int = 1024) -> None:
+        layout = plant if isinstance(plant, TruthLayout) else truth_layout(plant)
         self.path = Path(path)
         self._codec = RecordCodec(TRUTH_DTYPE, TRUTH_MESSAGE)
         if self._codec.wire_dtype is None:
@@ -62,8 +97,8 @@ class TruthLog:
         self._rec_dtype = message_dtype(self._codec.wire_dtype)
         self._rec = np.empty(0, dtype=self._rec_dtype)   # Message records, grown, reused
         self._encoded = 0                                # records encoded, not yet written
-        self._offsets = plant.node_offsets_ns
-        self._m = plant.substeps
+        self._offsets = np.array(layout.node_offsets_ns, dtype=np.int64)
+        self._m = layout.substeps
         self._substep = np.arange(self._m, dtype=np.uint32)
         self._batch_periods = int(batch_periods)
         self._pending: list[tuple[int, int, PeriodSamples, int]] = []
@@ -74,11 +109,7 @@ class TruthLog:
         docs = json.dumps({name: doc for name, _, doc in TRUTH_FIELDS})
         self._channel = self._w.register_channel(TRUTH_TOPIC, MessageEncoding.Protobuf,
                                                  schema_id, {"fields": docs})
-        p = plant.params
-        meta = {"substeps": str(plant.substeps), "period_ns": str(plant.period_ns),
-                "latency_s": repr(plant.latency_s), "hysteresis_points": str(p.points),
-                "elements": str(p.elements), "hold": p.hold,
-                "bandwidth_hz": repr(p.bandwidth_hz)}
+        meta = dict(layout.meta)
         meta.update(session or {})
         self._w.add_metadata("config", {"toml": config_toml})
         self._w.add_metadata("plant_sim", meta)
@@ -108,29 +139,54 @@ class TruthLog:
         if not pending:
             return
         self.write_encoded()
-        m, k = self._m, len(pending)
-        n = k * m
-        rec = self._records(n)
-        wire = rec["data"]
-
-        def per_period(a: np.ndarray) -> np.ndarray:    # (k, m) view of an (n,) field
-            view = a.view()
-            view.shape = (k, m)                          # raises rather than copying
-            return view
-
-        cycles = np.array([e[0] for e in pending], dtype=np.int64)
-        t = per_period(wire["t_ns"])
-        t[...] = np.array([e[1] for e in pending], dtype=np.int64)[:, None] + self._offsets
-        per_period(rec["log"])[...] = t
-        per_period(rec["pub"])[...] = t
-        per_period(rec["seq"])[...] = (cycles & 0xFFFF_FFFF)[:, None]
-        per_period(wire["cycle"])[...] = cycles[:, None]
-        per_period(wire["substep"])[...] = self._substep
+        k = len(pending)
+        wire = self._encode_head(np.array([e[0] for e in pending], dtype=np.int64),
+                                 np.array([e[1] for e in pending], dtype=np.int64),
+                                 np.array([e[3] for e in pending], dtype=np.uint32))
         for i, name in enumerate(_FLOAT_FIELDS):
             np.concatenate([e[2][i] for e in pending], out=wire[name])
-        per_period(wire["fault_mask"])[...] = np.array([e[3] for e in pending],
-                                                       dtype=np.uint32)[:, None]
-        self._encoded = n
+        self._encoded = k * self._m
+
+    def write_periods(self, periods: np.ndarray) -> None:
+        """Encode a block of `period_dtype` records and write it as one chunk, flushed (the
+        same records `append` of each period would give; anything queued goes first)."""
+        self.write_pending()
+        if periods.dtype != period_dtype(self._m):
+            raise ValueError(f"truth periods of dtype {periods.dtype}, expected "
+                             f"{period_dtype(self._m)}")
+        k = periods.size
+        if k == 0:
+            return
+        wire = self._encode_head(periods["cycle"], periods["t_ns"],
+                                 periods["fault_mask"].astype(np.uint32))
+        samples = periods["samples"]
+        for i, name in enumerate(_FLOAT_FIELDS):
+            self._per_period(wire[name], k)[...] = samples[:, i, :]
+        self._encoded = k * self._m
+        self.write_encoded()
+
+    def _per_period(self, a: np.ndarray, k: int) -> np.ndarray:
+        """(k, m) view of an (k·m,) field."""
+        view = a.view()
+        view.shape = (k, self._m)                        # raises rather than copying
+        return view
+
+    def _encode_head(self, cycles: np.ndarray, t0_ns: np.ndarray,
+                     fault_mask: np.ndarray) -> np.ndarray:
+        """Message headers and the integer fields of k periods into the record buffer;
+        returns the wire view of its first k·m records (the float fields are the caller's)."""
+        m, k = self._m, len(cycles)
+        rec = self._records(k * m)
+        wire = rec["data"]
+        t = self._per_period(wire["t_ns"], k)
+        t[...] = t0_ns[:, None] + self._offsets
+        self._per_period(rec["log"], k)[...] = t
+        self._per_period(rec["pub"], k)[...] = t
+        self._per_period(rec["seq"], k)[...] = (cycles & 0xFFFF_FFFF)[:, None]
+        self._per_period(wire["cycle"], k)[...] = cycles[:, None]
+        self._per_period(wire["substep"], k)[...] = self._substep
+        self._per_period(wire["fault_mask"], k)[...] = fault_mask[:, None]
+        return wire
 
     def write_encoded(self) -> None:
         """Second half of `write_pending`: the encoded records as one chunk, flushed."""
@@ -149,6 +205,11 @@ class TruthLog:
             rec["data"] = self._template[0]
             self._rec = rec
         return self._rec[:n]
+
+    @property
+    def bytes_written(self) -> int:
+        """Bytes in the file so far."""
+        return self._w.tell()
 
     def close(self) -> None:
         """Write what is queued and finish the file (summary, index, footer)."""
