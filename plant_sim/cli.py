@@ -1,7 +1,9 @@
 """`plant-sim` command line: `serve` (realtime on a bus) and `open-loop` (play a schedule).
 
 Exit codes: 0 ok, 65 bad schedule (EX_DATAERR), 69 bus unavailable (EX_UNAVAILABLE),
-73 cannot create the log (EX_CANTCREAT), 78 configuration error (EX_CONFIG).
+73 cannot create the log (EX_CANTCREAT), 74 serve's truth log is incomplete (EX_IOERR: its
+writer failed or periods were dropped; the report says what), 78 configuration error
+(EX_CONFIG).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from plant_sim.openloop import play_schedule, schedule_config, truth_tracking
 from plant_sim.params import truth_parameters
 from plant_sim.plant import TruthPlant
 from plant_sim.server import StopFlag, apply_realtime_settings, serve
-from plant_sim.truthlog import TruthLog
+from plant_sim.truth_writer import TruthWriter, TruthWriterConfig, TruthWriterError
+from plant_sim.truthlog import TruthLog, truth_layout
 from rtctl.commands.common import (
     EX_CANTCREAT,
     EX_UNAVAILABLE,
@@ -33,8 +36,8 @@ from rtctl.commands.common import (
 from rtctl.config import Config, config_to_toml, load_config, model_hash
 from rtctl.design.schedule import load_schedule
 
-#: Truth periods per batch in serve (encoded after publish, written after advance).
-SERVE_LOG_BATCH_PERIODS = 8
+#: serve's truth log is incomplete (writer failed, periods dropped): sysexits EX_IOERR.
+EX_IOERR = 74
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,6 +84,23 @@ def _truth_log(cfg: Config, plant: TruthPlant, folder: str, stem: str,
         raise CommandError(f"cannot create {path}: {e.strerror}", EX_CANTCREAT) from None
 
 
+def _truth_writer(cfg: Config, plant: TruthPlant, folder: str) -> TruthWriter:
+    """Start serve's truth writer process on a new file in `folder`."""
+    path = _log_path(folder, "plant_sim")
+    writer = TruthWriter(TruthWriterConfig(path=path, layout=truth_layout(plant),
+                                           config_toml=config_to_toml(cfg),
+                                           session={"mode": "realtime"}))
+    try:
+        writer.start()
+    except TruthWriterError as e:
+        raise CommandError(f"truth log {path}: {e}", EX_CANTCREAT) from None
+    return writer
+
+
+def _warn(text: str) -> None:
+    print(f"plant-sim: error: {text}", file=sys.stderr, flush=True)
+
+
 # ----------------------------------------------------------------- serve
 def _serve_sets(args: argparse.Namespace) -> list[str]:
     sets = []
@@ -115,10 +135,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     stop = StopFlag()
     stop.install()
     bus = open_bus(cfg)
-    log = None
+    writer = truth = None
     try:
-        if not args.no_log:
-            log = _truth_log(cfg, plant, args.log or cfg.log.dir, "plant_sim", 1 << 30)
+        if not args.no_log:       # before the realtime settings: the child must not inherit them
+            writer = _truth_writer(cfg, plant, args.log or cfg.log.dir)
         if cfg.loop.gc_freeze:
             gc.collect()
             gc.freeze()
@@ -126,20 +146,22 @@ def cmd_serve(args: argparse.Namespace) -> int:
         for w in apply_realtime_settings(cfg.loop):
             print(f"plant-sim: warning: {w}", file=sys.stderr)
         t0 = time.monotonic_ns() + 20 * plant.period_ns
-        emu = Emulator(cfg, bus, t0_ns=t0, truth_log=log, plant=plant)
+        emu = Emulator(cfg, bus, t0_ns=t0, truth_log=None if writer is None else writer.sink,
+                       plant=plant)
         print(f"plant-sim: serving on {cfg.can.interface}:{cfg.can.channel} at "
               f"{cfg.loop.rate_hz:g} Hz{' (CAN FD)' if cfg.can.fd else ''}"
-              f"{'' if log is None else ', truth log ' + str(log.path)}",
+              f"{'' if writer is None else ', truth log ' + str(writer.path)}",
               file=sys.stderr, flush=True)
         report = serve(emu, busy_wait_us=cfg.loop.busy_wait_us, stop=stop,
-                       duration_s=args.duration, log_batch=SERVE_LOG_BATCH_PERIODS)
+                       duration_s=args.duration, truth=writer, warn=_warn)
     finally:
         gc.enable()
-        if log is not None:
-            log.close()
+        if writer is not None:
+            truth = writer.stop()          # drains the ring, finishes the file, unlinks
         bus.shutdown()
     out = report.as_dict()
-    out["truth_log"] = None if log is None else str(log.path)
+    out["truth_log"] = None if writer is None else str(writer.path)
+    out["truth"] = None if truth is None else truth.as_dict()
     if args.json:
         print(json.dumps(out))
     else:
@@ -148,6 +170,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"{report.lateness_max_us:.1f} us, work median {report.work_median_us:.1f} us, "
               f"{report.commands} commands, "
               f"{report.rejected_frames} rejected frames", file=sys.stderr)
+        if truth is not None:
+            print(f"plant-sim: truth log {truth.path}: {truth.periods_written} periods "
+                  f"({truth.records_written} records) in {truth.chunks} chunks, "
+                  f"{truth.periods_dropped} dropped", file=sys.stderr)
+    if truth is not None and not truth.complete:
+        _warn(f"truth log {truth.path} is incomplete: {truth.periods_pushed} periods pushed, "
+              f"{truth.periods_written} written, {truth.periods_dropped} dropped, "
+              f"{truth.periods_discarded} discarded, {truth.periods_unread} unread; writer "
+              f"{truth.phase.lower()}{': ' + truth.error_text if truth.error_text else ''}")
+        return EX_IOERR
     return 0
 
 

@@ -41,6 +41,7 @@ from plant_sim.faults import (
 )
 from plant_sim.params import truth_parameters
 from plant_sim.plant import FAULT_BITS, AmpCommand, PlantState, TruthPlant
+from plant_sim.truth_writer import TruthRingSink
 from plant_sim.truthlog import TruthLog
 from rtctl.config import Config
 from rtctl.protocol import (
@@ -91,7 +92,8 @@ class Emulator:
     """Amplifier + sensor node over a `TruthPlant`; bus and clock come from the caller."""
 
     def __init__(self, cfg: Config, bus: can.BusABC, *, t0_ns: int = 0,
-                 truth_log: TruthLog | None = None, plant: TruthPlant | None = None) -> None:
+                 truth_log: TruthLog | TruthRingSink | None = None,
+                 plant: TruthPlant | None = None) -> None:
         self.cfg = cfg
         self.bus = bus
         self.plant = plant or TruthPlant(truth_parameters(cfg))

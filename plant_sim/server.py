@@ -4,17 +4,22 @@ The loop owns time (STYLE #2): absolute deadlines t_k = t0 + k·Δt on `time.mon
 each reached by a sleep and a short busy-wait tail (loop.busy_wait_us). Per cycle:
 
     at t_k:          publish(t_k)          TipPosition + AmplifierStatus
-                     [encode a truth batch] every log_batch cycles (TruthLog.encode_pending)
     at t_k + Δt/2:   consume(t_k)          commands that arrived (the controller replies to
                                            the position within half a period)
-                     advance(t_k, Δt)      physics over [t_k, t_{k+1}]
-                     [write the batch]     TruthLog.write_encoded: one chunk, flushed
+                     advance(t_k, Δt)      physics over [t_k, t_{k+1}]; the period's truth
+                                           is pushed into the truth writer's ring
+                     [every ~0.1 s]        TruthWriter.check(): is the writer alive?
 
 so a command sent in reply to the position of cycle k is ramped in over [t_k, t_{k+1}] exactly as
 in lockstep. A cycle whose deadline has already passed by a whole period is not published
 (never burst to catch up): the physics still advances over it (time passes for the real
 plant), and it is counted in `missed`. SIGTERM/SIGINT stop the loop between cycles; the truth
 MCAP is finished and the exit code is 0.
+
+The truth log's encoding and file I/O are not in this process: `plant_sim.truth_writer` runs
+them in a child process fed through a shared-memory ring (the loop only copies each period
+into a ring slot, ~2 µs). A writer that dies or fails is reported in `ServeReport` (and through
+`warn` at once); the loop keeps serving the bus and the ring counts the periods it drops.
 """
 
 from __future__ import annotations
@@ -30,11 +35,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_sim.node import Emulator
+from plant_sim.truth_writer import TruthWriter
 from rtctl.config.schema import LoopConfig
 
 #: Cycles whose lateness and work the medians are taken over (the most recent ones); max
 #: and the count of late cycles cover every cycle. Bounded: serve runs for hours.
 STATS_WINDOW = 1 << 16
+#: How often the loop asks the truth writer whether it is alive (a waitpid), ns.
+TRUTH_CHECK_NS = 100_000_000
 
 
 class _RecentNs:
@@ -64,10 +72,12 @@ class ServeReport:
     late_over_100us: int = 0
     lateness_median_us: float = 0.0
     lateness_max_us: float = 0.0
-    work_median_us: float = 0.0       # publish + consume + advance (+ log batch) per cycle
+    work_median_us: float = 0.0       # publish + consume + advance (+ truth ring push) per cycle
     work_max_us: float = 0.0
     commands: int = 0
     rejected_frames: int = 0
+    truth_periods_dropped: int = 0    # truth ring full: periods the writer never got
+    truth_writer_error: str = ""      # first problem TruthWriter.check() reported
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -121,18 +131,19 @@ class StopFlag:
 
 
 def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: float = 0.0,
-          log_batch: int = 8, clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
+          truth: TruthWriter | None = None, warn: Callable[[str], None] | None = None,
+          clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
     """Run the realtime loop until `stop.stop` (or `duration_s` of loop time, if > 0).
 
-    The emulator must have been built with t0_ns on `clock` (its first deadline). Truth
-    records go out `log_batch` periods at a time, the work split over both idle windows of a
-    cycle: encoded after publish, written after advance (give the TruthLog a larger
-    batch_periods so it never writes by itself)."""
+    The emulator must have been built with t0_ns on `clock` (its first deadline), and with
+    `truth.sink` as its truth_log when `truth` is given: the loop then checks the writer
+    every TRUTH_CHECK_NS after advance and reports its first error (also to `warn`)."""
     period = emu.period_ns
     half = period // 2
     busy_ns = int(busy_wait_us * 1000)
     t = emu.state.t_ns
     end = t + int(duration_s * 1e9) if duration_s > 0 else None
+    check_every = max(1, TRUTH_CHECK_NS // period)
     lateness, work = _RecentNs(), _RecentNs()       # bounded: no growth over a long run
     rep = ServeReport()
     while not stop.stop and (end is None or t < end):
@@ -149,18 +160,17 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         lateness.add(late)
         if late > 100_000:
             rep.late_over_100us += 1
-        log = emu.truth_log
-        if log is not None and log.pending_periods >= log_batch:
-            log.encode_pending()                # in the idle half period before consume
         busy = clock() - now
         woke = wait_until(t + half, busy_ns, clock)
         emu.consume(t)
         emu.advance(t, period)
-        if log is not None:
-            log.write_encoded()                 # in the idle time before the next deadline
         work.add(busy + clock() - woke)
         rep.cycles += 1
         t += period
+        if truth is not None and rep.cycles % check_every == 0 and not rep.truth_writer_error:
+            rep.truth_writer_error = truth.check()      # after the work, before t_{k+1}
+            if rep.truth_writer_error and warn is not None:
+                warn(rep.truth_writer_error)
     if lateness.n:
         rep.lateness_median_us = lateness.median_us()
         rep.lateness_max_us = lateness.max * 1e-3
@@ -168,4 +178,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         rep.work_max_us = work.max * 1e-3
     rep.commands = emu.stats.commands
     rep.rejected_frames = int(emu.decoder.counts.sum())
+    if truth is not None:
+        rep.truth_periods_dropped = int(truth.ring.dropped)
+        rep.truth_writer_error = rep.truth_writer_error or truth.check()
     return rep
