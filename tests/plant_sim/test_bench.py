@@ -14,5 +14,5 @@ def test_bench_tool_smoke():
                           "--realtime-s", "0.1"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     for label in ("physics", "baseline", "emulator", "own", "lockstep loop", "bare serve loop",
-                  "realtime serve"):
+                  "realtime serve", "truth writer process"):
         assert label in out.stdout

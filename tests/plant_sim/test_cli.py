@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -77,28 +78,40 @@ def test_open_loop_human_output(schedule_file, capsys):
     assert "truth tracking error over 120 steps" in capsys.readouterr().out
 
 
-def _serve(tmp_path, *extra):
+def _serve(tmp_path, *extra, new_session: bool = False):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cmd = [sys.executable, "-m", "plant_sim.cli", "serve", "--interface", "virtual",
            "--channel", "cli_test", "--log", str(tmp_path), "--json",
            "--set", "plant_sim.hysteresis_points=32", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+                            env=env, start_new_session=new_session)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_serve_stops_cleanly_on_signal_and_finishes_the_truth_log(tmp_path, sig):
-    proc = _serve(tmp_path)
+@pytest.mark.parametrize("sig, group", [(signal.SIGTERM, False), (signal.SIGINT, False),
+                                        (signal.SIGTERM, True)])
+def test_serve_stops_cleanly_on_signal_and_finishes_the_truth_log(tmp_path, sig, group):
+    """Signal to serve alone, or to its whole process group (the truth writer included: it
+    keeps draining until serve asks it to stop): the file holds every period."""
+    blocks_before = set(Path("/dev/shm").glob("rtctl_truth_*"))
+    proc = _serve(tmp_path, new_session=group)
     line = proc.stderr.readline()
     assert "serving on virtual:cli_test" in line
     time.sleep(0.5)
-    proc.send_signal(sig)
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0, err
     report = json.loads(out)
     assert report["cycles"] > 100
+    truth = report["truth"]
+    assert truth["complete"] and truth["periods_dropped"] == 0, truth
+    periods = report["cycles"] + report["missed"]
+    assert truth["periods_written"] == periods
     rec = read_truth(report["truth_log"])                  # summary and footer are there
-    assert rec.size >= 8 * report["cycles"]
+    assert rec.size == 8 * periods
+    assert set(Path("/dev/shm").glob("rtctl_truth_*")) <= blocks_before   # ring unlinked
 
 
 def test_serve_duration(tmp_path):
