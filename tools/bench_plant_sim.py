@@ -13,9 +13,10 @@ Measured at 2 kHz with 64 × 64 HEM points, 16 elements, 8 substeps, on python-c
    it carries; "emulator, own" is the emulator minus that share;
 4. the lockstep loop total (emulator + peer) with and without the truth MCAP; the peer is a
    controller's hot path (pre-bound FrameEncoder, FrameDecoder.check, non-blocking poll);
-5. realtime: `serve` at 5 kHz (CAN FD, truth log on) for a few seconds against the same
-   `serve` loop driving a node that does nothing (its bare skeleton: absolute deadlines,
-   sleep + busy-wait tail, same run): missed cycles, lateness and work.
+5. realtime: `serve` at 5 kHz (CAN FD, truth log on: the ring and its writer process, as
+   `plant-sim serve` runs it) for a few seconds against the same `serve` loop driving a node
+   that does nothing (its bare skeleton: absolute deadlines, sleep + busy-wait tail, same
+   run): missed cycles, lateness and work; and the truth writer's periods, drops, chunks.
 
 Two statistics per row: "best" = the fastest repeat's mean (what a run achieves), and
 "floor" = the mean over periods of each period's fastest repeat (filters preemption on a
@@ -44,7 +45,8 @@ from plant_sim.node import Emulator, protocol_from_config
 from plant_sim.params import truth_parameters
 from plant_sim.plant import AmpCommand, TruthPlant
 from plant_sim.server import StopFlag, serve
-from plant_sim.truthlog import TruthLog
+from plant_sim.truth_writer import TruthWriter, TruthWriterConfig
+from plant_sim.truthlog import TruthLog, truth_layout
 from rtctl.config import config_to_toml, load_config
 from rtctl.protocol import (
     AmplifierMode,
@@ -173,26 +175,34 @@ class _IdleNode:
 
 
 def bench_realtime(seconds: float, bare: bool) -> dict:
-    """`serve` at 5 kHz (CAN FD) with the truth log, or (bare) with a node doing nothing."""
+    """`serve` at 5 kHz (CAN FD) with the truth writer process, or (bare) with a node doing
+    nothing. With the truth log, "truth" holds the writer's final `TruthWriterStats`."""
     cfg = load_config(None, ["loop.rate_hz=5000", "can.fd=true",
                              "plant_sim.hysteresis_points=64"])
     plant = TruthPlant(truth_parameters(cfg))
-    t0 = time.monotonic_ns() + 10 * plant.period_ns
     busy = cfg.loop.busy_wait_us
     if bare:
+        t0 = time.monotonic_ns() + 10 * plant.period_ns
         return serve(_IdleNode(plant.period_ns, t0), busy_wait_us=busy, stop=StopFlag(),
                      duration_s=seconds).as_dict()
     bus = can.Bus(interface="virtual", channel="bench_rt", fd=True)
     peer = can.Bus(interface="virtual", channel="bench_rt", fd=True)   # frames go somewhere
     with tempfile.TemporaryDirectory() as d:
-        log = TruthLog(Path(d) / "rt.mcap", plant, config_toml=config_to_toml(cfg),
-                       batch_periods=1 << 30)
-        emu = Emulator(cfg, bus, t0_ns=t0, truth_log=log, plant=plant)
-        rep = serve(emu, busy_wait_us=busy, stop=StopFlag(), duration_s=seconds, log_batch=8)
-        log.close()
+        writer = TruthWriter(TruthWriterConfig(path=Path(d) / "rt.mcap",
+                                               layout=truth_layout(plant),
+                                               config_toml=config_to_toml(cfg)))
+        writer.start()
+        try:
+            t0 = time.monotonic_ns() + 10 * plant.period_ns
+            emu = Emulator(cfg, bus, t0_ns=t0, truth_log=writer.sink, plant=plant)
+            rep = serve(emu, busy_wait_us=busy, stop=StopFlag(), duration_s=seconds,
+                        truth=writer).as_dict()
+        finally:
+            rep_truth = writer.stop()
     bus.shutdown()
     peer.shutdown()
-    return rep.as_dict()
+    rep["truth"] = rep_truth
+    return rep
 
 
 def stats(runs: list[np.ndarray]) -> tuple[float, float]:
@@ -255,6 +265,12 @@ def main() -> None:
                   f"{rt['late_over_100us']} > 100 us late; work median "
                   f"{rt['work_median_us']:.1f} us, max {rt['work_max_us']:.0f} us "
                   f"(period 200 us{', FD, truth log' if not bare else ''})")
+            if not bare:
+                tw = rt["truth"]
+                print(f"  {'  truth writer process':21s} {tw.periods_written} periods written, "
+                      f"{tw.periods_dropped} dropped, {tw.chunks} chunks, longest chunk write "
+                      f"{tw.max_chunk_write_ms:.1f} ms, complete: {tw.complete}"
+                      f"{', ' + tw.error_text if tw.error_text else ''}")
 
 
 if __name__ == "__main__":
