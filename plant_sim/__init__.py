@@ -12,7 +12,9 @@ Layers (each usable alone):
   bus: `publish(t_ns)`, `consume(t_ns)`, `advance(t_ns, period_ns)`; lockstep under a
   simulated clock, or driven by `plant_sim.server.serve` in real time.
 - `plant_sim.truthlog.TruthLog` — `/truth` MCAP at every substep (protobuf schema from the
-  numpy dtype).
+  numpy dtype), written in the plant's process (lockstep, open-loop).
+- `plant_sim.truth_writer.TruthWriter` — the same log for `plant-sim serve`: the loop pushes
+  each period into a shared-memory ring and a writer process encodes and writes it.
 - `plant_sim.openloop` — play a schedule open loop and measure the truth tracking error.
 - `plant_sim.cli` — `plant-sim serve` and `plant-sim open-loop`.
 """
