@@ -3,14 +3,17 @@ rerun on/off, compute per cycle.
 
     python tools/bench_loop.py [--seconds 3] [--fifo] [--json OUT]
 
-The loop runs in realtime on a synthetic bus that hands it one valid TipPosition and one
-AmplifierStatus frame per cycle (the position follows the schedule) and swallows what it sends,
-so the figures are the loop's own: read + decode, supervise, Kalman filter, limits, frame
-build + send, record. The baseline is a bare loop with the same absolute-deadline sleep and
-busy-wait tail doing nothing, measured in the same run. Every row runs with the daemon's
-realtime settings from `[loop]` (gc frozen and disabled; `--fifo` adds SCHED_FIFO for the
-whole benchmark, so the bare loop and the rtctl loop are treated alike). These machines are
-shared VMs: compare the ratios, not the absolute numbers.
+The loop runs in realtime on a synthetic bus that hands it what the emulator sends (a valid
+TipPosition every cycle, the AmplifierStatus at plant_sim.status_rate_hz; the position follows
+the schedule) and swallows what it sends, so the figures are the loop's own: read + decode,
+supervise, Kalman filter, limits, frame build + send, record. The baseline is a bare loop with
+the same absolute-deadline sleep and busy-wait tail doing nothing, measured in the same run. A
+further row busy-waits 70 % of the period (`loop.busy_wait_us`, as on a dedicated core:
+nothing else runs on the loop's CPU between cycles, so its caches stay warm), and a last table
+steps the loop back to back under a simulated clock (warm caches, no timing). Every row runs
+with the daemon's realtime settings from `[loop]` (gc frozen and disabled; `--fifo` adds
+SCHED_FIFO for the whole benchmark, so the bare loop and the rtctl loop are treated alike).
+These machines are shared VMs: compare the ratios, not the absolute numbers.
 """
 
 from __future__ import annotations
@@ -154,7 +157,8 @@ class CollectSink:
         return True if alive is None else alive()
 
 
-def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str = "") -> dict:
+def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str = "",
+               busy_wait_ns: int | None = None) -> dict:
     n = int(seconds * cfg.loop.rate_hz)
     protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
     bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd,
@@ -169,8 +173,9 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str =
         rec.start()
         inner = rec
     sink = CollectSink(inner, n)
-    loop = ControlLoop(cfg, sched, busio, MonotonicClock(int(cfg.loop.busy_wait_us * 1e3)),
-                       sink, autostart=True)
+    if busy_wait_ns is None:
+        busy_wait_ns = int(cfg.loop.busy_wait_us * 1e3)
+    loop = ControlLoop(cfg, sched, busio, MonotonicClock(busy_wait_ns), sink, autostart=True)
     try:
         loop.run(lambda: sink.i >= n)
     finally:
@@ -184,6 +189,12 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str =
         out["records_written"] = stats.cycles_written
         out["records_dropped"] = stats.cycles_dropped
     return out
+
+
+#: Busy-wait share of the period in the "dedicated core" row: the loop hardly sleeps, so no
+#: other task runs on its CPU between cycles (under SCHED_FIFO, below the kernel's 95 % RT
+#: throttling limit).
+SPIN_FRACTION = 0.7
 
 
 def lockstep_compute(cfg, sched, cycles: int) -> dict:
@@ -236,10 +247,12 @@ def main(argv=None) -> int:
             on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp))
             viewer = f"save:{Path(tmp) / f'bench-{rate:.0f}.rrd'}"
             rr = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rerun=viewer)
+            spin = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp),
+                              busy_wait_ns=int(SPIN_FRACTION * 1e9 / rate))
             warm = lockstep_compute(cfg, sched, int(args.seconds * rate))
             results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on,
-                                      "record_rerun_on": rr, "lockstep": warm}
-            rows.append((rate, bare, off, on, rr))
+                                      "record_rerun_on": rr, "spin": spin, "lockstep": warm}
+            rows.append((rate, bare, off, on, rr, spin))
     restore_gc(rt)
     print(render(rows, results))
     print()
@@ -266,9 +279,11 @@ def render(rows, results) -> str:
              "| rate | loop | lateness p50 µs | p99 µs | overrun rate | compute p50 µs | "
              "p99 µs | p50 ratio vs bare | p99 ratio vs bare | cycles RUNNING |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for rate, bare, off, on, rr in rows:
+    for rate, bare, off, on, rr, spin in rows:
         for name, r in (("bare busy-wait", bare), ("rtctl, recording off", off),
-                        ("rtctl, recording on", on), ("rtctl, recording + rerun on", rr)):
+                        ("rtctl, recording on", on), ("rtctl, recording + rerun on", rr),
+                        (f"rtctl, recording off, busy-wait {SPIN_FRACTION:.0%} of the period",
+                         spin)):
             comp = (f"{r['compute_p50_us']:.1f} | {r['compute_p99_us']:.1f}"
                     if "compute_p50_us" in r else "– | –")
             running = f"{r['running_fraction']:.0%}" if "running_fraction" in r else "–"
