@@ -41,7 +41,7 @@ import numpy as np
 from plant_sim.plant import PeriodSamples
 from plant_sim.truthlog import TruthLayout, TruthLog, period_dtype
 from rtctl.recording.ring import Ring
-from rtctl.recording.status import RecorderPhase, SharedStatus
+from rtctl.recording.status import RecorderPhase, SharedStatus, stop_child
 
 
 class TruthWriterError(RuntimeError):
@@ -247,12 +247,7 @@ class TruthWriter:
         if self._final is not None:
             return self._final
         if self._proc is not None:
-            self._status.set("stop_requested", 1)
-            self._proc.join(timeout_s)
-            for escalate in (self._proc.terminate, self._proc.kill):
-                if self._proc.is_alive():
-                    escalate()
-                    self._proc.join(1.0)
+            stop_child(self._proc, self._status, timeout_s)
         self._final = self.stats()
         self._release()
         return self._final

@@ -17,7 +17,7 @@ from rtctl.recording.live import parse_rerun_spec
 from rtctl.recording.record import CYCLE_DTYPE, EVENT_DTYPE
 from rtctl.recording.recorder_process import RecorderConfig, recorder_main
 from rtctl.recording.ring import Ring
-from rtctl.recording.status import RecorderPhase, SharedStatus
+from rtctl.recording.status import RecorderPhase, SharedStatus, stop_child
 from rtctl.recording.writer import segment_path
 
 __all__ = ["RecorderConfig", "RecorderError", "RecorderHandle", "RecorderStats"]
@@ -186,12 +186,7 @@ class RecorderHandle:
             return self._final
         if self._proc is None:
             raise RecorderError("recorder was never started")
-        self._status.set("stop_requested", 1)
-        self._proc.join(timeout_s)
-        for escalate in (self._proc.terminate, self._proc.kill):
-            if self._proc.is_alive():
-                escalate()
-                self._proc.join(1.0)
+        stop_child(self._proc, self._status, timeout_s)
         self._final = self.stats()
         for block in (self._cycles, self._events, self._status):
             block.close()

@@ -121,3 +121,14 @@ class SharedStatus:
         """Owner only: remove the block's name."""
         if self._owner:
             unlink_block(self._shm)
+
+
+def stop_child(proc, status: SharedStatus, timeout_s: float) -> None:
+    """Ask a child that watches `status` to drain and finish (``stop_requested``), wait up to
+    `timeout_s`, then escalate to SIGTERM and SIGKILL (1 s each) until it is gone."""
+    status.set("stop_requested", 1)
+    proc.join(timeout_s)
+    for escalate in (proc.terminate, proc.kill):
+        if proc.is_alive():
+            escalate()
+            proc.join(1.0)
