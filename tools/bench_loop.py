@@ -12,13 +12,15 @@ further row busy-waits 70 % of the period (`loop.busy_wait_us`, as on a dedicate
 nothing else runs on the loop's CPU between cycles, so its caches stay warm), and a last table
 steps the loop back to back under a simulated clock (warm caches, no timing). Every row runs
 with the daemon's realtime settings from `[loop]` (gc frozen and disabled; `--fifo` adds
-SCHED_FIFO for the whole benchmark, so the bare loop and the rtctl loop are treated alike).
-These machines are shared VMs: compare the ratios, not the absolute numbers.
+SCHED_FIFO, to the bare loop and the rtctl loop alike), applied around each loop only, after
+its recorder has started, as `rtctl run` does (the recorder stays an ordinary process). These
+machines are shared VMs: compare the ratios, not the absolute numbers.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -105,7 +107,24 @@ class NullSink:
         return True
 
 
-def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int) -> dict:
+@contextlib.contextmanager
+def realtime_section(rt):
+    """The daemon's realtime settings around one loop only, as `rtctl run` applies them
+    after starting its recorder: child processes started before (the recorder) stay
+    ordinary processes instead of inheriting SCHED_FIFO. Yields the notes."""
+    notes = apply_realtime_settings(rt)
+    try:
+        yield notes
+    finally:
+        restore_gc(rt)
+        if rt.sched_fifo:
+            try:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
+
+
+def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int, rt) -> dict:
     clock = MonotonicClock(busy_wait_ns)
     period = int(round(1e9 / rate_hz))
     n = int(seconds * rate_hz)
@@ -113,12 +132,14 @@ def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int) -> dict:
     t0 = clock.now_ns() + period
     k = i = 0
     overruns = 0
-    while i < n:
-        k, _, d, skipped = wait_for_cycle(clock, t0, k, period)
-        overruns += int(skipped)
-        late[i] = d
-        i += 1
-        k += 1
+    with realtime_section(rt):
+        t0 = clock.now_ns() + period
+        while i < n:
+            k, _, d, skipped = wait_for_cycle(clock, t0, k, period)
+            overruns += int(skipped)
+            late[i] = d
+            i += 1
+            k += 1
     return _summary(late, overruns, n, None)
 
 
@@ -157,7 +178,7 @@ class CollectSink:
         return True if alive is None else alive()
 
 
-def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str = "",
+def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rt, rerun: str = "",
                busy_wait_ns: int | None = None) -> dict:
     n = int(seconds * cfg.loop.rate_hz)
     protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
@@ -177,7 +198,8 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rerun: str =
         busy_wait_ns = int(cfg.loop.busy_wait_us * 1e3)
     loop = ControlLoop(cfg, sched, busio, MonotonicClock(busy_wait_ns), sink, autostart=True)
     try:
-        loop.run(lambda: sink.i >= n)
+        with realtime_section(rt):
+            loop.run(lambda: sink.i >= n)
     finally:
         if rec is not None:
             stats = rec.stop(10.0)
@@ -219,11 +241,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--fifo", action="store_true",
-                    help="run the whole benchmark under SCHED_FIFO (needs root or CAP_SYS_NICE)")
+                    help="run every loop under SCHED_FIFO (needs root or CAP_SYS_NICE)")
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args(argv)
     rt = load_config(sets=[f"loop.sched_fifo={'true' if args.fifo else 'false'}"]).loop
-    notes = apply_realtime_settings(rt)
+    with realtime_section(rt) as notes:       # what this machine grants, for the header
+        pass
     results = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                            "python": sys.version.split()[0], "numpy": np.__version__},
                "date": time.strftime("%Y-%m-%d"), "command": " ".join(["python"] + sys.argv),
@@ -242,18 +265,17 @@ def main(argv=None) -> int:
                     "safety.heartbeat_timeout_s=10.0"]
             cfg = load_config(sets=sets)
             sched = design_schedule(cfg)
-            bare = bare_loop(rate, args.seconds, int(cfg.loop.busy_wait_us * 1e3))
-            off = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp))
-            on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp))
+            bare = bare_loop(rate, args.seconds, int(cfg.loop.busy_wait_us * 1e3), rt)
+            off = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp), rt)
+            on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rt)
             viewer = f"save:{Path(tmp) / f'bench-{rate:.0f}.rrd'}"
-            rr = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rerun=viewer)
-            spin = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp),
+            rr = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rt, rerun=viewer)
+            spin = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp), rt,
                               busy_wait_ns=int(SPIN_FRACTION * 1e9 / rate))
             warm = lockstep_compute(cfg, sched, int(args.seconds * rate))
             results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on,
                                       "record_rerun_on": rr, "spin": spin, "lockstep": warm}
             rows.append((rate, bare, off, on, rr, spin))
-    restore_gc(rt)
     print(render(rows, results))
     print()
     print("| rate | compute per cycle, lockstep back to back (warm caches) | p50 µs | p99 µs |")
