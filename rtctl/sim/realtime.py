@@ -84,6 +84,15 @@ def choose_bus(interface: str | None, channel: str | None, log_dir: Path):
     return "remote", url, proc
 
 
+#: Said when no CAN interface exists and the session runs over the loopback websocket bus.
+WEBSOCKET_NOTE = (
+    "note: no SocketCAN here, so the session runs over python-can-remote on 127.0.0.1: each "
+    "frame takes ~0.2-0.5 ms and the two processes run at an arbitrary phase, so at "
+    "{rate:g} Hz the commands land 1-2 periods late and the loop may fault (innovation). "
+    "What this transport carries: --set loop.rate_hz=500 --set design.delay_s=0.002 "
+    "--set reference.rpm=600; tracking at full rate needs SocketCAN or a CAN FD adapter.")
+
+
 def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller: str,
                  interface: str | None, channel: str | None, say) -> dict:
     """Run one realtime session; returns paths and both processes' exit codes."""
@@ -92,6 +101,8 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
     cfg_file.write_text(config_to_toml(cfg))
     iface, chan, helper = choose_bus(interface, channel, log_dir)
     say(f"realtime bus: {iface} {chan}")
+    if helper is not None:
+        say(WEBSOCKET_NOTE.format(rate=cfg.loop.rate_hz, period_s=1.0 / cfg.loop.rate_hz))
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     emu = ctl = None
     try:
