@@ -9,6 +9,9 @@
    pre-encoded bytes into an in-memory mcap Writer (the floor of any MCAP writer in Python).
 4. file size: MCAP bytes per minute at 2 kHz for each available compression, flushing every
    50 ms as the recorder does, and the cost of one flush (chunk close).
+5. recorder CPU: the recorder process's CPU time (from /proc) while a 2 kHz producer feeds it
+   for a few seconds, for two poll periods and with the rerun live view saving to a file;
+   the baseline is the same producer's wall time (the share of one core).
 
 Shared 2-core VMs are noisy: every figure is a median over repeats; read the ratios.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 import statistics
 import tempfile
 import time
@@ -195,12 +199,43 @@ def bench_size(out_dir: Path, seconds: float) -> None:
         )
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_recorder_cpu(out_dir: Path, seconds: float) -> None:
+    """Recorder CPU share at 2 kHz for poll periods and the rerun live view."""
+    print(f"5. recorder process CPU while fed at 2 kHz ({seconds:g} s each, share of one core)")
+    rec = new_cycle_record()
+    for label, poll_s, rerun in (("poll 2 ms", 0.002, ""), ("poll 5 ms (default)", 0.005, ""),
+                                 ("poll 5 ms + rerun save", 0.005,
+                                  f"save:{out_dir / 'cpu.rrd'}")):
+        h = RecorderHandle(RecorderConfig(path=out_dir / "cpu.mcap", poll_period_s=poll_s,
+                                          rerun=rerun))
+        h.start()
+        c0, t0, k = _cpu_s(h.pid), time.monotonic(), 0
+        while time.monotonic() - t0 < seconds:
+            rec["cycle"], rec["t_ns"] = k, k * 500_000
+            h.push(rec)
+            k += 1
+            while time.monotonic() < t0 + k / RATE_HZ:
+                pass
+        share = (_cpu_s(h.pid) - c0) / (time.monotonic() - t0)
+        stats = h.stop(20.0)
+        print(f"   {label:27s} {share:6.1%} of a core  ({stats.cycles_written} written, "
+              f"{stats.cycles_dropped} dropped)")
+
+
 def main() -> None:
     """Run all benchmarks and print the results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated 2 kHz run [s]")
     parser.add_argument("--records", type=int, default=200_000, help="throughput test size")
     parser.add_argument("--out-dir", type=Path, default=None, help="scratch directory")
+    parser.add_argument("--cpu-seconds", type=float, default=4.0,
+                        help="length of each recorder-CPU run [s]")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:
         out_dir = args.out_dir or Path(tmp)
@@ -208,6 +243,7 @@ def main() -> None:
         bench_encode()
         bench_throughput(out_dir, args.records)
         bench_size(out_dir, args.seconds)
+        bench_recorder_cpu(out_dir, args.cpu_seconds)
 
 
 if __name__ == "__main__":
