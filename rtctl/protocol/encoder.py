@@ -2,8 +2,8 @@
 
 The builders (`rtctl.protocol.builders`) are the reference: keyword arguments, enum and type
 checks, a `Frame` value. A loop that sends the same message every cycle pays for that
-generality each time (~2.5 µs a frame here); a `FrameEncoder` looks the layout, the CRC table
-and the bounds up once and turns the raw values straight into payload bytes (~1 µs). It
+generality each time (~2.7 µs a frame here); a `FrameEncoder` looks the layout, the CRC table
+and the bounds up once and turns the raw values straight into payload bytes (~0.7 µs). It
 produces the same bytes as the builders (tests/protocol/test_encoder.py checks that over
 random values of every message) and raises ValueError for the same out-of-range values.
 
