@@ -1,7 +1,7 @@
 """Benchmark of the realtime loop: lateness and overruns against a bare loop, recording and
 rerun on/off, compute per cycle.
 
-    python tools/bench_loop.py [--seconds 3] [--fifo] [--json OUT]
+    python tools/bench_loop.py [--seconds 3] [--fifo] [--cpu N] [--json OUT]
 
 The loop runs in realtime on a synthetic bus that hands it what the emulator sends (a valid
 TipPosition every cycle, the AmplifierStatus at plant_sim.status_rate_hz; the position follows
@@ -112,11 +112,13 @@ def realtime_section(rt):
     """The daemon's realtime settings around one loop only, as `rtctl run` applies them
     after starting its recorder: child processes started before (the recorder) stay
     ordinary processes instead of inheriting SCHED_FIFO. Yields the notes."""
+    cpus = os.sched_getaffinity(0)
     notes = apply_realtime_settings(rt)
     try:
         yield notes
     finally:
         restore_gc(rt)
+        os.sched_setaffinity(0, cpus)
         if rt.sched_fifo:
             try:
                 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -242,9 +244,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--fifo", action="store_true",
                     help="run every loop under SCHED_FIFO (needs root or CAP_SYS_NICE)")
+    ap.add_argument("--cpu", type=int, default=-1,
+                    help="pin every loop to this CPU (loop.cpu; the recorder stays unpinned)")
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args(argv)
-    rt = load_config(sets=[f"loop.sched_fifo={'true' if args.fifo else 'false'}"]).loop
+    rt = load_config(sets=[f"loop.sched_fifo={'true' if args.fifo else 'false'}",
+                           f"loop.cpu={args.cpu}"]).loop
     with realtime_section(rt) as notes:       # what this machine grants, for the header
         pass
     results = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
