@@ -3,7 +3,7 @@
 The loop owns time (STYLE #2): absolute deadlines t_k = t0 + k·Δt on `time.monotonic_ns`,
 each reached by a sleep and a short busy-wait tail (loop.busy_wait_us). Per cycle:
 
-    at t_k:          publish(t_k)          TipPosition + AmplifierStatus
+    at t_k:          publish(t_k)          TipPosition (+ AmplifierStatus at its rate)
     at t_k + Δt/2:   consume(t_k)          commands that arrived (the controller replies to
                                            the position within half a period)
                      advance(t_k, Δt)      physics over [t_k, t_{k+1}]; the period's truth
