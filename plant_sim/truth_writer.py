@@ -66,6 +66,8 @@ class TruthWriterConfig:
         start_timeout_s: how long `start` waits for the writer to open the file [s].
         sigterm_grace_s: after a SIGTERM the writer still drains for this long [s] unless
             the parent asks it to stop (or dies) first.
+        heartbeat_timeout_s: a running writer whose last pass is older than this is
+            reported as hung by `check` [s] (a chunk write takes milliseconds).
     """
 
     path: Path
@@ -79,6 +81,7 @@ class TruthWriterConfig:
     start_method: str = "spawn"
     start_timeout_s: float = 20.0
     sigterm_grace_s: float = 2.0
+    heartbeat_timeout_s: float = 1.0
 
     def ring_capacity(self) -> int:
         """Ring slots: ring_seconds of periods, a power of two, at least 64."""
@@ -209,6 +212,10 @@ class TruthWriter:
                     f"{self.path} has no summary, periods after its last chunk are lost")
         if st.get("error_count"):
             return f"truth writer: {st.error_text()}"
+        age_s = st.heartbeat_age_ns() * 1e-9
+        if st.get("phase") == RecorderPhase.RUNNING and age_s > self.config.heartbeat_timeout_s:
+            return (f"truth writer hung: no pass for {age_s:.1f} s (process {self._proc.pid} "
+                    f"alive); periods pile up in the ring and are dropped once it is full")
         return ""
 
     def stats(self) -> TruthWriterStats:

@@ -179,3 +179,26 @@ def test_a_file_that_cannot_be_created_fails_the_start_and_releases_memory(tmp_p
         writer.start()
     assert writer.ring is None or not _shm_exists(writer.ring.name)
     assert writer.stats().phase == "FAILED"
+
+
+def test_a_hung_writer_is_reported_while_it_hangs(tmp_path):
+    """A writer that is alive but makes no pass (here: stopped with SIGSTOP) is reported by
+    `check` once its heartbeat is older than heartbeat_timeout_s; it recovers when resumed."""
+    cfg = load_config(None, SETS)
+    plant = TruthPlant(truth_parameters(cfg))
+    writer = _writer(tmp_path, plant, cfg, heartbeat_timeout_s=0.3)
+    writer.start()
+    try:
+        assert writer.check() == ""
+        os.kill(writer.pid, signal.SIGSTOP)
+        time.sleep(0.6)
+        assert "hung" in writer.check()
+        os.kill(writer.pid, signal.SIGCONT)
+        deadline = time.monotonic() + 5.0
+        while writer.check() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert writer.check() == ""
+    finally:
+        os.kill(writer.pid, signal.SIGCONT)
+        stats = writer.stop()
+    assert stats.phase == "FINISHED" and stats.error_count == 0
