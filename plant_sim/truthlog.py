@@ -91,9 +91,7 @@ class TruthLog:
         self._codec = RecordCodec(TRUTH_DTYPE, TRUTH_MESSAGE)
         if self._codec.wire_dtype is None:
             raise ValueError("TRUTH_DTYPE must have a fixed wire layout (numeric fields only)")
-        # One encoded record: its tag bytes are every record's (the values are overwritten).
-        self._template = np.frombuffer(self._codec.encode(np.zeros(1, TRUTH_DTYPE))[0],
-                                       dtype=self._codec.wire_dtype)
+        self._template = self._codec.wire_template()    # tags set; values overwritten
         self._rec_dtype = message_dtype(self._codec.wire_dtype)
         self._rec = np.empty(0, dtype=self._rec_dtype)   # Message records, grown, reused
         self._encoded = 0                                # records encoded, not yet written

@@ -80,13 +80,23 @@ class RecordCodec:
         layout = _wire_layout(self.fields)
         self.wire_dtype, self._tags = layout if layout else (None, {})
 
+    def wire_template(self, n: int = 1) -> np.ndarray:
+        """``n`` wire records (``wire_dtype``) with every tag filled in and the values zero:
+        fill the fields and ``tobytes()`` is the protobuf encoding. For writers that encode
+        into their own buffers (the truth log); ValueError when the dtype has no fixed wire
+        layout."""
+        if self.wire_dtype is None:
+            raise ValueError(f"{self.full_name}: no fixed wire layout (the dtype has strings)")
+        wire = np.zeros(n, dtype=self.wire_dtype)
+        for tag_name, prefix in self._tags.items():
+            wire[tag_name] = np.frombuffer(prefix, dtype="u1")
+        return wire
+
     def encode(self, batch: np.ndarray) -> list[bytes]:
         """Serialize each record of ``batch`` (array of ``dtype``) to protobuf bytes."""
         if self.wire_dtype is None:
             return [_encode_one(self.message_class, self.fields, rec) for rec in batch]
-        wire = np.empty(len(batch), dtype=self.wire_dtype)
-        for tag_name, prefix in self._tags.items():
-            wire[tag_name] = np.frombuffer(prefix, dtype="u1")
+        wire = self.wire_template(len(batch))
         for pf in self.fields:
             wire[pf.name] = batch[pf.name]
         buf = wire.tobytes()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 from google.protobuf import descriptor_pb2
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -110,3 +111,16 @@ def test_mcap_protobuf_support_writes_and_decodes_the_dynamic_class():
     decoded = [m for _, _, _, m in reader.iter_decoded_messages()]
     assert [m.cycle for m in decoded] == batch["cycle"].tolist()
     assert [m.innovation_m for m in decoded] == batch["innovation_m"].tolist()
+
+
+def test_wire_template_filled_is_the_encoding():
+    codec = RecordCodec(CYCLE_DTYPE, "CycleRecord")
+    batch = random_cycles(5, seed=41)
+    wire = codec.wire_template(len(batch))
+    for name in CYCLE_DTYPE.names:
+        wire[name] = batch[name]
+    size = codec.wire_dtype.itemsize
+    raw = wire.tobytes()
+    assert [raw[i:i + size] for i in range(0, len(raw), size)] == codec.encode(batch)
+    with pytest.raises(ValueError, match="no fixed wire layout"):
+        RecordCodec(EVENT_DTYPE, "EventRecord").wire_template()
