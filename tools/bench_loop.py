@@ -65,7 +65,7 @@ class SyntheticBus(can.BusABC):
                  status_every: int = 1):
         self.proto = protocol
         self.channel_info = "synthetic"
-        self._frames: list[tuple[can.Message, can.Message]] = []
+        self._frames: list[tuple[can.Message, ...]] = []
         tip_c = amp_c = 0
         for k in range(cycles + 2):
             nm, _ = quantize_position_nm(float(y_star[min(k, y_star.size - 1)]))
