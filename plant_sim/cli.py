@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import gc
 import json
 import sys
 import time
@@ -23,7 +22,7 @@ from plant_sim.node import Emulator
 from plant_sim.openloop import play_schedule, schedule_config, truth_tracking
 from plant_sim.params import truth_parameters
 from plant_sim.plant import TruthPlant
-from plant_sim.server import StopFlag, apply_realtime_settings, serve
+from plant_sim.server import StopFlag, serve
 from plant_sim.truth_writer import TruthWriter, TruthWriterConfig, TruthWriterError
 from plant_sim.truthlog import TruthLog, truth_layout
 from rtctl.commands.common import (
@@ -35,6 +34,7 @@ from rtctl.commands.common import (
 )
 from rtctl.config import Config, config_to_toml, load_config, model_hash
 from rtctl.design.schedule import load_schedule
+from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 
 #: serve's truth log is incomplete (writer failed, periods dropped): sysexits EX_IOERR.
 EX_IOERR = 74
@@ -139,12 +139,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         if not args.no_log:       # before the realtime settings: the child must not inherit them
             writer = _truth_writer(cfg, plant, args.log or cfg.log.dir)
-        if cfg.loop.gc_freeze:
-            gc.collect()
-            gc.freeze()
-            gc.disable()
-        for w in apply_realtime_settings(cfg.loop):
-            print(f"plant-sim: warning: {w}", file=sys.stderr)
+        for note in apply_realtime_settings(cfg.loop):     # rtctl run's, gc.freeze included
+            if "failed" in note:
+                print(f"plant-sim: warning: {note}", file=sys.stderr)
         t0 = time.monotonic_ns() + 20 * plant.period_ns
         emu = Emulator(cfg, bus, t0_ns=t0, truth_log=None if writer is None else writer.sink,
                        plant=plant)
@@ -155,7 +152,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         report = serve(emu, busy_wait_us=cfg.loop.busy_wait_us, stop=stop,
                        duration_s=args.duration, truth=writer, warn=_warn)
     finally:
-        gc.enable()
+        restore_gc(cfg.loop)
         if writer is not None:
             truth = writer.stop()          # drains the ring, finishes the file, unlinks
         bus.shutdown()

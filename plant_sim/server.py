@@ -24,9 +24,6 @@ into a ring slot, ~2 µs). A writer that dies or fails is reported in `ServeRepo
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import os
 import signal
 import time
 from collections.abc import Callable
@@ -36,7 +33,6 @@ import numpy as np
 
 from plant_sim.node import Emulator
 from plant_sim.truth_writer import TruthWriter
-from rtctl.config.schema import LoopConfig
 
 #: Cycles whose lateness and work the medians are taken over (the most recent ones); max
 #: and the count of late cycles cover every cycle. Bounded: serve runs for hours.
@@ -81,28 +77,6 @@ class ServeReport:
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
-
-
-def apply_realtime_settings(loop: LoopConfig) -> list[str]:
-    """Honour loop.sched_fifo / priority / cpu / mlockall for this process.
-
-    Returns warnings for settings the OS refused (the loop still runs, without them)."""
-    warnings = []
-    if loop.cpu >= 0:
-        try:
-            os.sched_setaffinity(0, {loop.cpu})
-        except (OSError, ValueError) as e:
-            warnings.append(f"loop.cpu = {loop.cpu}: {e}")
-    if loop.sched_fifo:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop.priority))
-        except (OSError, AttributeError) as e:
-            warnings.append(f"loop.sched_fifo: {e}")
-    if loop.mlockall:
-        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
-        if libc.mlockall(3) != 0:              # MCL_CURRENT | MCL_FUTURE
-            warnings.append(f"loop.mlockall: {os.strerror(ctypes.get_errno())}")
-    return warnings
 
 
 def wait_until(deadline_ns: int, busy_wait_ns: int,
