@@ -61,6 +61,13 @@ class SyntheticBus(can.BusABC):
     so the loop runs its full RUNNING path with small innovations. FD sample times count up
     by one period."""
 
+    @classmethod
+    def for_config(cls, cfg, sched, cycles: int) -> SyntheticBus:
+        """The bus for `cfg` (IDs, classic/FD, rate, status rate) and its schedule's y*."""
+        protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
+        return cls(protocol, sched.y_star_m, cfg.can.fd, int(round(1e9 / cfg.loop.rate_hz)),
+                   cycles, max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)))
+
     def __init__(self, protocol, y_star, fd: bool, period_ns: int, cycles: int,
                  status_every: int = 1):
         self.proto = protocol
@@ -183,11 +190,7 @@ class CollectSink:
 def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rt, rerun: str = "",
                busy_wait_ns: int | None = None) -> dict:
     n = int(seconds * cfg.loop.rate_hz)
-    protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
-    bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd,
-                       int(round(1e9 / cfg.loop.rate_hz)), n + 10,
-                       max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)))
-    busio = BusIO(bus, cfg.can)
+    busio = BusIO(SyntheticBus.for_config(cfg, sched, n + 10), cfg.can)
     rec = None
     inner = NullSink()
     if record:
@@ -224,12 +227,10 @@ SPIN_FRACTION = 0.7
 def lockstep_compute(cfg, sched, cycles: int) -> dict:
     """The same loop and synthetic bus stepped back to back under a simulated clock: compute
     per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees."""
-    protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
     period = int(round(1e9 / cfg.loop.rate_hz))
-    bus = SyntheticBus(protocol, sched.y_star_m, cfg.can.fd, period, cycles + 10,
-                       max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)))
     sink = CollectSink(NullSink(), cycles)
-    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True)
+    loop = ControlLoop(cfg, sched, BusIO(SyntheticBus.for_config(cfg, sched, cycles + 10), cfg.can),
+                       SimClock(), sink, autostart=True)
     for k in range(cycles):
         loop.cycle(k, k * period)
     comp = sink.comp[: sink.i]
