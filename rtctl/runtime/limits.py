@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class CurrentLimits:
-    """|I| ≤ current_limit_A and |I − I_prev| ≤ slew_limit_A_per_s · period_s."""
+    """|I| ≤ current_limit_A and |I − I_prev| ≤ slew_limit_A_per_s · period_s.
+
+    `max_step_A` (the slew limit over one period) is computed once: `clamp_current` runs
+    every cycle."""
     current_limit_A: float
     slew_limit_A_per_s: float
     period_s: float
+    max_step_A: float = field(init=False, repr=False, compare=False)
 
-    @property
-    def max_step_A(self) -> float:
-        return self.slew_limit_A_per_s * self.period_s
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "max_step_A", self.slew_limit_A_per_s * self.period_s)
 
 
 def clamp_current(request_A: float, previous_A: float, limits: CurrentLimits) -> float:
@@ -26,11 +29,19 @@ def clamp_current(request_A: float, previous_A: float, limits: CurrentLimits) ->
     """
     lim = limits.current_limit_A
     prev = previous_A if math.isfinite(previous_A) else 0.0
-    prev = min(max(prev, -lim), lim)
+    if prev > lim:                      # comparisons, not min/max: this runs every cycle
+        prev = lim
+    elif prev < -lim:
+        prev = -lim
     req = request_A if math.isfinite(request_A) else prev
     step = limits.max_step_A
-    req = min(max(req, prev - step), prev + step)
-    return min(max(req, -lim), lim)
+    if req < prev - step:
+        req = prev - step
+    elif req > prev + step:
+        req = prev + step
+    if req > lim:
+        return lim
+    return -lim if req < -lim else req
 
 
 #: The command's resolution on the wire (CurrentCommand carries µA).

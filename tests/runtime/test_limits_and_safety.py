@@ -32,6 +32,20 @@ def test_clamp_never_exceeds_current_or_slew(req, prev, lim, slew, period):
     assert abs(out - start) <= limits.max_step_A * (1 + 1e-12) + 1e-12 * max(1.0, abs(start))
 
 
+
+@settings(max_examples=2000, deadline=None)
+@given(req=anything, prev=anything, lim=st.floats(0.01, 50), slew=st.floats(1, 1e6),
+       period=st.floats(1e-5, 1e-2))
+def test_clamp_is_the_nearest_command_inside_both_limits(req, prev, lim, slew, period):
+    """Against the definition written with min/max: the command nearest the request within
+    the slew window around the (in-range) previous command, then within ±lim."""
+    limits = CurrentLimits(lim, slew, period)
+    start = min(max(prev if math.isfinite(prev) else 0.0, -lim), lim)
+    want = start if not math.isfinite(req) else req
+    step = slew * period
+    want = min(max(min(max(want, start - step), start + step), -lim), lim)
+    assert clamp_current(req, prev, limits) == want
+
 @settings(max_examples=500, deadline=None)
 @given(prev=st.floats(-3, 3), rate=st.floats(1.0, 1e5))
 def test_ramp_reaches_zero_monotonically_within_its_bound(prev, rate):
