@@ -65,10 +65,14 @@ class FrameEncoder:
         return (word | (reg ^ self._xorout)).to_bytes(length, "little")
 
     def message(self, data: bytes, timestamp_s: float = 0.0) -> can.Message:
-        """python-can Message carrying `data` (FD frames with bit-rate switching)."""
-        return can.Message(timestamp=timestamp_s, arbitration_id=self.arbitration_id,
-                           is_extended_id=False, data=data, is_fd=self.is_fd,
-                           bitrate_switch=self.is_fd)
+        """python-can Message carrying `data` (FD frames with bit-rate switching).
+
+        Arguments by position, in `can.Message`'s order (keywords cost twice as much):
+        timestamp, id, is_extended_id, is_remote_frame, is_error_frame, channel, dlc, data,
+        is_fd, is_rx (its default), bitrate_switch."""
+        fd = self.is_fd
+        return can.Message(timestamp_s, self.arbitration_id, False, False, False, None, None,
+                           data, fd, True, fd)
 
 
 def _compile_pack(fields: tuple[tuple[int, int, int, int], ...],

@@ -67,9 +67,11 @@ def test_encoder_bytes_equal_builders(fd):
         assert enc.payload(raws) == frame.data, (kind, raws)
         msg = enc.message(enc.payload(raws))
         ref = to_can_message(frame)
-        assert (msg.arbitration_id, bytes(msg.data), msg.is_fd, msg.bitrate_switch,
-                msg.is_extended_id) == (ref.arbitration_id, bytes(ref.data), ref.is_fd,
-                                        ref.bitrate_switch, ref.is_extended_id)
+        fields = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame",
+                  "is_error_frame", "channel", "dlc", "is_fd", "is_rx", "bitrate_switch",
+                  "error_state_indicator")
+        assert [getattr(msg, f) for f in fields] == [getattr(ref, f) for f in fields]
+        assert bytes(msg.data) == bytes(ref.data)
         n += 1
     assert n == 1500
 
