@@ -132,6 +132,8 @@ class FrameDecoder:
     Attributes (read them, copy them into log records; do not reassign):
       counts:   int64[len(REJECT_KINDS)], rejected frames per kind in RejectKind order.
       accepted: int64[len(MESSAGE_KINDS)], accepted frames per message kind.
+      rejections: int, the sum of `counts` (a reader that copies `counts` every cycle can
+                  compare this one int instead, and copy only when it changed).
     """
 
     def __init__(
@@ -143,6 +145,7 @@ class FrameDecoder:
         self.max_counter_delta = max_counter_delta
         self.counts = np.zeros(len(REJECT_KINDS), dtype=np.int64)
         self.accepted = np.zeros(len(MESSAGE_KINDS), dtype=np.int64)
+        self.rejections = 0
         self._last = [-1] * len(MESSAGE_KINDS)  # last accepted counter, -1 = no reference
         self._by_id = dict(protocol.by_id)
         self._table = protocol.crc_table
@@ -177,22 +180,18 @@ class FrameDecoder:
         path of both bus ends; `decode` is `check` plus the typed frame."""
         plan = self._plan.get(msg.arbitration_id)
         if plan is None or msg.is_extended_id:
-            self.counts[_UNKNOWN_ID] += 1
-            return None
+            return self._reject(_UNKNOWN_ID)
         index, is_fd, length, reg, counter_index, unpack, checks = plan
         if msg.is_fd != is_fd or msg.is_remote_frame or msg.is_error_frame:
-            self.counts[_WRONG_FORMAT] += 1
-            return None
+            return self._reject(_WRONG_FORMAT)
         data = msg.data
         if data is None or len(data) != length:
-            self.counts[_BAD_LENGTH] += 1
-            return None
+            return self._reject(_BAD_LENGTH)
         table = self._table
         for byte in data[1:]:
             reg = table[reg ^ byte]
         if reg ^ self._xorout != data[0]:
-            self.counts[_BAD_CRC] += 1
-            return None
+            return self._reject(_BAD_CRC)
         raws = unpack(int.from_bytes(data, "little"))
         counter = raws[counter_index]
         last = self._last[index]
@@ -200,21 +199,22 @@ class FrameDecoder:
         if last >= 0:
             delta = (counter - last) & 0xF
             if delta == 0:
-                self.counts[_STALE_REPEAT] += 1
-                return None
+                return self._reject(_STALE_REPEAT)
             if delta > self.max_counter_delta:
                 self._last[index] = counter
-                self.counts[_COUNTER_JUMP] += 1
-                return None
+                return self._reject(_COUNTER_JUMP)
             lost = delta - 1
         self._last[index] = counter
         for i, lo, hi, choices in checks:
             raw = raws[i]
             if raw < lo or raw > hi or (choices is not None and raw not in choices):
-                self.counts[_OUT_OF_RANGE] += 1
-                return None
+                return self._reject(_OUT_OF_RANGE)
         self.accepted[index] += 1
         return index, raws, lost
+
+    def _reject(self, kind: int) -> None:
+        self.counts[kind] += 1
+        self.rejections += 1
 
     def decode(self, msg: can.Message) -> Decoded | None:
         """Decoded result of `msg`, or None after counting the rejection kind."""

@@ -99,6 +99,7 @@ def test_decoder_never_raises_over_20000_random_and_mutated_frames():
             assert result is None or result.counter == frames[i].data[1] & 0xF
         total += len(frames)
         assert int(d.counts.sum() + d.accepted.sum()) == len(frames)
+        assert d.rejections == int(d.counts.sum())
         assert d.counts[RejectKind.BAD_CRC] >= len(flipped)  # HD 4: every 1..3-bit error caught
         assert d.accepted.sum() > 0 and d.counts[RejectKind.UNKNOWN_ID] > 0
         assert d.counts[RejectKind.BAD_LENGTH] > 0 and d.counts[RejectKind.WRONG_FORMAT] > 0
