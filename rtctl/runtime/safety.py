@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from rtctl.config.schema import SafetyConfig
 from rtctl.recording.record import LoopState
 
+_CHECKED = frozenset((LoopState.ARMED, LoopState.RUNNING))   # states every check applies in
+
 
 class Fault(enum.IntFlag):
     """Fault bits recorded in `fault_flags` and sent as the heartbeat's fault code."""
@@ -132,10 +134,11 @@ class Supervisor:
         max_overrun_streak + 1 periods therefore faults, however it is split into wake-ups."""
         self.overrun_streak = self.overrun_streak + max(1, x.missed) if x.overrun else 0
         out: list[Transition] = []
-        requests, self.pending = self.pending, []
-        for req in requests:
-            self._handle_request(req, x, out)
-        if self.state in (LoopState.ARMED, LoopState.RUNNING):
+        if self.pending:                  # usually empty: no new list every cycle
+            requests, self.pending = self.pending, []
+            for req in requests:
+                self._handle_request(req, x, out)
+        if self.state in _CHECKED:
             bits = self.check(x)
             if bits:
                 self.faults |= bits
