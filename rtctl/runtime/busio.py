@@ -121,7 +121,7 @@ class BusIO:
     def send_command(self, current_A: float, enable: bool, mode: AmplifierMode,
                      t_ns: int) -> None:
         """One CurrentCommand frame (current in A; FD frames carry the cycle time)."""
-        raws = (self._cmd_counter, 1 if enable else 0, int(mode), current_uA_from_A(current_A))
+        raws = (self._cmd_counter, 1 if enable else 0, mode, current_uA_from_A(current_A))
         if self.fd:
             raws += (time_us_from_ns(t_ns),)
         self._cmd_counter = (self._cmd_counter + 1) & 0xF

@@ -91,7 +91,7 @@ class LQGController:
             return 0.0
         self._z[0, 0] = y_meas_m - self.y_star[j]
         self.kf.update_steadystate(self._z)
-        return float(self.kf.y[0, 0])
+        return self.kf.y.item()
 
     def feedback_field(self, j: int) -> float:
         """δu_{j+1} (A/m) from the current estimate (0 when feedback is off).

@@ -1,4 +1,9 @@
-"""The fixed-rate loop: read → supervise → update → write → record, once per cycle.
+"""The fixed-rate loop, once per cycle: read → correct → supervise → command → write, then
+predict → record.
+
+The estimator's time update, the learning table and the record come after the command frame
+is sent, so the sensor-to-command latency inside a cycle is only read, measurement update,
+supervision, feedback and limits (tools/bench_loop.py measures it).
 
 The loop owns time (STYLE #2). `run` sleeps to absolute deadlines k·period on the injected
 clock; a cycle that wakes a period or more late skips the missed deadlines (counted as
@@ -101,11 +106,12 @@ class ControlLoop:
         self._rec_bytes = self._rec_arr.view(np.uint8)     # CYCLE_STRUCT packs into it
         self._rec = self._rec_arr[0]                        # a view: what the sink gets
         self._inputs = CycleInputs()                        # refilled every cycle
+        self._rejections_seen = -1
+        self._rejected: tuple[int, ...] = ()
         self.counters = LoopCounters()
         self.current_A = 0.0
         self.k_start = -1
         self.last_k = -1
-        self._y: float | None = None
         self.since_sensor = 1 << 30
         self.ramp_rate_A_per_s = 0.0
         self.hb_every = max(1, int(round(cfg.loop.rate_hz / 100.0)))
@@ -138,7 +144,6 @@ class ControlLoop:
         fresh = inp.position_fresh
         self.since_sensor = 0 if fresh else self.since_sensor + 1
         y = inp.position_m if fresh else None
-        self._y = y
         running = sup.state == _RUNNING
         j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
         innovation = ctrl.correct(j, y) if running else 0.0
@@ -163,6 +168,10 @@ class ControlLoop:
             innovation = ctrl.correct(0, y)
         cmd, enable, mode, parts = self._command(j)
         self.busio.send_command(cmd, enable, mode, t_ns)
+        if sup.state == _RUNNING:       # after the send: not on the sensor-to-command path
+            ctrl.predict(j, parts[1])
+            if self.learning is not None:
+                self.learning.observe(j, ctrl.reference(j), y)
         if k % self.hb_every == 0:
             self.busio.send_heartbeat(sup.state, fault_code(sup.faults))
         self.current_A = cmd
@@ -214,9 +223,6 @@ class ControlLoop:
             if abs(cmd * turns - field) > 1e-9 * max(abs(field), 1.0):
                 self.counters.limit_hits += 1
             du_applied = cmd * turns - u_star - corr
-            ctrl.predict(j, du_applied)
-            if self.learning is not None:
-                self.learning.observe(j, ctrl.reference(j), self._y)
             return cmd, True, _MODE_CURRENT, (u_star, du_applied, corr, cmd * turns, est_p, est_v)
         est_p, est_v = ctrl.estimate(j) if j >= 0 else _NO_ESTIMATE
         if state == _ARMED:
@@ -259,6 +265,15 @@ class ControlLoop:
         alive = getattr(self.sink, "alive", None)
         return True if alive is None else bool(alive())
 
+    def _rejected_fields(self) -> tuple[int, ...]:
+        """The record's `rejected` values (uint32, wrapping like the field, spare slots 0),
+        rebuilt only when the decoder has rejected a frame since the last cycle."""
+        decoder = self.busio.decoder
+        if decoder.rejections != self._rejections_seen:
+            self._rejections_seen = decoder.rejections
+            self._rejected = tuple(n & _U32 for n in decoder.counts.tolist()) + _REJECT_PAD
+        return self._rejected
+
     def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts):
         """Pack the fixed-size record in place (one `CYCLE_STRUCT.pack_into`), hand it over."""
         c = self.counters
@@ -268,7 +283,7 @@ class ControlLoop:
             self._rec_bytes, 0, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,
             inp.position_m, self.ctrl.reference(j) if j >= 0 else 0.0, u_star, du, field, cmd,
             est_p, est_v, innovation, sup.state, sup.faults,
-            *[n & _U32 for n in self.busio.rejected.tolist()], *_REJECT_PAD, corr,
+            *self._rejected_fields(), corr,
             FLAG_SENSOR_FRESH if fresh else 0, c.overruns & _U32, c.dropped_records & _U32, j)
         rec = self._rec
         while not self.sink.push(rec):
