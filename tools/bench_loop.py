@@ -1,20 +1,26 @@
 """Benchmark of the realtime loop: lateness and overruns against a bare loop, recording and
-rerun on/off, compute per cycle.
+rerun on/off, compute per cycle and sensor-to-command latency.
 
-    python tools/bench_loop.py [--seconds 3] [--fifo] [--cpu N] [--json OUT]
+    python tools/bench_loop.py [--seconds 3] [--rounds 6] [--fifo] [--cpu N] [--json OUT]
 
 The loop runs in realtime on a synthetic bus that hands it what the emulator sends (a valid
 TipPosition every cycle, the AmplifierStatus at plant_sim.status_rate_hz; the position follows
 the schedule) and swallows what it sends, so the figures are the loop's own: read + decode,
-supervise, Kalman filter, limits, frame build + send, record. The baseline is a bare loop with
-the same absolute-deadline sleep and busy-wait tail doing nothing, measured in the same run. A
-further row busy-waits 70 % of the period (`loop.busy_wait_us`, as on a dedicated core:
-nothing else runs on the loop's CPU between cycles, so its caches stay warm), and a last table
-steps the loop back to back under a simulated clock (warm caches, no timing). Every row runs
-with the daemon's realtime settings from `[loop]` (gc frozen and disabled; `--fifo` adds
-SCHED_FIFO, to the bare loop and the rtctl loop alike), applied around each loop only, after
-its recorder has started, as `rtctl run` does (the recorder stays an ordinary process). These
-machines are shared VMs: compare the ratios, not the absolute numbers.
+supervise, Kalman filter, limits, frame build + send, record. The bus also times each cycle's
+first poll to its command frame: the sensor-to-command latency inside the cycle.
+
+The baseline is a bare loop with the same absolute-deadline sleep and busy-wait tail doing
+nothing. Every variant runs `--rounds` times for `--seconds / --rounds` each, interleaved in
+rounds whose order rotates, so that the host's noise (these are shared VMs) falls on all of
+them alike; a second bare loop in every round ("bare, again") shows what that noise alone
+does to a ratio. Tables give the pooled figures and, per round, the p99 ratio to that round's
+bare loop (median and range). A further variant busy-waits 70 % of the period
+(`loop.busy_wait_us`, as on a dedicated core: nothing else runs on the loop's CPU between
+cycles), and a last table steps the loop back to back under a simulated clock (warm caches,
+no timing). Every block runs with the daemon's realtime settings from `[loop]` (gc frozen and
+disabled; `--fifo` adds SCHED_FIFO, to the bare loop and the rtctl loop alike), applied
+around the loop only, after its recorder has started, as `rtctl run` does (the recorder stays
+an ordinary process). Compare the ratios, not the absolute numbers.
 """
 
 from __future__ import annotations
@@ -87,23 +93,40 @@ class SyntheticBus(can.BusABC):
             else:
                 self._frames.append((to_can_message(tip),))
         self._next = 0
-        self._pending: list = []
+        self._pending: tuple = ()
+        self._i = 0
+        self._command_id = protocol.ids.current_command_id
+        self.io_ns = np.zeros(cycles, dtype=np.int64)
+        self._sent = 0
+        self._t_read = 0
         super().__init__(channel="synthetic")
         self._release()
 
     def _release(self):
-        frames = self._frames[min(self._next, len(self._frames) - 1)]
-        self._pending = list(reversed(frames))      # popped from the end: tip first
+        self._pending = self._frames[min(self._next, len(self._frames) - 1)]   # tip first
+        self._i = 0
         self._next += 1
 
     def _recv_internal(self, timeout):
-        if self._pending:
-            return self._pending.pop(), False
+        i = self._i
+        if i < len(self._pending):
+            if i == 0:
+                self._t_read = time.perf_counter_ns()    # the cycle's first poll
+            self._i = i + 1
+            return self._pending[i], False
         return None, False
 
     def send(self, msg, timeout=None):
-        if msg.arbitration_id == self.proto.ids.current_command_id:
-            self._release()                 # next cycle's frames, as the plant would answer
+        if msg.arbitration_id == self._command_id:
+            n = self._sent
+            if n < self.io_ns.size:     # sensor to command: first poll → command frame
+                self.io_ns[n] = time.perf_counter_ns() - self._t_read
+                self._sent = n + 1
+            self._release()             # next cycle's frames, as the plant would answer
+
+    def shutdown(self):
+        self._frames = []
+        super().shutdown()
 
 
 class NullSink:
@@ -134,11 +157,11 @@ def realtime_section(rt):
 
 
 def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int, rt) -> dict:
+    """The baseline block: the loop's timing skeleton (same sleep, tail and skip rule)."""
     clock = MonotonicClock(busy_wait_ns)
     period = int(round(1e9 / rate_hz))
     n = int(seconds * rate_hz)
     late = np.empty(n, dtype=np.int64)
-    t0 = clock.now_ns() + period
     k = i = 0
     overruns = 0
     with realtime_section(rt):
@@ -149,18 +172,7 @@ def bare_loop(rate_hz: float, seconds: float, busy_wait_ns: int, rt) -> dict:
             late[i] = d
             i += 1
             k += 1
-    return _summary(late, overruns, n, None)
-
-
-def _summary(late_ns, overruns, cycles, compute_ns) -> dict:
-    out = {"cycles": int(cycles), "overruns": int(overruns),
-           "overrun_rate": overruns / max(cycles, 1),
-           "lateness_p50_us": float(np.percentile(late_ns, 50)) / 1e3,
-           "lateness_p99_us": float(np.percentile(late_ns, 99)) / 1e3}
-    if compute_ns is not None:
-        out["compute_p50_us"] = float(np.percentile(compute_ns, 50)) / 1e3
-        out["compute_p99_us"] = float(np.percentile(compute_ns, 99)) / 1e3
-    return out
+    return {"late": late, "overruns": overruns}
 
 
 class CollectSink:
@@ -189,8 +201,10 @@ class CollectSink:
 
 def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rt, rerun: str = "",
                busy_wait_ns: int | None = None) -> dict:
+    """One block of the realtime loop on the synthetic bus (its recorder started first)."""
     n = int(seconds * cfg.loop.rate_hz)
-    busio = BusIO(SyntheticBus.for_config(cfg, sched, n + 10), cfg.can)
+    bus = SyntheticBus.for_config(cfg, sched, n + 10)
+    busio = BusIO(bus, cfg.can)
     rec = None
     inner = NullSink()
     if record:
@@ -206,12 +220,13 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rt, rerun: s
         with realtime_section(rt):
             loop.run(lambda: sink.i >= n)
     finally:
+        bus.shutdown()
         if rec is not None:
             stats = rec.stop(10.0)
-    out = _summary(sink.late[:sink.i], loop.counters.overruns, sink.i, sink.comp[:sink.i])
-    out["final_state"] = loop.sup.state.name
-    out["last_fault"] = loop.counters.last_fault
-    out["running_fraction"] = float(np.mean(sink.state[:sink.i] == LoopState.RUNNING))
+    out = {"late": sink.late[:sink.i], "compute": sink.comp[:sink.i],
+           "running": sink.state[:sink.i] == LoopState.RUNNING,
+           "io": bus.io_ns[:bus._sent], "overruns": loop.counters.overruns,
+           "final_state": loop.sup.state.name, "last_fault": loop.counters.last_fault}
     if rec is not None:
         out["records_written"] = stats.cycles_written
         out["records_dropped"] = stats.cycles_dropped
@@ -223,32 +238,97 @@ def rtctl_loop(cfg, sched, seconds: float, record: bool, tmp: Path, rt, rerun: s
 #: throttling limit).
 SPIN_FRACTION = 0.7
 
+#: The variants of a round, in table order. "bare, again" is the baseline measured a second
+#: time in the same round: its ratio to "bare" is what the host's noise alone gives.
+VARIANTS = (("bare", "bare busy-wait"), ("bare_again", "bare busy-wait, again"),
+            ("record_off", "rtctl, recording off"), ("record_on", "rtctl, recording on"),
+            ("record_rerun_on", "rtctl, recording + rerun on"),
+            ("spin", f"rtctl, recording off, busy-wait {SPIN_FRACTION:.0%} of the period"))
+
+
+def run_block(name: str, cfg, sched, seconds: float, tmp: Path, rt) -> dict:
+    rate = cfg.loop.rate_hz
+    if name.startswith("bare"):
+        return bare_loop(rate, seconds, int(cfg.loop.busy_wait_us * 1e3), rt)
+    if name == "spin":
+        return rtctl_loop(cfg, sched, seconds, False, tmp, rt,
+                          busy_wait_ns=int(SPIN_FRACTION * 1e9 / rate))
+    rerun = f"save:{tmp / f'bench-{rate:.0f}.rrd'}" if name == "record_rerun_on" else ""
+    return rtctl_loop(cfg, sched, seconds, name != "record_off", tmp, rt, rerun=rerun)
+
+
+def interleaved(cfg, sched, seconds: float, rounds: int, tmp: Path, rt) -> dict:
+    """Every variant `rounds` times, a block of seconds / rounds each, in rounds that rotate
+    their order: host noise (other VMs, other tasks) then falls on every variant alike
+    instead of on whichever ran during a noisy second. Returns per variant its blocks."""
+    blocks: dict[str, list[dict]] = {name: [] for name, _ in VARIANTS}
+    names = [name for name, _ in VARIANTS]
+    for r in range(rounds):
+        order = names[r % len(names):] + names[:r % len(names)]
+        for name in order:
+            blocks[name].append(run_block(name, cfg, sched, seconds / rounds, tmp, rt))
+        print(f"  {cfg.loop.rate_hz:.0f} Hz: round {r + 1}/{rounds} done", file=sys.stderr)
+    return blocks
+
+
+def _p(a, q) -> float:
+    return float(np.percentile(a, q)) / 1e3 if len(a) else float("nan")
+
+
+def summarize(blocks: list[dict], bare: list[dict]) -> dict:
+    """Pooled figures of a variant's blocks, and its per-round p99 ratio to the bare loop."""
+    late = np.concatenate([b["late"] for b in blocks])
+    cycles = late.size
+    overruns = sum(b["overruns"] for b in blocks)
+    out = {"cycles": int(cycles), "overruns": int(overruns),
+           "overrun_rate": overruns / max(cycles + overruns, 1),
+           "lateness_p50_us": _p(late, 50), "lateness_p99_us": _p(late, 99),
+           "round_p99_ratio": [_p(b["late"], 99) / max(_p(a["late"], 99), 1e-9)
+                               for b, a in zip(blocks, bare, strict=True)]}
+    if "compute" in blocks[0]:
+        comp = np.concatenate([b["compute"][b["running"]] for b in blocks])
+        io = np.concatenate([b["io"] for b in blocks])
+        out.update(compute_p50_us=_p(comp, 50), compute_p99_us=_p(comp, 99),
+                   io_p50_us=_p(io, 50), io_p99_us=_p(io, 99),
+                   running_fraction=float(np.mean(np.concatenate(
+                       [b["running"] for b in blocks]))),
+                   final_states=sorted({b["final_state"] for b in blocks}),
+                   records_dropped=int(sum(b.get("records_dropped", 0) for b in blocks)))
+    return out
+
 
 def lockstep_compute(cfg, sched, cycles: int) -> dict:
     """The same loop and synthetic bus stepped back to back under a simulated clock: compute
     per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees."""
     period = int(round(1e9 / cfg.loop.rate_hz))
     sink = CollectSink(NullSink(), cycles)
-    loop = ControlLoop(cfg, sched, BusIO(SyntheticBus.for_config(cfg, sched, cycles + 10), cfg.can),
-                       SimClock(), sink, autostart=True)
+    bus = SyntheticBus.for_config(cfg, sched, cycles + 10)
+    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True)
     for k in range(cycles):
         loop.cycle(k, k * period)
+    bus.shutdown()
     comp = sink.comp[: sink.i]
     run = sink.state[: sink.i] == LoopState.RUNNING
+    io = bus.io_ns[: bus._sent]
     return {"cycles": int(sink.i), "running_fraction": float(run.mean()),
-            "compute_p50_us": float(np.percentile(comp[run], 50)) / 1e3,
-            "compute_p99_us": float(np.percentile(comp[run], 99)) / 1e3}
+            "compute_p50_us": _p(comp[run], 50), "compute_p99_us": _p(comp[run], 99),
+            "io_p50_us": _p(io, 50)}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--seconds", type=float, default=3.0,
+                    help="seconds of each variant per rate, over all its rounds (default 3)")
+    ap.add_argument("--rounds", type=int, default=6,
+                    help="interleaved rounds the seconds are split into (default 6)")
     ap.add_argument("--fifo", action="store_true",
                     help="run every loop under SCHED_FIFO (needs root or CAP_SYS_NICE)")
     ap.add_argument("--cpu", type=int, default=-1,
                     help="pin every loop to this CPU (loop.cpu; the recorder stays unpinned)")
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args(argv)
+    if args.rounds < 1 or args.seconds <= 0:
+        ap.error("--rounds must be ≥ 1 and --seconds > 0")
     rt = load_config(sets=[f"loop.sched_fifo={'true' if args.fifo else 'false'}",
                            f"loop.cpu={args.cpu}"]).loop
     with realtime_section(rt) as notes:       # what this machine grants, for the header
@@ -256,8 +336,7 @@ def main(argv=None) -> int:
     results = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                            "python": sys.version.split()[0], "numpy": np.__version__},
                "date": time.strftime("%Y-%m-%d"), "command": " ".join(["python"] + sys.argv),
-               "realtime": notes}
-    rows = []
+               "realtime": notes, "rounds": args.rounds}
     with tempfile.TemporaryDirectory() as tmp:
         for rate, fd in ((2000.0, False), (5000.0, True)):
             # The synthetic peer answers each command, cycle by cycle, and cannot know which
@@ -266,30 +345,19 @@ def main(argv=None) -> int:
             # trips, or one VM stall would end the RUNNING path and the rest of the run would
             # time the cheaper FAULT path (the "cycles RUNNING" column shows it did not).
             sets = [f"loop.rate_hz={rate}", f"can.fd={'true' if fd else 'false'}",
-                    f"reference.duration_s={max(args.seconds * 3, 1.0)}",
+                    f"reference.duration_s={max(args.seconds / args.rounds * 3, 1.0)}",
                     "safety.innovation_limit_m=1.0", "safety.max_overrun_streak=100000",
                     "safety.heartbeat_timeout_s=10.0"]
             cfg = load_config(sets=sets)
             sched = design_schedule(cfg)
-            bare = bare_loop(rate, args.seconds, int(cfg.loop.busy_wait_us * 1e3), rt)
-            off = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp), rt)
-            on = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rt)
-            viewer = f"save:{Path(tmp) / f'bench-{rate:.0f}.rrd'}"
-            rr = rtctl_loop(cfg, sched, args.seconds, True, Path(tmp), rt, rerun=viewer)
-            spin = rtctl_loop(cfg, sched, args.seconds, False, Path(tmp), rt,
-                              busy_wait_ns=int(SPIN_FRACTION * 1e9 / rate))
-            warm = lockstep_compute(cfg, sched, int(args.seconds * rate))
-            results[f"{rate:.0f}"] = {"bare": bare, "record_off": off, "record_on": on,
-                                      "record_rerun_on": rr, "spin": spin, "lockstep": warm}
-            rows.append((rate, bare, off, on, rr, spin))
-    print(render(rows, results))
-    print()
-    print("| rate | compute per cycle, lockstep back to back (warm caches) | p50 µs | p99 µs |")
-    print("|---|---|---|---|")
-    for rate, *_ in rows:
-        w = results[f"{rate:.0f}"]["lockstep"]
-        print(f"| {rate:.0f} Hz | {w['cycles']} cycles, {w['running_fraction']:.0%} RUNNING | "
-              f"{w['compute_p50_us']:.1f} | {w['compute_p99_us']:.1f} |")
+            blocks = interleaved(cfg, sched, args.seconds, args.rounds, Path(tmp), rt)
+            res = {name: summarize(blocks[name], blocks["bare"]) for name, _ in VARIANTS}
+            for name in ("record_on", "record_rerun_on"):
+                res[name]["round_p99_ratio_vs_off"] = summarize(
+                    blocks[name], blocks["record_off"])["round_p99_ratio"]
+            res["lockstep"] = lockstep_compute(cfg, sched, int(args.seconds * rate))
+            results[f"{rate:.0f}"] = res
+    print(render(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0
@@ -299,31 +367,49 @@ def _ratio(a, b):
     return a / b if b > 0 else float("inf")
 
 
-def render(rows, results) -> str:
+def _spread(ratios) -> str:
+    r = np.asarray(ratios)
+    return f"{np.median(r):.2f} [{r.min():.2f}–{r.max():.2f}]"
+
+
+def render(results) -> str:
     m = results["machine"]
     lines = [f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy "
              f"{m['numpy']}; {results['date']}; `{results['command']}`; "
-             f"{'; '.join(results['realtime'])}", "",
+             f"{'; '.join(results['realtime'])}; {results['rounds']} interleaved rounds", "",
              "| rate | loop | lateness p50 µs | p99 µs | overrun rate | compute p50 µs | "
-             "p99 µs | p50 ratio vs bare | p99 ratio vs bare | cycles RUNNING |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for rate, bare, off, on, rr, spin in rows:
-        for name, r in (("bare busy-wait", bare), ("rtctl, recording off", off),
-                        ("rtctl, recording on", on), ("rtctl, recording + rerun on", rr),
-                        (f"rtctl, recording off, busy-wait {SPIN_FRACTION:.0%} of the period",
-                         spin)):
-            comp = (f"{r['compute_p50_us']:.1f} | {r['compute_p99_us']:.1f}"
-                    if "compute_p50_us" in r else "– | –")
+             "p99 µs | sensor→command p50 µs | p50 / bare | p99 / bare | p99 / bare per "
+             "round: median [min–max] | cycles RUNNING |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for rate in ("2000", "5000"):
+        res = results[rate]
+        bare = res["bare"]
+        for name, label in VARIANTS:
+            r = res[name]
+            comp = (f"{r['compute_p50_us']:.1f} | {r['compute_p99_us']:.1f} | "
+                    f"{r['io_p50_us']:.1f}" if "compute_p50_us" in r else "– | – | –")
             running = f"{r['running_fraction']:.0%}" if "running_fraction" in r else "–"
             lines.append(
-                f"| {rate:.0f} Hz | {name} | {r['lateness_p50_us']:.2f} | "
+                f"| {rate} Hz | {label} | {r['lateness_p50_us']:.2f} | "
                 f"{r['lateness_p99_us']:.1f} | {r['overrun_rate']:.4f} | {comp} | "
                 f"{_ratio(r['lateness_p50_us'], bare['lateness_p50_us']):.2f} | "
-                f"{_ratio(r['lateness_p99_us'], bare['lateness_p99_us']):.2f} | {running} |")
-        for name, r in (("recording on / off", on), ("recording + rerun on / off", rr)):
-            lines.append(f"| {rate:.0f} Hz | {name} | | | | | | "
+                f"{_ratio(r['lateness_p99_us'], bare['lateness_p99_us']):.2f} | "
+                f"{_spread(r['round_p99_ratio'])} | {running} |")
+        off = res["record_off"]
+        for name, label in (("record_on", "recording on / off"),
+                            ("record_rerun_on", "recording + rerun on / off")):
+            r = res[name]
+            lines.append(f"| {rate} Hz | {label} | | | | | | | "
                          f"{_ratio(r['lateness_p50_us'], off['lateness_p50_us']):.2f} | "
-                         f"{_ratio(r['lateness_p99_us'], off['lateness_p99_us']):.2f} | |")
+                         f"{_ratio(r['lateness_p99_us'], off['lateness_p99_us']):.2f} | "
+                         f"{_spread(r['round_p99_ratio_vs_off'])} | |")
+    lines += ["", "| rate | lockstep back to back (warm caches) | compute p50 µs | p99 µs | "
+              "sensor→command p50 µs |", "|---|---|---|---|---|"]
+    for rate in ("2000", "5000"):
+        w = results[rate]["lockstep"]
+        lines.append(f"| {rate} Hz | {w['cycles']} cycles, {w['running_fraction']:.0%} "
+                     f"RUNNING | {w['compute_p50_us']:.1f} | {w['compute_p99_us']:.1f} | "
+                     f"{w['io_p50_us']:.1f} |")
     return "\n".join(lines)
 
 

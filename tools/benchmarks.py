@@ -27,7 +27,7 @@ BENCHES = (
     ("Emulator cost per period and lockstep real-time factor", ["bench_plant_sim.py"],
      ["bench_plant_sim.py", "--periods", "1000", "--repeats", "2", "--realtime-s", "1"]),
     ("Loop lateness, overruns, recording on/off, compute per cycle",
-     ["bench_loop.py", "--fifo"], ["bench_loop.py", "--seconds", "1", "--fifo"]),
+     ["bench_loop.py", "--fifo"], ["bench_loop.py", "--seconds", "1", "--rounds", "3", "--fifo"]),
     ("Recording: ring push, recorder throughput, MCAP bytes per minute",
      ["bench_recording.py"], ["bench_recording.py", "--seconds", "2", "--records", "20000"]),
     ("Learning: per-cycle cost", ["bench_learning.py"],
