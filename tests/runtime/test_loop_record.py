@@ -74,3 +74,34 @@ def test_one_product_gives_the_regulator_on_the_total_force():
             tip = ctrl.tip_sel @ x[:, 0]
             assert ctrl.tip_estimate == pytest.approx(
                 (ctrl.tip_pos_star[5] + tip[0], ctrl.tip_vel_star[5] + tip[1]), rel=1e-12)
+
+
+def test_command_is_sent_before_the_time_update_and_the_record():
+    """Sensor-to-command path: the frame goes out right after the feedback and limits; the
+    estimator's predict step (for the next cycle) and the record follow it."""
+    cfg = load_config(sets=["reference.duration_s=0.02", "reference.ramp_s=0.005"])
+    ls = Lockstep(cfg, design_schedule(cfg))
+    loop, order = ls.loop, []
+
+    def spy(obj, name):
+        inner = getattr(obj, name)
+
+        def call(*args, **kwargs):
+            order.append(name)
+            return inner(*args, **kwargs)
+        setattr(obj, name, call)
+
+    try:
+        ls.run_until(0.005)
+        ls.request(Request.START)
+        ls.step()
+        for obj, name in ((loop.busio, "read"), (loop.ctrl, "correct"),
+                          (loop.busio, "send_command"), (loop.ctrl, "predict"),
+                          (loop, "_record")):
+            spy(obj, name)
+        for _ in range(5):
+            ls.step()
+        assert ls.state == LoopState.RUNNING
+    finally:
+        ls.close()
+    assert order == ["read", "correct", "send_command", "predict", "_record"] * 5
