@@ -19,6 +19,11 @@ barrier, so on weakly ordered CPUs (aarch64) this relies on the hundreds of inte
 instructions between the two stores; targets other than x86-64 should check ``cycle`` numbers
 (the reader's gap report does) rather than trust this.
 
+Prefaulting. A new block is a hole in tmpfs: the first write to each 4 KiB page allocates it
+inside a page fault (~3 µs on these VMs), one fault every ~24 cycle records for the whole
+first lap of the ring. The owner writes every slot once at creation, and the owner is the
+producer (the loop's process starts its recorder), so no cycle pays for it.
+
 The producer never blocks and never waits on the consumer: when the ring is full ``push``
 increments ``dropped`` and discards the record (the oldest data, already in the ring, wins).
 """
@@ -76,7 +81,9 @@ class Ring:
         hdr[_I_DTYPE_CRC] = dtype_crc(dtype)
         hdr[_I_MAGIC] = _MAGIC  # last: marks the header complete
         hdr.release()
-        return cls(shm, dtype, capacity, owner=True)
+        ring = cls(shm, dtype, capacity, owner=True)
+        ring._data.view(np.uint8)[:] = 0     # prefault (see the module docstring)
+        return ring
 
     @classmethod
     def attach(cls, name: str, dtype: np.dtype) -> Ring:

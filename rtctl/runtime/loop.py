@@ -116,6 +116,7 @@ class ControlLoop:
         self.ramp_rate_A_per_s = 0.0
         self.hb_every = max(1, int(round(cfg.loop.rate_hz / 100.0)))
         self.lateness_ns = np.zeros(8192, dtype=np.int64)    # recent, for status
+        self.lateness_ns.fill(0)        # written once here: no first-touch page fault later
         self.transitions: list[Transition] = []
         self._recorder_ok_cached = True
         self.recorder_check_every = max(1, int(cfg.loop.rate_hz // 20))   # ~20 Hz

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
 
 import numpy as np
@@ -120,3 +121,30 @@ def test_push_cost_is_a_few_microseconds():
     finally:
         ring.close()
         ring.unlink()
+
+
+def _resident_kib(shm_name: str) -> int:
+    """Rss of this process's mapping of /dev/shm/<shm_name>, from /proc/self/smaps."""
+    rss, inside = 0, False
+    with open("/proc/self/smaps") as f:
+        for line in f:
+            if "-" in line.split(" ", 1)[0]:              # a mapping's header line
+                inside = line.rstrip().endswith("/dev/shm/" + shm_name)
+            elif inside and line.startswith("Rss:"):
+                rss += int(line.split()[1])
+    return rss
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/smaps"),
+                    reason="needs Linux /proc/self/smaps")
+def test_new_ring_is_prefaulted_in_its_owner():
+    """Every page is resident when `create` returns: the producer (the owner) never takes
+    the first-write page fault of a tmpfs hole inside a cycle."""
+    capacity = 1 << 12
+    r = Ring.create(capacity, CYCLE_DTYPE, "prefault")
+    try:
+        want_kib = capacity * CYCLE_DTYPE.itemsize // 1024
+        assert _resident_kib(r.name) >= want_kib
+    finally:
+        r.close()
+        r.unlink()
