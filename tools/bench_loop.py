@@ -355,7 +355,9 @@ def main(argv=None) -> int:
             for name in ("record_on", "record_rerun_on"):
                 res[name]["round_p99_ratio_vs_off"] = summarize(
                     blocks[name], blocks["record_off"])["round_p99_ratio"]
-            res["lockstep"] = lockstep_compute(cfg, sched, int(args.seconds * rate))
+            # within the schedule (its duration covers a block, not the whole run)
+            warm_s = min(args.seconds, 0.9 * cfg.reference.duration_s)
+            res["lockstep"] = lockstep_compute(cfg, sched, int(warm_s * rate))
             results[f"{rate:.0f}"] = res
     print(render(results))
     if args.json:
