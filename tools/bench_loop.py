@@ -1,7 +1,8 @@
 """Benchmark of the realtime loop: lateness and overruns against a bare loop, recording and
 rerun on/off, compute per cycle and sensor-to-command latency.
 
-    python tools/bench_loop.py [--seconds 3] [--rounds 6] [--fifo] [--cpu N] [--json OUT]
+    python tools/bench_loop.py [--seconds 3] [--rounds 6] [--fifo] [--mlockall] [--cpu N]
+                               [--json OUT]
 
 The loop runs in realtime on a synthetic bus that hands it what the emulator sends (a valid
 TipPosition every cycle, the AmplifierStatus at plant_sim.status_rate_hz; the position follows
@@ -323,6 +324,8 @@ def main(argv=None) -> int:
                     help="interleaved rounds the seconds are split into (default 6)")
     ap.add_argument("--fifo", action="store_true",
                     help="run every loop under SCHED_FIFO (needs root or CAP_SYS_NICE)")
+    ap.add_argument("--mlockall", action="store_true",
+                    help="lock the benchmark's memory (loop.mlockall; kept for the whole run)")
     ap.add_argument("--cpu", type=int, default=-1,
                     help="pin every loop to this CPU (loop.cpu; the recorder stays unpinned)")
     ap.add_argument("--json", metavar="OUT")
@@ -330,7 +333,8 @@ def main(argv=None) -> int:
     if args.rounds < 1 or args.seconds <= 0:
         ap.error("--rounds must be ≥ 1 and --seconds > 0")
     rt = load_config(sets=[f"loop.sched_fifo={'true' if args.fifo else 'false'}",
-                           f"loop.cpu={args.cpu}"]).loop
+                           f"loop.cpu={args.cpu}",
+                           f"loop.mlockall={'true' if args.mlockall else 'false'}"]).loop
     with realtime_section(rt) as notes:       # what this machine grants, for the header
         pass
     results = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
