@@ -138,7 +138,7 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ one cycle
     def cycle(self, k: int, t_ns: int, lateness_ns: int = 0, overrun: bool = False) -> None:
-        """Read, supervise, update, write and record cycle k at loop time t_ns."""
+        """Cycle k at loop time t_ns: read, correct, supervise, command, send, predict, record."""
         wall0 = time.perf_counter_ns()
         sup, ctrl = self.sup, self.ctrl
         inp = self.busio.read(t_ns, sup.pending)
