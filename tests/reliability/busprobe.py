@@ -3,8 +3,10 @@ every frame the daemon sends, and a feeder thread playing sensor and amplifier."
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
+import uuid
 
 import can
 
@@ -57,3 +59,20 @@ def feeder(channel: str, stop: threading.Event) -> None:
         bus.shutdown()
 
 
+
+
+@contextlib.contextmanager
+def live_bus(tag: str):
+    """A fresh virtual channel with a listener on it and the feeder playing sensor and
+    amplifier; yields (channel, listener). The feeder stops and the listener closes on exit."""
+    channel = f"{tag}-{uuid.uuid4().hex}"
+    listener = Listener(channel)
+    stop = threading.Event()
+    thread = threading.Thread(target=feeder, args=(channel, stop), daemon=True)
+    thread.start()
+    try:
+        yield channel, listener
+    finally:
+        stop.set()
+        thread.join(2.0)
+        listener.close()

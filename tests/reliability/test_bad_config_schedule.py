@@ -5,7 +5,6 @@ on the bus (a listener on the same virtual channel sees every frame the daemon s
 
 from __future__ import annotations
 
-import threading
 import uuid
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from rtctl.protocol import (
     CurrentCommandFrame,
 )
 from tests.logtools.helpers import run_cli
-from tests.reliability.busprobe import LENIENT, SETS, Listener, feeder
+from tests.reliability.busprobe import LENIENT, SETS, Listener, live_bus
 
 
 def _sets(extra=()):
@@ -159,21 +158,12 @@ def test_check_with_a_good_schedule_energizes_nothing(capsys, tmp_path, files):
 def test_listener_sees_an_armed_daemon_energize(capsys, tmp_path, files):
     """The control: with a good schedule and a live sensor the daemon arms (enable = 1), so
     the listener would have caught a bad file that energized the amplifier."""
-    channel = f"rel-cfg-{uuid.uuid4().hex}"
-    listener = Listener(channel)
-    stop = threading.Event()
-    thread = threading.Thread(target=feeder, args=(channel, stop), daemon=True)
-    thread.start()
-    try:
+    with live_bus("rel-cfg") as (channel, listener):
         argv = ["run", "--schedule", files["good"], "--interface", "virtual", "--channel",
                 channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
                 "--max-seconds", "1.0", *_sets(LENIENT)]
         rc, out, err = run_cli(argv, capsys)
-    finally:
-        stop.set()
-        thread.join(2.0)
-    frames = listener.frames()
-    listener.close()
+        frames = listener.frames()
     assert rc == 0, err
     assert "IDLE -> ARMED" in out, out
     assert _energized(frames) > 0

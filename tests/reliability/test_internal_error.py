@@ -4,9 +4,6 @@ setpoint until the amplifier's own watchdog, then fails loudly."""
 
 from __future__ import annotations
 
-import threading
-import uuid
-
 import pytest
 
 from rtctl.config import load_config
@@ -15,7 +12,7 @@ from rtctl.design.schedule import save_schedule
 from rtctl.protocol import AmplifierMode, CurrentCommandFrame
 from rtctl.runtime.controller import LQGController
 from tests.logtools.helpers import run_cli
-from tests.reliability.busprobe import LENIENT, SETS, Listener, feeder
+from tests.reliability.busprobe import LENIENT, SETS, live_bus
 
 
 @pytest.fixture(scope="module")
@@ -36,24 +33,16 @@ def test_exception_in_the_loop_disables_the_amplifier(capsys, tmp_path, schedule
         return real(self, j, y)
 
     monkeypatch.setattr(LQGController, "correct", failing)
-    channel = f"rel-bug-{uuid.uuid4().hex}"
-    listener = Listener(channel)
-    stop = threading.Event()
-    thread = threading.Thread(target=feeder, args=(channel, stop), daemon=True)
-    thread.start()
-    try:
+    with live_bus("rel-bug") as (channel, listener):
         argv = ["run", "--schedule", schedule, "--interface", "virtual", "--channel",
                 channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
                 "--autostart", "--max-seconds", "5",
                 *[a for x in (*SETS, *LENIENT) for a in ("--set", x)]]
         with pytest.raises(RuntimeError, match="injected bug"):
             run_cli(argv, capsys)
-    finally:
-        stop.set()
-        thread.join(2.0)
+        frames = listener.frames()
     out = capsys.readouterr().out
-    cmds = [f for f in listener.frames() if isinstance(f, CurrentCommandFrame)]
-    listener.close()
+    cmds = [f for f in frames if isinstance(f, CurrentCommandFrame)]
     assert "ARMED -> RUNNING" in out and "amplifier disabled" in out, out
     assert any(f.enable and f.current_A != 0.0 for f in cmds)       # it was energized
     last = cmds[-1]
