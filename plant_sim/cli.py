@@ -1,9 +1,10 @@
 """`plant-sim` command line: `serve` (realtime on a bus) and `open-loop` (play a schedule).
 
-Exit codes: 0 ok, 65 bad schedule (EX_DATAERR), 69 bus unavailable (EX_UNAVAILABLE),
-73 cannot create the log (EX_CANTCREAT), 74 serve's truth log is incomplete (EX_IOERR: its
-writer failed or periods were dropped; the report says what), 78 configuration error
-(EX_CONFIG).
+Exit codes (`rtctl.host.exitcodes`): 0 ok, 65 bad schedule (EX_DATAERR), 69 bus unavailable
+(EX_UNAVAILABLE), 70 internal error (EX_SOFTWARE: one line names it and the file holding its
+traceback; `plant-sim --debug` prints the traceback), 73 cannot create the log (EX_CANTCREAT),
+74 serve's truth log is incomplete (EX_IOERR: its writer failed or periods were dropped; the
+report says what), 78 configuration error (EX_CONFIG), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -25,24 +26,28 @@ from plant_sim.plant import TruthPlant
 from plant_sim.server import StopFlag, serve
 from plant_sim.truth_writer import TruthWriter, TruthWriterConfig, TruthWriterError
 from plant_sim.truthlog import TruthLog, truth_layout
-from rtctl.commands.common import (
-    EX_CANTCREAT,
-    EX_UNAVAILABLE,
+from rtctl.config import Config, ConfigError, config_to_toml, load_config, model_hash
+from rtctl.design.schedule import ScheduleError, load_schedule
+from rtctl.host.cli import (
     CommandError,
+    UserError,
     add_config_options,
+    add_debug_option,
     run_command,
+    set_crash_dir,
 )
-from rtctl.config import Config, config_to_toml, load_config, model_hash
-from rtctl.design.schedule import load_schedule
-from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
+from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_IOERR, EX_UNAVAILABLE
+from rtctl.host.realtime import apply_realtime_settings, restore_gc
 
-#: serve's truth log is incomplete (writer failed, periods dropped): sysexits EX_IOERR.
-EX_IOERR = 74
+#: The errors that are the user's to fix (anything else is internal: exit 70).
+USER_ERRORS = (UserError(ConfigError, "configuration error", EX_CONFIG),
+               UserError(ScheduleError, "schedule error", EX_DATAERR))
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="plant-sim", description="Emulated amplifier, "
                                 "Terfenol-D transducer and position sensor on CAN.")
+    add_debug_option(p)
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("serve", help="run the emulator in real time on a CAN bus")
     add_config_options(s)
@@ -131,6 +136,7 @@ def open_bus(cfg: Config) -> can.BusABC:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, _serve_sets(args))
+    set_crash_dir(args, args.log or cfg.log.dir)
     plant = TruthPlant(truth_parameters(cfg))
     stop = StopFlag()
     stop.install()
@@ -183,6 +189,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------- open-loop
 def cmd_open_loop(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, args.sets)
+    if args.log:
+        set_crash_dir(args, args.log)
     schedule = load_schedule(args.schedule)
     design_cfg = schedule_config(schedule)
     cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop,
@@ -229,7 +237,7 @@ _COMMANDS = {"serve": cmd_serve, "open-loop": cmd_open_loop}
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return run_command(_COMMANDS[args.command], args, prog="plant-sim")
+    return run_command(_COMMANDS[args.command], args, "plant-sim", USER_ERRORS)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """`rtctl` command line: one subcommand per job; see `rtctl --help`.
 
-Exit codes follow sysexits: 0 ok, 1 failure (e.g. a design that did not converge), 2 usage,
-3 lossy recovery (`rtctl log recover`), 65 bad data (schedule or log file), 66 missing input,
-69 bus unavailable, 70 internal error, 73 cannot create output, 78 bad configuration.
+Exit codes follow sysexits (`rtctl.host.exitcodes`): 0 ok, 1 failure (e.g. a design that did
+not converge), 2 usage, 3 lossy recovery (`rtctl log recover`), 64 bad option value, 65 bad data
+(schedule, learned table or log file), 66 missing input, 69 bus unavailable, 70 internal error
+(one line names it and the file holding its traceback; `rtctl --debug` prints the traceback),
+73 cannot create output, 74 incomplete output, 78 bad configuration, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ import sys
 
 from rtctl.commands import (
     can_cmd,
-    common,
     compare_cmd,
     config_cmd,
     design_cmd,
@@ -25,6 +26,16 @@ from rtctl.commands import (
     status_cmd,
     sweep_cmd,
 )
+from rtctl.config import ConfigError
+from rtctl.design.nonlinear import DesignError
+from rtctl.design.schedule import ScheduleError
+from rtctl.host.cli import UserError, add_debug_option, run_command
+from rtctl.host.exitcodes import EX_CONFIG, EX_DATAERR, EX_FAIL
+
+#: The errors that are the user's to fix (anything else is internal: exit 70).
+USER_ERRORS = (UserError(ConfigError, "configuration error", EX_CONFIG),
+               UserError(ScheduleError, "schedule error", EX_DATAERR),
+               UserError(DesignError, "design failed", EX_FAIL))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "offline nonlinear design, a fixed-rate LQG loop over CAN, MCAP logs.",
         epilog="Every command takes --config FILE and repeated --set section.key=value "
                "(e.g. --set loop.rate_hz=5000 --set plant_sim.mismatch.kL=1.1).")
+    add_debug_option(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in (sim_cmd, design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd,
                    inspect_cmd, log_cmd, replay_cmd, compare_cmd, can_cmd, sweep_cmd):
@@ -44,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    return common.run_command(args.func, args)
+    return run_command(args.func, args, "rtctl", USER_ERRORS)
 
 
 if __name__ == "__main__":

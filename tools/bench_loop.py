@@ -41,6 +41,7 @@ import numpy as np
 
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
+from rtctl.host.realtime import apply_realtime_settings, restore_gc
 from rtctl.protocol import (
     AmplifierState,
     build_amplifier_status,
@@ -56,7 +57,6 @@ from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import MonotonicClock, SimClock, wait_for_cycle
 from rtctl.runtime.loop import ControlLoop
-from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 
 
 class SyntheticBus(can.BusABC):

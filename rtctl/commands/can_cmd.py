@@ -6,7 +6,8 @@ import argparse
 
 import can
 
-from rtctl.commands.common import EX_DATAERR, EX_NOINPUT, EX_UNAVAILABLE, CommandError
+from rtctl.host.cli import CommandError
+from rtctl.host.exitcodes import EX_DATAERR, EX_NOINPUT, EX_UNAVAILABLE
 from rtctl.runtime.capture import play_capture
 
 

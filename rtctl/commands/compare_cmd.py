@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from rtctl.commands.common import CommandError, print_json
 from rtctl.commands.inspect_cmd import open_log, um
+from rtctl.host.cli import CommandError, print_json
 from rtctl.logtools.report import log_report
 
 #: Table columns: (header, width, cell formatter of one report).

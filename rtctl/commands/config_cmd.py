@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from rtctl.commands.common import add_config_options, config_from_args
 from rtctl.config import config_to_toml
+from rtctl.host.cli import add_config_options, config_from_args
 
 
 def register(sub) -> None:

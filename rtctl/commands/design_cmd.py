@@ -5,16 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.commands.common import (
-    EX_CANTCREAT,
+from rtctl.design.pipeline import KINDS, design_schedule, schedule_summary
+from rtctl.design.schedule import save_schedule
+from rtctl.host.cli import (
     CommandError,
     add_config_options,
     config_from_args,
     print_json,
     progress_printer,
 )
-from rtctl.design.pipeline import KINDS, design_schedule, schedule_summary
-from rtctl.design.schedule import save_schedule
+from rtctl.host.exitcodes import EX_CANTCREAT
 
 
 def register(sub) -> None:

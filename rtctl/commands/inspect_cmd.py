@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.commands.common import EX_CANTCREAT, EX_DATAERR, EX_NOINPUT, CommandError, print_json
+from rtctl.host.cli import CommandError, print_json
+from rtctl.host.exitcodes import EX_CANTCREAT, EX_DATAERR, EX_NOINPUT
 from rtctl.logtools.csv_export import write_records_csv
 from rtctl.logtools.plot import log_figure
 from rtctl.logtools.report import log_report

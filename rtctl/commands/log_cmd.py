@@ -10,15 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.commands.common import (
-    EX_CANTCREAT,
-    EX_DATAERR,
-    EX_FAIL,
-    EX_NOINPUT,
-    EX_OK,
-    CommandError,
-    print_json,
-)
+from rtctl.host.cli import CommandError, print_json
+from rtctl.host.exitcodes import EX_CANTCREAT, EX_DATAERR, EX_FAIL, EX_NOINPUT, EX_OK
 from rtctl.logtools.salvage import COMPLETE, EMPTY, LOSSY, salvage
 from rtctl.recording.scan import LogError
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.commands.common import EX_CANTCREAT, EX_UNAVAILABLE, CommandError
 from rtctl.commands.inspect_cmd import open_log
+from rtctl.host.cli import CommandError
+from rtctl.host.exitcodes import EX_CANTCREAT, EX_UNAVAILABLE
 from rtctl.logtools.replay import send_replay
 from rtctl.recording.live import DEFAULT_CONNECT_URL, RerunSpec
 

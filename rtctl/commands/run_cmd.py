@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.commands.common import CommandError, add_config_options, config_from_args
+from rtctl.host.cli import CommandError, add_config_options, config_from_args, set_crash_dir
+from rtctl.host.exitcodes import EX_USAGE
+from rtctl.recording.live import parse_rerun_spec
 from rtctl.runtime.daemon import DaemonError, RunOptions, run_daemon
 from rtctl.runtime.loop import CONTROLLERS
 
@@ -44,6 +46,11 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    try:
+        parse_rerun_spec(args.rerun)
+    except ValueError as e:
+        raise CommandError(f"--rerun: {e}", EX_USAGE) from None
+    set_crash_dir(args, args.log or cfg.log.dir)
     opt = RunOptions(args.schedule, args.interface, args.channel, args.log, args.rerun,
                      args.autostart, args.check, args.controller,
                      Path(args.socket) if args.socket else None, args.max_seconds,
@@ -52,5 +59,3 @@ def run(args: argparse.Namespace) -> int:
         return run_daemon(cfg, opt)
     except DaemonError as e:
         raise CommandError(str(e), e.exit_code) from None
-    except ValueError as e:          # e.g. a malformed --rerun spec
-        raise CommandError(str(e), 64) from None

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from rtctl.commands.common import print_json
 from rtctl.commands.design_cmd import print_summary
 from rtctl.design.pipeline import schedule_summary
 from rtctl.design.schedule import load_schedule
+from rtctl.host.cli import print_json
 
 
 def register(sub) -> None:

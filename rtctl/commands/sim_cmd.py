@@ -5,14 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.commands.common import (
+from rtctl.config import load_config
+from rtctl.host.cli import (
     CommandError,
     add_config_options,
     config_from_args,
     print_json,
     progress_printer,
+    set_crash_dir,
 )
-from rtctl.config import load_config
+from rtctl.host.exitcodes import EX_USAGE
+from rtctl.recording.live import parse_rerun_spec
 from rtctl.runtime.loop import CONTROLLERS
 from rtctl.sim.realtime import RealtimeError
 from rtctl.sim.run import simulate, simulate_realtime
@@ -55,6 +58,11 @@ def run(args: argparse.Namespace) -> int:
         sets.append(f"reference.duration_s={args.duration}")
     cfg = load_config(args.config, sets) if args.duration is not None else config_from_args(args)
     root = Path(args.log or cfg.log.dir)
+    try:
+        parse_rerun_spec(args.rerun)
+    except ValueError as e:
+        raise CommandError(f"--rerun: {e}", EX_USAGE) from None
+    set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
     names = COMPARE if args.compare else (args.controller,)
     reports = {}

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from rtctl.commands.common import EX_UNAVAILABLE, CommandError
+from rtctl.host.cli import CommandError
+from rtctl.host.exitcodes import EX_UNAVAILABLE
 from rtctl.runtime.control_socket import default_socket_path, send_command
 
 _HELP = {"status": "show the daemon's state, cycles, overruns, lateness, last fault, log",

@@ -7,14 +7,9 @@ import os
 import sys
 from pathlib import Path
 
-from rtctl.commands.common import (
-    EX_FAIL,
-    EX_UNAVAILABLE,
-    CommandError,
-    add_config_options,
-    print_json,
-)
 from rtctl.config import load_config
+from rtctl.host.cli import CommandError, add_config_options, print_json
+from rtctl.host.exitcodes import EX_FAIL, EX_UNAVAILABLE
 from rtctl.runtime.loop import CONTROLLERS
 from rtctl.sweep.engine import ENGINES, EngineUnavailable, make_engine
 from rtctl.sweep.run import SweepSpec, prepare, run_sweep

@@ -19,6 +19,8 @@ import can
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
+from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_UNAVAILABLE
+from rtctl.host.realtime import apply_realtime_settings, restore_gc
 from rtctl.protocol import AmplifierMode
 from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
@@ -29,11 +31,9 @@ from rtctl.runtime.clock import MonotonicClock
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
 from rtctl.runtime.learning import learner_for, load_table, save_table, table_path
 from rtctl.runtime.loop import ControlLoop
-from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 from rtctl.runtime.safety import Request
 from rtctl.runtime.sdnotify import SystemdNotifier
 
-EX_DATAERR, EX_UNAVAILABLE, EX_CONFIG = 65, 69, 78
 _REQ = {"start": Request.START, "stop": Request.STOP, "clear": Request.CLEAR,
         "arm": Request.ARM}
 
@@ -157,7 +157,7 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     except OSError as e:
         hint = "" if isinstance(e, PermissionError) else "; choose a shorter --socket path"
         raise DaemonError(f"control socket {server.path}: cannot listen ({e}){hint}",
-                          73) from None
+                          EX_CANTCREAT) from None
     try:
         rec.start()
     except BaseException:

@@ -8,8 +8,8 @@ import stat
 
 from rtctl.cli import main
 from rtctl.config import default_config
+from rtctl.host.realtime import apply_realtime_settings, restore_gc
 from rtctl.runtime.control_socket import ControlServer, send_command
-from rtctl.runtime.realtime import apply_realtime_settings, restore_gc
 from rtctl.runtime.sdnotify import SystemdNotifier
 
 

@@ -1,0 +1,189 @@
+"""Command-line pieces shared by `rtctl` and `plant-sim`: configuration options, running a
+subcommand with errors mapped to one line and an exit code, progress and JSON output.
+
+`run_command` knows no error type of either program: the caller passes the errors that are
+the user's (`UserErrors`: exception type, what to call it, exit code). Anything else that
+escapes a command is a bug: exit 70 (EX_SOFTWARE) with one line saying what failed and where
+the full traceback was written: the folder the command registered with `set_crash_dir` (its
+log folder), else the system temporary folder; with `--debug` the traceback goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from rtctl.config import Config, load_config
+from rtctl.host.exitcodes import EX_FAIL, EX_INTERRUPTED, EX_OK, EX_SOFTWARE
+
+
+class CommandError(RuntimeError):
+    """A failure the user can act on: message plus exit code."""
+
+    def __init__(self, message: str, exit_code: int = EX_FAIL) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass(frozen=True)
+class UserError:
+    """An exception type that is the user's to fix: printed as `<prog>: <label>: <message>`
+    (no label: `<prog>: <message>`) and exiting `exit_code`."""
+
+    kind: type[BaseException]
+    label: str
+    exit_code: int
+
+
+#: Always known: a command's own `CommandError` carries its exit code.
+COMMAND_ERROR = UserError(CommandError, "", EX_FAIL)
+_PACKAGES = ("rtctl", "plant_sim", "tools")
+
+
+def add_debug_option(p: argparse.ArgumentParser) -> None:
+    """The global --debug option (before the subcommand: `rtctl --debug sim`)."""
+    p.add_argument("--debug", action="store_true",
+                   help="on an internal error, print the full traceback to stderr (instead "
+                        "of writing it to a file)")
+
+
+def add_config_options(p: argparse.ArgumentParser) -> None:
+    """--config FILE and repeated --set section.key=value."""
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file (defaults: the "
+                   "built-in machining scenario)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key, e.g. --set loop.rate_hz=5000 (repeatable; values "
+                        "are TOML: numbers, true/false, \"strings\", [lists]; a bare word is a "
+                        "string)")
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    return load_config(args.config, args.sets)
+
+
+def set_crash_dir(args: argparse.Namespace, folder: str | Path) -> None:
+    """Register the command's session or log folder: an internal error's traceback goes
+    there (when it can be written there)."""
+    args.crash_dir = Path(folder)
+
+
+def run_command(func: Callable[[argparse.Namespace], int], args: argparse.Namespace,
+                prog: str = "rtctl", known: Sequence[UserError] = ()) -> int:
+    """Run a subcommand: its return value, or the exit code of what it raised.
+
+    `known` errors (and `CommandError`) print one line and exit with their code; SIGINT
+    exits 130; a closed stdout (`rtctl inspect --json LOG | head`) exits 0; anything else is
+    an internal error (exit 70, see the module docstring).
+    """
+    try:
+        return int(func(args) or EX_OK)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EX_INTERRUPTED
+    except BrokenPipeError:
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return EX_OK
+    except Exception as e:  # noqa: BLE001 - every escape becomes one line and an exit code
+        for entry in (*known, COMMAND_ERROR):
+            if isinstance(e, entry.kind):
+                label = f"{entry.label}: " if entry.label else ""
+                print(f"{prog}: {label}{e}", file=sys.stderr)
+                return e.exit_code if isinstance(e, CommandError) else entry.exit_code
+        return report_internal_error(e, prog, getattr(args, "crash_dir", None),
+                                     debug=bool(getattr(args, "debug", False)))
+
+
+def report_internal_error(e: BaseException, prog: str, crash_dir: Path | None, *,
+                          debug: bool = False) -> int:
+    """One line on stderr naming the error, where it was raised and where its traceback is;
+    the traceback into a file in `crash_dir` (else the temporary folder), or to stderr with
+    `debug`. Returns EX_SOFTWARE."""
+    text = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+    what = f"{prog}: internal error: {type(e).__name__}: {e} (in {raised_where(e)})"
+    if debug:
+        sys.stderr.write(text)
+        print(f"{what}; traceback above", file=sys.stderr)
+        return EX_SOFTWARE
+    path = _write_traceback(text, prog, crash_dir)
+    where = f"full traceback in {path}" if path else "traceback follows"
+    print(f"{what}; {where}", file=sys.stderr)
+    if path is None:
+        sys.stderr.write(text)
+    return EX_SOFTWARE
+
+
+def raised_where(e: BaseException) -> str:
+    """`file:line in function` of the innermost frame of this project that `e` passed
+    through (file relative to the project root; the innermost frame if none is ours)."""
+    frames = traceback.extract_tb(e.__traceback__)
+    if not frames:
+        return "unknown place"
+    root = Path(__file__).resolve().parents[2]
+    ours = []
+    for f in frames:
+        try:
+            rel = Path(f.filename).resolve().relative_to(root)
+        except (ValueError, OSError):
+            continue
+        if rel.parts and rel.parts[0] in _PACKAGES:
+            ours.append((rel, f))
+    rel, f = ours[-1] if ours else (Path(frames[-1].filename), frames[-1])
+    return f"{rel}:{f.lineno} in {f.name}"
+
+
+def _write_traceback(text: str, prog: str, crash_dir: Path | None) -> Path | None:
+    """The traceback into `<folder>/<prog>-crash-<UTC stamp>-<pid>.txt`: `crash_dir` first,
+    the temporary folder second; None if neither can be written."""
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    name = f"{prog}-crash-{stamp}-{os.getpid()}.txt"
+    folders = ([crash_dir] if crash_dir is not None else []) + [Path(tempfile.gettempdir())]
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / name
+            path.write_text(text)
+            return path
+        except OSError:
+            continue
+    return None
+
+
+def print_json(obj) -> None:
+    print(json.dumps(obj, indent=2, sort_keys=True, default=_json_default))
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def progress_printer(label: str, quiet: bool = False) -> Callable[..., None]:
+    """A progress callback writing one updating line to stderr (if it is a terminal)."""
+    tty = sys.stderr.isatty()
+
+    def show(*values) -> None:
+        if quiet:
+            return
+        text = f"{label}: " + "  ".join(str(v) for v in values)
+        if tty:
+            sys.stderr.write("\r" + text[:120].ljust(120))
+        else:
+            sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+    show.done = lambda: (sys.stderr.write("\n") if tty and not quiet else None)
+    return show
