@@ -26,7 +26,7 @@ import numpy as np
 
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
-from rtctl.runtime.learning import RepetitiveLearner, learner_from_config, update_table
+from rtctl.learning import RepetitiveLearner, learner_from_config, update_table
 
 
 def _bare(table: np.ndarray, n: int, j0: int, cycles: int) -> np.ndarray:

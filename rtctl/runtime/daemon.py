@@ -21,6 +21,7 @@ from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
 from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_UNAVAILABLE
 from rtctl.host.realtime import apply_realtime_settings, restore_gc
+from rtctl.learning import learner_for, load_table, save_table, table_path
 from rtctl.protocol import AmplifierMode
 from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
@@ -29,7 +30,6 @@ from rtctl.runtime.busio import BusIO
 from rtctl.runtime.capture import CapturingBus
 from rtctl.runtime.clock import MonotonicClock
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
-from rtctl.runtime.learning import learner_for, load_table, save_table, table_path
 from rtctl.runtime.loop import ControlLoop
 from rtctl.runtime.safety import Request
 from rtctl.runtime.sdnotify import SystemdNotifier

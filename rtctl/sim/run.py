@@ -10,8 +10,8 @@ from pathlib import Path
 from rtctl.config import Config, model_hash
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
+from rtctl.learning import learner_for, save_table
 from rtctl.recording.reader import read_session
-from rtctl.runtime.learning import learner_for, save_table
 from rtctl.sim.figure import session_figure
 from rtctl.sim.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 from rtctl.sim.session import run_lockstep

@@ -13,9 +13,7 @@ import pytest
 from rtctl.config import ConfigError, load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import Schedule, ScheduleError
-from rtctl.recording.reader import read_session
-from rtctl.recording.record import LoopState
-from rtctl.runtime.learning import (
+from rtctl.learning import (
     LearningError,
     LearningTableError,
     RepetitiveLearner,
@@ -30,6 +28,8 @@ from rtctl.runtime.learning import (
     update_table,
     zero_phase_lowpass,
 )
+from rtctl.recording.reader import read_session
+from rtctl.recording.record import LoopState
 from rtctl.sim.run import session_report
 from rtctl.sim.session import run_lockstep
 

@@ -89,7 +89,7 @@ def test_learning_row_converges_under_mismatch(tmp_path):
     assert len(revs) >= 10 and min(lqg["revolution_rms_error_m"]) > 2e-6
     assert max(revs[9:]) <= 0.5e-6 and revs[0] > 2 * revs[-1]
     assert learn["limit_violations"] == 0 and learn["final_state"] == "DONE"
-    from rtctl.runtime.learning import load_table
+    from rtctl.learning import load_table
     from rtctl.sim.run import cached_schedule
     sched, _ = cached_schedule(cfg, "nonlinear", tmp_path / ".cache")
     table = load_table(learn["learning_table"], sched)

@@ -1,0 +1,163 @@
+"""Repetitive (plug-in, per-period ILC) correction of the field schedule across revolutions:
+the part that runs in the loop.
+
+The loop adds a learned table to the schedule (see `rtctl.runtime.loop`):
+
+    u_{j+1} = u*_{j+1} + w_{j+1}·c[(j+1) mod N] + δu_{j+1}          (then current/slew clamp)
+
+with N the samples of one profile period (one lobe: 3000 rpm × 2 lobes at 2 kHz gives N = 20)
+and w_j ∈ [0, 1] the ramp fade (1 in the periodic window, the reference's envelope in the
+ramps). In the periodic window the error e_j = r_j − y_j of each RUNNING cycle is stored at its
+phase (O(1)); when a whole aligned period has been seen, the table is updated once, on the
+period's DFT (k = 0..N/2, ω_k = 2πk/N), in force coordinates v_i = g_i c_i (N):
+
+    V_k ← q_k V_k + learn_k E_k,   learn_k = q_k L e^{iω_k(ℓ−1)} Ĥ_k,
+    c = clip(IDFT(V) / g, ±max_field)                                                      (1)
+
+q_k (zero-phase low-pass), Ĥ_k (regularized inverse of the loop), g_i (the schedule's tangent
+gain at phase i), L and ℓ are designed offline and frozen in `LearningDesign`
+(`rtctl.learning.design` builds it, `rtctl.learning.stability` checks Eq. (2) on it).
+
+Learning happens only in the periodic window, never in the ramps; `freeze()` (on FAULT) stops
+all updates; the loop clamps after adding the correction, so the limits always hold. Per cycle:
+a table lookup (correction) and a store (observe); the update (1) runs inside the `observe` call
+that completes a period: one precomputed (N × 2N) matvec for N ≤ 128 (~5 µs at N = 20), three
+N-point FFTs above (see tools/bench_learning.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rtctl.design.schedule import ScheduleError
+
+
+class LearningTableError(ScheduleError):
+    """A learned-table file that cannot be used with this schedule (exit code 65)."""
+
+
+@dataclass(frozen=True)
+class LearningDesign:
+    """Frozen structure of the learner (everything in (1) except the state c and e)."""
+    period_samples: int          # N
+    rate_hz: float
+    gain: float                  # L
+    lead_cycles: int             # ℓ
+    filter_hz: float
+    max_field_A_per_m: float
+    feedback: bool               # T modelled with the perturbation LQG
+    q: np.ndarray                # (N//2+1,) zero-phase filter q_k
+    learn: np.ndarray            # (N//2+1,) complex q_k L e^{iω_k(ℓ−1)} Ĥ_k, N per m
+    loop_response_m_per_N: np.ndarray   # (N//2+1,) complex T_k of the model
+    g_N_per_A_per_m: np.ndarray  # (N,) g_i at setpoint phase i
+    g_inv: np.ndarray            # (N,) 1 / g_i
+    update_matrix: np.ndarray | None   # (N, 2N) real: (1) as one matvec on [g⊙c; e], N ≤ 128
+    learn_first: int             # first and last schedule index of the periodic window
+    learn_last: int
+    fade_in: np.ndarray          # w_j for j < learn_first
+    fade_out: np.ndarray         # w_j for j > learn_last, indexed by steps − j
+    steps: int
+    schedule_hash: str
+
+
+def update_table(design: LearningDesign, table_A_per_m: np.ndarray,
+                 error_m: np.ndarray) -> np.ndarray:
+    """Eq. (1), pure: the next table from the current one and one period of errors r − y.
+
+    table_A_per_m[i] is the correction for setpoint phase i; error_m[p] the error measured at
+    phase p of the period just finished. Returns a new (N,) array bounded by ±max_field.
+    """
+    n = design.period_samples
+    spec = design.q * np.fft.rfft(design.g_N_per_A_per_m * table_A_per_m)
+    spec += design.learn * np.fft.rfft(error_m)
+    out = np.fft.irfft(spec, n=n)
+    out *= design.g_inv
+    np.clip(out, -design.max_field_A_per_m, design.max_field_A_per_m, out=out)
+    return out
+
+
+class RepetitiveLearner:
+    """The loop's `learning` object: explicit, preallocated state over a frozen design.
+
+    The loop calls, per RUNNING cycle j: `correction(j + 1)` (the table for the setpoint it is
+    about to send) and `observe(j, r_j, y_j)` (y_j None when no fresh frame); `freeze()` on
+    FAULT. A pre-learned table (`rtctl.learning.load_table`) is clipped to ±max_field.
+
+    State: `table` (N,) A/m, `error` (N,) m (this period's errors by phase), `run` (consecutive
+    in-window samples seen), `last_j`, `frozen`, `updates` (periods learned).
+    """
+
+    def __init__(self, design: LearningDesign, table_A_per_m: np.ndarray | None = None) -> None:
+        n = design.period_samples
+        self.design = design
+        self.table = np.zeros(n)
+        if table_A_per_m is not None:
+            t = np.asarray(table_A_per_m, dtype=float)
+            if t.shape != (n,) or not np.all(np.isfinite(t)):
+                raise LearningTableError(f"learned table has shape {t.shape}, expected ({n},) "
+                                         f"finite values")
+            self.table[:] = np.clip(t, -design.max_field_A_per_m, design.max_field_A_per_m)
+        self.error = np.zeros(n)
+        self._buf = np.zeros(2 * n)
+        self.run = 0
+        self.last_j = -2
+        self.frozen = False
+        self.updates = 0
+        self._n = n
+        self._first = design.learn_first
+        self._last = design.learn_last
+        self._steps = design.steps
+
+    def correction(self, j: int) -> float:
+        """w_j · c[j mod N] (A/m) for schedule sample j (the setpoint reached at t_j)."""
+        if j < self._first:
+            if j < 0:
+                return 0.0
+            return float(self.design.fade_in[j] * self.table[j % self._n])
+        if j > self._last:
+            back = self._steps - j
+            if back < 0:
+                return 0.0
+            return float(self.design.fade_out[back] * self.table[j % self._n])
+        return float(self.table[j % self._n])
+
+    def observe(self, j: int, r_m: float, y_m: float | None) -> None:
+        """Store e_j = r_j − y_j (measured at cycle j); update the table after a full period.
+
+        y_m None or non-finite (no fresh frame) breaks the period: it is not learned from.
+        A jump in j (skipped cycles, a new run) restarts the period as well.
+        """
+        if self.frozen:
+            return
+        contiguous = j == self.last_j + 1
+        self.last_j = j
+        if j < self._first or j > self._last or y_m is None or not math.isfinite(y_m):
+            self.run = 0
+            return
+        p = j % self._n
+        self.error[p] = r_m - y_m
+        self.run = self.run + 1 if contiguous else 1
+        if p == self._n - 1 and self.run >= self._n:
+            self._update()
+            self.updates += 1
+
+    def _update(self) -> None:
+        """Eq. (1) in place: `update_table`, or the same map as one matvec for small N."""
+        d, n = self.design, self._n
+        if d.update_matrix is None:
+            self.table[:] = update_table(d, self.table, self.error)
+            return
+        buf = self._buf
+        np.multiply(d.g_N_per_A_per_m, self.table, out=buf[:n])
+        buf[n:] = self.error
+        np.dot(d.update_matrix, buf, out=self.table)
+        self.table *= d.g_inv
+        np.clip(self.table, -d.max_field_A_per_m, d.max_field_A_per_m, out=self.table)
+
+    def freeze(self) -> None:
+        """Stop learning for good (FAULT): the table keeps its last value."""
+        self.frozen = True
+        self.run = 0
