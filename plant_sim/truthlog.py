@@ -1,7 +1,8 @@
 """The truth log: what the plant really did, at every substep, to MCAP channel `/truth`.
 
-One record per substep node t_k + j·Δt/m (`TRUTH_DTYPE`), so tracking is judged on the true
-intersample motion. Protobuf schema `rtctl.PlantTruth` derived from the dtype
+One record per substep node t_k + j·Δt/m (`TRUTH_DTYPE`; the format, shared with the readers,
+is `rtctl.recording.truth_format`), so tracking is judged on the true intersample motion.
+Protobuf schema `rtctl.PlantTruth` derived from the dtype
 (`rtctl.recording.codec.RecordCodec`), so Foxglove and `rerun file.mcap` plot every field.
 Metadata: `config` {toml: the effective configuration}, `plant_sim` {substeps, period_ns,
 latency, points, elements, ...}. Records are buffered and written one chunk per batch
@@ -31,26 +32,14 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from plant_sim.mcap_bulk import BulkMcapWriter, fill_message_header, message_dtype
 from plant_sim.plant import PeriodSamples, TruthPlant
 from rtctl.recording.codec import RecordCodec
-
-TRUTH_TOPIC = "/truth"
-TRUTH_MESSAGE = "PlantTruth"
-
-#: (name, numpy type, description) of each truth record field, in schema order.
-TRUTH_FIELDS = (
-    ("t_ns", "<i8", "sample time t_k + j·Δt/m on the emulator clock, ns"),
-    ("cycle", "<i8", "control cycle k (t_k = t0 + k·Δt)"),
-    ("substep", "<u4", "substep j, 0..m−1"),
-    ("tip_m", "<f8", "true tip position above rest, m"),
-    ("tip_velocity_m_per_s", "<f8", "true tip velocity, m/s"),
-    ("field_A_per_m", "<f8", "coil field H acting on the rod (after the electronics delay), A/m"),
-    ("magnetization_A_per_m", "<f8", "total magnetization M = M0 + M_HEM, A/m"),
-    ("force_N", "<f8", "magnetostrictive tip force F = A a1 (M² − M0²), N"),
-    ("disturbance_N", "<f8", "external tip force (plant_sim.disturbance), N"),
-    ("current_cmd_A", "<f8", "commanded current after hold, limit and gating, A"),
-    ("current_A", "<f8", "amplifier output current, A"),
-    ("fault_mask", "<u4", "active injected faults, bit i = rtctl.config.FAULT_KINDS[i]"),
+from rtctl.recording.truth_format import (  # noqa: F401 - re-exported: the format's old home
+    TRUTH_DTYPE,
+    TRUTH_FIELDS,
+    TRUTH_MESSAGE,
+    TRUTH_TOPIC,
+    read_truth,
 )
-TRUTH_DTYPE = np.dtype([(name, typ) for name, typ, _ in TRUTH_FIELDS])
+
 _FLOAT_FIELDS = PeriodSamples._fields
 
 
@@ -213,13 +202,3 @@ class TruthLog:
         """Write what is queued and finish the file (summary, index, footer)."""
         self.write_pending()
         self._w.finish()
-
-
-def read_truth(path: str | Path) -> np.ndarray:
-    """All `/truth` records of a file as a TRUTH_DTYPE array (for tests and analysis)."""
-    from mcap.reader import make_reader
-
-    codec = RecordCodec(TRUTH_DTYPE, TRUTH_MESSAGE)
-    with open(path, "rb") as f:
-        datas = [msg.data for _, _, msg in make_reader(f).iter_messages(topics=[TRUTH_TOPIC])]
-    return codec.decode(datas)

@@ -11,11 +11,10 @@ import argparse
 from pathlib import Path
 
 from rtctl.host.cli import CommandError, print_json
-from rtctl.host.exitcodes import EX_CANTCREAT, EX_DATAERR, EX_FAIL, EX_NOINPUT, EX_OK
+from rtctl.host.exitcodes import EX_CANTCREAT, EX_DATAERR, EX_FAIL, EX_LOSSY, EX_NOINPUT, EX_OK
 from rtctl.logtools.salvage import COMPLETE, EMPTY, LOSSY, salvage
 from rtctl.recording.scan import LogError
 
-EX_LOSSY = 3
 _EXIT = {COMPLETE: EX_OK, LOSSY: EX_LOSSY, EMPTY: EX_FAIL}
 
 

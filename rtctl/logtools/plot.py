@@ -1,6 +1,6 @@
 """Figures of an opened log: the ``rtctl sim`` session figure, or four panels of a lone log.
 
-Session folders get ``rtctl.sim.figure.session_figure`` (the same PNG ``rtctl sim`` writes).
+Session folders get ``rtctl.analysis.figure.session_figure`` (the same PNG ``rtctl sim`` writes).
 A lone controller log: positions, measured error, current command, loop timing. A lone truth
 log: true tip, H-M loop, current, coil field. Time axes are ms from the first record.
 """
@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rtctl.analysis.figure import session_figure
+from rtctl.analysis.metrics import log_config, running_window_ns
 from rtctl.logtools.source import CONTROLLER, SESSION, LoadedLog
-from rtctl.sim.figure import session_figure
-from rtctl.sim.metrics import log_config, running_window_ns
 
 __all__ = ["log_figure"]
 

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rtctl.analysis.metrics import log_config, running_window_ns
 from rtctl.design.reference import reference_m
 from rtctl.logtools.report import fault_onsets
 from rtctl.logtools.source import LoadedLog
@@ -42,7 +43,6 @@ from rtctl.recording.live import (
     spawn_loopback_viewer,
 )
 from rtctl.recording.record import LoopState
-from rtctl.sim.metrics import log_config, running_window_ns
 
 __all__ = ["LoopPoints", "ReplayData", "ReplayStats", "Series", "replay_blueprint", "replay_data",
            "send_replay"]

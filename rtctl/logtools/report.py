@@ -1,6 +1,6 @@
 """The metrics of one opened log, with the key names of ``rtctl sim --json``.
 
-The numbers come from ``rtctl.sim.metrics`` (``controller_metrics``, ``truth_metrics``,
+The numbers come from ``rtctl.analysis.metrics`` (``controller_metrics``, ``truth_metrics``,
 ``running_window_ns``, ``log_config``), so ``rtctl inspect`` on a session folder reports what
 ``rtctl sim`` reported when it wrote it. Every report has the same keys whatever the kind;
 what a kind cannot tell is ``None`` (timing of a truth log) or empty (its transitions).
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from rtctl.analysis.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 from rtctl.config import FAULT_KINDS
 from rtctl.logtools.source import CONTROLLER, SESSION, TRUTH, LoadedLog
-from rtctl.sim.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 
 __all__ = ["empty_report", "log_report", "truth_log_metrics"]
 

@@ -17,13 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_TOPIC
 from rtctl.logtools.truth_reader import read_truth_log
-from rtctl.recording.reader import read_cycles, session_paths
+from rtctl.recording.reader import CONTROLLER_LOG, TRUTH_LOG, read_cycles, session_paths
 from rtctl.recording.record import CYCLE_DTYPE, Event
 from rtctl.recording.scan import LogError, ScanState, check_mcap_file, scan_records
+from rtctl.recording.truth_format import TRUTH_DTYPE, TRUTH_TOPIC
 from rtctl.recording.writer import CYCLE_TOPIC
-from rtctl.sim.session import CONTROLLER_LOG, TRUTH_LOG
 
 __all__ = ["CONTROLLER", "SESSION", "TRUTH", "FileStatus", "LoadedLog", "LogNotFound",
            "detect_kind", "load_log"]

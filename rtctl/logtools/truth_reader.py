@@ -1,7 +1,7 @@
 """Crash-tolerant, batched reader of the emulator's truth log (MCAP channel ``/truth``).
 
-``plant_sim.truthlog.read_truth`` goes through ``mcap.reader`` (needs an intact file) and a
-Python object per message. A 10-minute 2 kHz session holds ~10 million truth records, so this
+``rtctl.recording.truth_format.read_truth`` goes through ``mcap.reader`` (needs an intact file)
+and a Python object per message. A 10-minute 2 kHz session holds ~10 million truth records, so this
 reader works a chunk at a time with numpy:
 
 * top-level records are walked by (opcode, length), each checked to be whole before it is
@@ -28,10 +28,10 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Metadata, Schema
 from mcap.stream_reader import get_chunk_data_stream
 
-from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC
 from rtctl.recording.codec import RecordCodec, decode_generic
 from rtctl.recording.scan import MCAP_MAGIC, LogError, check_mcap_file
 from rtctl.recording.schema import message_class_from_fds
+from rtctl.recording.truth_format import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC
 
 __all__ = ["TruthRead", "read_truth_log"]
 

@@ -42,7 +42,14 @@ __all__ = [
     "read_cycles",
     "read_session",
     "session_paths",
+    "CONTROLLER_LOG",
+    "TRUTH_LOG",
 ]
+
+#: File names in a session folder (what `rtctl sim` writes, what `rtctl inspect DIR` opens):
+#: the controller's recording and the emulator's truth log.
+CONTROLLER_LOG = "controller.mcap"
+TRUTH_LOG = "truth.mcap"
 
 _DECODE_BATCH = 50_000  # messages decoded at a time (bounds the bytes held in lists)
 

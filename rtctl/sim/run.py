@@ -7,13 +7,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from rtctl.analysis.figure import session_figure
+from rtctl.analysis.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 from rtctl.config import Config, model_hash
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
 from rtctl.learning import learner_for, save_table
 from rtctl.recording.reader import read_session
-from rtctl.sim.figure import session_figure
-from rtctl.sim.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 from rtctl.sim.session import run_lockstep
 
 SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
@@ -49,7 +49,7 @@ def new_log_dir(root: Path, label: str) -> Path:
 
 def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tuple:
     """Metrics of a finished session, from its two logs (what `rtctl inspect` shows too)."""
-    from plant_sim.truthlog import read_truth
+    from rtctl.recording.truth_format import read_truth
 
     log = read_session(controller_log)
     cfg = log_config(log.meta)

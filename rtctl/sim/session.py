@@ -29,15 +29,13 @@ from plant_sim.truthlog import TruthLog
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml
 from rtctl.design.schedule import Schedule
+from rtctl.recording.reader import CONTROLLER_LOG, TRUTH_LOG
 from rtctl.recording.record import LoopState
 from rtctl.recording.recorder import RecorderConfig, RecorderHandle
 from rtctl.recording.writer import SessionInfo
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import SimClock
 from rtctl.runtime.loop import ControlLoop
-
-CONTROLLER_LOG = "controller.mcap"
-TRUTH_LOG = "truth.mcap"
 
 
 @dataclass

@@ -8,9 +8,9 @@ import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from plant_sim.mcap_bulk import BulkMcapWriter
-from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC
 from rtctl.cli import main
 from rtctl.recording.codec import RecordCodec
+from rtctl.recording.truth_format import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC
 
 PERIOD_NS = 500_000   # 2 kHz
 SUBSTEPS = 4

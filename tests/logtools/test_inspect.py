@@ -8,10 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from plant_sim.truthlog import read_truth
 from rtctl.logtools.csv_export import csv_columns
 from rtctl.recording.reader import read_cycles
 from rtctl.recording.record import CYCLE_DTYPE
+from rtctl.recording.truth_format import read_truth
 from tests.logtools.helpers import run_cli
 
 #: Keys of `rtctl sim --json` that inspect reports with the same meaning.

@@ -7,10 +7,10 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from plant_sim.truthlog import read_truth
 from rtctl.logtools.replay import replay_data
 from rtctl.logtools.source import load_log
 from rtctl.recording.reader import read_cycles
+from rtctl.recording.truth_format import read_truth
 from tests.logtools.helpers import run_cli
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC, read_truth
 from rtctl.logtools.truth_reader import read_truth_log
 from rtctl.recording.codec import RecordCodec
 from rtctl.recording.scan import LogError
+from rtctl.recording.truth_format import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC, read_truth
 from tests.logtools.helpers import synthetic_truth, truncate, write_truth
 
 
