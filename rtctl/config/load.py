@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -19,12 +20,15 @@ from typing import Any
 
 import tomli_w
 
+from rtctl.config.checks import check_cross, check_wire
+from rtctl.config.errors import ConfigError
 from rtctl.config.schema import TABLE1_KEYS, Config
 
 #: Fault kinds the emulator can inject (see plant_sim.faults).
 FAULT_KINDS = (
     "sensor_stop", "sensor_stuck", "sensor_garbage", "bad_crc", "counter_jump",
     "sensor_delay", "noise_burst", "amp_heartbeat_loss", "amp_fault", "bus_flood",
+    "amp_stuck", "amp_gain",
 )
 _FAULT_RE = re.compile(r"^([a-z_]+)@([0-9.eE+-]+)(?::([0-9.eE+-]+))?$")
 _DRIFT_KEYS = tuple(f"{k}_per_s" for k in TABLE1_KEYS)
@@ -32,12 +36,6 @@ _DISTURBANCE_KEYS = ("force_N", "start_s")
 
 #: Sections whose content defines the design model and so the schedule.
 MODEL_SECTIONS = ("plant", "hysteresis", "actuator", "reference", "design")
-
-
-class ConfigError(ValueError):
-    """Invalid configuration; the message says which key, what value, what is allowed."""
-
-    exit_code = 78
 
 
 def default_config() -> Config:
@@ -153,7 +151,8 @@ def config_from_dict(data: dict) -> Config:
             kwargs[f.name] = _validate(key, value, f)
         sections[sf.name] = sf.type_cls(**kwargs)
     cfg = Config(**sections)
-    _cross_check(cfg)
+    check_wire(cfg)
+    check_cross(cfg)
     return cfg
 
 
@@ -164,15 +163,13 @@ def _validate(key: str, value: Any, f) -> Any:
     if not isinstance(value, want) or (want in (int, float) and isinstance(value, bool)):
         raise ConfigError(f"{key} = {value!r}: expected {want.__name__}"
                           f"{' (' + meta['unit'] + ')' if meta['unit'] else ''}")
-    if want is float and value != value:
-        raise ConfigError(f"{key} = {value!r}: must be a finite number")
+    if want is float and not math.isfinite(value):
+        raise ConfigError(f"{key} = {value!r}: must be a finite number{_range_text(meta)}")
     if want in (int, float):
         lo, hi = meta["lo"], meta["hi"]
-        if lo is not None and (value < lo or (meta["lo_open"] and value == lo)):
-            rel = ">" if meta["lo_open"] else ">="
-            raise ConfigError(f"{key} = {value!r}: must be {rel} {lo} {meta['unit']}".rstrip())
-        if hi is not None and value > hi:
-            raise ConfigError(f"{key} = {value!r}: must be <= {hi} {meta['unit']}".rstrip())
+        if (lo is not None and (value < lo or (meta["lo_open"] and value == lo))
+                or hi is not None and value > hi):
+            raise ConfigError(f"{key} = {value!r}: must be{_range_text(meta)}")
     if meta["choices"] and value not in meta["choices"]:
         raise ConfigError(f"{key} = {value!r}: must be one of {', '.join(meta['choices'])}")
     checker = _SPECIAL.get(key)
@@ -181,17 +178,34 @@ def _validate(key: str, value: Any, f) -> Any:
     return value
 
 
+def _range_text(meta: dict) -> str:
+    """' > 0 N/m, <= 1e9 N/m' for a field's lo/hi (empty when unbounded)."""
+    unit = f" {meta['unit']}" if meta["unit"] else ""
+    parts = []
+    if meta["lo"] is not None:
+        parts.append(f"{'>' if meta['lo_open'] else '>='} {meta['lo']}{unit}")
+    if meta["hi"] is not None:
+        parts.append(f"<= {meta['hi']}{unit}")
+    return (" " + " and ".join(parts)) if parts else ""
+
+
+def _finite_number(key: str, v: Any) -> float:
+    """v as a float; ConfigError unless it is a finite int or float (not a bool)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"{key} = {v!r}: expected a finite number")
+    return float(v)
+
+
 def _check_factor_table(allowed: tuple, positive: bool):
     def check(key: str, table: dict) -> dict:
         out = {}
         for k, v in table.items():
             if k not in allowed:
                 raise ConfigError(f"{key}.{k}: unknown key; allowed: {', '.join(allowed)}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v:
-                raise ConfigError(f"{key}.{k} = {v!r}: expected a number")
+            v = _finite_number(f"{key}.{k}", v)
             if positive and v <= 0:
                 raise ConfigError(f"{key}.{k} = {v!r}: a factor must be > 0")
-            out[k] = float(v)
+            out[k] = v
         return out
     return check
 
@@ -212,6 +226,9 @@ def parse_fault(spec: str) -> tuple[str, float, float]:
     except ValueError:
         raise ConfigError(f"plant_sim.faults: {spec!r}: start and duration must be "
                           f"numbers of seconds") from None
+    if not (math.isfinite(start_s) and (dur is None or math.isfinite(duration_s))):
+        raise ConfigError(f"plant_sim.faults: {spec!r}: start and duration must be finite "
+                          f"(leave the duration out for a fault that never ends)")
     if start_s < 0 or duration_s <= 0:
         raise ConfigError(f"plant_sim.faults: {spec!r}: start must be >= 0 s and "
                           f"duration > 0 s")
@@ -227,10 +244,11 @@ def _check_faults(key: str, faults: list) -> list:
 def _check_harmonics(key: str, harmonics: list) -> list:
     for h in harmonics:
         ok = (isinstance(h, list) and len(h) == 3
-              and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in h))
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                      and math.isfinite(x) for x in h))
         if not ok or h[0] < 1 or int(h[0]) != h[0]:
             raise ConfigError(f"{key}: {h!r} must be [order >= 1 (integer), relative "
-                              f"amplitude, phase_rad]")
+                              f"amplitude, phase_rad] (finite numbers)")
     return [[int(h[0]), float(h[1]), float(h[2])] for h in harmonics]
 
 
@@ -241,18 +259,6 @@ _SPECIAL = {
     "plant_sim.faults": _check_faults,
     "reference.harmonics": _check_harmonics,
 }
-
-
-def _cross_check(cfg: Config) -> None:
-    ref = cfg.reference
-    if 2 * ref.ramp_s >= ref.duration_s:
-        raise ConfigError(f"reference.ramp_s = {ref.ramp_s!r}: two ramps must fit in "
-                          f"reference.duration_s = {ref.duration_s!r}")
-    if cfg.safety.envelope_min_m >= cfg.safety.envelope_max_m:
-        raise ConfigError("safety.envelope_min_m must be below safety.envelope_max_m")
-    if cfg.can.fd is False and cfg.loop.rate_hz > 3800:
-        raise ConfigError(f"loop.rate_hz = {cfg.loop.rate_hz!r}: two classic CAN frames per "
-                          f"cycle cap the bus near 3.8 kHz; set can.fd = true for higher rates")
 
 
 def config_to_dict(cfg: Config) -> dict:

@@ -20,9 +20,17 @@ TABLE1_KEYS = (
 
 
 def _f(default: Any, doc: str, unit: str = "", lo: float | None = None,
-       hi: float | None = None, choices: tuple = (), lo_open: bool = False) -> Any:
-    """A schema field: default, docs, unit and allowed range (lo/hi inclusive unless lo_open)."""
-    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open}
+       hi: float | None = None, choices: tuple = (), lo_open: bool = False,
+       allowed: str = "") -> Any:
+    """A schema field: default, docs, unit and allowed range (lo/hi inclusive unless lo_open).
+
+    Every number (a float key, and each number inside a list or table key) must be finite:
+    no key takes ±inf or NaN. `allowed` describes, for the reference's "allowed" column, what
+    a list or table key holds or a rule the loader checks beyond lo/hi (a cross-key or
+    protocol bound, see `rtctl.config.checks`).
+    """
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open,
+            "allowed": allowed}
     if isinstance(default, (list, dict)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -81,17 +89,22 @@ class ReferenceConfig:
     """Reference tip profile r(t) (above the rest position)."""
     kind: str = _f("machining", "profile: machining (rpm, lobes) or paper (ramp-oscillate-ramp)",
                    "", choices=("machining", "paper"))
-    rpm: float = _f(3000.0, "spindle speed", "rev/min", 0, lo_open=True)
-    lobes: int = _f(2, "lobes per revolution (2 = oval)", "", 1, 64)
+    rpm: float = _f(3000.0, "spindle speed", "rev/min", 0, lo_open=True,
+                    allowed="machining: rpm / 60 · lobes · highest harmonic order < "
+                    "loop.rate_hz / 2")
+    lobes: int = _f(2, "lobes per revolution (2 = oval)", "", 1, 64, allowed="see rpm")
     stroke_m: float = _f(100e-6, "peak-to-peak stroke", "m", 0, 1e-3)
     offset_m: float = _f(0.0, "lowest point of the profile above the rest position", "m",
                          -1e-4, 1e-3)
-    ramp_s: float = _f(0.05, "smooth ramp-in and ramp-out time", "s", 0)
+    ramp_s: float = _f(0.05, "smooth ramp-in and ramp-out time", "s", 0,
+                       allowed="2 · ramp_s < duration_s")
     duration_s: float = _f(0.5, "profile duration including the ramps", "s", 0, 600,
                            lo_open=True)
     harmonics: list = _f([], "extra harmonics of the lobe frequency: list of "
-                         "[order, relative amplitude, phase_rad]", "")
-    frequency_hz: float = _f(2.0, "paper profile: oscillation frequency", "Hz", 0, lo_open=True)
+                         "[order, relative amplitude, phase_rad]", "",
+                         allowed="[integer ≥ 1, finite, finite] each; see rpm")
+    frequency_hz: float = _f(2.0, "paper profile: oscillation frequency", "Hz", 0, lo_open=True,
+                             allowed="paper: < loop.rate_hz / 2")
 
 
 @dataclass(frozen=True)
@@ -124,7 +137,10 @@ class DesignConfig:
 @dataclass(frozen=True)
 class LoopConfig:
     """The realtime loop."""
-    rate_hz: float = _f(2000.0, "control rate", "Hz", 1, 20000)
+    rate_hz: float = _f(2000.0, "control rate", "Hz", 1, 20000,
+                        allowed="worst-case bus load of two data frames a cycle and the "
+                        "heartbeats ≤ 100 % at can.bitrate (and can.data_bitrate with can.fd); "
+                        "classic 1 Mbit/s: up to ~3.6 kHz")
     busy_wait_us: float = _f(150.0, "busy-wait tail before each deadline", "us", 0, 5000)
     sched_fifo: bool = _f(False, "request SCHED_FIFO", "")
     priority: int = _f(50, "SCHED_FIFO priority", "", 1, 99)
@@ -141,12 +157,16 @@ class CanConfig:
     bitrate: int = _f(1000000, "nominal bitrate", "bit/s", 10000, 1000000)
     fd: bool = _f(False, "use the CAN FD data frames", "")
     data_bitrate: int = _f(5000000, "CAN FD data-phase bitrate", "bit/s", 1000000, 8000000)
-    control_id: int = _f(0x100, "arbitration ID of Control", "", 0, 0x7FF)
-    tip_position_id: int = _f(0x110, "arbitration ID of TipPosition", "", 0, 0x7FF)
-    current_command_id: int = _f(0x120, "arbitration ID of CurrentCommand", "", 0, 0x7FF)
-    amplifier_status_id: int = _f(0x130, "arbitration ID of AmplifierStatus", "", 0, 0x7FF)
+    control_id: int = _f(0x100, "arbitration ID of Control", "", 0, 0x7FF,
+                         allowed="distinct IDs")
+    tip_position_id: int = _f(0x110, "arbitration ID of TipPosition", "", 0, 0x7FF,
+                              allowed="distinct IDs")
+    current_command_id: int = _f(0x120, "arbitration ID of CurrentCommand", "", 0, 0x7FF,
+                                 allowed="distinct IDs")
+    amplifier_status_id: int = _f(0x130, "arbitration ID of AmplifierStatus", "", 0, 0x7FF,
+                                  allowed="distinct IDs")
     controller_heartbeat_id: int = _f(0x140, "arbitration ID of ControllerHeartbeat", "", 0,
-                                      0x7FF)
+                                      0x7FF, allowed="distinct IDs")
     max_counter_delta: int = _f(3, "largest accepted rolling-counter step (frames lost)", "",
                                 1, 14)
 
@@ -157,13 +177,22 @@ class SafetyConfig:
     sensor_timeout_cycles: int = _f(10, "cycles without a valid sensor frame before FAULT", "",
                                     1, 100000)
     heartbeat_timeout_s: float = _f(0.02, "amplifier heartbeat timeout", "s", 0, lo_open=True)
-    envelope_min_m: float = _f(-50e-6, "lowest allowed tip position", "m")
+    envelope_min_m: float = _f(-50e-6, "lowest allowed tip position", "m",
+                               allowed="< envelope_max_m")
     envelope_max_m: float = _f(150e-6, "highest allowed tip position", "m")
     innovation_limit_m: float = _f(20e-6, "largest allowed estimator innovation", "m", 0,
                                    lo_open=True)
     max_overrun_streak: int = _f(20, "missed deadlines in a row before FAULT", "", 1, 100000)
     ramp_down_s: float = _f(0.01, "time to ramp the current to zero on FAULT/stop", "s", 0,
                             lo_open=True)
+    max_tx_errors_in_row: int = _f(10, "sends refused by the bus in a row before FAULT "
+                                   "(tx_failed)", "", 0, 100000)
+    amp_tracking_tolerance_A: float = _f(0.1, "largest distance of the amplifier's measured "
+                                         "current from its last three commands", "A", 0,
+                                         lo_open=True)
+    amp_tracking_cycles: int = _f(5, "cycles the measured current may stay outside that "
+                                  "tolerance before FAULT (amp_tracking; judged at each "
+                                  "AmplifierStatus sample)", "", 0, 100000)
 
 
 @dataclass(frozen=True)
@@ -181,7 +210,8 @@ class LogConfig:
 class PlantSimConfig:
     """The plant emulator (truth)."""
     mismatch: dict = _f({}, "factors applied to the design's Table 1 parameters, e.g. "
-                        "mismatch.kL = 1.1", "")
+                        "mismatch.kL = 1.1", "",
+                        allowed="Table 1 keys (and rho) = finite factor > 0")
     sensor_noise_m: float = _f(0.0, "sensor noise (RMS)", "m", 0)
     latency_s: float = _f(0.0, "timing offset of the transducer behind the commands "
                           "(electronics delay, the paper's δt case)", "s", 0, 1)
@@ -191,15 +221,18 @@ class PlantSimConfig:
                                        "Hz", 0)
     hysteresis_points: int = _f(128, "truth quadrature points per axis", "", 16, 1024)
     elements: int = _f(16, "truth finite elements", "", 1, 256)
-    substeps: int = _f(8, "truth integration substeps per control period", "", 1, 1000)
+    substeps: int = _f(8, "truth integration substeps per control period", "", 1, 1000,
+                       allowed="divides the period round(1e9 / loop.rate_hz) ns")
     watchdog_s: float = _f(0.01, "amplifier command watchdog", "s", 0, lo_open=True)
     status_rate_hz: float = _f(100.0, "AmplifierStatus heartbeat rate (also sent at once on a "
                                "state or fault-code change)", "Hz", 0, 20000, lo_open=True)
     seed: int = _f(1, "random seed of noise and faults", "", 0)
-    faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'", "")
-    drift: dict = _f({}, "slow drifts, e.g. drift.M0_per_s = -0.01 (relative per second)", "")
+    faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'", "",
+                      allowed="finite start ≥ 0 and duration > 0 (none: never ends)")
+    drift: dict = _f({}, "slow drifts, e.g. drift.M0_per_s = -0.01 (relative per second)", "",
+                     allowed="<Table 1 key>_per_s = finite")
     disturbance: dict = _f({}, "disturbance force steps: disturbance.force_N, "
-                           "disturbance.start_s", "")
+                           "disturbance.start_s", "", allowed="force_N, start_s = finite")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,134 @@
+"""Load-time checks across keys and against the CAN protocol (the DBC).
+
+A value that passes its own key's range can still be impossible together with others, or
+impossible on the wire: a current limit the CurrentCommand frame cannot carry, an envelope
+beyond what the TipPosition frame can report, a loop rate the bus cannot carry, two messages
+at one arbitration ID. Each is refused here, at load, as a `ConfigError` naming the key, the
+value and the allowed range -- instead of raising later inside the loop or the emulator.
+
+The protocol bounds are read from the packaged `rtctl.dbc` on every call (cantools, ~20 ms),
+so they cannot drift from the file the codec uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rtctl.config.errors import ConfigError
+from rtctl.config.schema import Config
+from rtctl.protocol.busload import LoadCase, bus_load
+from rtctl.protocol.spec import FD_VARIANTS, ids_from_can_config, load_dbc
+
+
+@dataclass(frozen=True)
+class WireBound:
+    """Physical range [lo_si, hi_si] a configuration key must fit, from DBC signals."""
+
+    key: str
+    lo_si: float
+    hi_si: float
+    source: str        # "CurrentCommand.current_uA, CurrentCommand_FD.current_uA"
+    symmetric: bool    # the key is a magnitude: both +value and -value must fit
+
+
+#: Configuration key -> (logical message, signal, SI units per raw unit, symmetric).
+#: The classic and the CAN FD variant of the message must both carry the value.
+WIRE_KEYS: dict[str, tuple[str, str, float, bool]] = {
+    "actuator.current_limit_A": ("CurrentCommand", "current_uA", 1e-6, True),
+    "safety.envelope_min_m": ("TipPosition", "position_nm", 1e-9, False),
+    "safety.envelope_max_m": ("TipPosition", "position_nm", 1e-9, False),
+}
+
+
+def wire_bounds() -> dict[str, WireBound]:
+    """The range each WIRE_KEYS key must fit, intersected over both message variants."""
+    db = load_dbc()
+    out = {}
+    for key, (kind, signal, scale, symmetric) in WIRE_KEYS.items():
+        names = (kind, FD_VARIANTS[kind]) if kind in FD_VARIANTS else (kind,)
+        sigs = [db.get_message_by_name(n).get_signal_by_name(signal) for n in names]
+        lo = max(s.minimum for s in sigs) * scale
+        hi = min(s.maximum for s in sigs) * scale
+        if symmetric:
+            lo, hi = -min(-lo, hi), min(-lo, hi)
+        out[key] = WireBound(key, lo, hi, ", ".join(f"{n}.{signal}" for n in names), symmetric)
+    return out
+
+
+def _value(cfg: Config, key: str):
+    section, name = key.split(".")
+    return getattr(getattr(cfg, section), name)
+
+
+def check_wire(cfg: Config) -> None:
+    """Values that are encoded into frames fit their DBC signals; the IDs and the bus load."""
+    for key, b in wire_bounds().items():
+        v = _value(cfg, key)
+        if not b.lo_si <= (abs(v) if b.symmetric else v) <= b.hi_si:
+            rng = f"|value| <= {b.hi_si:g}" if b.symmetric else f"{b.lo_si:g} .. {b.hi_si:g}"
+            raise ConfigError(f"{key} = {v!r}: outside what the protocol can carry ({rng}, "
+                              f"from the DBC signal {b.source}); choose a value in that range")
+    try:
+        ids_from_can_config(cfg.can)
+    except ValueError as e:
+        raise ConfigError(f"can.*_id: {e}; give each message its own 11-bit ID") from None
+    check_bus_load(cfg)
+
+
+def check_bus_load(cfg: Config) -> None:
+    """Two data frames per cycle plus the heartbeats must fit on the bus (load <= 1)."""
+    db, c = load_dbc(), cfg.can
+    name = FD_VARIANTS["CurrentCommand"] if c.fd else "CurrentCommand"
+    length = db.get_message_by_name(name).length
+    case = LoadCase("configured", cfg.loop.rate_hz, c.fd, length, float(c.bitrate),
+                    float(c.data_bitrate if c.fd else c.bitrate))
+    load = bus_load(case)
+    if load > 1.0:
+        per_frame = "CAN FD" if c.fd else "classic CAN"
+        hint = ("lower loop.rate_hz or raise can.data_bitrate" if c.fd
+                else "lower loop.rate_hz, raise can.bitrate or set can.fd = true")
+        raise ConfigError(f"loop.rate_hz = {cfg.loop.rate_hz!r}: two {per_frame} frames "
+                          f"({length} B) per cycle at can.bitrate = {c.bitrate}"
+                          f"{f', can.data_bitrate = {c.data_bitrate}' if c.fd else ''} need "
+                          f"{load:.0%} of the bus (the worst case must stay <= 100%); {hint}")
+
+
+def period_ns(cfg: Config) -> int:
+    """The control period in integer nanoseconds, round(1e9 / loop.rate_hz)."""
+    return int(round(1e9 / cfg.loop.rate_hz))
+
+
+def check_cross(cfg: Config) -> None:
+    """Constraints between keys that would otherwise fail later, inside the run."""
+    ref = cfg.reference
+    if 2 * ref.ramp_s >= ref.duration_s:
+        raise ConfigError(f"reference.ramp_s = {ref.ramp_s!r}: two ramps must fit in "
+                          f"reference.duration_s = {ref.duration_s!r}")
+    s = cfg.safety
+    if s.envelope_min_m >= s.envelope_max_m:
+        raise ConfigError(f"safety.envelope_min_m = {s.envelope_min_m!r} must be below "
+                          f"safety.envelope_max_m = {s.envelope_max_m!r}")
+    _check_reference_band(cfg)
+    substeps, pns = cfg.plant_sim.substeps, period_ns(cfg)
+    if pns % substeps:
+        raise ConfigError(f"plant_sim.substeps = {substeps}: must divide the control period "
+                          f"of {pns} ns (loop.rate_hz = {cfg.loop.rate_hz:g}) into whole "
+                          f"nanoseconds; choose a divisor of {pns}")
+
+
+def _check_reference_band(cfg: Config) -> None:
+    """The reference's highest frequency must lie below the Nyquist frequency rate_hz / 2."""
+    ref, nyquist_hz = cfg.reference, cfg.loop.rate_hz / 2
+    if ref.kind == "paper":
+        f_hz, what = ref.frequency_hz, f"reference.frequency_hz = {ref.frequency_hz!r} Hz"
+    else:
+        order = max([1] + [h[0] for h in ref.harmonics])
+        f_hz = ref.rpm / 60.0 * ref.lobes * order
+        what = (f"reference.rpm = {ref.rpm!r}, reference.lobes = {ref.lobes!r}"
+                + (f", highest harmonic order {order}" if order > 1 else "")
+                + f" give {f_hz:g} Hz")
+    if not math.isfinite(f_hz) or f_hz >= nyquist_hz:
+        raise ConfigError(f"{what}: the profile must stay below half the control rate "
+                          f"(loop.rate_hz / 2 = {nyquist_hz:g} Hz); lower the profile's "
+                          f"frequency or raise loop.rate_hz")
