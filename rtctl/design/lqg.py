@@ -39,9 +39,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from rtctl.config.schema import DesignConfig
+from rtctl.design.riccati import solve_dare
 from rtctl.model.rod import DiscreteModel
 
 
@@ -87,6 +87,21 @@ def _plant(disc: DiscreteModel, nd: int):
     return As, Bs, Cs, n
 
 
+def force_units(disc: DiscreteModel, m: int) -> np.ndarray:
+    """Scale of each of the m leading states in newtons: x = diag(t) x̃ with x̃ in N.
+
+    A rod state i moves by |Γ_i| per newton of tip force in one sample (~1e-11 m/N for the
+    positions, ~1e-7 m/s/N for the velocities), so t_i = |Γ_i| makes it commensurate with the
+    force states (δF, the commands in flight, d: t = 1). Both Riccati equations are solved in
+    these units (`rtctl.design.riccati.solve_dare`). A state no force reaches in a sample keeps
+    a floor of √ε·max|Γ|.
+    """
+    Gam = np.abs(disc.standard_form()[1])
+    t = np.ones(m)
+    t[: Gam.size] = np.maximum(Gam, np.sqrt(np.finfo(float).eps) * Gam.max())
+    return t
+
+
 def _regulator(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int, nd: int = 0):
     As, Bs, _, n = _plant(disc, nd)
     m = As.shape[0]
@@ -98,7 +113,7 @@ def _regulator(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int, n
     Qx[2 * n_tip - 1, 2 * n_tip - 1] = d.q2
     Qs = Ts.T @ Qx @ Ts * disc.dt_s
     Rs = np.array([[d.R_fb * disc.dt_s / (g_bar * g_bar)]])
-    Pis = solve_discrete_are(As, Bs, Qs, Rs)
+    Pis = solve_dare(As, Bs, Qs, Rs, scale=force_units(disc, m))
     Hs = float(Rs[0, 0] + Bs[:, 0] @ Pis @ Bs[:, 0])
     K = (Bs[:, 0] @ Pis @ As) / Hs
     return As, Bs, K, Pis, Hs, Ts
@@ -125,8 +140,7 @@ def _estimator(disc: DiscreteModel, d: DesignConfig, nd: int = 0):
         H[0, m] = Cs[n]
         Qn[m, m] = d.Vd * disc.dt_s
     Rn = np.array([[d.W / disc.dt_s]])
-    P = solve_discrete_are(F.T, H.T, Qn, Rn)
-    P = 0.5 * (P + P.T)
+    P = solve_dare(F.T, H.T, Qn, Rn, scale=1.0 / force_units(disc, ne))   # dual: e = T ẽ
     K = P @ H.T / float((H @ P @ H.T + Rn)[0, 0])
     return F, B, H, Qn, Rn, K, P
 

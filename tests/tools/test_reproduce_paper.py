@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -62,7 +63,7 @@ def test_linear_vs_nonlinear_design(quick_run):
 
 def test_quadratic_aware_design_beats_linearized_coupling(quick_run):
     *_, t = quick_run
-    assert t["fig6-eq28"][0] > 10.0                       # tens of µm off (DESIGN.md ~30)
+    assert t["fig6-eq28"][0] > 10.0                       # Eq. 28 design: tens of µm off (~30)
     assert t["fig6-eq11"][0] < 0.01 * t["fig6-eq28"][0]
     assert t["fig6-eq11-fine"][0] < 0.1                   # not only on its own model
 
@@ -103,28 +104,84 @@ def test_loop_without_delay_reproduces_the_schedule(quick_run):
         assert abs(u - sched.u_star_A_per_m).max() < 1e-3
 
 
-def test_loop_radius_is_the_runtime_controllers_decay(quick_run):
-    """loop_spectral_radius (force coordinates, d̂ on the total force) is the decay rate of
-    `LQGController` closing the loop on the linear perturbation plant, at 0.5× and 2× gain."""
-    tool, *_ = quick_run
-    _, sched = tool.matched_estimator(tool.QUICK_PROFILE)
+def _runtime_loop_matrix(tool, sched, scale: float, j: int = 10) -> np.ndarray:
+    """One cycle of `LQGController` on the linear perturbation plant, as a matrix.
+
+    State [s; ê]: s = ê's model without d (the plant, force = scale × commanded), ê the
+    controller's Kalman estimate. Column i is the cycle applied to the i-th unit vector; the
+    map is linear and (in force coordinates) the same at every j. Unit vectors keep δy = 0 or
+    O(1 m), so y* + δy loses nothing to the rounding of y* (|y*| ≈ 1e-4 m)."""
     F, B, H = sched.kf_F, sched.kf_B, sched.kf_H
     g = sched.g_star_N_per_A_per_m
+    m, ne = sched.K_fb.size, F.shape[0]
+    ctrl = tool.LQGController(sched)
+    M = np.zeros((m + ne, m + ne))
+    for i in range(m + ne):
+        v = np.zeros(m + ne)
+        v[i] = 1.0
+        ctrl.kf.x = v[m:, None].copy()
+        ctrl.correct(j, sched.y_star_m[j] + float(H[0, :m] @ v[:m]))
+        du = ctrl.feedback_field(j)
+        ctrl.predict(j, du)
+        M[:m, i] = F[:m, :m] @ v[:m] + B[:m, 0] * (scale * du * g[j + 1])
+        M[m:, i] = ctrl.kf.x[:, 0]
+    return M
+
+
+def _decay_fit(tool, sched, scale: float, first: int, samples: int = 60):
+    """Least-squares slope of log|δy_k| of the runtime loop after a constant 1 N tip force,
+    over the samples from `first` on where δy is ≥ 1e6 ulps of y* (the controller reads
+    δy = y_meas − y*, so a smaller δy is rounding, not decay): (rate, samples used)."""
+    F, B, H = sched.kf_F, sched.kf_B, sched.kf_H
+    g = sched.g_star_N_per_A_per_m
+    ctrl = tool.LQGController(sched)
+    x = np.zeros(F.shape[0])
+    x[-1] = 1.0
+    dy = np.zeros(samples)
+    for j in range(samples):
+        dy[j] = float(H[0] @ x)
+        ctrl.correct(j, sched.y_star_m[j] + dy[j])
+        du = ctrl.feedback_field(j)
+        ctrl.predict(j, du)
+        x = F @ x + B[:, 0] * (scale * du * g[j + 1])
+    floor = 1e6 * np.spacing(np.abs(sched.y_star_m).max())
+    above = np.cumprod(np.abs(dy[first:]) > floor).astype(bool)   # until the first below
+    k_use = np.arange(first, samples)[above]
+    slope = np.polyfit(k_use, np.log(np.abs(dy[k_use])), 1)[0]
+    return float(np.exp(slope)), k_use.size
+
+
+def test_loop_radius_is_the_runtime_controllers_decay(quick_run):
+    """loop_spectral_radius (force coordinates, d̂ on the total force) is the decay rate of
+    `LQGController` closing the loop on the linear perturbation plant, at 0.5× and 2× gain.
+
+    Two independent checks: (1) the eigenvalues of the runtime controller's own one-cycle map
+    (`_runtime_loop_matrix`) against the formula, within the round-off bound of a simple
+    eigenvalue, n·ε·‖M‖·κ (κ its condition number; M diagonally balanced, since its states
+    mix metres and newtons), with a factor 1e3 of margin (~3e-11 here); (2) a fit of
+    the simulated decay over the samples that are above the rounding of y*, started once the
+    second-largest mode is 1e-6 of the dominant one: each sample is then exact to ~2e-6
+    relative, so the fitted rate is within 1e-4 (≥ 5 samples) of the true one. (A two-point
+    estimate at samples 20 and 50 read δy ≈ 5e-22 m, below the 1.4e-20 m ulp of y*, and moved
+    with the BLAS kernel.)"""
+    tool, *_ = quick_run
+    _, sched = tool.matched_estimator(tool.QUICK_PROFILE)
     for scale in (0.5, 2.0):
-        ctrl = tool.LQGController(sched)
-        x = np.zeros(F.shape[0])
-        x[-1] = 1.0                                       # a constant 1 N tip force
-        dy = np.zeros(60)
-        for j in range(dy.size):
-            dy[j] = float(H[0] @ x)
-            ctrl.correct(j, sched.y_star_m[j] + dy[j])
-            du = ctrl.feedback_field(j)
-            ctrl.predict(j, du)
-            x = F @ x + B[:, 0] * (scale * du * g[j + 1])
-        rate = (abs(dy[50]) / abs(dy[20])) ** (1 / 30)
+        M = _runtime_loop_matrix(tool, sched, scale)
+        M, _ = scipy.linalg.matrix_balance(M, permute=False)   # D⁻¹ M D: same eigenvalues
+        ev, vl, vr = scipy.linalg.eig(M, left=True, right=True)
+        order = np.argsort(-np.abs(ev))
+        i1, i2 = order[0], order[1]
+        kappa = 1.0 / abs(vl[:, i1].conj() @ vr[:, i1])     # unit-norm eigenvectors
+        tol = 1e3 * M.shape[0] * np.finfo(float).eps * np.linalg.norm(M, 2) * kappa
         rho = tool.loop_spectral_radius(sched, scale)
         assert 0.3 < rho < 0.9
-        assert abs(rate - rho) < 0.03, (scale, rate, rho)
+        assert abs(abs(ev[i1]) - rho) <= tol, (scale, abs(ev[i1]), rho, tol)
+        ratio = abs(ev[i2]) / rho
+        first = int(np.ceil(np.log(1e-6) / np.log(ratio))) if ratio > 0 else 0
+        rate, used = _decay_fit(tool, sched, scale, first)
+        assert used >= 5, (scale, first, used)
+        assert abs(rate - rho) < 1e-4, (scale, rate, rho)
     paper = tool.design_schedule(tool.paper_config(tool.QUICK_PROFILE, tool.LARGE_STROKE_M),
                                  "nonlinear")
     assert tool.loop_spectral_radius(paper) > 0.999     # paper V, W: inert
