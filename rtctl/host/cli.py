@@ -45,7 +45,7 @@ class UserError:
 
 #: Always known: a command's own `CommandError` carries its exit code.
 COMMAND_ERROR = UserError(CommandError, "", EX_FAIL)
-_PACKAGES = ("rtctl", "plant_sim", "tools")
+_FOREIGN = {"site-packages", "dist-packages", ".venv"}   # installed code, not the project's
 
 
 def add_debug_option(p: argparse.ArgumentParser) -> None:
@@ -136,7 +136,7 @@ def raised_where(e: BaseException) -> str:
             rel = Path(f.filename).resolve().relative_to(root)
         except (ValueError, OSError):
             continue
-        if rel.parts and rel.parts[0] in _PACKAGES:
+        if not _FOREIGN.intersection(rel.parts):
             ours.append((rel, f))
     rel, f = ours[-1] if ours else (Path(frames[-1].filename), frames[-1])
     return f"{rel}:{f.lineno} in {f.name}"
