@@ -1,0 +1,33 @@
+"""An independent truth: the transducer of the paper written apart from rtctl.model.
+
+Nothing here imports rtctl.model or rtctl.design (a test checks the modules loaded); only
+the configuration (rtctl.config), the amplifier states (rtctl.protocol) and the truth
+parameters (plant_sim.params, itself configuration only).
+
+- `hem.ExactHEM` — Eqs. 5–7 integrated exactly as a Preisach integral (Everett function,
+  turning-point memory): no hysteron staircase; the reference of the tests.
+- `hem_sampled.SampledHEM` — the same density by 2·2¹⁶ quasi-random hysterons: the fast one.
+- `rod.PeriodRod` — the FE rod (Eqs. 9–19, Appendix) assembled by quadrature of the basis
+  functions, exact for a force quadratic in time on each substep; `rod.solve_ivp_reference`.
+- `truth.IndependentTruth` — amplifier, coil, HEM, quadratic force, rod: the step interface of
+  plant_sim.plant.TruthPlant.
+- `independent_truth(cfg)` — build it from a Config (see docs/independent_truth.md).
+"""
+
+from __future__ import annotations
+
+from plant_sim.params import truth_parameters
+from plant_sim.physics.truth import IndependentTruth
+
+
+def independent_truth(cfg, rate_hz: float | None = None, **options) -> IndependentTruth:
+    """The independent truth for a Config: `truth_parameters(cfg)` (Table 1 × mismatch,
+    drifts, disturbance, resolution) plus `plant_sim.initial_state` when the configuration
+    has that key (default "paper"); `options` override (initial_state, coercive_reading,
+    hem_method, log2_hysterons, prefield_A_per_m)."""
+    opts = {"initial_state": getattr(cfg.plant_sim, "initial_state", "paper")}
+    opts.update(options)
+    return IndependentTruth(truth_parameters(cfg, rate_hz=rate_hz), **opts)
+
+
+__all__ = ["IndependentTruth", "independent_truth"]

@@ -1,0 +1,221 @@
+"""`IndependentTruth`: the transducer written from the paper apart from rtctl.model.
+
+Same step interface as plant_sim.plant.TruthPlant (pure step over explicit state):
+
+    new_state, samples = plant.step(state, command, t_ns, fault_mask)
+
+advances one control period [t_k, t_k + Δt], resolved at m substeps of h = Δt/m, each
+evaluated at its start, middle and end (3m instants; jumps between substeps are exact):
+
+1. Amplifier: on iff the newest command has enable, is younger than the watchdog and no
+   amp_fault is injected; target = setpoint clamped to ±current_limit_A, else 0. Hold
+   "linear": the current ramps from the previous target (reached at t_k) to the new one at
+   t_{k+1}; "zero": it steps at t_k. Optional current loop di/dt = ω (i_cmd − i), solved in
+   closed form at every instant. Optional electronics delay (whole substeps).
+2. Field H = turns_per_m · i (the coil), HEM (Eqs. 5–7) at every instant, with memory.
+3. M = M0 + χ_m H + M_R (2 P_up − 1) − M_irr,0: M0 includes "the initial magnetized state of
+   the material" (the paper, after Eq. 8), so the rod starts at rest (F = 0 at H = 0) in
+   every initial magnetic state; M_irr,0 = M_R (2 P_up − 1) of that state at H = 0.
+4. Quadratic force F = A a1 (M² − M0²) (Eq. 11 with the bias, Eq. 28 its linearization) at
+   all 3m instants — the force is quadratic in time within each substep, not linear within
+   the control period — plus the external tip force.
+5. Rod: exact for that quadratic force (plant_sim.physics.rod.PeriodRod).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from plant_sim.physics.hem import INITIAL_STATES, ExactHEM
+from plant_sim.physics.hem_sampled import SampledHEM
+from plant_sim.physics.rod import PeriodRod
+from rtctl.config import FAULT_KINDS
+from rtctl.protocol import AmplifierState
+
+AMP_FAULT_BIT = 1 << FAULT_KINDS.index("amp_fault")
+FAULT_CODE_NONE = 0
+FAULT_CODE_COMMAND_TIMEOUT = 0x01
+FAULT_CODE_INJECTED = 0x80
+HEM_METHODS = ("sampled", "exact")
+
+
+class AmpCommand(NamedTuple):
+    """Newest accepted CurrentCommand: setpoint (A), output enable, receive time (ns)."""
+    current_A: float
+    enable: bool
+    t_ns: int
+
+
+NO_COMMAND = AmpCommand(0.0, False, -(1 << 62))
+
+
+class IndependentState(NamedTuple):
+    """Everything that changes, at t_ns (field names as plant_sim.plant.PlantState).
+
+    hem: HEM memory; x: rod state [w; ẇ] (2N,); ramp_end_A: target reached at t_ns;
+    current_A: amplifier output at t_ns; delay_line: (d, 3) pending substep currents (start,
+    mid, end, A); command: newest command."""
+    t_ns: int
+    hem: Any
+    x: np.ndarray
+    ramp_end_A: float
+    current_A: float
+    delay_line: np.ndarray
+    command: Any
+
+
+class PeriodSamples(NamedTuple):
+    """Truth at the m substep starts t_k + j h (field order as plant_sim.plant.PeriodSamples)."""
+    tip_m: np.ndarray
+    tip_velocity_m_per_s: np.ndarray
+    field_A_per_m: np.ndarray
+    magnetization_A_per_m: np.ndarray
+    force_N: np.ndarray
+    disturbance_N: np.ndarray
+    current_cmd_A: np.ndarray
+    current_A: np.ndarray
+
+
+class IndependentTruth:
+    """Frozen structure for one period and substep count; `params` is a TruthParams."""
+
+    def __init__(self, params, *, initial_state: str = "paper", coercive_reading: str = "dHc",
+                 hem_method: str = "sampled", log2_hysterons: int = 16,
+                 prefield_A_per_m: float | None = None) -> None:
+        if initial_state not in INITIAL_STATES:
+            raise ValueError(f"plant_sim.initial_state = {initial_state!r}: use one of "
+                             f"{', '.join(INITIAL_STATES)}")
+        if hem_method not in HEM_METHODS:
+            raise ValueError(f"hem_method = {hem_method!r}: use one of {', '.join(HEM_METHODS)}")
+        p = self.params = params
+        hy = p.hysteresis
+        self.period_ns = p.period_ns
+        m = self.substeps = p.substeps
+        self.h_s = p.period_s / m
+        if hem_method == "exact":
+            self.hem = ExactHEM(hy.chi_m, hy.MR, hy.Hc, hy.c, hy.b, coercive_reading)
+        else:
+            self.hem = SampledHEM(hy.chi_m, hy.MR, hy.Hc, hy.c, hy.b, coercive_reading,
+                                  log2_hysterons)
+        self.initial_state = initial_state
+        self.prefield_A_per_m = (p.current_limit_A * p.turns_per_m if prefield_A_per_m is None
+                                 else float(prefield_A_per_m))
+        self._hem0 = self.hem.initial(initial_state, self.prefield_A_per_m)
+        self._M_irr0 = self.hem.magnetization(self._hem0)          # at H = 0
+        self.rod = PeriodRod(p.plant, p.elements, p.period_s, m)
+        self.tip_index = self.rod.tip_index
+        self.delay_substeps = int(math.floor(p.latency_s / self.h_s + 0.5))
+        self.latency_s = self.delay_substeps * self.h_s
+        self.watchdog_ns = int(round(p.watchdog_s * 1e9))
+        self.node_offsets_ns = np.array([j * p.period_ns // m for j in range(m)], dtype=np.int64)
+        # Instants of the period as fractions: substep j at (j, j + ½, j + 1)/m.
+        self._frac = (np.arange(m)[:, None] + np.array([0.0, 0.5, 1.0])).ravel() / m
+        self._omega = 2.0 * math.pi * p.bandwidth_hz
+        self._a_a1 = p.plant.A * p.a1
+
+    # ----------------------------------------------------------------- states
+    def rest_state(self, t_ns: int = 0) -> IndependentState:
+        """At rest at t_ns in the configured initial magnetic state, zero current."""
+        return IndependentState(int(t_ns), self._hem0, np.zeros(self.rod.n_states), 0.0, 0.0,
+                                np.zeros((self.delay_substeps, 3)), NO_COMMAND)
+
+    def tip_m(self, state: IndependentState) -> float:
+        return float(state.x[self.tip_index])
+
+    def output_on(self, state: IndependentState, t_ns: int, fault_mask: int) -> bool:
+        cmd = state.command
+        return bool(cmd.enable and t_ns - cmd.t_ns <= self.watchdog_ns
+                    and not fault_mask & AMP_FAULT_BIT)
+
+    def amplifier_status(self, state: IndependentState, t_ns: int,
+                         fault_mask: int) -> tuple[AmplifierState, int]:
+        """(AmplifierStatus.state, fault_code) the amplifier reports at t_ns."""
+        if fault_mask & AMP_FAULT_BIT:
+            return AmplifierState.FAULT, FAULT_CODE_INJECTED
+        if self.output_on(state, t_ns, fault_mask):
+            return AmplifierState.ENABLED, FAULT_CODE_NONE
+        if state.command.enable:
+            return AmplifierState.DISABLED, FAULT_CODE_COMMAND_TIMEOUT
+        return AmplifierState.DISABLED, FAULT_CODE_NONE
+
+    # ----------------------------------------------------------------- step
+    def step(self, state: IndependentState, command, t_ns: int,
+             fault_mask: int = 0) -> tuple[IndependentState, PeriodSamples]:
+        """Advance one control period from t_ns = state.t_ns. Pure."""
+        if t_ns != state.t_ns:
+            raise ValueError(f"step at t_ns = {t_ns} but the state is at {state.t_ns}")
+        cmd_in = state.command if command is None else command
+        new_cmd = cmd_in is not state.command
+        probe = state._replace(command=cmd_in) if new_cmd else state
+        if self.output_on(probe, t_ns, fault_mask):
+            lim = self.params.current_limit_A
+            target = min(max(float(cmd_in.current_A), -lim), lim)
+            if self.params.hold == "linear":
+                cmd = state.ramp_end_A + (target - state.ramp_end_A) * self._frac
+            else:
+                cmd = np.full(self._frac.size, target)
+        else:
+            target = 0.0
+            cmd = np.zeros(self._frac.size)
+        out, current_end = self._current_loop(state.current_A, cmd)
+        if self.delay_substeps:
+            seq = np.concatenate((state.delay_line.ravel(), out))
+            coil, delay_line = seq[:out.size], seq[out.size:].reshape(-1, 3)
+        else:
+            coil, delay_line = out, state.delay_line
+        H = coil * self.params.turns_per_m
+        P, hem = self.hem.apply(state.hem, H)
+        M, F_mag = self._force(H, P, t_ns * 1e-9)
+        F_dist = self._disturbance(t_ns)
+        x_end, tip, vel = self.rod.propagate(state.x, F_mag + F_dist)
+        new = IndependentState(t_ns + self.period_ns, hem, x_end, target, current_end,
+                               delay_line, cmd_in)
+        return new, PeriodSamples(tip, vel, H[0::3], M[0::3], F_mag[0::3], F_dist[0::3],
+                                  cmd[0::3], out[0::3])
+
+    def _current_loop(self, i0_A: float, cmd: np.ndarray) -> tuple[np.ndarray, float]:
+        """Output current at the 3m instants for di/dt = ω (i_cmd − i) (ω = 0: i = i_cmd).
+
+        On substep j the command ramps s → e: i(τ) = s + k(τ − 1/ω) + (i_j − s + k/ω) e^{−ωτ},
+        k = (e − s)/h (exact)."""
+        if self._omega <= 0.0:
+            return cmd, float(cmd[-1])
+        w, h = self._omega, self.h_s
+        out = np.empty(cmd.size)
+        i = i0_A
+        tau = np.array([0.0, 0.5 * h, h])
+        decay = np.exp(-w * tau)
+        for j in range(self.substeps):
+            s, e = cmd[3 * j], cmd[3 * j + 2]
+            k = (e - s) / h
+            out[3 * j:3 * j + 3] = s + k * (tau - 1.0 / w) + (i - s + k / w) * decay
+            i = float(out[3 * j + 2])
+        return out, i
+
+    def _force(self, H: np.ndarray, P: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """M (A/m) and F_mag = A a1 (M² − M0²) (N) with drifting M0, a1, χ_m, M_R at t_s."""
+        p, hy = self.params, self.params.hysteresis
+        chi = hy.chi_m * _drift(p, "chi_m", t_s)
+        MR = hy.MR * _drift(p, "MR", t_s)
+        M = p.M0_A_per_m * _drift(p, "M0", t_s) + chi * H + MR * (2.0 * P - 1.0) - self._M_irr0
+        F = self._a_a1 * _drift(p, "a1", t_s) * (M * M - p.M0_A_per_m ** 2)
+        return M, F
+
+    def _disturbance(self, t_ns: int) -> np.ndarray:
+        """External tip force at the 3m instants (a step of force_N at start_s)."""
+        p = self.params
+        if p.disturbance_force_N == 0.0:
+            return np.zeros(self._frac.size)
+        t = t_ns * 1e-9 + self._frac * p.period_s
+        on = t >= p.disturbance_start_s
+        on[2::3] = t[2::3] > p.disturbance_start_s          # substep end: left limit
+        return p.disturbance_force_N * on
+
+
+def _drift(params, name: str, t_s: float) -> float:
+    """Relative factor max(0, 1 + rate·t) of a drifting parameter (1 without drift)."""
+    rate = params.drift_per_s.get(name)
+    return 1.0 if rate is None else max(0.0, 1.0 + rate * t_s)

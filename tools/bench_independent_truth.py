@@ -1,0 +1,101 @@
+"""Benchmark and open-loop accuracy of the independent truth against the design-model truth.
+
+    python tools/bench_independent_truth.py [--periods N] [--no-accuracy] [--set key=value ...]
+
+1. Speed: lockstep at the configured rate (2 kHz default), CPU time a control period of
+   `plant_sim.physics.IndependentTruth.step` and of `plant_sim.plant.TruthPlant.step`, in the
+   same run, interleaved in rounds (the machines are shared: the ratio is what to compare).
+   Goal: ≤ 250 µs a 500 µs period (2× faster than real time).
+2. Accuracy: the default schedule (rtctl design on the configuration) played open loop into
+   the independent truth from each initial magnetic state and both readings of Eq. 7, and
+   into the design-model truth: truth RMS and max error against r(t) at every substep node.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from plant_sim.openloop import play_schedule, truth_tracking
+from plant_sim.params import truth_parameters
+from plant_sim.physics import independent_truth
+from plant_sim.physics.truth import AmpCommand
+from plant_sim.plant import TruthPlant
+from rtctl.config import load_config
+
+
+def time_steps(plant, currents_A: np.ndarray) -> np.ndarray:
+    """CPU ns of each step over the current sequence (process_time_ns, one step each)."""
+    state = plant.rest_state(0)
+    out = np.empty(currents_A.size, dtype=np.int64)
+    for k, i_A in enumerate(currents_A.tolist()):
+        t_ns = state.t_ns
+        c0 = time.process_time_ns()
+        state, _ = plant.step(state, AmpCommand(i_A, True, t_ns), t_ns)
+        out[k] = time.process_time_ns() - c0
+    return out
+
+
+def speed(cfg, periods: int, rounds: int = 3) -> dict:
+    """Median/p99 CPU µs a period of both truths on a 100 Hz, ±1.3 A sine (2 lobes at 3000 rpm)."""
+    truths = {"independent": independent_truth(cfg),
+              "design-model": TruthPlant(truth_parameters(cfg))}
+    period_s = truths["design-model"].period_ns * 1e-9
+    t = np.arange(periods) * period_s
+    currents = 0.65 + 0.65 * np.sin(2 * np.pi * 100.0 * t)
+    samples = {name: [] for name in truths}
+    for _ in range(rounds):
+        for name, plant in truths.items():
+            samples[name].append(time_steps(plant, currents))
+    res = {}
+    for name, runs in samples.items():
+        us = np.concatenate(runs) * 1e-3
+        res[name] = {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+                     "mean_us": float(np.mean(us))}
+    res["period_us"] = period_s * 1e6
+    return res
+
+
+def accuracy(cfg) -> dict:
+    """Open-loop truth error of the default schedule in each truth variant (µm)."""
+    from rtctl.design.pipeline import design_schedule
+    sched = design_schedule(cfg)
+    u, turns = sched.u_star_A_per_m, cfg.actuator.turns_per_m
+    variants = {"design-model": TruthPlant(truth_parameters(cfg))}
+    for reading in ("dHc", "dlnHc"):
+        for init in ("paper", "demagnetized", "saturated"):
+            variants[f"independent/{init}/{reading}"] = independent_truth(
+                cfg, initial_state=init, coercive_reading=reading)
+    out = {}
+    for name, plant in variants.items():
+        m = truth_tracking(play_schedule(plant, u, turns), sched)
+        out[name] = (m["truth_rms_error_m"] * 1e6, m["truth_max_error_m"] * 1e6)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--periods", type=int, default=2000)
+    ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args(argv)
+    cfg = load_config(None, args.set)
+    sp = speed(cfg, args.periods)
+    print(f"CPU per {sp['period_us']:.0f} µs period (median / p99 / mean µs):")
+    for name in ("independent", "design-model"):
+        r = sp[name]
+        print(f"  {name:14s} {r['median_us']:8.1f} {r['p99_us']:8.1f} {r['mean_us']:8.1f}"
+              f"   real-time factor {sp['period_us'] / r['mean_us']:.2f}x")
+    print(f"  ratio independent/design-model (median): "
+          f"{sp['independent']['median_us'] / sp['design-model']['median_us']:.2f}")
+    if not args.no_accuracy:
+        print("open-loop default schedule, truth error against r(t) (RMS / max µm):")
+        for name, (rms, mx) in accuracy(cfg).items():
+            print(f"  {name:34s} {rms:7.3f} {mx:7.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
