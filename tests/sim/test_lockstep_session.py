@@ -60,7 +60,9 @@ def test_feedback_beats_the_schedule_alone_where_it_has_authority(tmp_path, name
                                    ["plant_sim.latency_s=0.0005"]])
 def test_errors_repeating_at_100_hz_are_only_partly_removed_by_feedback(tmp_path, extra):
     """χ_m 10 % off, or a 0.5 ms timing offset, on the 100 Hz machining profile: the error
-    repeats every lobe, where the robust 2 kHz LQG has little loop gain (DESIGN.md)."""
+    repeats every lobe, where the robust 2 kHz LQG has little loop gain (the transducer
+    settles within one sample, so the perturbation state carries almost no memory; a
+    periodic error needs learning across revolutions)."""
     extra = extra + ["plant_sim.sensor_noise_m=2e-7"]
     open_ = run(tmp_path, "nonlinear-open", extra)
     lqg = run(tmp_path, "nonlinear-lqg", extra)
