@@ -16,6 +16,11 @@ start ≤ t < start + duration. What each kind does on the bus (`plant_sim.node`
                       current goes to zero (physics).
 - bus_flood:          BUS_FLOOD_FRAMES_PER_PERIOD frames per period with IDs unknown to the
                       protocol (random payloads).
+- amp_stuck:          the amplifier stops following its command: its output holds the setpoint
+                      it had reached when the fault began, while it reports ENABLED and its
+                      measured current (physics; `plant_sim.plant`).
+- amp_gain:           the amplifier follows at AMP_GAIN_FAULT_FACTOR times its setpoint
+                      (a wrong gain), reporting ENABLED and its measured current (physics).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ COUNTER_JUMP_STEP = 8
 SENSOR_DELAY_PERIODS = 4
 NOISE_BURST_RMS_M = 10e-6
 BUS_FLOOD_FRAMES_PER_PERIOD = 20
+AMP_GAIN_FAULT_FACTOR = 0.5
 
 
 class FaultSchedule:

@@ -1,6 +1,7 @@
 """The emulator's CAN node: amplifier and position sensor on a python-can bus.
 
-A thin layer over the pure `TruthPlant`. The caller owns time (STYLE #2) and calls, per control
+A thin layer over the pure `TruthPlant`. The caller owns time (one clock, absolute
+deadlines; the node never reads a clock itself) and calls, per control
 cycle k at t_k = t0 + k·Δt (Δt = `Emulator.period_ns`):
 
     emu.publish(t_k)            # TipPosition measured at t_k; AmplifierStatus at

@@ -1,7 +1,8 @@
 """`TruthPlant`: amplifier, electronics delay, coil, fine HEM, quadratic coupling, FE rod.
 
-Pure step over explicit state (STYLE #1): `TruthPlant` holds structure and frozen parameters,
-`PlantState` everything that changes, and
+Pure step over explicit state (the object holds structure and frozen parameters only, so
+lockstep runs, replays and one-step tests need no set-up): `TruthPlant` holds structure and
+frozen parameters, `PlantState` everything that changes, and
 
     new_state, samples = plant.step(state, command, t_ns, fault_mask)
 
@@ -11,6 +12,8 @@ m = plant_sim.substeps nodes t_k + j·h, h = Δt/m. Per period:
 1. Amplifier target. The output is on iff the newest command has enable, it is younger than
    the watchdog (t_k − t_cmd ≤ plant_sim.watchdog_s) and no amp_fault is injected; the target is
    the setpoint clamped to ±actuator.current_limit_A, else 0 (off drops the current at once).
+   Injected: amp_stuck holds the target at the setpoint reached at t_k (the output stops
+   following its command); amp_gain scales the setpoint by AMP_GAIN_FAULT_FACTOR.
 2. Hold. "linear": the commanded current ramps from the previous target (reached at t_k) to
    the new one, reached at t_{k+1} (first-order hold); "zero": it steps to the target at t_k.
 3. Current loop (amplifier_bandwidth_hz > 0): di/dt = ω (i_cmd − i), integrated exactly per
@@ -33,6 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from plant_sim.faults import AMP_GAIN_FAULT_FACTOR
 from plant_sim.hem_sweep import SweepHEM
 from plant_sim.params import TruthParams, drift_factor, latency_substeps
 from plant_sim.rod_lift import LiftedRod
@@ -44,6 +48,8 @@ from rtctl.protocol import AmplifierState
 #: Bit of each fault kind in fault masks (bit i = FAULT_KINDS[i]).
 FAULT_BITS = {kind: 1 << i for i, kind in enumerate(FAULT_KINDS)}
 AMP_FAULT_BIT = FAULT_BITS["amp_fault"]
+AMP_STUCK_BIT = FAULT_BITS["amp_stuck"]
+AMP_GAIN_BIT = FAULT_BITS["amp_gain"]
 
 #: Amplifier fault codes (AmplifierStatus.fault_code; codes are owned by the amplifier).
 FAULT_CODE_NONE = 0
@@ -177,6 +183,8 @@ class TruthPlant:
         if on:
             limit = self.params.current_limit_A
             target = min(max(cmd_in.current_A, -limit), limit)
+            if fault_mask & (AMP_STUCK_BIT | AMP_GAIN_BIT):
+                target = self._faulty_target(state, target, fault_mask)
             if self._linear:
                 start = state.ramp_end_A
                 cmd = self._ramp * (target - start)        # = start + (target − start)·frac
@@ -222,6 +230,14 @@ class TruthPlant:
         return new, PeriodSamples(rod_out[n:n + m], rod_out[n + m:], H[0::2], M[0::2],
                                   F_mag[0::2], dist_samples, cmd_samples,
                                   cmd_samples if out is cmd else out[0::2])
+
+    @staticmethod
+    def _faulty_target(state: PlantState, target_A: float, fault_mask: int) -> float:
+        """The setpoint an injected amplifier fault makes of `target_A`: held at the one
+        reached at t_k (amp_stuck, wins), or scaled by AMP_GAIN_FAULT_FACTOR (amp_gain)."""
+        if fault_mask & AMP_STUCK_BIT:
+            return state.ramp_end_A
+        return AMP_GAIN_FAULT_FACTOR * target_A
 
     def _force_drifting(self, H: np.ndarray, sums: np.ndarray,
                         t_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -16,8 +16,10 @@ the table order, so appending keeps old files readable by field name and number.
 from __future__ import annotations
 
 import enum
+import keyword
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,7 +132,38 @@ def struct_format(dtype: np.dtype) -> str:
 
 
 #: Packs one ``CYCLE_DTYPE`` record from its values in field order (``rejected``: 8 values).
+#: Positional: the loop uses `record_packer`, which takes the values by field name.
 CYCLE_STRUCT = struct.Struct(struct_format(CYCLE_DTYPE))
+
+
+def record_packer(dtype: np.dtype, order: tuple[str, ...]) -> Callable[..., None]:
+    """``pack(buf, v_1, …, v_n)``: one `Struct.pack_into` of a record whose values come in
+    ``order`` (field names), written at the fields of those names.
+
+    ``order`` must name every field of ``dtype`` exactly once (an (n,) field takes a sequence
+    of n values). The generated body passes the values to `struct_format(dtype)` in the
+    dtype's byte order, so the caller's order and the field table's are matched by name once,
+    here: reordering the table reorders the body, never the meaning of a value. The
+    parameters carry the field names (``help(pack)`` shows them). Built once at start-up;
+    a call costs about what the bare positional `pack_into` costs (keyword arguments would
+    cost ~2.5× more: they are matched by name on every call)."""
+    dtype = np.dtype(dtype)
+    names = dtype.names or ()
+    if sorted(order) != sorted(names) or len(set(order)) != len(order):
+        missing, extra = set(names) - set(order), set(order) - set(names)
+        raise ValueError(f"packer order must name every field once: missing {sorted(missing)}, "
+                         f"unknown {sorted(extra)}, {len(order)} names for {len(names)} fields")
+    for name in names:
+        if not name.isidentifier() or keyword.iskeyword(name) or name == "buf":
+            raise ValueError(f"field {name!r} cannot be a parameter name of a packer")
+    values = [f"*{n}" if dtype.fields[n][0].shape else n for n in names]
+    src = (f"def pack(buf, {', '.join(order)}):\n"
+           f"    _pack_into(buf, 0, {', '.join(values)})\n")
+    scope = {"_pack_into": struct.Struct(struct_format(dtype)).pack_into}
+    exec(src, scope)                   # noqa: S102 - source built from validated identifiers
+    pack = scope["pack"]
+    pack.__doc__ = f"Pack one record into buf at offset 0; values in the order {order}."
+    return pack
 
 
 def new_cycle_record() -> np.void:

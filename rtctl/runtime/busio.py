@@ -48,6 +48,7 @@ class BusInputs:
     amp_state: int = int(AmplifierState.DISABLED)
     amp_fault_code: int = 0
     amp_current_A: float = 0.0
+    amp_fresh: bool = False      # an AmplifierStatus frame arrived in this read
 
 
 class BusIO:
@@ -71,12 +72,14 @@ class BusIO:
         self._ctl_i = specs[_CONTROL].layout.index("command")
         self._cmd_counter = 0
         self._hb_counter = 0
-        self.tx_errors = 0
+        self.tx_errors = 0           # sends the bus refused, ever
+        self.tx_errors_in_row = 0    # ... since the last send it accepted (the supervisor's)
 
     def read(self, t_ns: int, requests: list) -> BusInputs:
         """Drain pending frames (at most max_frames_per_cycle, so a flood cannot stall us)."""
         inp = self.inputs
         inp.position_fresh = False
+        inp.amp_fresh = False
         poll, check = self._poll, self.decoder.check
         for _ in range(self.max_frames):
             msg = poll()
@@ -98,6 +101,7 @@ class BusIO:
                 inp.amp_state = raws[state]
                 inp.amp_fault_code = raws[code]
                 inp.amp_current_A = raws[current] / 1e6
+                inp.amp_fresh = True
             elif kind == _CONTROL:
                 req = _REQUESTS.get(raws[self._ctl_i])
                 if req is not None:
@@ -138,3 +142,6 @@ class BusIO:
             self.bus.send(encoder.message(data), timeout=0.0)
         except can.CanError:
             self.tx_errors += 1
+            self.tx_errors_in_row += 1
+            return
+        self.tx_errors_in_row = 0

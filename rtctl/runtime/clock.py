@@ -1,4 +1,7 @@
-"""Clocks the loop owns time with (STYLE #2): one read per cycle, absolute deadlines.
+"""Clocks the loop owns time with: one clock read per cycle (the same t_ns goes to read,
+update and write), sleeps to absolute deadlines t0 + k·period (relative sleeps would drift by
+every overshoot), missed deadlines skipped and counted, never bursted; the clock is injected,
+so a simulated clock drives lockstep runs with the same loop code.
 
 `MonotonicClock` sleeps to an absolute deadline on CLOCK_MONOTONIC, leaving a short busy-wait
 tail (time.sleep overshoots by ~50–100 µs on these machines). `SimClock` is the same

@@ -1,13 +1,19 @@
-"""The fixed-rate loop, once per cycle: read → correct → supervise → command → write, then
-predict → record.
+"""The fixed-rate loop, once per cycle: read → requests → correct → field → supervise →
+command → write, then predict → record.
+
+Safety is decided in one place, the `Supervisor`: the loop computes the cycle's field first
+and hands its finiteness to the supervisor with the other watchdog inputs
+(`CycleInputs.nonfinite`); the command is then what the supervisor's new state allows, in the
+same cycle (a FAULT ramps from the last finite command, within the current and slew limits).
 
 The estimator's time update, the learning table and the record come after the command frame
 is sent, so the sensor-to-command latency inside a cycle is only read, measurement update,
 supervision, feedback and limits (tools/bench_loop.py measures it).
 
-The loop owns time (STYLE #2). `run` sleeps to absolute deadlines k·period on the injected
-clock; a cycle that wakes a period or more late skips the missed deadlines (counted as
-overruns) and never bursts to catch up. The schedule index follows the deadlines, so skipped
+The loop owns time: it reads the injected clock once per cycle and passes that same t_ns to
+read, update and write; `run` sleeps to absolute deadlines t0 + k·period (no drift from
+relative sleeps); a cycle that wakes a period or more late skips the missed deadlines (counted
+as overruns) and never bursts to catch up. The schedule index follows the deadlines, so skipped
 cycles skip schedule samples and time alignment is kept. Lockstep drivers call `cycle`
 directly under a simulated clock: the same code, deterministic.
 
@@ -32,11 +38,11 @@ from rtctl.design.schedule import Schedule
 from rtctl.protocol import REJECT_KINDS, AmplifierMode, AmplifierState
 from rtctl.recording.record import (
     CYCLE_DTYPE,
-    CYCLE_STRUCT,
     FLAG_SENSOR_FRESH,
     N_REJECT_KINDS,
     LoopState,
     make_event,
+    record_packer,
 )
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import wait_for_cycle
@@ -49,7 +55,6 @@ from rtctl.runtime.limits import (
 )
 from rtctl.runtime.safety import (
     CycleInputs,
-    Fault,
     Request,
     Supervisor,
     Transition,
@@ -57,7 +62,7 @@ from rtctl.runtime.safety import (
 )
 
 _RUNNING, _ARMED = LoopState.RUNNING, LoopState.ARMED
-_NO_ESTIMATE = (math.nan, math.nan)
+_NAN = math.nan
 _REJECT_PAD = (0,) * (N_REJECT_KINDS - len(REJECT_KINDS))   # spare slots of `rejected`
 _U32 = 0xFFFFFFFF                                          # u4 counters wrap, as uint32 do
 
@@ -66,6 +71,56 @@ _AMP_FAULT = int(AmplifierState.FAULT)
 
 CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg",
                "nonlinear-lqg-learning")
+
+
+#: The order in which `ControlLoop._record` passes the record's values (field names of
+#: CYCLE_DTYPE): the packer built from it writes each value at the field of its name.
+RECORD_ORDER = (
+    "t_ns", "cycle", "lateness_ns", "compute_ns", "position_meas_m", "position_ref_m",
+    "u_star_A_per_m", "du_A_per_m", "field_A_per_m", "current_cmd_A", "est_position_m",
+    "est_velocity_m_per_s", "innovation_m", "state", "fault_flags", "rejected",
+    "correction_A_per_m", "flags", "overruns", "dropped_records", "schedule_index",
+)
+
+
+@dataclass(slots=True)
+class CommandParts:
+    """What the cycle's command is made of (refilled every cycle, like `CycleInputs`):
+    u*_{j+1}, the feedback really applied after the limits, the learning correction and the
+    total field (A/m), and the estimated tip position (m) and velocity (m/s) at t_j."""
+    u_star_A_per_m: float = 0.0
+    du_A_per_m: float = 0.0
+    correction_A_per_m: float = 0.0
+    field_A_per_m: float = 0.0
+    est_position_m: float = _NAN
+    est_velocity_m_per_s: float = _NAN
+
+
+class LatenessWindow:
+    """The lateness of the most recent executed cycles, for `status` (written every cycle).
+
+    Slot n mod size holds the n-th executed cycle's lateness (a running count, not the cycle
+    index: skipped deadlines leave no slot stale or zero); `recent()` returns exactly the
+    valid samples, min(n, size) of them. The slots are written once at construction so that
+    no cycle pays a first-touch page fault."""
+
+    __slots__ = ("ns", "n", "_mask")
+
+    def __init__(self, size: int = 8192) -> None:
+        if size < 1 or size & (size - 1):
+            raise ValueError(f"lateness window size must be a power of two, got {size}")
+        self.ns = np.zeros(size, dtype=np.int64)
+        self.ns.fill(0)
+        self.n = 0
+        self._mask = size - 1
+
+    def add(self, lateness_ns: int) -> None:
+        self.ns[self.n & self._mask] = lateness_ns
+        self.n += 1
+
+    def recent(self) -> np.ndarray:
+        """The valid samples (order within the window is not kept)."""
+        return self.ns[:self.n] if self.n < self.ns.size else self.ns
 
 
 @dataclass(slots=True)
@@ -103,20 +158,23 @@ class ControlLoop:
                                     cfg.actuator.slew_limit_A_per_s, self.period_ns * 1e-9)
         self.turns = cfg.actuator.turns_per_m
         self._rec_arr = np.zeros(1, dtype=CYCLE_DTYPE)
-        self._rec_bytes = self._rec_arr.view(np.uint8)     # CYCLE_STRUCT packs into it
+        self._rec_bytes = self._rec_arr.view(np.uint8)     # the packer writes into it
         self._rec = self._rec_arr[0]                        # a view: what the sink gets
+        self._pack = record_packer(CYCLE_DTYPE, RECORD_ORDER)
         self._inputs = CycleInputs()                        # refilled every cycle
+        self._parts = CommandParts()                        # refilled every cycle
         self._rejections_seen = -1
         self._rejected: tuple[int, ...] = ()
         self.counters = LoopCounters()
-        self.current_A = 0.0
+        self.current_A = 0.0                 # the command sent last cycle, c_{k−1}
+        self._cmd_prev_A = 0.0               # c_{k−2}
+        self._cmd_prev2_A = 0.0              # c_{k−3}
         self.k_start = -1
         self.last_k = -1
         self.since_sensor = 1 << 30
         self.ramp_rate_A_per_s = 0.0
         self.hb_every = max(1, int(round(cfg.loop.rate_hz / 100.0)))
-        self.lateness_ns = np.zeros(8192, dtype=np.int64)    # recent, for status
-        self.lateness_ns.fill(0)        # written once here: no first-touch page fault later
+        self.lateness = LatenessWindow(8192)                  # recent, for status
         self.transitions: list[Transition] = []
         self._recorder_ok_cached = True
         self.recorder_check_every = max(1, int(cfg.loop.rate_hz // 20))   # ~20 Hz
@@ -138,18 +196,25 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ one cycle
     def cycle(self, k: int, t_ns: int, lateness_ns: int = 0, overrun: bool = False) -> None:
-        """Cycle k at loop time t_ns: read, correct, supervise, command, send, predict, record."""
+        """Cycle k at loop time t_ns: read, requests, correct, field, supervise, command,
+        send, predict, record. Every transition is stamped (k, t_ns)."""
         wall0 = time.perf_counter_ns()
         sup, ctrl = self.sup, self.ctrl
         inp = self.busio.read(t_ns, sup.pending)
         fresh = inp.position_fresh
         self.since_sensor = 0 if fresh else self.since_sensor + 1
         y = inp.position_m if fresh else None
+        x = self._inputs
+        x.t_ns = t_ns
+        if self.autostart and sup.state == _ARMED:
+            sup.request(Request.START)
+            self.autostart = False
+        for tr in sup.requests(x):       # a start takes effect in this cycle
+            self._enter(tr, k)
         running = sup.state == _RUNNING
         j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
         innovation = ctrl.correct(j, y) if running else 0.0
-        x = self._inputs
-        x.t_ns = t_ns
+        field = self._field(j) if running and j < ctrl.steps else 0.0
         x.cycles_since_sensor = self.since_sensor
         x.position_m = inp.position_m
         x.amp_age_ns = t_ns - inp.amp_t_ns
@@ -157,34 +222,47 @@ class ControlLoop:
         x.overrun = overrun
         x.missed = k - self.last_k - 1 if overrun and self.last_k >= 0 else 0
         x.innovation_m = innovation
+        x.nonfinite = not math.isfinite(field)
         x.recorder_ok = self._recorder_poll(k)
         x.schedule_done = running and j >= ctrl.steps
-        if self.autostart and sup.state == _ARMED:
-            sup.request(Request.START)
-            self.autostart = False
-        for tr in sup.step(x):
+        x.tx_errors_in_row = self.busio.tx_errors_in_row
+        if inp.amp_fresh:                # the sample reflects commands already sent
+            self._amp_band(x, inp.amp_current_A)
+        else:
+            x.amp_fresh = False
+        for tr in sup.supervise(x):
             self._enter(tr, k)
-        if sup.state == _RUNNING and j < 0:      # started this cycle
-            j = 0
-            innovation = ctrl.correct(0, y)
-        cmd, enable, mode, parts = self._command(j)
+        cmd, enable, mode = self._command(j, field)
         self.busio.send_command(cmd, enable, mode, t_ns)
+        parts = self._parts
         if sup.state == _RUNNING:       # after the send: not on the sensor-to-command path
-            ctrl.predict(j, parts[1])
+            ctrl.predict(j, parts.du_A_per_m)
             if self.learning is not None:
                 self.learning.observe(j, ctrl.reference(j), y)
         if k % self.hb_every == 0:
             self.busio.send_heartbeat(sup.state, fault_code(sup.faults))
+        self._cmd_prev2_A = self._cmd_prev_A
+        self._cmd_prev_A = self.current_A
         self.current_A = cmd
         self.last_k = k
         c = self.counters
         c.cycles += 1
         if abs(cmd) > c.peak_current_A:
             c.peak_current_A = abs(cmd)
-        self.lateness_ns[k % self.lateness_ns.size] = lateness_ns
+        self.lateness.add(lateness_ns)
         self._record(k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts)
         if self.tick is not None and k % self.tick_every == 0:
             self.tick(k)
+
+    def _amp_band(self, x: CycleInputs, measured_A: float) -> None:
+        """Fill the amplifier-tracking inputs: the sample and the band of the commands sent
+        in the three cycles before this one (the amplifier reaches c_{k−1} at t_k, ramping
+        from c_{k−2}; one more period allows for the frame's age)."""
+        a, b, c = self.current_A, self._cmd_prev_A, self._cmd_prev2_A
+        x.amp_fresh = True
+        x.amp_current_A = measured_A
+        x.cmd_lo_A = min(a, b, c)
+        x.cmd_hi_A = max(a, b, c)
 
     @property
     def safe(self) -> bool:
@@ -194,8 +272,8 @@ class ControlLoop:
 
     def status(self) -> dict:
         """Snapshot for `rtctl status` (read from another thread; no locking needed)."""
-        n = min(self.counters.cycles, self.lateness_ns.size)
-        lat = np.sort(self.lateness_ns[:n]) if n else np.zeros(1, dtype=np.int64)
+        recent = self.lateness.recent()
+        lat = np.sort(recent) if recent.size else np.zeros(1, dtype=np.int64)
         return {
             "state": LoopState(self.sup.state).name, "cycles": self.counters.cycles,
             "overruns": self.counters.overruns,
@@ -207,31 +285,45 @@ class ControlLoop:
             "last_fault": self.counters.last_fault,
         }
 
-    def _command(self, j: int):
-        """Current command, enable, mode and (u*, δu, c, field, est. tip, est. velocity)."""
-        state, ctrl = self.sup.state, self.ctrl
-        if state == _RUNNING:
-            u_star = ctrl.scheduled_field(j + 1)
-            corr = self.learning.correction(j + 1) if self.learning is not None else 0.0
-            du = ctrl.feedback_field(j)
-            est_p, est_v = ctrl.tip_estimate
-            field = u_star + corr + du
-            if not math.isfinite(field):
-                self._trip(Fault.NONFINITE, "non-finite field command")
-                return self._command(j)
-            turns = self.turns
+    def _field(self, j: int) -> float:
+        """RUNNING, j < steps: the field for t_{j+1} before the limits (A/m), u*_{j+1} + the
+        learning correction + δu = −K δx̂ (Eq. 50); leaves its parts and the estimate in
+        `_parts`. May be non-finite: the supervisor decides what that means."""
+        ctrl, parts = self.ctrl, self._parts
+        u_star = ctrl.scheduled_field(j + 1)
+        corr = self.learning.correction(j + 1) if self.learning is not None else 0.0
+        du = ctrl.feedback_field(j)
+        parts.u_star_A_per_m = u_star
+        parts.correction_A_per_m = corr
+        parts.est_position_m, parts.est_velocity_m_per_s = ctrl.tip_estimate
+        return u_star + corr + du
+
+    def _command(self, j: int, field: float) -> tuple[float, bool, AmplifierMode]:
+        """Current command, enable and mode the supervisor's state allows (fills `_parts`):
+        RUNNING the field clamped to the current and slew limits, ARMED zero, otherwise the
+        ramp to zero from the last command."""
+        state, parts = self.sup.state, self._parts
+        turns = self.turns
+        if state == _RUNNING:            # the field is finite: the supervisor checked it
             cmd = clamp_current(field / turns, self.current_A, self.limits)
-            if abs(cmd * turns - field) > 1e-9 * max(abs(field), 1.0):
+            applied = cmd * turns
+            if abs(applied - field) > 1e-9 * max(abs(field), 1.0):
                 self.counters.limit_hits += 1
-            du_applied = cmd * turns - u_star - corr
-            return cmd, True, _MODE_CURRENT, (u_star, du_applied, corr, cmd * turns, est_p, est_v)
-        est_p, est_v = ctrl.estimate(j) if j >= 0 else _NO_ESTIMATE
+            parts.du_A_per_m = applied - parts.u_star_A_per_m - parts.correction_A_per_m
+            parts.field_A_per_m = applied
+            return cmd, True, _MODE_CURRENT
+        parts.u_star_A_per_m = parts.du_A_per_m = parts.correction_A_per_m = 0.0
+        if j >= 0:
+            parts.est_position_m, parts.est_velocity_m_per_s = self.ctrl.estimate(j)
+        else:
+            parts.est_position_m = parts.est_velocity_m_per_s = _NAN
         if state == _ARMED:
             cmd = clamp_current(0.0, self.current_A, self.limits)
-            return cmd, True, _MODE_CURRENT, (0.0, 0.0, 0.0, cmd * self.turns, est_p, est_v)
+            parts.field_A_per_m = cmd * turns
+            return cmd, True, _MODE_CURRENT
         cmd = ramp_toward_zero(self.current_A, self.ramp_rate_A_per_s, self.limits)
-        mode = AmplifierMode.RAMP_DOWN if cmd != 0.0 else AmplifierMode.OFF
-        return cmd, cmd != 0.0, mode, (0.0, 0.0, 0.0, cmd * self.turns, est_p, est_v)
+        parts.field_A_per_m = cmd * turns
+        return cmd, cmd != 0.0, AmplifierMode.RAMP_DOWN if cmd != 0.0 else AmplifierMode.OFF
 
     def _enter(self, tr: Transition, k: int) -> None:
         if tr.to_state == LoopState.RUNNING:
@@ -249,13 +341,6 @@ class ControlLoop:
                                         tr.cause, tr.cause_code))
         if self.on_transition is not None:
             self.on_transition(tr)
-
-    def _trip(self, bits: int, cause: str) -> None:
-        sup = self.sup
-        sup.faults |= int(bits)
-        tr = Transition(self.clock.now_ns(), sup.state, LoopState.FAULT, cause, int(bits))
-        sup.state = LoopState.FAULT
-        self._enter(tr, self.counters.cycles)
 
     def _recorder_poll(self, k: int) -> bool:
         if k % self.recorder_check_every == 0:
@@ -276,15 +361,16 @@ class ControlLoop:
         return self._rejected
 
     def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts):
-        """Pack the fixed-size record in place (one `CYCLE_STRUCT.pack_into`), hand it over."""
+        """Pack the fixed-size record in place (one packer call, values in RECORD_ORDER and
+        written at the fields of those names), hand it over."""
         c = self.counters
         sup = self.sup
-        u_star, du, corr, field, est_p, est_v = parts
-        CYCLE_STRUCT.pack_into(
-            self._rec_bytes, 0, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,
-            inp.position_m, self.ctrl.reference(j) if j >= 0 else 0.0, u_star, du, field, cmd,
-            est_p, est_v, innovation, sup.state, sup.faults,
-            *self._rejected_fields(), corr,
+        self._pack(
+            self._rec_bytes, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,
+            inp.position_m, self.ctrl.reference(j) if j >= 0 else 0.0, parts.u_star_A_per_m,
+            parts.du_A_per_m, parts.field_A_per_m, cmd, parts.est_position_m,
+            parts.est_velocity_m_per_s, innovation, sup.state, sup.faults,
+            self._rejected_fields(), parts.correction_A_per_m,
             FLAG_SENSOR_FRESH if fresh else 0, c.overruns & _U32, c.dropped_records & _U32, j)
         rec = self._rec
         while not self.sink.push(rec):

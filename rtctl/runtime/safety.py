@@ -1,8 +1,10 @@
 """States and safety: IDLE → ARMED → RUNNING → DONE, FAULT from any state, latched.
 
-The supervisor sits in the loop's path and always wins: every cycle it turns the watchdog
-inputs into fault bits and transitions, each with its cause. The loop then commands what the
-state allows: zero current (IDLE), zero with the amplifier enabled (ARMED), the schedule plus
+The supervisor sits in the loop's path and always wins: it is the one place that decides
+faults. Every cycle it turns the watchdog inputs (`CycleInputs`, including the finiteness of
+the field the loop computed this cycle) into fault bits and transitions, each with its cause,
+stamped with the cycle's own t_ns. The loop then commands, in the same cycle, what the state
+allows: zero current (IDLE), zero with the amplifier enabled (ARMED), the schedule plus
 feedback (RUNNING), and a ramp to zero followed by disable (DONE, FAULT).
 
 Transitions
@@ -16,6 +18,17 @@ Transitions
                  "not ready", DONE is at zero).  FAULT is latched until a clear request,
                  which returns to IDLE.
 - DONE → IDLE    on an arm request (to play the schedule again).
+
+Checks beyond the sensor and the timing
+- TX_FAILED      more than `max_tx_errors_in_row` sends refused by the bus in a row (bus-off,
+                 a full transmit queue): the amplifier no longer hears the loop.
+- AMP_TRACKING   the amplifier's measured current (AmplifierStatus, ~100 Hz) outside the band
+                 of the commands it can be following, widened by `amp_tracking_tolerance_A`,
+                 at samples spanning at least `amp_tracking_cycles` cycles with no good sample
+                 between (the amplifier ramps to each setpoint over one period, and a status
+                 frame is a period or two old when read: the band is the last three commands
+                 sent, c_{k−3} … c_{k−1}, never the command of the cycle reading it). Only
+                 ARMED and RUNNING are checked (energized); a ramp-down is not.
 """
 
 from __future__ import annotations
@@ -28,6 +41,7 @@ from rtctl.config.schema import SafetyConfig
 from rtctl.recording.record import LoopState
 
 _CHECKED = frozenset((LoopState.ARMED, LoopState.RUNNING))   # states every check applies in
+_NONE: tuple = ()
 
 
 class Fault(enum.IntFlag):
@@ -40,6 +54,8 @@ class Fault(enum.IntFlag):
     INNOVATION = 1 << 5
     OVERRUN_STREAK = 1 << 6
     RECORDER_LOST = 1 << 7
+    TX_FAILED = 1 << 8
+    AMP_TRACKING = 1 << 9
 
 
 class Request(enum.IntEnum):
@@ -67,9 +83,14 @@ class CycleInputs:
     overrun: bool = False
     missed: int = 0              # deadlines missed (skipped) just before this cycle
     innovation_m: float = 0.0
-    nonfinite: bool = False
+    nonfinite: bool = False      # the field computed this cycle (RUNNING) is not finite
     recorder_ok: bool = True
     schedule_done: bool = False
+    tx_errors_in_row: int = 0    # sends refused by the bus in a row, up to the last cycle
+    amp_fresh: bool = False      # an AmplifierStatus frame arrived this cycle
+    amp_current_A: float = 0.0   # its measured current
+    cmd_lo_A: float = 0.0        # band of the commands it can be following (see the module)
+    cmd_hi_A: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -83,13 +104,16 @@ class Transition:
 
 @dataclass(slots=True)
 class Supervisor:
-    """The state machine; holds only its state, latched faults and the overrun streak."""
+    """The state machine; holds only its state, latched faults, the overrun streak and the
+    amplifier's tracking run (cycles since the first of an unbroken run of bad samples, −1
+    when the newest sample was good)."""
     cfg: SafetyConfig
     fault_on_recorder_loss: bool = True
     state: LoopState = LoopState.IDLE
     faults: int = 0
     overrun_streak: int = 0
     pending: list = field(default_factory=list)
+    amp_off_cycles: int = -1
 
     def request(self, req: Request) -> None:
         """Queue an operator request; handled at the next cycle."""
@@ -115,7 +139,30 @@ class Supervisor:
             bits |= Fault.OVERRUN_STREAK
         if self.fault_on_recorder_loss and not x.recorder_ok:
             bits |= Fault.RECORDER_LOST
+        if x.tx_errors_in_row > c.max_tx_errors_in_row:
+            bits |= Fault.TX_FAILED
+        if x.amp_fresh and self.amp_off_cycles >= c.amp_tracking_cycles:
+            bits |= Fault.AMP_TRACKING
         return bits
+
+    def amp_tracking_error(self, x: CycleInputs) -> bool:
+        """This cycle's AmplifierStatus sample lies outside the command band ± tolerance."""
+        tol = self.cfg.amp_tracking_tolerance_A
+        i = x.amp_current_A
+        return not (x.cmd_lo_A - tol <= i <= x.cmd_hi_A + tol)    # NaN: an error
+
+    def _track_amplifier(self, x: CycleInputs) -> None:
+        """Advance the tracking run by this cycle (and the deadlines missed before it)."""
+        if self.state not in _CHECKED:
+            self.amp_off_cycles = -1
+            return
+        if self.amp_off_cycles >= 0:
+            self.amp_off_cycles += 1 + x.missed
+        if x.amp_fresh:
+            if not self.amp_tracking_error(x):
+                self.amp_off_cycles = -1
+            elif self.amp_off_cycles < 0:
+                self.amp_off_cycles = 0
 
     def ready(self, x: CycleInputs) -> bool:
         """IDLE → ARMED: no cause of an ARMED fault is present (none would trip at once)."""
@@ -124,20 +171,35 @@ class Supervisor:
                 and x.amp_age_ns <= c.heartbeat_timeout_s * 1e9 and not x.amp_faulted
                 and c.envelope_min_m <= x.position_m <= c.envelope_max_m
                 and self.overrun_streak == 0
+                and x.tx_errors_in_row <= c.max_tx_errors_in_row
                 and (x.recorder_ok or not self.fault_on_recorder_loss))
 
     def step(self, x: CycleInputs) -> list[Transition]:
-        """Advance one cycle; returns the transitions taken (usually none).
+        """Advance one cycle: `requests` then `supervise`; returns the transitions taken."""
+        out = self.requests(x)
+        return [*out, *self.supervise(x)] if out else self.supervise(x)
+
+    def requests(self, x: CycleInputs) -> tuple[Transition, ...]:
+        """First part of a cycle: the operator requests queued since the last one (uses
+        x.t_ns only). The loop calls it before it computes the field, so a start takes
+        effect in the cycle that sees it."""
+        if not self.pending:              # usually empty: no new list every cycle
+            return _NONE
+        out: list[Transition] = []
+        requests, self.pending = self.pending, []
+        for req in requests:
+            self._handle_request(req, x, out)
+        return tuple(out)
+
+    def supervise(self, x: CycleInputs) -> list[Transition]:
+        """Second part of a cycle: the checks, readiness and the end of the schedule.
 
         The overrun streak counts missed deadlines in a row: a late cycle that skipped m
         deadlines adds m (at least 1), an on-time cycle resets it. A stall of the loop for
         max_overrun_streak + 1 periods therefore faults, however it is split into wake-ups."""
         self.overrun_streak = self.overrun_streak + max(1, x.missed) if x.overrun else 0
+        self._track_amplifier(x)
         out: list[Transition] = []
-        if self.pending:                  # usually empty: no new list every cycle
-            requests, self.pending = self.pending, []
-            for req in requests:
-                self._handle_request(req, x, out)
         if self.state in _CHECKED:
             bits = self.check(x)
             if bits:

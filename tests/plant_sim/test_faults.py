@@ -7,8 +7,10 @@ bus decodes with a `FrameDecoder`, whose rejection counts are part of what is as
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from plant_sim.faults import (
+    AMP_GAIN_FAULT_FACTOR,
     BUS_FLOOD_FRAMES_PER_PERIOD,
     SENSOR_DELAY_PERIODS,
     FaultSchedule,
@@ -163,3 +165,35 @@ def test_bus_flood(rig_factory):
 def test_every_fault_kind_has_a_test():
     tested = {name[5:] for name in globals() if name.startswith("test_")}
     assert set(FAULT_KINDS) <= tested
+
+
+def _measured(out) -> list[float]:
+    return [s[0].measured_current_A for s in statuses(out)]
+
+
+def test_amp_stuck(rig_factory):
+    """The output holds the setpoint reached when the fault began (c_9: the status of cycle
+    k reports the current at t_k, the setpoint of cycle k−1) and follows again after it."""
+    _, out = faulted(rig_factory, "amp_stuck")
+    got, first, last = _measured(out), WINDOW[0], WINDOW[-1]
+    assert all(s[0].state == AmplifierState.ENABLED for s in statuses(out)[1:])
+    assert got[1:first + 1] == pytest.approx([currents(k - 1) for k in range(1, first + 1)],
+                                             abs=1e-6)
+    assert got[first:last + 2] == pytest.approx([currents(first - 1)] * (last + 2 - first),
+                                                abs=1e-6)
+    assert got[last + 2:] == pytest.approx([currents(k - 1) for k in range(last + 2, N)],
+                                           abs=1e-6)
+    assert all(rejected(out, k) == 0 for k in range(N))
+
+
+def test_amp_gain(rig_factory):
+    """The output follows AMP_GAIN_FAULT_FACTOR × the setpoints of the fault's periods."""
+    _, out = faulted(rig_factory, "amp_gain")
+    got, first, last = _measured(out), WINDOW[0], WINDOW[-1]
+    want = [currents(k - 1) * (AMP_GAIN_FAULT_FACTOR if k - 1 in WINDOW else 1.0)
+            for k in range(1, N)]
+    assert all(s[0].state == AmplifierState.ENABLED for s in statuses(out)[1:])
+    assert got[1:] == pytest.approx(want, abs=1e-6)
+    assert got[last + 1] != pytest.approx(currents(last), abs=1e-3)    # the gain is visible
+    assert got[first] == pytest.approx(currents(first - 1), abs=1e-6)
+    assert all(rejected(out, k) == 0 for k in range(N))

@@ -101,6 +101,9 @@ FAULT_REACTION = "ramp to 0 A within ramp_down_s, then amplifier disabled; latch
 ABSORB_REACTION = "spoiled frame counted by kind; tracking continues"
 SENSOR_RECOVERY = "clear → IDLE; re-arms once valid TipPosition frames arrive again"
 NONE_NEEDED = "nothing to recover"
+# A status every cycle: at the default 100 Hz the AmplifierStatus samples of the 100 Hz
+# profile all fall on one phase of it (aliasing), where a faulty amplifier may look right.
+EVERY_CYCLE_STATUS = "plant_sim.status_rate_hz=2000"
 
 ROWS: tuple[Row, ...] = (
     Row("sensor_stop", "no TipPosition frames", "sensor_stop",
@@ -171,6 +174,27 @@ ROWS: tuple[Row, ...] = (
         reaction="≤ 256 frames read per cycle; tracking "
         "bit-identical to the clean run", recovery=NONE_NEEDED,
         tracking_tol_m=0.0),
+    Row("amp_stuck", "amplifier output holds its setpoint, reports ENABLED", "amp_stuck",
+        sets=(EVERY_CYCLE_STATUS,), armed=Outcome(), running=Outcome(Fault.INNOVATION),
+        bound=INNOVATION_BOUND, reaction="ARMED: undetectable and harmless (held at 0 A). "
+        "RUNNING: the tip leaves the estimate before the measured current leaves the "
+        "commands' band by amp_tracking_tolerance_A; " + FAULT_REACTION + " (the stuck "
+        "output follows only the disable)", recovery="clear → IDLE → ARMED"),
+    Row("amp_gain", "amplifier output at 0.5 × its setpoint, reports ENABLED", "amp_gain",
+        sets=(EVERY_CYCLE_STATUS,), armed=Outcome(), running=Outcome(Fault.AMP_TRACKING),
+        bound=Bound("10 ms + amp_tracking_cycles·Δt (12.5 ms: within one profile period "
+                    "the command passes 2·amp_tracking_tolerance_A = 0.2 A)",
+                    lambda c: 0.010 + c.safety.amp_tracking_cycles * _dt(c)),
+        reaction="ARMED: undetectable and harmless (0.5 × 0 A). RUNNING: " + FAULT_REACTION,
+        recovery="clear → IDLE → ARMED"),
+    Row("bus refuses sends", "bus.send raises CanError for max_tx_errors_in_row + 1 sends",
+        hook="tx_refused", sets=("safety.max_tx_errors_in_row=2",),
+        armed=Outcome(Fault.TX_FAILED), running=Outcome(Fault.TX_FAILED),
+        bound=Bound("(max_tx_errors_in_row + 1)·Δt",
+                    lambda c: (c.safety.max_tx_errors_in_row + 1) * _dt(c)),
+        reaction=FAULT_REACTION + " (the refusal ends with the fault here; a bus that stays "
+        "refused leaves only the amplifier's own watchdog, plant_sim.watchdog_s, to stop the "
+        "current)", recovery="clear → IDLE; re-arms once the bus accepts a send again"),
     Row("envelope", "tip reading outside [envelope_min_m, envelope_max_m]", hook="envelope",
         sets=("safety.envelope_max_m=6e-5",),
         armed_sets=("safety.envelope_min_m=-5e-6", "safety.envelope_max_m=5e-6",

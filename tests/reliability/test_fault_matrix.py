@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 
+import can
 import numpy as np
 import pytest
 
@@ -75,6 +76,8 @@ def run_case(row: Row, phase: str, sched) -> tuple[Lockstep, float]:
         elif row.hook == "late_cycles":
             for _ in range(streak):
                 ls.step(stall=1)
+        elif row.hook == "tx_refused":
+            refuse_sends(ls.loop.busio.bus, cfg.safety.max_tx_errors_in_row + 1)
         if outcome.fault:
             limit = t_inj + row.bound.seconds(cfg) + cfg.safety.ramp_down_s + 0.03
             if row.anchor != "injection":
@@ -87,6 +90,19 @@ def run_case(row: Row, phase: str, sched) -> tuple[Lockstep, float]:
     finally:
         ls.close()
     return ls, t_inj
+
+
+def refuse_sends(bus: can.BusABC, n: int) -> None:
+    """The controller's bus refuses its next n sends (a full transmit queue, bus-off): a
+    controller-side injection, since only the sending node sees its sends refused."""
+    send, left = bus.send, [n]
+
+    def refusing(msg, timeout=None):
+        if left[0] > 0:
+            left[0] -= 1
+            raise can.CanError("injected: transmit queue full")
+        return send(msg, timeout)
+    bus.send = refusing
 
 
 @pytest.fixture(scope="module")
