@@ -695,7 +695,8 @@ def _disagree_md(tr: dict[str, Trace], dg: Diagnostics) -> str:
    although it tracks its own Eq. 28 model to {_e(tr, 'fig6-eq28-own')}; the design with the
    quadratic coupling in the input operator tracks the same plant to {_e(tr, 'fig6-eq11')}
    (and a finer plant, 128² hysterons and N = 16, to {_e(tr, 'fig6-eq11-fine')}:
-   {eq28_ratio:.0f}× better). DESIGN.md's "~30 µm RMS off" holds. Why: Eq. 11 minus Eq. 28
+   {eq28_ratio:.0f}× better): a schedule designed with the linearized coupling tracks the
+   quadratic plant tens of µm off a 100 µm profile (~30 µm RMS). Why: Eq. 11 minus Eq. 28
    is A·a1·ΔM², relative size ΔM/(2M0); the 100 µm stroke above the rest position needs ΔM up
    to {dM * 1e-3:.0f} kA/m, i.e. {dM / (2 * M0) * 100:.0f} % more force at the top than
    Eq. 28 predicts, and the tangent gain dF/du along the schedule varies {dg.gain_ratio:.1f}×
@@ -719,9 +720,10 @@ def _disagree_md(tr: dict[str, Trace], dg: Diagnostics) -> str:
    radius of {dg.rho_matched:.3f} (τ = {tau_m * 1e3:.0f} ms{sub}) and reaches {_e(tr, 'fig8e')}
    without knowing δt — but that is our choice, not the paper's numbers (the loop stays
    stable with the plant gain at 0.5× and 2× the schedule's g*: radius
-   {dg.rho_matched_low_gain:.3f} and {dg.rho_matched_high_gain:.3f}). This is DESIGN.md's
-   "what feedback can and cannot do": against a timing offset the useful feedback is integral
-   action, and it needs an estimator that trusts the sensor.
+   {dg.rho_matched_low_gain:.3f} and {dg.rho_matched_high_gain:.3f}). The perturbation state
+   of a rod that settles within a sample has no memory, so feedback cannot correct an error
+   that repeats every period; against a timing offset the useful feedback is integral action,
+   and it needs an estimator that trusts the sensor.
 4. **"The Kalman filter limits the error to approximately the amplitude of w(t)" (Fig. 8(b)).**
    With the paper's W the filter ignores the measurement, so the noise changes nothing
    ({_e(tr, 'fig8a')} without, {_e(tr, 'fig8b')} with 1 µm noise); the error stays at the

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rtctl.config import load_config
-from rtctl.design.lqg import design_lqg
+from rtctl.design.lqg import design_lqg, force_units
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, Weights
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.reference import reference_m, time_grid_s
@@ -68,8 +68,21 @@ def test_lqg_gains_match_python_control_and_are_stable():
     # python-control returns the predictor-form gain A·K and the a-priori covariance
     assert np.allclose((F @ L).ravel(), np.asarray(L_ctrl).ravel(), rtol=1e-5,
                        atol=1e-8 * np.abs(F @ L).max())
-    scale = np.sqrt(np.outer(np.diag(P_ctrl), np.diag(P_ctrl))) + 1e-300
-    assert np.allclose(sched.kf_P / scale, np.asarray(P_ctrl) / scale, atol=1e-5)
+    # The covariance in force units (`force_units`): python-control's Schur solution solves
+    # the Riccati equation only to ~1e-5 of max|P| here (it depends on the BLAS kernel), the
+    # doubling solution to round-off; they agree to within 10× the reference's own residual.
+    t = force_units(SampledTransducer.from_config(CFG).disc, F.shape[0])
+
+    def scaled_residual(P):
+        S = float((H @ P @ H.T + sched.kf_R)[0, 0])
+        r = F @ P @ F.T - np.outer(F @ P @ H[0], H[0] @ P @ F.T) / S + sched.kf_Q - P
+        return np.abs(r / np.outer(t, t)).max()
+
+    P_ref = np.asarray(P_ctrl)
+    size = np.abs(sched.kf_P / np.outer(t, t)).max()
+    assert scaled_residual(sched.kf_P) <= 100 * F.shape[0] * np.finfo(float).eps * size
+    diff = np.abs((sched.kf_P - P_ref) / np.outer(t, t)).max()
+    assert diff <= 10 * scaled_residual(P_ref) + 100 * F.shape[0] * np.finfo(float).eps * size
     est = np.linalg.eigvals((np.eye(F.shape[0]) - L @ H) @ F)
     assert np.all(np.abs(est) < 1)
     n = sched.Phi.shape[0]
