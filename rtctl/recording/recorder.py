@@ -1,24 +1,23 @@
 """Parent-side handle of the recorder process (what the control loop uses).
 
 The loop's process only ever calls ``RecorderHandle.push`` (a ring write, ~0.5 us); protobuf
-encoding, compression, file I/O and rerun streaming all happen in the recorder process
-(``recorder_process.py``), started with the ``spawn`` (default) or ``forkserver`` context.
-See ``recorder_process`` for the flush/loss bound and the stop and error policy.
+encoding, compression, file I/O and rerun streaming all happen in the recorder process, a
+``writer_process.WriterProcess`` child writing into ``recorder_process.McapSink``. See
+``writer_process`` for the flush/loss bound and the stop and error policy.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from rtctl.recording.live import parse_rerun_spec
-from rtctl.recording.record import CYCLE_DTYPE, EVENT_DTYPE
-from rtctl.recording.recorder_process import RecorderConfig, recorder_main
+from rtctl.recording.recorder_process import CYCLES, EVENTS, LiveTap, McapSink, RecorderConfig
 from rtctl.recording.ring import Ring
-from rtctl.recording.status import RecorderPhase, SharedStatus, stop_child
+from rtctl.recording.status import RecorderPhase, SharedStatus
 from rtctl.recording.writer import segment_path
+from rtctl.recording.writer_process import WriterProcess, WriterProcessError, WriterStats
 
 __all__ = ["RecorderConfig", "RecorderError", "RecorderHandle", "RecorderStats"]
 
@@ -33,7 +32,8 @@ class RecorderStats:
 
     ``cycles_dropped`` were refused by a full ring in the loop's process; ``cycles_discarded``
     were drained by the recorder but not written because writing had failed;
-    ``cycles_unread`` were still in the ring when it was last looked at.
+    ``cycles_unread`` were still in the ring when it was last looked at. ``phase`` is FAILED
+    for a recorder that died (e.g. SIGKILL), with the exit code in ``error_text``.
     """
 
     cycles_pushed: int
@@ -60,6 +60,20 @@ class RecorderStats:
         return self.phase == RecorderPhase.FINISHED and self.exitcode == 0 and not self.error_count
 
 
+def _recorder_stats(ws: WriterStats, path: Path) -> RecorderStats:
+    """The writer process's counters under the recorder's names."""
+    cy, ev = ws.streams[CYCLES], ws.streams[EVENTS]
+    return RecorderStats(
+        cycles_pushed=cy.pushed, cycles_written=cy.written, cycles_dropped=cy.dropped,
+        cycles_discarded=cy.discarded, cycles_unread=cy.unread, events_written=ev.written,
+        events_dropped=ev.dropped, events_discarded=ev.discarded,
+        bytes_written=ws.bytes_written,
+        files=[segment_path(path, i) for i in range(ws.files_written)],
+        flushes=ws.flushes, max_flush_ms=ws.max_flush_ns * 1e-6, error_count=ws.error_count,
+        last_errno=ws.last_errno, error_text=ws.error_text, phase=ws.phase,
+        exitcode=ws.exitcode)
+
+
 class RecorderHandle:
     """Parent-side handle: owns the rings and status block, starts and stops the recorder.
 
@@ -77,8 +91,7 @@ class RecorderHandle:
         self.config = config
         self._cycles: Ring | None = None
         self._events: Ring | None = None
-        self._status: SharedStatus | None = None
-        self._proc = None
+        self._writer: WriterProcess | None = None
         self._final: RecorderStats | None = None
 
     def start(self) -> None:
@@ -88,30 +101,19 @@ class RecorderHandle:
         not come up. A file that cannot be written is *not* a start failure: the recorder
         runs, discards, and reports it through ``error()``.
         """
-        if self._proc is not None:
+        if self._writer is not None:
             raise RecorderError("recorder already started")
         cfg = self.config
-        parse_rerun_spec(cfg.rerun)  # a bad spec is a configuration error: fail here, loudly
-        self._cycles = Ring.create(cfg.ring_capacity, CYCLE_DTYPE, "cycles")
-        self._events = Ring.create(cfg.event_capacity, EVENT_DTYPE, "events")
-        self._status = SharedStatus.create()
-        ctx = multiprocessing.get_context(cfg.start_method)
-        self._proc = ctx.Process(
-            target=recorder_main,
-            args=(cfg, self._cycles.name, self._events.name, self._status.name),
-            name="rtctl-recorder",
-            daemon=True,
-        )
-        self._proc.start()
-        deadline = time.monotonic() + cfg.start_timeout_s
-        while self._status.get("phase") == RecorderPhase.STARTING:
-            if not self._proc.is_alive() or time.monotonic() > deadline:
-                stats = self.stop(timeout_s=1.0)
-                raise RecorderError(f"recorder did not start: {stats.error_text or stats.exitcode}")
-            time.sleep(0.005)
-        if self._status.get("phase") != RecorderPhase.RUNNING:
-            stats = self.stop(timeout_s=1.0)
-            raise RecorderError(f"recorder failed to start: {stats.error_text}")
+        spec = parse_rerun_spec(cfg.rerun)  # a bad spec is a configuration error: fail here
+        taps = () if spec.kind == "none" else (LiveTap(cfg.rerun, cfg.rerun_every),)
+        self._writer = WriterProcess(cfg, cfg.streams(), partial(McapSink, cfg), taps=taps,
+                                     label="recorder")
+        try:
+            self._writer.start()
+        except WriterProcessError as exc:
+            self._final = _recorder_stats(self._writer.stats(), Path(cfg.path))
+            raise RecorderError(f"recorder did not start: {exc}") from None
+        self._cycles, self._events = self._writer.rings
 
     def push(self, record) -> bool:
         """Hand one ``CYCLE_DTYPE`` record to the recorder; False if the ring was full."""
@@ -127,6 +129,11 @@ class RecorderHandle:
         """The event ring (``push`` ``EVENT_DTYPE`` records built with ``make_event``)."""
         return self._events
 
+    @property
+    def _status(self) -> SharedStatus | None:
+        """The shared status block (tests clean up after an orphaned recorder by its name)."""
+        return self._writer.status if self._writer is not None else None
+
     def push_event(self, event) -> bool:
         """Hand one ``EVENT_DTYPE`` record to the recorder; False if the ring was full."""
         return self._events.push(event)
@@ -134,48 +141,23 @@ class RecorderHandle:
     @property
     def pid(self) -> int | None:
         """Recorder process id (None before ``start``)."""
-        return self._proc.pid if self._proc is not None else None
+        return self._writer.pid if self._writer is not None else None
 
     def alive(self) -> bool:
         """Recorder running with a fresh heartbeat (costs a waitpid; poll at ~10 Hz)."""
-        if self._final is not None or self._proc is None:
-            return False
-        fresh = self._status.heartbeat_age_ns() < self.config.heartbeat_timeout_s * 1e9
-        return (
-            fresh and self._status.get("phase") == RecorderPhase.RUNNING and self._proc.is_alive()
-        )
+        return self._writer is not None and self._writer.alive()
 
     def error(self) -> str:
         """First recorder error ('' if none); cheap enough to poll every cycle."""
         if self._final is not None:
             return self._final.error_text
-        return self._status.error_text() if self._status.get("error_count") else ""
+        return self._writer.error() if self._writer is not None else ""
 
     def stats(self) -> RecorderStats:
         """Current counters (final ones after ``stop``)."""
         if self._final is not None:
             return self._final
-        s = self._status.snapshot()
-        exitcode = self._proc.exitcode if self._proc is not None else None
-        return RecorderStats(
-            cycles_pushed=self._cycles.written + self._cycles.dropped,
-            cycles_written=s["cycles_written"],
-            cycles_dropped=self._cycles.dropped,
-            cycles_discarded=s["cycles_discarded"],
-            cycles_unread=self._cycles.fill(),
-            events_written=s["events_written"],
-            events_dropped=self._events.dropped,
-            events_discarded=s["events_discarded"],
-            bytes_written=s["bytes_written"],
-            files=[segment_path(Path(self.config.path), i) for i in range(s["files_written"])],
-            flushes=s["flushes"],
-            max_flush_ms=s["max_flush_ns"] * 1e-6,
-            error_count=s["error_count"],
-            last_errno=s["last_errno"],
-            error_text=s["error_text"],
-            phase=RecorderPhase(s["phase"]),
-            exitcode=exitcode,
-        )
+        return _recorder_stats(self._writer.stats(), Path(self.config.path))
 
     def stop(self, timeout_s: float = 5.0) -> RecorderStats:
         """Ask the recorder to drain and finish; escalate to SIGTERM then SIGKILL.
@@ -184,13 +166,9 @@ class RecorderHandle:
         """
         if self._final is not None:
             return self._final
-        if self._proc is None:
+        if self._writer is None:
             raise RecorderError("recorder was never started")
-        stop_child(self._proc, self._status, timeout_s)
-        self._final = self.stats()
-        for block in (self._cycles, self._events, self._status):
-            block.close()
-            block.unlink()
+        self._final = _recorder_stats(self._writer.stop(timeout_s), Path(self.config.path))
         return self._final
 
     def __enter__(self) -> RecorderHandle:

@@ -1,8 +1,10 @@
-"""Shared status block between the loop's process and the recorder process.
+"""Shared status block between a producer process and its writer process.
 
 One ``STATUS_DTYPE`` record in its own shared-memory block. The parent writes only
-``stop_requested``; the recorder writes everything else. Counters are int64 (single aligned
-stores), so the loop can poll them every cycle without locks (~0.2 us a field).
+``stop_requested``; the writer process (``writer_process.py``) writes everything else.
+Counters are int64 (single aligned stores), so the loop can poll them every cycle without
+locks (~0.2 us a field). Record counters are per stream (one slot per ring the writer drains,
+in the order the writer was given its streams).
 """
 
 from __future__ import annotations
@@ -15,36 +17,36 @@ import numpy as np
 from rtctl.recording.shm import attach_block, close_block, create_block, unlink_block
 
 ERROR_TEXT_BYTES = 200
+#: Rings one writer process may drain (slots of the per-stream counters).
+MAX_STREAMS = 4
 
 
 class RecorderPhase(enum.IntEnum):
-    """Recorder life cycle as published in the status block."""
+    """Writer process life cycle as published in the status block."""
 
     STARTING = 0
     RUNNING = 1
     FINISHED = 2  # drained and finished every file cleanly
-    FAILED = 3  # could not start or crashed with an exception
-
+    FAILED = 3  # could not start, crashed with an exception, or died
 
 STATUS_DTYPE = np.dtype(
     [
-        ("stop_requested", "<i8"),  # parent -> recorder: 1 = drain, finish and exit
+        ("stop_requested", "<i8"),  # parent -> writer: 1 = drain, finish and exit
         ("phase", "<i8"),  # RecorderPhase
-        ("pid", "<i8"),  # recorder process id
-        ("heartbeat_ns", "<i8"),  # time.monotonic_ns() of the recorder's last pass [ns]
-        ("cycles_written", "<i8"),  # cycle records handed to the MCAP writer
-        ("events_written", "<i8"),  # event records handed to the MCAP writer
-        ("cycles_discarded", "<i8"),  # drained but not written (writer failed) [-]
-        ("events_discarded", "<i8"),
-        ("bytes_written", "<i8"),  # bytes in all MCAP files so far [B]
-        ("files_written", "<i8"),  # MCAP files opened (rotation segments) [-]
-        ("flushes", "<i8"),  # chunk flushes done [-]
-        ("max_flush_ns", "<i8"),  # longest flush (chunk close + compress + write) [ns]
-        ("error_count", "<i8"),  # errors seen (write errors, rerun errors) [-]
+        ("pid", "<i8"),  # writer process id
+        ("heartbeat_ns", "<i8"),  # time.monotonic_ns() of the writer's last pass [ns]
+        ("written", "<i8", (MAX_STREAMS,)),  # records of each stream flushed to the file
+        ("discarded", "<i8", (MAX_STREAMS,)),  # drained but not written (sink failed) [-]
+        ("bytes_written", "<i8"),  # bytes in all files so far [B]
+        ("files_written", "<i8"),  # files opened (rotation segments) [-]
+        ("flushes", "<i8"),  # flushes done (MCAP chunks closed / truth chunks written) [-]
+        ("max_flush_ns", "<i8"),  # longest flush [ns]
+        ("error_count", "<i8"),  # errors seen (write errors, live-view errors) [-]
         ("last_errno", "<i8"),  # errno of the last OSError, 0 if none (28 = ENOSPC)
         ("error_text", f"S{ERROR_TEXT_BYTES}"),  # first error, UTF-8, truncated
     ]
 )
+_PER_STREAM = ("written", "discarded")
 
 
 class SharedStatus:
@@ -83,16 +85,20 @@ class SharedStatus:
         """Increment a counter owned by this side."""
         self._rec[field][0] += delta
 
+    def add_stream(self, field: str, stream: int, delta: int) -> None:
+        """Increment the per-stream counter ``field`` (``written``/``discarded``) of ``stream``."""
+        self._rec[field][0, stream] += delta
+
     def beat(self) -> None:
-        """Recorder side: publish liveness (monotonic clock, shared by all processes)."""
+        """Writer side: publish liveness (monotonic clock, shared by all processes)."""
         self._rec["heartbeat_ns"][0] = time.monotonic_ns()
 
     def heartbeat_age_ns(self) -> int:
-        """Time since the recorder's last heartbeat [ns] (huge if it never beat)."""
+        """Time since the writer's last heartbeat [ns] (huge if it never beat)."""
         return time.monotonic_ns() - self.get("heartbeat_ns")
 
     def record_error(self, text: str, errno_code: int = 0) -> None:
-        """Recorder side: count an error; keep the first message, the latest errno."""
+        """Writer side: count an error; keep the first message, the latest errno."""
         if self.get("error_count") == 0:
             self._rec["error_text"][0] = text.encode("utf-8")[:ERROR_TEXT_BYTES]
         if errno_code:
@@ -104,9 +110,14 @@ class SharedStatus:
         return bytes(self._rec["error_text"][0]).decode("utf-8", errors="replace")
 
     def snapshot(self) -> dict:
-        """All fields as plain Python values."""
+        """All fields as plain Python values (per-stream counters as lists)."""
         rec = self._rec[0]
-        out = {name: int(rec[name]) for name in STATUS_DTYPE.names if name != "error_text"}
+        out = {}
+        for name in STATUS_DTYPE.names:
+            if name in _PER_STREAM:
+                out[name] = [int(v) for v in rec[name]]
+            elif name != "error_text":
+                out[name] = int(rec[name])
         out["error_text"] = self.error_text()
         return out
 
@@ -121,14 +132,3 @@ class SharedStatus:
         """Owner only: remove the block's name."""
         if self._owner:
             unlink_block(self._shm)
-
-
-def stop_child(proc, status: SharedStatus, timeout_s: float) -> None:
-    """Ask a child that watches `status` to drain and finish (``stop_requested``), wait up to
-    `timeout_s`, then escalate to SIGTERM and SIGKILL (1 s each) until it is gone."""
-    status.set("stop_requested", 1)
-    proc.join(timeout_s)
-    for escalate in (proc.terminate, proc.kill):
-        if proc.is_alive():
-            escalate()
-            proc.join(1.0)

@@ -128,7 +128,7 @@ def test_serve_with_the_writer_process_writes_every_period(tmp_path):
     plant = TruthPlant(truth_parameters(cfg))
     writer = _writer(tmp_path, plant, cfg)
     writer.start()
-    names = (writer.ring.name, writer._status.name)
+    names = writer.block_names()
     tee = _Tee(writer.sink)
     try:
         rep, warnings = _serve_run(cfg, plant, tee, 0.3, writer, "truth_writer_ok")
@@ -158,7 +158,7 @@ def test_a_dead_writer_is_detected_and_reported(tmp_path):
     plant = TruthPlant(truth_parameters(cfg))
     writer = _writer(tmp_path, plant, cfg)
     writer.start()
-    names = (writer.ring.name, writer._status.name)
+    names = writer.block_names()
     try:
         os.kill(writer.pid, signal.SIGKILL)
         rep, warnings = _serve_run(cfg, plant, writer.sink, 0.3, writer, "truth_writer_dead")
@@ -202,3 +202,43 @@ def test_a_hung_writer_is_reported_while_it_hangs(tmp_path):
         os.kill(writer.pid, signal.SIGCONT)
         stats = writer.stop()
     assert stats.phase == "FINISHED" and stats.error_count == 0
+
+
+class _CountingNode:
+    """The serve loop's view of an emulator, counting the periods it is advanced by."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = period_ns
+        self.state = type("S", (), {"t_ns": 0})()
+        self.stats = type("St", (), {"commands": 0})()
+        self.decoder = type("D", (), {"counts": np.zeros(1, dtype=np.int64)})()
+        self.advanced = 0
+
+    def publish(self, t_ns: int) -> None:
+        pass
+
+    def consume(self, t_ns: int) -> None:
+        pass
+
+    def advance(self, t_ns: int, period_ns: int) -> None:
+        self.advanced += 1
+
+
+def test_a_late_wake_up_near_the_end_does_not_run_past_the_duration():
+    """A wake-up 50 periods late ten periods before the end of a 0.3 s run: the catch-up
+    advances the physics up to the end and no further (the truth holds exactly the run)."""
+    period = 500_000
+    node = _CountingNode(period)
+    now = {"ns": 0, "jumped": False}
+    end = 600 * period
+
+    def clock() -> int:                       # 10 µs per reading, one 50-period stall
+        now["ns"] += 10_000
+        if not now["jumped"] and now["ns"] > end - 10 * period:
+            now["ns"] += 50 * period
+            now["jumped"] = True
+        return now["ns"]
+
+    rep = serve(node, busy_wait_us=1e9, stop=StopFlag(), duration_s=0.3, clock=clock)
+    assert now["jumped"] and 5 <= rep.missed <= 10
+    assert rep.cycles + rep.missed == node.advanced == 600

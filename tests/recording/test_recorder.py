@@ -100,7 +100,8 @@ def test_sigkill_loses_at_most_one_flush_window(handles, tmp_path):
     popped = h.cycles.read
     assert wait_until(lambda: not h.alive())
     stats = h.stop(timeout_s=1)
-    assert stats.phase == RecorderPhase.RUNNING and stats.exitcode == -signal.SIGKILL
+    assert stats.phase == RecorderPhase.FAILED and stats.exitcode == -signal.SIGKILL
+    assert "recorder process died (exit code -9)" in stats.error_text
     killed = read_cycles(tmp_path / "run.mcap")
     assert not killed.complete
     res = recover(tmp_path / "run.mcap", tmp_path / "fixed.mcap")
@@ -113,16 +114,35 @@ def test_sigkill_loses_at_most_one_flush_window(handles, tmp_path):
     assert popped - len(kept) <= 0.1 * RATE_HZ  # at most 100 ms of drained records lost
     assert 1200 - popped <= 0.1 * RATE_HZ  # and the recorder was keeping up
     assert killed.cycles.tobytes() == log.cycles.tobytes()
+    assert stats.cycles_written <= len(kept)   # counted written only once in a flushed chunk
 
 
-def test_sigterm_drains_and_finishes_the_file(handles, tmp_path):
-    h = start(handles, tmp_path)
+def test_sigterm_drains_and_finishes_the_file_after_the_grace(handles, tmp_path):
+    h = start(handles, tmp_path, sigterm_grace_s=0.3)
     cycles = random_cycles(3000, seed=22)
     push_all(h.push, cycles)
     os.kill(h.pid, signal.SIGTERM)
+    t_term = time.monotonic()
     assert wait_until(lambda: not h.alive())
+    assert time.monotonic() - t_term >= 0.3
     stats = h.stop()
     assert stats.clean and stats.cycles_written == 3000
+    assert read_cycles(tmp_path / "run.mcap").cycles.tobytes() == cycles.tobytes()
+
+
+def test_sigterm_to_the_process_group_keeps_the_recorder_until_the_loop_stops(handles,
+                                                                              tmp_path):
+    """systemd (KillMode=control-group) and Ctrl-C signal the loop and the recorder at once:
+    the loop then still ramps down for a while, and the recorder must keep writing what it
+    pushes until it asks the recorder to stop (within sigterm_grace_s, default 2 s)."""
+    h = start(handles, tmp_path)
+    cycles = random_cycles(2000, seed=29)
+    push_all(h.push, cycles[:1000])
+    os.kill(h.pid, signal.SIGTERM)
+    paced_push(h.push, cycles[1000:], 1 / RATE_HZ)           # 0.5 s of ramp-down records
+    assert h.alive() and h.error() == ""
+    stats = h.stop(timeout_s=10)
+    assert stats.clean and stats.cycles_written == 2000
     assert read_cycles(tmp_path / "run.mcap").cycles.tobytes() == cycles.tobytes()
 
 
