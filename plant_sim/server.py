@@ -104,6 +104,15 @@ class StopFlag:
         signal.signal(signal.SIGINT, handler)
 
 
+def _periods_to_skip(late_ns: int, period_ns: int, t_ns: int, end_ns: int | None) -> int:
+    """Whole periods missed by a wake-up `late_ns` after the deadline t_ns, but none at or
+    beyond the end of a run of fixed duration (the physics does not run past the end)."""
+    n = late_ns // period_ns
+    if end_ns is not None:
+        n = min(n, -(-(end_ns - t_ns) // period_ns))
+    return n
+
+
 def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: float = 0.0,
           truth: TruthWriter | None = None, warn: Callable[[str], None] | None = None,
           clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
@@ -124,7 +133,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         now = wait_until(t, busy_ns, clock)
         late = now - t
         if late >= period:                      # missed whole cycles: physics only
-            for _ in range(late // period):
+            for _ in range(_periods_to_skip(late, period, t, end)):
                 emu.consume(t)
                 emu.advance(t, period)
                 t += period
