@@ -176,14 +176,15 @@ class SafetyConfig:
     """Watchdogs, envelope and fault reaction."""
     sensor_timeout_cycles: int = _f(10, "cycles without a valid sensor frame before FAULT", "",
                                     1, 100000)
-    heartbeat_timeout_s: float = _f(0.02, "amplifier heartbeat timeout", "s", 0, lo_open=True)
+    heartbeat_timeout_s: float = _f(0.02, "amplifier heartbeat timeout", "s", 0, 60,
+                                    lo_open=True)
     envelope_min_m: float = _f(-50e-6, "lowest allowed tip position", "m",
                                allowed="< envelope_max_m")
     envelope_max_m: float = _f(150e-6, "highest allowed tip position", "m")
     innovation_limit_m: float = _f(20e-6, "largest allowed estimator innovation", "m", 0,
                                    lo_open=True)
     max_overrun_streak: int = _f(20, "missed deadlines in a row before FAULT", "", 1, 100000)
-    ramp_down_s: float = _f(0.01, "time to ramp the current to zero on FAULT/stop", "s", 0,
+    ramp_down_s: float = _f(0.01, "time to ramp the current to zero on FAULT/stop", "s", 0, 10,
                             lo_open=True)
     max_tx_errors_in_row: int = _f(10, "sends refused by the bus in a row before FAULT "
                                    "(tx_failed)", "", 0, 100000)
@@ -223,7 +224,7 @@ class PlantSimConfig:
     elements: int = _f(16, "truth finite elements", "", 1, 256)
     substeps: int = _f(8, "truth integration substeps per control period", "", 1, 1000,
                        allowed="divides the period round(1e9 / loop.rate_hz) ns")
-    watchdog_s: float = _f(0.01, "amplifier command watchdog", "s", 0, lo_open=True)
+    watchdog_s: float = _f(0.01, "amplifier command watchdog", "s", 0, 60, lo_open=True)
     status_rate_hz: float = _f(100.0, "AmplifierStatus heartbeat rate (also sent at once on a "
                                "state or fault-code change)", "Hz", 0, 20000, lo_open=True)
     seed: int = _f(1, "random seed of noise and faults", "", 0)

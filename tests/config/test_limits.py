@@ -160,3 +160,11 @@ def test_cli_exit_78_names_key_value_and_range(capsys):
     assert main(["config", "show", "--set", "actuator.current_limit_A=30"]) == 78
     err = capsys.readouterr().err
     assert "30" in err and "25" in err
+
+
+@pytest.mark.parametrize("key", ["plant_sim.watchdog_s", "safety.heartbeat_timeout_s",
+                                 "safety.ramp_down_s"])
+def test_timeouts_are_bounded_so_their_nanoseconds_stay_finite(key):
+    # 1e300 s passed the loader and made the emulator's watchdog int(round(1e309)) raise.
+    msg = _refused(f"{key}=1e300")
+    assert key in msg and "<=" in msg
