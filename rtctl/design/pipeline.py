@@ -19,6 +19,12 @@ from rtctl.model.transducer import SampledTransducer
 
 KINDS = ("nonlinear", "linear")
 
+#: Revision of the design's numerics, stored in every schedule's meta. 2: the LQG Riccati
+#: equations are solved by structured doubling in force units (at low loop rates the Schur
+#: solution's Kalman gain on the rod states was wrong by orders of magnitude and moved with the
+#: BLAS kernel). A cache must redesign a schedule for which `is_current` is false.
+DESIGN_REVISION = 2
+
 
 def design_schedule(cfg: Config, kind: str = "nonlinear",
                     progress: Callable[[int, float, float], None] | None = None) -> Schedule:
@@ -63,7 +69,8 @@ def design_schedule(cfg: Config, kind: str = "nonlinear",
     meta = {
         "format": FORMAT, "version": VERSION, "kind": kind, "rtctl_version": __version__,
         "rate_hz": cfg.loop.rate_hz, "hold": cfg.actuator.hold, "steps": int(r.size - 1),
-        "model_hash": model_hash(cfg), "g_bar_N_per_A_per_m": g_bar,
+        "model_hash": model_hash(cfg), "design_revision": DESIGN_REVISION,
+        "g_bar_N_per_A_per_m": g_bar,
         "disturbance_state": bool(cfg.design.disturbance_state),
         "delay_samples": delay_samples(cfg.design, dt),
         "turns_per_m": cfg.actuator.turns_per_m, "elements": n_tip,
@@ -77,6 +84,12 @@ def design_schedule(cfg: Config, kind: str = "nonlinear",
         "config_toml": config_to_toml(cfg),
     }
     return Schedule(arrays, meta)
+
+
+def is_current(s: Schedule) -> bool:
+    """True if the schedule was designed by this revision of the numerics (DESIGN_REVISION);
+    a schedule cached by model hash alone may predate a fix and must then be redesigned."""
+    return s.meta.get("design_revision") == DESIGN_REVISION
 
 
 def _check_limits(cfg: Config, u: np.ndarray) -> None:

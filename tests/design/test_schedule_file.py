@@ -8,7 +8,7 @@ import pytest
 
 from rtctl.cli import main
 from rtctl.config import load_config
-from rtctl.design.pipeline import design_schedule
+from rtctl.design.pipeline import DESIGN_REVISION, design_schedule, is_current
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
 
 CFG = load_config(sets=["reference.duration_s=0.08", "reference.ramp_s=0.02"])
@@ -28,6 +28,17 @@ def test_round_trip_keeps_everything(sched, tmp_path):
     for name, arr in sched.arrays.items():
         assert np.array_equal(back.arrays[name], arr)
     assert back.steps == int(round(CFG.reference.duration_s * CFG.loop.rate_hz))
+
+
+def test_a_schedule_of_an_older_design_revision_is_not_current(sched, tmp_path):
+    """A cache keyed by model hash alone must redesign what older numerics produced."""
+    path = tmp_path / "s.npz"
+    save_schedule(sched, path)
+    assert is_current(load_schedule(path))
+    old_meta = {k: v for k, v in sched.meta.items() if k != "design_revision"}
+    assert not is_current(Schedule(sched.arrays, old_meta))
+    assert not is_current(Schedule(sched.arrays, {**sched.meta,
+                                                  "design_revision": DESIGN_REVISION - 1}))
 
 
 def test_truncated_file(sched, tmp_path):
