@@ -25,7 +25,9 @@ Rejections change no state other than the reference updates stated above.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import IntEnum
+from typing import NamedTuple
 
 import can
 import numpy as np
@@ -70,6 +72,23 @@ _COMMANDS = tuple(ControlCommand)
 _MODES = tuple(AmplifierMode)
 _AMP_STATES = tuple(AmplifierState)
 _CTRL_STATES = tuple(ControllerState)
+
+
+class _Plan(NamedTuple):
+    """Everything `FrameDecoder.check` needs for one arbitration ID (one dict lookup a frame).
+
+    kind: message kind index (MESSAGE_KINDS order); is_fd: the message is an FD frame;
+    length: DBC payload length (bytes); crc_seed: CRC-8 register after the Data ID;
+    counter_index: position of the rolling counter in the raw values; unpack: raw values
+    from the little-endian payload word; checks: (raw index, minimum, maximum, choices or
+    None) of every range-checked signal."""
+    kind: int
+    is_fd: bool
+    length: int
+    crc_seed: int
+    counter_index: int
+    unpack: Callable[[int], list[int]]
+    checks: tuple[tuple[int, int, int, frozenset | None], ...]
 
 
 def _control(raws: list[int], counter: int, lost: int, t_s: float) -> ControlFrame:
@@ -150,12 +169,12 @@ class FrameDecoder:
         self._by_id = dict(protocol.by_id)
         self._table = protocol.crc_table
         self._xorout = protocol.crc_params.xorout
-        # Per ID, everything `check` needs in one tuple (one dict lookup a frame):
-        # (kind index, is_fd, length, crc seed, counter index, unpack, range checks).
         self._plan = {
-            arb: (spec.index, spec.layout.is_fd, spec.layout.length_bytes, spec.crc_seed,
-                  spec.counter_index, spec.layout.unpack_word,
-                  tuple((i, f.minimum, f.maximum, f.choices) for i, f in spec.layout.checks))
+            arb: _Plan(kind=spec.index, is_fd=spec.layout.is_fd,
+                       length=spec.layout.length_bytes, crc_seed=spec.crc_seed,
+                       counter_index=spec.counter_index, unpack=spec.layout.unpack_word,
+                       checks=tuple((i, f.minimum, f.maximum, f.choices)
+                                    for i, f in spec.layout.checks))
             for arb, spec in protocol.by_id.items()
         }
 
@@ -181,7 +200,7 @@ class FrameDecoder:
         plan = self._plan.get(msg.arbitration_id)
         if plan is None or msg.is_extended_id:
             return self._reject(_UNKNOWN_ID)
-        index, is_fd, length, reg, counter_index, unpack, checks = plan
+        index, is_fd, length, reg, counter_index, unpack, checks = plan     # _Plan's fields
         if msg.is_fd != is_fd or msg.is_remote_frame or msg.is_error_frame:
             return self._reject(_WRONG_FORMAT)
         data = msg.data
@@ -222,5 +241,5 @@ class FrameDecoder:
         if checked is None:
             return None
         index, raws, lost = checked
-        return _CONVERTERS[index](raws, raws[self._plan[msg.arbitration_id][4]], lost,
-                                  msg.timestamp)
+        return _CONVERTERS[index](raws, raws[self._plan[msg.arbitration_id].counter_index],
+                                  lost, msg.timestamp)

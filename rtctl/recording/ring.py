@@ -42,7 +42,6 @@ _HEADER_BYTES = 256
 _I_MAGIC, _I_VERSION, _I_CAPACITY, _I_ITEMSIZE, _I_DTYPE_CRC = 0, 1, 2, 3, 4
 _I_WRITE, _I_DROPPED = 8, 9
 _I_READ = 16
-assert (_I_WRITE, _I_DROPPED, _I_READ) == (8, 9, 16)  # Ring.push hard-codes these
 
 
 def dtype_crc(dtype: np.dtype) -> int:
@@ -65,6 +64,11 @@ class Ring:
         self.capacity = capacity
         self._mask = capacity - 1
         self._hdr = shm.buf[:_HEADER_BYTES].cast("q")
+        # One-slot views of the three indices: `push` indexes them at [0] (a constant), as
+        # cheap as the literal header offsets it used, with the offsets named once above.
+        self._write_idx = self._hdr[_I_WRITE:_I_WRITE + 1]
+        self._dropped_idx = self._hdr[_I_DROPPED:_I_DROPPED + 1]
+        self._read_idx = self._hdr[_I_READ:_I_READ + 1]
         self._data = np.ndarray((capacity,), dtype=self.dtype, buffer=shm.buf, offset=_HEADER_BYTES)
 
     @classmethod
@@ -115,15 +119,13 @@ class Ring:
         O(1), never blocks, allocates nothing beyond numpy's scalar temporaries. Returns
         False (and counts it in ``dropped``) when the ring is full. Producer side only.
         """
-        # Literal header indices (_I_WRITE=8, _I_READ=16, _I_DROPPED=9): global lookups
-        # would cost ~10 % of the push.
-        hdr = self._hdr
-        w = hdr[8]
-        if w - hdr[16] >= self.capacity:
-            hdr[9] += 1
+        write = self._write_idx
+        w = write[0]
+        if w - self._read_idx[0] >= self.capacity:
+            self._dropped_idx[0] += 1
             return False
         self._data[w & self._mask] = record
-        hdr[8] = w + 1  # publish after the slot is written (see module doc)
+        write[0] = w + 1  # publish after the slot is written (see module doc)
         return True
 
     def pop_batch(self, max_n: int) -> np.ndarray:
@@ -165,7 +167,8 @@ class Ring:
         """Release this process's mapping (idempotent). The ring is unusable afterwards."""
         if self._hdr is None:
             return
-        self._hdr.release()
+        for view in (self._write_idx, self._dropped_idx, self._read_idx, self._hdr):
+            view.release()
         self._hdr = None
         self._data = None
         close_block(self._shm)
