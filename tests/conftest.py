@@ -26,12 +26,21 @@ def _rerun_analytics_off(tmp_path_factory):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Wall-clock tests (marker `realtime`) run two processes against each other on a shared
-    2-core VM, where a busy loop loses the CPU for > 1 ms about 40 times in 10 s: give each
-    up to two reruns (pytest-rerunfailures) so a scheduling hiccup is not a red build. Their
-    assertions are unchanged; a real failure fails all three runs."""
+    """Wall-clock tests (marker `realtime`) run processes against each other on a shared
+    2-core VM: each gets up to two reruns (pytest-rerunfailures) for a timing miss only
+    (`tests.timing.TimingMiss`, raised by the bounds on elapsed time). Any other failure (a
+    traceback, an exit code, an unfinished log) fails at once. A `flaky` marker written on a
+    test must carry the same filter: one without it is refused at collection."""
+    from tests.timing import RERUN, TimingMiss
+
     if not config.pluginmanager.hasplugin("rerunfailures"):
         return
     for item in items:
-        if item.get_closest_marker("realtime") and not item.get_closest_marker("flaky"):
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+        if not item.get_closest_marker("realtime"):
+            continue
+        own = item.get_closest_marker("flaky")
+        if own is None:
+            item.add_marker(RERUN)
+        elif list(own.kwargs.get("only_rerun", ())) != [TimingMiss]:
+            raise pytest.UsageError(f"{item.nodeid}: a realtime test may be rerun for a "
+                                    f"TimingMiss only: flaky(..., only_rerun=[TimingMiss])")

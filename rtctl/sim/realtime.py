@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from rtctl.config import Config, config_to_toml
+from rtctl.sim import remote_server
 
 
 class RealtimeError(RuntimeError):
@@ -42,36 +43,20 @@ def socketcan_available(channel: str = "vcan0") -> bool:
         s.close()
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def start_remote_server(log_dir: Path) -> tuple[subprocess.Popen, str]:
-    """A python-can-remote server bound to 127.0.0.1 on a free port: (process, ws URL)."""
+    """A python-can-remote server bound to 127.0.0.1 on a port it chose itself and reported
+    (no bind-close-reuse race): (process, ws URL)."""
     try:
         import can_remote  # noqa: F401
     except ImportError:
         raise RealtimeError("no SocketCAN here and python-can-remote is not installed: "
                             "pip install python-can-remote, or pass --interface/--channel"
                             ) from None
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                             f"rtctl-sim-{port}", "-H", "127.0.0.1", "-p", str(port)],
-                            stdout=subprocess.DEVNULL,
-                            stderr=open(log_dir / "can_remote.log", "w"))
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return proc, f"ws://127.0.0.1:{port}/"
-        except OSError:
-            if proc.poll() is not None:
-                break
-            time.sleep(0.05)
-    proc.kill()
-    raise RealtimeError("the python-can-remote server on 127.0.0.1 did not start")
+    try:
+        return remote_server.start_remote_server(f"rtctl-sim-{os.getpid()}",
+                                                 log_dir / "can_remote.log")
+    except remote_server.RemoteServerError as e:
+        raise RealtimeError(str(e)) from None
 
 
 def choose_bus(interface: str | None, channel: str | None, log_dir: Path):

@@ -30,39 +30,18 @@ from rtctl.protocol import (
     build_current_command,
     to_can_message,
 )
+from rtctl.sim.remote_server import start_remote_server
 
 RATE = ("loop.rate_hz=500", "plant_sim.hysteresis_points=32")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, proc: subprocess.Popen, timeout_s: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"can_remote server exited: {proc.stderr.read()}")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise TimeoutError("can_remote server did not start")
-
-
 @pytest.fixture
 def remote_server():
+    """A python-can-remote server on 127.0.0.1 at the port it bound itself and reported."""
     pytest.importorskip("can_remote", reason="python-can-remote is not installed")
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                             "plant_sim_xp", "-H", "127.0.0.1", "-p", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc, url = start_remote_server(f"plant_sim_xp-{os.getpid()}")
     try:
-        _wait_port(port, proc)
-        yield f"ws://127.0.0.1:{port}/"
+        yield url
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -21,6 +21,7 @@ from rtctl.protocol import (
     next_counter,
     to_can_message,
 )
+from tests.timing import within
 
 
 def test_send_on_one_virtual_bus_receive_on_another(request):
@@ -85,5 +86,5 @@ def test_decode_and_encode_timing():
     print(f"decode {decode_us:.2f} us, build {encode_us:.2f} us, cantools decode "
           f"{cantools_us:.2f} us")
     assert d.counts.sum() == 0  # every timed decode was accepted (in-sequence counters)
-    assert decode_us < 10.0
-    assert encode_us < 20.0
+    within(decode_us, 10.0, "TipPosition decode [us]")
+    within(encode_us, 20.0, "TipPosition build [us]")

@@ -11,13 +11,19 @@ from __future__ import annotations
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+import uuid
 from pathlib import Path
+
+from rtctl.recording.record import LoopState
+from rtctl.runtime.control_socket import send_command
+from rtctl.runtime.safety import Fault
+from rtctl.sim import remote_server
+from tests.timing import TimingMiss, within
 
 #: 500 Hz with a light truth plant: the rig keeps its deadlines on a shared 2-core VM.
 #: Tracking over the websocket transport is poor (two free-running processes, ~1 ms of
@@ -31,27 +37,10 @@ SETS = ("loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duratio
 PERIOD_S = 1 / 500
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def start_remote_server() -> tuple[subprocess.Popen, str]:
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                             f"rel{port}", "-H", "127.0.0.1", "-p", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 15
-    while True:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return proc, f"ws://127.0.0.1:{port}/"
-        except OSError:
-            if time.monotonic() > deadline or proc.poll() is not None:
-                proc.kill()
-                raise RuntimeError("can_remote server did not start") from None
-            time.sleep(0.05)
+    """A python-can-remote server on 127.0.0.1, on a private virtual channel, at the port its
+    own listening socket holds (reported by the server: no free-port race)."""
+    return remote_server.start_remote_server(f"rel-{uuid.uuid4().hex[:12]}")
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
@@ -217,3 +206,62 @@ def final_counts(stdout: str) -> dict[str, int]:
     assert m, stdout
     return dict(zip(("cycles", "overruns", "written", "dropped"), map(int, m.groups()),
                     strict=True))
+
+
+# ---------------------------------------------------------------- outcomes
+#: Faults a shared machine provokes by scheduling alone (late or missing frames, a late
+#: cycle, a stale sample against the prediction). Any other fault is a failure of the code.
+JITTER_FAULTS = (Fault.SENSOR_TIMEOUT | Fault.AMP_HEARTBEAT | Fault.AMP_FAULT
+                 | Fault.INNOVATION | Fault.OVERRUN_STREAK)
+#: A signal is handled at the next cycle; this much wall time allows for a stalled VM.
+SIGNAL_HANDLED_S = 0.25
+
+
+def assert_jitter_fault(event) -> None:
+    """A FAULT transition whose cause the machine's timing explains; AssertionError (not
+    retried) for any other cause: envelope, non-finite, recorder lost."""
+    other = int(event.cause_code) & ~int(JITTER_FAULTS)
+    assert int(event.cause_code) and not other, \
+        f"fault not explained by timing: {event.cause!r} (bits {Fault(other)!r})"
+
+
+def stop_outcome(events, t_signal_ns: int, from_state: int) -> str:
+    """What a session did with a SIGTERM sent at `t_signal_ns`: 'stopped' (a stop request
+    from `from_state`, handled within SIGNAL_HANDLED_S, no fault before it) or 'faulted' (a
+    fault the machine's timing explains, before the stop was handled). Each outcome has its
+    own asserts; a late stop is a TimingMiss, everything else an AssertionError."""
+    stops = [e for e in events if e.cause == "stop requested"]
+    faults = [e for e in events if int(e.to_state) == LoopState.FAULT]
+    assert stops or faults, f"neither a stop nor a fault: {[e.cause for e in events]}"
+    if faults and (not stops or faults[0].t_ns < stops[0].t_ns):
+        fault = faults[0]
+        assert_jitter_fault(fault)
+        within((fault.t_ns - t_signal_ns) * 1e-9, SIGNAL_HANDLED_S,
+               "SIGTERM not handled before a later fault [s]")
+        return "faulted"
+    stop = stops[0]
+    assert int(stop.from_state) == from_state, (stop, from_state)
+    assert stop.t_ns >= t_signal_ns, "a stop before the signal was sent"
+    within((stop.t_ns - t_signal_ns) * 1e-9, SIGNAL_HANDLED_S, "SIGTERM to stop [s]")
+    return "stopped"
+
+
+def require_state(sock: Path, state: str) -> dict:
+    """The daemon's status, which must be `state` before a test acts on it: a fault that the
+    machine's timing explains is a TimingMiss (the case was not exercised), any other state
+    an AssertionError."""
+    s = send_command(sock, "status")["status"]
+    if s["state"] == "FAULT" and s["faults"] and not s["faults"] & ~int(JITTER_FAULTS):
+        raise TimingMiss(f"faulted under jitter before the test acted: {s['last_fault']}")
+    assert s["state"] == state, s
+    return s
+
+
+def fault_line(line: str) -> None:
+    """A daemon transition line into FAULT where none was expected ('RUNNING -> FAULT:
+    sensor_timeout|innovation'): a TimingMiss when every cause named is a timing fault, else
+    an AssertionError naming the line."""
+    names = {f.name.lower() for f in Fault if f & JITTER_FAULTS}
+    causes = set(line.split(":", 1)[1].strip().split("|")) if ":" in line else set()
+    assert causes and causes <= names, f"fault not explained by timing: {line.strip()}"
+    raise TimingMiss(f"faulted under jitter: {line.strip()}")

@@ -23,7 +23,16 @@ from rtctl.recording.record import LoopState
 from rtctl.runtime.control_socket import send_command
 from rtctl.runtime.safety import Fault
 from tests.logtools.helpers import run_cli
-from tests.reliability.realtime import PERIOD_S, SETS, Rig, final_counts
+from tests.reliability.realtime import (
+    PERIOD_S,
+    SETS,
+    Rig,
+    fault_line,
+    final_counts,
+    require_state,
+    stop_outcome,
+)
+from tests.timing import within
 
 pytestmark = pytest.mark.realtime
 WATCHDOG_S = 0.05          # plant_sim.watchdog_s of the rig
@@ -59,23 +68,24 @@ def test_sigterm_at_seeded_points(tmp_path, remote, rt_schedule, point, delay_s)
         rc = rig.ctl.finish(30)
     finally:
         rig.close()
+    # what must hold whichever way the session ended: exit 0, no traceback, every cycle in
+    # a finished log, zero current at the end of both logs
     assert rc == 0, rig.ctl.stderr
-    assert "Traceback" not in rig.ctl.stderr, rig.ctl.stderr
+    assert "Traceback" not in rig.ctl.stderr + rig.emu.stderr, rig.ctl.stderr + rig.emu.stderr
     c = _check_complete_safe_log(rig, rig.ctl.stdout)
-    ev = read_cycles(rig.controller_log()).events
-    stop = [e for e in ev if e.cause == "stop requested"]
-    faults = [e for e in ev if int(e.to_state) == LoopState.FAULT]
-    assert stop or faults, [e.cause for e in ev]       # stopped, or the machine jittered
-    end = (stop or faults)[0]
-    if stop:
-        assert 0 <= end.t_ns - t_term <= 0.25e9         # handled at the next cycle
-        assert int(end.from_state) == (LoopState.ARMED if point == "armed"
-                                       else LoopState.RUNNING)
-    after = np.abs(c[c["t_ns"] >= end.t_ns]["current_cmd_A"])
-    assert np.all(np.diff(after) <= 1e-12)              # ramps down, never up
     truth = read_truth(rig.truth_log())
     assert truth["current_A"][-1] == 0.0
-    print(f"SIGTERM {point} +{delay_s * 1e3:.0f} ms: {c.size} cycles, "
+    ev = read_cycles(rig.controller_log()).events
+    # then the outcome's own asserts: stopped from the expected state within the bound, or
+    # faulted first for a cause the machine's timing explains (tests.reliability.realtime)
+    outcome = stop_outcome(ev, t_term, LoopState.ARMED if point == "armed"
+                           else LoopState.RUNNING)
+    end = next(e for e in ev if e.cause == "stop requested" or
+               int(e.to_state) == LoopState.FAULT)
+    assert int(c["state"][-1]) == int(end.to_state), (outcome, end)    # nothing after it
+    after = np.abs(c[c["t_ns"] >= end.t_ns]["current_cmd_A"])
+    assert np.all(np.diff(after) <= 1e-12)              # ramps down, never up
+    print(f"SIGTERM {point} +{delay_s * 1e3:.0f} ms: {outcome}; {c.size} cycles, "
           f"{int(c['overruns'][-1])} overruns, exit {rc}")
 
 
@@ -84,8 +94,10 @@ def _watchdog_dropped_current(rig: Rig, t_kill_ns: int) -> None:
     t = truth["t_ns"]
     before = truth[t < t_kill_ns]
     assert np.any(before["current_A"] != 0.0), "the amplifier was not driven before the kill"
-    late = truth[t > t_kill_ns + (WATCHDOG_S + 3 * PERIOD_S) * 1e9]
-    assert late.size and np.all(late["current_A"] == 0.0), "the watchdog did not drop it"
+    assert truth["current_A"][-1] == 0.0, "the watchdog never dropped the current"
+    driven = t[truth["current_A"] != 0.0]
+    within((driven[-1] - t_kill_ns) * 1e-9, WATCHDOG_S + 3 * PERIOD_S,
+           "amplifier current after the kill [s]")
 
 
 def _recover(capsys, tmp_path, log) -> tuple[int, np.ndarray, str]:
@@ -104,6 +116,7 @@ def _sigkill_and_recover(capsys, tmp_path, remote, rt_schedule, whole_group: boo
         rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
         time.sleep(0.6)
         recorder = rig.recorder_pid()
+        require_state(rig.socket, "RUNNING")
         t_kill = time.monotonic_ns()
         if whole_group:                 # power cut, OOM kill of the unit: all at once
             os.killpg(rig.ctl.pid, signal.SIGKILL)
@@ -118,7 +131,7 @@ def _sigkill_and_recover(capsys, tmp_path, remote, rt_schedule, whole_group: boo
         rig.close()
     rc, cycles, stdout = _recover(capsys, tmp_path, rig.controller_log())
     lost_s = (t_kill - cycles["t_ns"][-1]) * 1e-9
-    assert lost_s <= FLUSH_WINDOW_S, f"recover lost {lost_s * 1e3:.0f} ms before the kill"
+    within(lost_s, FLUSH_WINDOW_S, "log lost before the kill [s]")
     _watchdog_dropped_current(rig, t_kill)
     return rc, lost_s, stdout
 
@@ -141,9 +154,13 @@ def test_recorder_killed_mid_run(capsys, tmp_path, remote, rt_schedule):
     try:
         rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
         time.sleep(0.4)
+        recorder = rig.recorder_pid()
+        require_state(rig.socket, "RUNNING")
         t_kill = time.monotonic_ns()
-        os.kill(rig.recorder_pid(), signal.SIGKILL)
-        line = rig.ctl.wait_for(r"-> FAULT: .*recorder_lost", 5)
+        os.kill(recorder, signal.SIGKILL)
+        line = rig.ctl.wait_for(r"-> FAULT: ", 5)
+        if "recorder_lost" not in line:
+            fault_line(line)            # a timing fault just before the kill: TimingMiss
         assert line.startswith("RUNNING -> FAULT"), line
         time.sleep(0.05)
         s = send_command(rig.socket, "status")["status"]
@@ -159,12 +176,13 @@ def test_recorder_killed_mid_run(capsys, tmp_path, remote, rt_schedule):
     assert "stopped in FAULT" in rig.ctl.stdout, rig.ctl.stdout
     truth = read_truth(rig.truth_log())
     bound = t_kill + (1 / 20 + 0.01 + 3 * PERIOD_S) * 1e9    # detection + ramp_down_s
-    late = truth[truth["t_ns"] > bound]
-    assert np.all(late["current_A"] == 0.0), "the loop did not ramp to zero"
-    assert np.any(late["current_cmd_A"] == 0.0)
+    assert truth["current_A"][-1] == 0.0 and truth["current_cmd_A"][-1] == 0.0
+    driven = truth["t_ns"][truth["current_A"] != 0.0]
+    assert driven.size, "the amplifier was not driven before the kill"
+    within((driven[-1] - bound) * 1e-9, 0.0, "current after detection and ramp [s]")
     rc, cycles, out = _recover(capsys, tmp_path, rig.controller_log())
     assert rc == 3, out
-    assert (t_kill - cycles["t_ns"][-1]) * 1e-9 <= FLUSH_WINDOW_S
+    within((t_kill - cycles["t_ns"][-1]) * 1e-9, FLUSH_WINDOW_S, "log lost before the kill [s]")
 
 
 def test_second_sigterm_while_shutting_down(tmp_path, remote, rt_schedule):
@@ -174,8 +192,11 @@ def test_second_sigterm_while_shutting_down(tmp_path, remote, rt_schedule):
     try:
         rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
         time.sleep(0.2)
+        require_state(rig.socket, "RUNNING")
         rig.signal(signal.SIGTERM)
-        rig.ctl.wait_for(r"RUNNING -> DONE: stop requested", 10)
+        line = rig.ctl.wait_for(r"RUNNING -> (DONE: stop requested|FAULT)", 10)
+        if "FAULT" in line:
+            fault_line(line)            # a timing fault raced the signal: TimingMiss
         for _ in range(5):                   # into the shutdown: ramp, disables, drain
             time.sleep(0.01)
             if rig.ctl.p.poll() is None:

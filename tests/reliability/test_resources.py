@@ -14,9 +14,9 @@ import pytest
 
 from rtctl.recording.reader import read_cycles
 from rtctl.recording.record import LoopState
-from rtctl.runtime.control_socket import send_command
 from rtctl.runtime.safety import Fault
-from tests.reliability.realtime import PERIOD_S, Rig, final_counts
+from tests.reliability.realtime import PERIOD_S, Rig, fault_line, final_counts, require_state
+from tests.timing import within
 
 pytestmark = pytest.mark.realtime
 
@@ -48,10 +48,11 @@ def test_disk_full_is_reported_and_the_loop_runs_on(tmp_path, remote, rt_schedul
         rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
         line = rig.ctl.wait_for(r"recorder error: .*No space left on device", 10)
         assert "the loop keeps running" in line
-        status = send_command(rig.socket, "status")["status"]
+        status = require_state(rig.socket, "RUNNING")
         assert "No space left on device" in status["recorder_error"]
-        assert status["state"] == "RUNNING"
-        rig.ctl.wait_for(r"RUNNING -> DONE: schedule complete", 10)
+        end = rig.ctl.wait_for(r"RUNNING -> (DONE: schedule complete|FAULT)", 10)
+        if "FAULT" in end:
+            fault_line(end)         # a timing fault: TimingMiss; any other: the disk did it
         rig.ctl.p.send_signal(signal.SIGTERM)
         rc = rig.ctl.finish(30)
     finally:
@@ -87,7 +88,9 @@ def test_cpu_hog_and_a_frozen_loop_trip_the_overrun_streak(tmp_path, remote, rt_
         t_stop = rig.signal(signal.SIGSTOP)
         time.sleep(0.05)
         rig.signal(signal.SIGCONT)
-        line = rig.ctl.wait_for(r"-> FAULT: .*overrun_streak", 10)
+        line = rig.ctl.wait_for(r"-> FAULT: ", 10)
+        if "overrun_streak" not in line:
+            fault_line(line)        # another timing fault tripped first: TimingMiss
         assert line.startswith("RUNNING -> FAULT"), line
         for h in hogs:
             h.wait(10)
@@ -109,7 +112,7 @@ def test_cpu_hog_and_a_frozen_loop_trip_the_overrun_streak(tmp_path, remote, rt_
     (fault,) = [e for e in log.events if int(e.to_state) == LoopState.FAULT]
     assert fault.cause_code & Fault.OVERRUN_STREAK
     # the hog (or a stall of the shared machine) may trip it first; the freeze at the latest
-    assert fault.t_ns <= t_stop + 0.05e9 + 0.2e9
+    within((fault.t_ns - t_stop) * 1e-9, 0.05 + 0.2, "SIGSTOP to overrun fault [s]")
     after = c[c["t_ns"] >= fault.t_ns]
     cur = np.abs(after["current_cmd_A"])
     assert np.all(np.diff(cur) <= 1e-12)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,7 +20,15 @@ from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import save_schedule
 from rtctl.recording.reader import read_cycles
+from rtctl.recording.record import LoopState
 from rtctl.recording.recover import recover
+from tests.reliability.realtime import (
+    require_state,
+    start_remote_server,
+    stop_outcome,
+    stop_process,
+)
+from tests.timing import timing
 
 pytestmark = pytest.mark.realtime
 SETS = ["loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duration_s=1.5",
@@ -31,31 +38,13 @@ SETS = ["loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duratio
         "safety.envelope_min_m=-1e-3", "safety.envelope_max_m=1e-3"]
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
-def remote(tmp_path):
+def remote():
+    """A python-can-remote server on 127.0.0.1 at the port it bound itself and reported."""
     pytest.importorskip("can_remote", reason="python-can-remote is not installed")
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                             f"rt{port}", "-H", "127.0.0.1", "-p", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 15
-    while True:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                break
-        except OSError:
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise RuntimeError("can_remote server did not start") from None
-            time.sleep(0.05)
-    yield f"ws://127.0.0.1:{port}/"
-    proc.terminate()
-    proc.wait(timeout=10)
+    proc, url = start_remote_server()
+    yield url
+    stop_process(proc)
 
 
 @pytest.fixture
@@ -102,25 +91,31 @@ def test_realtime_session_sigterm_leaves_a_complete_log(tmp_path, remote, schedu
     try:
         _wait_for(ctl, r"ARMED -> RUNNING", 30)
         time.sleep(0.6)
+        t_term = time.monotonic_ns()
         ctl.send_signal(signal.SIGTERM)
         out, err = ctl.communicate(timeout=30)
     finally:
         emu.send_signal(signal.SIGTERM)
-        emu.communicate(timeout=30)
-    assert ctl.returncode == 0, err
-    m = re.search(r"(\d+) cycles, (\d+) overruns, (\d+) records written", out)
+        _, emu_err = emu.communicate(timeout=30)
+    # whichever way it ended: both exit 0 without a traceback, a finished log of every cycle
+    assert ctl.returncode == 0 and "Traceback" not in err, err
+    assert emu.returncode == 0 and "Traceback" not in emu_err, emu_err
+    m = re.search(r"(\d+) cycles, (\d+) overruns, (\d+) records written, (\d+) dropped", out)
     assert m, out
-    cycles, overruns, written = (int(g) for g in m.groups())
+    cycles, overruns, written, dropped = (int(g) for g in m.groups())
     print(f"realtime 500 Hz across processes: {cycles} cycles, {overruns} overruns")
     (log,) = sorted((tmp_path / "ctl").glob("*.mcap"))
     c = read_cycles(log)
-    assert c.complete and c.cycles.size == written and written >= cycles - 5
-    causes = [e.cause for e in c.events]
-    # a stop, or a fault the jittery shared machine provoked: either way safe at the end
-    assert "stop requested" in causes or c.cycles["state"][-1] == 4, causes
-    assert c.cycles["current_cmd_A"][-1] == 0.0 and c.cycles["state"][-1] in (3, 4)
+    assert c.complete and c.cycles.size == written == cycles and dropped == 0
+    assert int(np.sum(np.diff(c.cycles["cycle"]) - 1)) == int(c.cycles["overruns"][-1])
+    assert c.cycles["current_cmd_A"][-1] == 0.0
     lim = 3.0 * (1 + 1e-9)
     assert np.all(np.abs(c.cycles["current_cmd_A"]) <= lim)
+    # then the outcome's own: stopped (RUNNING -> DONE in time) or faulted first under jitter
+    outcome = stop_outcome(c.events, t_term, LoopState.RUNNING)
+    want = LoopState.DONE if outcome == "stopped" else LoopState.FAULT
+    assert int(c.cycles["state"][-1]) == want, (outcome, c.cycles["state"][-1])
+    assert f"stopped in {want.name}" in out, out
 
 
 def test_sigkill_recovery_keeps_all_but_the_last_flush_window(tmp_path, remote, schedule):
@@ -128,13 +123,15 @@ def test_sigkill_recovery_keeps_all_but_the_last_flush_window(tmp_path, remote, 
     try:
         _wait_for(ctl, r"ARMED -> RUNNING", 30)
         time.sleep(0.8)
+        require_state(tmp_path / "ctl.sock", "RUNNING")
         ctl.kill()
         t_kill = time.monotonic()
         ctl.communicate(timeout=10)
         time.sleep(0.3)
     finally:
         emu.send_signal(signal.SIGTERM)
-        out, _ = emu.communicate(timeout=30)
+        _, emu_err = emu.communicate(timeout=30)
+    assert emu.returncode == 0 and "Traceback" not in emu_err, emu_err
     (log,) = sorted((tmp_path / "ctl").glob("*.mcap"))
     res = recover(log, tmp_path / "recovered.mcap")
     back = read_cycles(tmp_path / "recovered.mcap")
@@ -143,7 +140,7 @@ def test_sigkill_recovery_keeps_all_but_the_last_flush_window(tmp_path, remote, 
     assert np.all(np.diff(k) >= 1)
     # the loop ran ~0.8 s after RUNNING; allow the flush window (0.05 s) plus start-up slack
     ran_s = (back.cycles["t_ns"][-1] - back.cycles["t_ns"][0]) * 1e-9
-    assert ran_s > 0.5, ran_s
+    timing(ran_s > 0.5, f"the recovered log covers {ran_s:.3f} s of the 0.8 s run")
     # the emulator's command watchdog dropped the current after the controller died
     truth = read_truth(next((tmp_path / "emu").glob("*.mcap")))
     last_cmd_t = truth["t_ns"][np.nonzero(truth["current_cmd_A"])[0][-1]] * 1e-9
