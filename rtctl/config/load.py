@@ -196,15 +196,24 @@ def _finite_number(key: str, v: Any) -> float:
     return float(v)
 
 
-def _check_factor_table(allowed: tuple, positive: bool):
+#: Mismatch factors: beyond 0.1 … 10 the truth is another actuator, not a mismatch.
+MISMATCH_RANGE = (0.1, 10.0)
+#: Drift rates (relative per second): beyond ±1 /s a parameter doubles within a second, and
+#: 1e300 /s overflowed the emulator's magnetization to NaN.
+DRIFT_RANGE = (-1.0, 1.0)
+#: Fault start and duration: their sum in nanoseconds must fit a signed 64-bit integer.
+FAULT_TIME_MAX_S = 1e9
+
+
+def _check_factor_table(allowed: tuple, bounds: tuple[float, float] | None, rule: str):
     def check(key: str, table: dict) -> dict:
         out = {}
         for k, v in table.items():
             if k not in allowed:
                 raise ConfigError(f"{key}.{k}: unknown key; allowed: {', '.join(allowed)}")
             v = _finite_number(f"{key}.{k}", v)
-            if positive and v <= 0:
-                raise ConfigError(f"{key}.{k} = {v!r}: a factor must be > 0")
+            if bounds is not None and not bounds[0] <= v <= bounds[1]:
+                raise ConfigError(f"{key}.{k} = {v!r}: {rule}")
             out[k] = v
         return out
     return check
@@ -229,6 +238,10 @@ def parse_fault(spec: str) -> tuple[str, float, float]:
     if not (math.isfinite(start_s) and (dur is None or math.isfinite(duration_s))):
         raise ConfigError(f"plant_sim.faults: {spec!r}: start and duration must be finite "
                           f"(leave the duration out for a fault that never ends)")
+    if start_s > FAULT_TIME_MAX_S or (dur is not None and duration_s > FAULT_TIME_MAX_S):
+        raise ConfigError(f"plant_sim.faults: {spec!r}: start and duration must be <= "
+                          f"{FAULT_TIME_MAX_S:g} s (leave the duration out for a fault that "
+                          f"never ends)")
     if start_s < 0 or duration_s <= 0:
         raise ConfigError(f"plant_sim.faults: {spec!r}: start must be >= 0 s and "
                           f"duration > 0 s")
@@ -253,9 +266,13 @@ def _check_harmonics(key: str, harmonics: list) -> list:
 
 
 _SPECIAL = {
-    "plant_sim.mismatch": _check_factor_table(TABLE1_KEYS, positive=True),
-    "plant_sim.drift": _check_factor_table(_DRIFT_KEYS, positive=False),
-    "plant_sim.disturbance": _check_factor_table(_DISTURBANCE_KEYS, positive=False),
+    "plant_sim.mismatch": _check_factor_table(
+        TABLE1_KEYS, MISMATCH_RANGE, f"a factor must be > 0, within {MISMATCH_RANGE[0]:g} … "
+        f"{MISMATCH_RANGE[1]:g}"),
+    "plant_sim.drift": _check_factor_table(
+        _DRIFT_KEYS, DRIFT_RANGE, f"a drift rate must be within {DRIFT_RANGE[0]:g} … "
+        f"{DRIFT_RANGE[1]:g} (relative per second)"),
+    "plant_sim.disturbance": _check_factor_table(_DISTURBANCE_KEYS, None, ""),
     "plant_sim.faults": _check_faults,
     "reference.harmonics": _check_harmonics,
 }

@@ -62,15 +62,18 @@ class HysteresisConfig:
     c: float = _f(0.65, "coercive-field variability; lognormal log-std is sqrt(2)*c", "", 0,
                   lo_open=True)
     MR: float = _f(3.7e4, "local remanence magnetization M_R", "A/m", 0)
-    chi_m: float = _f(15.0, "reversible susceptibility χ_m", "", 0)
+    chi_m: float = _f(15.0, "reversible susceptibility χ_m (> 0: the linearized coupling "
+                      "2 A a1 M0 χ_m must not vanish)", "", 0, lo_open=True)
     points: int = _f(64, "design-model quadrature points per axis (Hc and HI)", "", 2, 1024)
 
 
 @dataclass(frozen=True)
 class ActuatorConfig:
     """Magnetomechanical coupling, coil and amplifier."""
-    a1: float = _f(1.5e-4, "magnetostrictive coefficient a_1", "N/A^2", 0)
-    M0: float = _f(2.75e5, "permanent-magnet bias magnetization M_0", "A/m", 0)
+    a1: float = _f(1.5e-4, "magnetostrictive coefficient a_1 (> 0: the field must move the "
+                   "rod)", "N/A^2", 0, lo_open=True)
+    M0: float = _f(2.75e5, "permanent-magnet bias magnetization M_0 (> 0: without bias the "
+                   "linearized coupling 2 A a1 M0 χ_m vanishes)", "A/m", 0, lo_open=True)
     force_law: str = _f("quadratic", "F = A a1 (M^2 - M0^2) (Eq. 11 with bias) or its "
                         "linearization 2 A a1 M0 (M - M0) (Eq. 28)", "",
                         choices=("quadratic", "linear"))
@@ -212,7 +215,7 @@ class PlantSimConfig:
     """The plant emulator (truth)."""
     mismatch: dict = _f({}, "factors applied to the design's Table 1 parameters, e.g. "
                         "mismatch.kL = 1.1", "",
-                        allowed="Table 1 keys (and rho) = finite factor > 0")
+                        allowed="Table 1 keys (and rho) = finite factor, 0.1 … 10")
     sensor_noise_m: float = _f(0.0, "sensor noise (RMS)", "m", 0)
     latency_s: float = _f(0.0, "timing offset of the transducer behind the commands "
                           "(electronics delay, the paper's δt case)", "s", 0, 1)
@@ -229,9 +232,10 @@ class PlantSimConfig:
                                "state or fault-code change)", "Hz", 0, 20000, lo_open=True)
     seed: int = _f(1, "random seed of noise and faults", "", 0)
     faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'", "",
-                      allowed="finite start ≥ 0 and duration > 0 (none: never ends)")
+                      allowed="finite start 0 … 1e9 s, duration > 0 … 1e9 s (none: never "
+                      "ends)")
     drift: dict = _f({}, "slow drifts, e.g. drift.M0_per_s = -0.01 (relative per second)", "",
-                     allowed="<Table 1 key>_per_s = finite")
+                     allowed="<Table 1 key>_per_s = finite, -1 … 1")
     disturbance: dict = _f({}, "disturbance force steps: disturbance.force_N, "
                            "disturbance.start_s", "", allowed="force_N, start_s = finite")
 

@@ -168,3 +168,16 @@ def test_timeouts_are_bounded_so_their_nanoseconds_stay_finite(key):
     # 1e300 s passed the loader and made the emulator's watchdog int(round(1e309)) raise.
     msg = _refused(f"{key}=1e300")
     assert key in msg and "<=" in msg
+
+
+@pytest.mark.parametrize("item, key", [
+    # each passed the loader before and then raised inside the design or the emulator
+    ("actuator.M0=0", "actuator.M0"),                 # ZeroDivisionError in the LQG design
+    ("hysteresis.chi_m=0", "hysteresis.chi_m"),       # ZeroDivisionError in the LQG design
+    ("actuator.a1=0", "actuator.a1"),
+    ("plant_sim.drift.M0_per_s=1e300", "plant_sim.drift.M0_per_s"),   # NaN tip position
+    ("plant_sim.mismatch.kL=1e300", "plant_sim.mismatch.kL"),
+    ('plant_sim.faults=["sensor_stop@1e300:1e300"]', "plant_sim.faults"),  # OverflowError
+])
+def test_values_that_crashed_later_are_refused_at_load(item, key):
+    assert key in _refused(item)
