@@ -30,6 +30,7 @@ from rtctl.runtime.busio import BusIO
 from rtctl.runtime.capture import CapturingBus
 from rtctl.runtime.clock import MonotonicClock
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
+from rtctl.runtime.housekeeping import Housekeeping
 from rtctl.runtime.loop import ControlLoop
 from rtctl.runtime.safety import Request
 from rtctl.runtime.sdnotify import SystemdNotifier
@@ -176,22 +177,11 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
             notifier.ready(f"ARMED, log {path}")
         print(f"{tr.from_state.name} -> {tr.to_state.name}: {tr.cause}", file=out, flush=True)
 
-    reported = []
-
-    def tick(k):
-        notifier.watchdog()
-        if k % 200 == 0:
-            notifier.status(f"{loop.sup.state.name} cycles={loop.counters.cycles} "
-                            f"overruns={loop.counters.overruns}")
-            if not reported and (err := rec.error()):     # e.g. disk full: report once;
-                reported.append(err)                        # the loop is not affected
-                print(f"rtctl run: recorder error: {err}; the loop keeps running, records "
-                      f"are discarded from here on", file=out, flush=True)
-
     loop.on_transition = on_transition
-    loop.tick = tick
+    keeper = _housekeeping(notifier, loop, rec, out)
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     t_end = time.monotonic() + opt.max_seconds if opt.max_seconds else None
+    keeper.start()                  # before the realtime settings: not SCHED_FIFO, any CPU
     notes = apply_realtime_settings(cfg.loop)
     print(f"rtctl run: log {path}; {'; '.join(notes) or 'no realtime settings'}", file=out,
           flush=True)
@@ -219,9 +209,11 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         restore_gc(cfg.loop)
         server.close()
         notifier.stopping()
+        keeper.draining = True          # no more cycles; the recorder's drain is progress
         try:
             stats = rec.stop(timeout_s=10.0)
         finally:           # only now: a second SIGTERM while the recorder drains is ignored
+            keeper.stop()
             for s, h in old.items():
                 signal.signal(s, h)
     if learner is not None and loop.sup.state == LoopState.DONE:
@@ -236,3 +228,14 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     return 0
 
 
+def _housekeeping(notifier: SystemdNotifier, loop: ControlLoop, rec: RecorderHandle,
+                  out) -> Housekeeping:
+    """The watchdog pings (half of WATCHDOG_USEC, while the loop's cycle count moves), the
+    STATUS line and the recorder's first error, on a thread of their own: nothing of this
+    runs inside the loop's cycle."""
+    def status_text() -> str:
+        c = loop.counters
+        return f"{loop.sup.state.name} cycles={c.cycles} overruns={c.overruns}"
+
+    return Housekeeping(notifier, lambda: loop.counters.cycles, status_text, rec.error,
+                        lambda line: print(line, file=out, flush=True))
