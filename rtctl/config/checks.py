@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from cantools.database.can import Database
+
 from rtctl.config.errors import ConfigError
 from rtctl.config.schema import Config
 from rtctl.protocol.busload import LoadCase, bus_load
@@ -41,9 +43,11 @@ WIRE_KEYS: dict[str, tuple[str, str, float, bool]] = {
 }
 
 
-def wire_bounds() -> dict[str, WireBound]:
-    """The range each WIRE_KEYS key must fit, intersected over both message variants."""
-    db = load_dbc()
+def wire_bounds(db: Database | None = None) -> dict[str, WireBound]:
+    """The range each WIRE_KEYS key must fit, intersected over both message variants.
+
+    db: the parsed DBC (default: the packaged rtctl.dbc, parsed now)."""
+    db = load_dbc() if db is None else db
     out = {}
     for key, (kind, signal, scale, symmetric) in WIRE_KEYS.items():
         names = (kind, FD_VARIANTS[kind]) if kind in FD_VARIANTS else (kind,)
@@ -63,7 +67,8 @@ def _value(cfg: Config, key: str):
 
 def check_wire(cfg: Config) -> None:
     """Values that are encoded into frames fit their DBC signals; the IDs and the bus load."""
-    for key, b in wire_bounds().items():
+    db = load_dbc()
+    for key, b in wire_bounds(db).items():
         v = _value(cfg, key)
         if not b.lo_si <= (abs(v) if b.symmetric else v) <= b.hi_si:
             rng = f"|value| <= {b.hi_si:g}" if b.symmetric else f"{b.lo_si:g} .. {b.hi_si:g}"
@@ -73,12 +78,12 @@ def check_wire(cfg: Config) -> None:
         ids_from_can_config(cfg.can)
     except ValueError as e:
         raise ConfigError(f"can.*_id: {e}; give each message its own 11-bit ID") from None
-    check_bus_load(cfg)
+    check_bus_load(cfg, db)
 
 
-def check_bus_load(cfg: Config) -> None:
+def check_bus_load(cfg: Config, db: Database) -> None:
     """Two data frames per cycle plus the heartbeats must fit on the bus (load <= 1)."""
-    db, c = load_dbc(), cfg.can
+    c = cfg.can
     name = FD_VARIANTS["CurrentCommand"] if c.fd else "CurrentCommand"
     length = db.get_message_by_name(name).length
     case = LoadCase("configured", cfg.loop.rate_hz, c.fd, length, float(c.bitrate),
