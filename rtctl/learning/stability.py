@@ -165,8 +165,10 @@ def require_stable(A: np.ndarray, what: str) -> None:
 
 def frequency_response(A, B, C, D, z: np.ndarray) -> np.ndarray:
     """C (zI − A)⁻¹ B + D at each z (A checked stable by the caller, |z| = 1)."""
-    eye = np.eye(A.shape[0])
-    return np.array([C @ np.linalg.solve(zz * eye - A, B) + D for zz in np.atleast_1d(z)])
+    z = np.atleast_1d(np.asarray(z, dtype=complex))
+    lhs = z[:, None, None] * np.eye(A.shape[0]) - A             # (m, n, n), one batched solve
+    rhs = np.broadcast_to(B.astype(complex)[:, None], (z.size, B.size, 1))
+    return np.linalg.solve(lhs, rhs)[:, :, 0] @ C + D
 
 
 def _loop_text(model: LoopModel, gamma: float) -> str:
