@@ -232,10 +232,7 @@ class _Guarded:
         self.sink: Sink | None = sink
         self.status = status
         self._unflushed = [0] * n_streams
-
-    def pending(self) -> int:
-        """Records taken by the sink and not yet flushed."""
-        return sum(self._unflushed)
+        self.pending = 0                        # records taken by the sink, not yet flushed
 
     def open(self) -> bool:
         """Open the sink; False (error recorded, discarding from now on) if it failed."""
@@ -262,13 +259,14 @@ class _Guarded:
             if n:
                 self.status.add_stream("discarded", i, n)
                 self._unflushed[i] = 0
+        self.pending = 0
 
     def _publish(self) -> None:
         self.status.set("bytes_written", self.sink.bytes_written())
         self.status.set("files_written", self.sink.files_written())
 
-    def write(self, blocks: Sequence[np.ndarray]) -> None:
-        """Hand one pass to the sink (or, once failed, discard and count it)."""
+    def write(self, blocks: Sequence[np.ndarray], n: int) -> None:
+        """Hand one pass (``n`` records in all) to the sink (or, once failed, discard it)."""
         if self.sink is not None:
             try:
                 self.sink.write(blocks)
@@ -277,6 +275,7 @@ class _Guarded:
             else:
                 for i, block in enumerate(blocks):
                     self._unflushed[i] += len(block)
+                self.pending += n
                 return
         for i, block in enumerate(blocks):
             if len(block):
@@ -284,7 +283,7 @@ class _Guarded:
 
     def flush(self) -> None:
         """Flush what the sink took since the last flush; count it written."""
-        if self.sink is None or not self.pending():
+        if self.sink is None or not self.pending:
             return
         t0 = time.perf_counter_ns()
         try:
@@ -298,6 +297,7 @@ class _Guarded:
             if n:
                 st.add_stream("written", i, n)
                 self._unflushed[i] = 0
+        self.pending = 0
         st.add("flushes", 1)
         if cost_ns > st.get("max_flush_ns"):
             st.set("max_flush_ns", cost_ns)
@@ -351,15 +351,23 @@ def _close_taps(taps: list[Tap], status: SharedStatus) -> None:
             status.record_error(f"{tap.name} close: {exc}")
 
 
-def _pop(config: WriterProcessConfig, rings: Sequence[Ring], pending: int) -> list[np.ndarray]:
-    """Pop up to ``max_batch`` records of each ring, no more than ``flush_records`` waiting."""
+def _pop(config: WriterProcessConfig, rings: Sequence[Ring],
+         pending: int) -> tuple[list[np.ndarray], int, bool]:
+    """Pop up to ``max_batch`` records of each ring, no more than ``flush_records`` waiting.
+
+    Returns the blocks, the records popped, and whether some ring gave all that was asked
+    (then more may be waiting: no sleep before the next pass)."""
     room = config.flush_records - pending if config.flush_records else config.max_batch
-    blocks = []
+    blocks, popped, more = [], 0, False
     for ring in rings:
-        block = ring.pop_batch(max(0, min(config.max_batch, room)))
-        room -= len(block)
+        ask = max(0, min(config.max_batch, room))
+        block = ring.pop_batch(ask)
+        n = len(block)
+        more = more or (n == ask > 0)
+        room -= n
+        popped += n
         blocks.append(block)
-    return blocks
+    return blocks, popped, more
 
 
 def run_writer(config: WriterProcessConfig, rings: Sequence[Ring], status: SharedStatus,
@@ -374,21 +382,21 @@ def run_writer(config: WriterProcessConfig, rings: Sequence[Ring], status: Share
     last_flush = time.monotonic()
     while True:
         stopping = stop_fn() or status.get("stop_requested") != 0
-        blocks = _pop(config, rings, out.pending())
-        if any(len(b) for b in blocks):
-            out.write(blocks)
+        blocks, popped, more = _pop(config, rings, out.pending)
+        if popped:
+            out.write(blocks, popped)
             if live:
                 live = _send_taps(live, status, blocks)
         now = time.monotonic()
-        if out.pending() and (stopping or now - last_flush >= config.flush_period_s
-                              or 0 < config.flush_records <= out.pending()):
+        if out.pending and (stopping or now - last_flush >= config.flush_period_s
+                            or 0 < config.flush_records <= out.pending):
             out.flush()
             last_flush = now
         status.beat()
-        waiting = [ring.fill() for ring in rings]
-        if stopping and not any(waiting) and not out.pending():
-            break
-        if not stopping and max(waiting) < config.max_batch:
+        if stopping:
+            if not out.pending and not any(ring.fill() for ring in rings):
+                break
+        elif not more:
             time.sleep(config.poll_period_s)
     out.close()
     _close_taps(live, status)
