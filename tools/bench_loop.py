@@ -351,7 +351,8 @@ def main(argv=None) -> int:
             sets = [f"loop.rate_hz={rate}", f"can.fd={'true' if fd else 'false'}",
                     f"reference.duration_s={max(args.seconds / args.rounds * 3, 1.0)}",
                     "safety.innovation_limit_m=1.0", "safety.max_overrun_streak=100000",
-                    "safety.heartbeat_timeout_s=10.0"]
+                    "safety.heartbeat_timeout_s=10.0",
+                    "safety.amp_tracking_tolerance_A=100.0"]   # the peer reports 0 A
             cfg = load_config(sets=sets)
             sched = design_schedule(cfg)
             blocks = interleaved(cfg, sched, args.seconds, args.rounds, Path(tmp), rt)
