@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-command set-up and run on a fresh machine (see README):
 #   bash tools/run.sh main   -> install into .venv, then `rtctl sim` on the default scenario
-#   bash tools/run.sh test   -> install into .venv (with dev extras), lint, run the test suite
+#   bash tools/run.sh test   -> install into .venv (dev and sweep-dask extras), lint, run the
+#                               test suite
 set -euo pipefail
 cd "$(dirname "$0")/.."
 job="${1:-main}"
@@ -14,11 +15,15 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 # shellcheck disable=SC1091
 . "$venv/bin/activate"
-if ! python -c "import rtctl, filterpy, can, cantools, mcap, rerun, control, pytest" 2>/dev/null \
+# the extras the test suite imports (tests/tools/test_clean_clone.py checks this list against
+# the imports of rtctl, plant_sim, tests and tools)
+extras="dev,sweep-dask"
+if ! python -c "import rtctl, filterpy, can, cantools, mcap, mcap_protobuf, lz4, rerun, control, \
+pytest, pytest_rerunfailures, can_remote, hypothesis, dask.distributed" 2>/dev/null \
    || [ pyproject.toml -nt "$venv/.installed" ]; then
-    echo "installing rtctl and its dependencies into $venv" >&2
+    echo "installing rtctl and its dependencies ($extras) into $venv" >&2
     python -m pip install -q --upgrade pip
-    python -m pip install -q -e '.[dev]'
+    python -m pip install -q -e ".[$extras]"
     touch "$venv/.installed"
 fi
 export RERUN_ANALYTICS=0
@@ -31,6 +36,7 @@ case "$job" in
         ;;
     test)
         shift || true
+        mkdir -p logs                   # the default log folder (only logs/.gitkeep is tracked)
         ruff check .
         exec python -m pytest -q "$@"
         ;;

@@ -8,7 +8,8 @@ it raised. Engines are context managers (they own their workers).
   forkserver is missing) — no fork of a parent that holds threads or buses. Its workers are not
   daemonic, so each session can start its recorder process.
 - `dask`: `dask.distributed.Client` — the scheduler at `address`, or a `LocalCluster` of
-  `workers` single-threaded worker processes bound to 127.0.0.1 with no dashboard. Dask is an
+  `workers` single-threaded worker processes bound to 127.0.0.1 with no dashboard (the
+  scheduler's plain HTTP routes listen on 127.0.0.1 as well). Dask is an
   optional dependency; without it `make_engine("dask")` raises EngineUnavailable saying how to
   install it. Dask's worker processes are daemonic by default, which forbids the recorder
   process each session starts, so the local cluster is created with
@@ -93,6 +94,16 @@ class DaskEngine:
             self.close()
             raise EngineUnavailable(f"--engine dask: cannot reach the scheduler "
                                     f"{address or '(local cluster)'}: {e}") from None
+
+    def addresses(self) -> dict:
+        """Where the cluster listens: {"scheduler": URL, "workers": [URL...], "http": URL or
+        None}. A local cluster binds 127.0.0.1 only; its scheduler's HTTP server (health and
+        metrics routes; the Bokeh dashboard is off) listens on 127.0.0.1 too."""
+        info = self._client.scheduler_info()
+        http = self._cluster.dashboard_link if self._cluster is not None else None
+        return {"scheduler": self._client.scheduler.address,
+                "workers": sorted(info.get("workers", {})),
+                "http": http if info.get("services", {}).get("dashboard") else None}
 
     def map_unordered(self, fn: Callable, tasks: list) -> Iterator[tuple[int, object]]:
         from dask.distributed import as_completed as dask_completed

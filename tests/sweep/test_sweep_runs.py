@@ -1,9 +1,12 @@
 """Sweeps end to end on a process pool (and on Dask where installed); the shared cache."""
 
+import contextlib
 import json
+import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -62,14 +65,56 @@ def test_local_sweep_runs_every_sample_with_its_drawn_parameters(local_result):
     assert not list((root / ".cache").glob("*.part"))
 
 
-def test_dask_engine_gives_the_same_results(local_result, tmp_path):
-    pytest.importorskip("dask.distributed")
-    _, local, _ = local_result
+def test_dask_engine_gives_the_same_results(local_result):
+    """On a LocalCluster bound to 127.0.0.1 without a dashboard. CI (RTCTL_CI=1, which
+    installs the sweep-dask extra) runs it; elsewhere it skips without dask."""
+    if os.environ.get("RTCTL_CI"):
+        import dask.distributed  # noqa: F401  (CI installs it: a missing one is a failure)
+    else:
+        pytest.importorskip("dask.distributed")
+    root, local, _ = local_result             # same cache: the schedule is designed once
     with make_engine("dask", 2) as engine:
-        res = run_sweep(spec(tmp_path), engine)
+        where = engine.addresses()
+        res = run_sweep(spec(root), engine)
+        listening = _listening_addresses()
     assert res["engine"] == "dask"
+    assert len(where["workers"]) == 2, where
+    assert all(u.startswith("tcp://127.0.0.1:") for u in [where["scheduler"],
+                                                           *where["workers"]]), where
+    assert where["http"] is None or where["http"].startswith("http://127.0.0.1:"), where
+    # every socket listening in this process and its workers: loopback only
+    assert len(listening) >= 3 and all(a in _LOOPBACK for a in listening), listening
     assert [r["truth_rms_error_m"] for r in res["rows"]] == \
         [r["truth_rms_error_m"] for r in local["rows"]]
+
+
+_LOOPBACK = {"0100007F", "00000000000000000000000001000000",
+             "0000000000000000FFFF00000100007F"}        # 127.0.0.1, ::1, ::ffff:127.0.0.1
+
+
+def _listening_addresses() -> list[str]:
+    """Local addresses (hex, as in /proc/net/tcp) of the TCP sockets in LISTEN state held by
+    this process and its descendants (Linux /proc)."""
+    pids, todo = [], [os.getpid()]
+    while todo:
+        pid = todo.pop()
+        pids.append(pid)
+        for task in Path(f"/proc/{pid}/task").glob("*"):
+            with contextlib.suppress(OSError):
+                todo += [int(c) for c in (task / "children").read_text().split()]
+    inodes = set()
+    for pid in pids:
+        for fd in Path(f"/proc/{pid}/fd").glob("*"):
+            with contextlib.suppress(OSError):
+                if (target := os.readlink(fd)).startswith("socket:["):
+                    inodes.add(target[8:-1])
+    out = []
+    for table in ("tcp", "tcp6"):
+        for row in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            f = row.split()
+            if f[3] == "0A" and f[9] in inodes:
+                out.append(f[1].rsplit(":", 1)[0])
+    return out
 
 
 def test_missing_dask_is_a_clear_error(monkeypatch, tmp_path, capsys):
