@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+from dataclasses import replace
 from fractions import Fraction
 
 import numpy as np
@@ -41,9 +42,12 @@ GRID = list(itertools.product(DURATIONS, RATES, RPMS, LOBES))
 
 
 def cfg_of(duration: str, rate: int, rpm: int, lobes: int, *extra: str):
+    """The grid point's configuration; plant_sim.substeps = 1 because the emulator's default 8
+    does not divide 1500 Hz's 666 667 ns (refused at load), and the learner reads no plant_sim
+    key."""
     return load_config(None, [f"reference.duration_s={duration}", f"loop.rate_hz={rate}",
                               f"reference.rpm={rpm}", f"reference.lobes={lobes}",
-                              "learning.enabled=true", *extra])
+                              "learning.enabled=true", "plant_sim.substeps=1", *extra])
 
 
 def oracle(duration: str, rate: int, rpm: int, lobes: int) -> tuple[int | None, bool]:
@@ -69,9 +73,14 @@ def whole_combos() -> list[tuple[int, int, int]]:
 
 
 def test_period_and_window_over_the_whole_grid():
+    """On the configuration alone (one load; the grid's values replaced in the dataclasses,
+    which is all that period_samples and learning_window read)."""
+    base = cfg_of("0.5", 2000, 3000, 2)
     refused = {"period": 0, "window": 0}
     for duration, rate, rpm, lobes in GRID:
-        cfg = cfg_of(duration, rate, rpm, lobes)
+        cfg = replace(base, loop=replace(base.loop, rate_hz=float(rate)),
+                      reference=replace(base.reference, duration_s=float(duration), rpm=float(rpm),
+                                        lobes=lobes))
         n_exact, fits = oracle(duration, rate, rpm, lobes)
         if n_exact is None:
             with pytest.raises(LearningError, match="reference.rpm") as exc:
