@@ -5,12 +5,15 @@ field name."""
 from __future__ import annotations
 
 import math
+import uuid
 
+import can
 import numpy as np
 import pytest
 
 from rtctl.config import default_config, load_config
 from rtctl.design.pipeline import design_schedule
+from rtctl.protocol import AmplifierMode, AmplifierState, build_amplifier_status, to_can_message
 from rtctl.recording.record import (
     CYCLE_DTYPE,
     CYCLE_FIELDS,
@@ -18,6 +21,7 @@ from rtctl.recording.record import (
     dtype_from_fields,
     record_packer,
 )
+from rtctl.runtime.busio import BusIO
 from rtctl.runtime.loop import RECORD_ORDER, LatenessWindow
 from rtctl.runtime.safety import CycleInputs, Fault, Request, Supervisor
 from tests.reliability.lockstep import Lockstep, fault_events, limit_violations
@@ -206,3 +210,34 @@ def test_record_packer_refuses_an_order_that_is_not_the_fields():
         record_packer(CYCLE_DTYPE, RECORD_ORDER[:-1])
     with pytest.raises(ValueError, match="unknown"):
         record_packer(CYCLE_DTYPE, (*RECORD_ORDER[:-1], "bogus"))
+
+
+def test_busio_counts_refused_sends_in_a_row_and_marks_fresh_status():
+    cfg = default_config()
+    channel = f"tx-{uuid.uuid4().hex}"
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    peer = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    try:
+        io = BusIO(bus, cfg.can)
+        real, refuse = bus.send, [True]
+
+        def send(msg, timeout=None):
+            if refuse[0]:
+                raise can.CanError("injected: transmit queue full")
+            return real(msg, timeout)
+        bus.send = send
+        for _ in range(3):
+            io.send_command(0.1, True, AmplifierMode.CURRENT, 0)
+        io.send_heartbeat(1, 0)
+        assert io.tx_errors_in_row == 4 and io.tx_errors == 4
+        refuse[0] = False
+        io.send_command(0.1, True, AmplifierMode.CURRENT, 0)
+        assert io.tx_errors_in_row == 0 and io.tx_errors == 4
+        peer.send(to_can_message(build_amplifier_status(
+            io.protocol, 0.25, state=AmplifierState.ENABLED, fault_code=0, counter=1)))
+        inp = io.read(0, [])
+        assert inp.amp_fresh and inp.amp_current_A == pytest.approx(0.25, abs=1e-6)
+        assert not io.read(1, []).amp_fresh              # the next read: no new sample
+    finally:
+        bus.shutdown()
+        peer.shutdown()
