@@ -206,10 +206,10 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
               flush=True)
         raise
     finally:
+        keeper.draining = True          # no more cycles; the shutdown and drain are progress
         restore_gc(cfg.loop)
         server.close()
         notifier.stopping()
-        keeper.draining = True          # no more cycles; the recorder's drain is progress
         try:
             stats = rec.stop(timeout_s=10.0)
         finally:           # only now: a second SIGTERM while the recorder drains is ignored

@@ -147,4 +147,6 @@ def test_the_daemon_pings_from_housekeeping_not_from_the_loop(capsys, tmp_path, 
     pings = _ping_times(got)
     expected = run_s / HALF_S                          # ~16 over the run (at 100 Hz: 80)
     assert 0.5 * expected <= pings.size <= 1.5 * expected + 2, pings.size
-    within(float(np.diff(pings).max()), 2 * HALF_S, "longest ping gap (systemd's deadline) [s]")
+    gaps = np.diff(pings)
+    within(float(gaps.max()), 2 * HALF_S, f"longest ping gap (systemd's deadline) [s] at "
+           f"{int(np.argmax(gaps))} of {gaps.size}")
