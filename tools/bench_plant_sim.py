@@ -16,7 +16,7 @@ Measured at 2 kHz with 64 × 64 HEM points, 16 elements, 8 substeps, on python-c
 5. realtime: `serve` at 5 kHz (CAN FD, truth log on: the ring and its writer process, as
    `plant-sim serve` runs it) for a few seconds against the same `serve` loop driving a node
    that does nothing (its bare skeleton: absolute deadlines, sleep + busy-wait tail, same
-   run): missed cycles, lateness and work; and the truth writer's periods, drops, chunks.
+   run): missed cycles, lateness and work; and the truth writer's periods, drops, chunks, CPU share.
 
 Two statistics per row: "best" = the fastest repeat's mean (what a run achieves), and
 "floor" = the mean over periods of each period's fastest repeat (filters preemption on a
@@ -195,14 +195,21 @@ def bench_realtime(seconds: float, bare: bool) -> dict:
         try:
             t0 = time.monotonic_ns() + 10 * plant.period_ns
             emu = Emulator(cfg, bus, t0_ns=t0, truth_log=writer.sink, plant=plant)
+            cpu0 = _cpu_ns(writer.pid)
             rep = serve(emu, busy_wait_us=busy, stop=StopFlag(), duration_s=seconds,
                         truth=writer).as_dict()
+            rep["truth_cpu_share"] = (_cpu_ns(writer.pid) - cpu0) * 1e-9 / seconds
         finally:
             rep_truth = writer.stop()
     bus.shutdown()
     peer.shutdown()
     rep["truth"] = rep_truth
     return rep
+
+
+def _cpu_ns(pid: int) -> int:
+    """CPU time of a process so far [ns] (Linux /proc/<pid>/schedstat)."""
+    return int(Path(f"/proc/{pid}/schedstat").read_text().split()[0])
 
 
 def stats(runs: list[np.ndarray]) -> tuple[float, float]:
@@ -269,7 +276,8 @@ def main() -> None:
                 tw = rt["truth"]
                 print(f"  {'  truth writer process':21s} {tw.periods_written} periods written, "
                       f"{tw.periods_dropped} dropped, {tw.chunks} chunks, longest chunk write "
-                      f"{tw.max_chunk_write_ms:.1f} ms, complete: {tw.complete}"
+                      f"{tw.max_chunk_write_ms:.1f} ms, CPU {rt['truth_cpu_share']:.1%} of a "
+                      f"core, complete: {tw.complete}"
                       f"{', ' + tw.error_text if tw.error_text else ''}")
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
 import statistics
 import tempfile
 import time
@@ -200,9 +199,9 @@ def bench_size(out_dir: Path, seconds: float) -> None:
 
 
 def _cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """CPU seconds of a process so far (Linux /proc schedstat: nanoseconds on a CPU; the
+    utime/stime ticks of /proc/<pid>/stat are 10 ms, ~0.3 % of a core over 3 s)."""
+    return int(Path(f"/proc/{pid}/schedstat").read_text().split()[0]) * 1e-9
 
 
 def bench_recorder_cpu(out_dir: Path, seconds: float) -> None:
