@@ -1,6 +1,7 @@
 """A bug in the loop (an exception escaping `ControlLoop.cycle`) while the amplifier is
 energized: the daemon disables the amplifier at once instead of leaving it at its last
-setpoint until the amplifier's own watchdog, then fails loudly."""
+setpoint until the amplifier's own watchdog, then fails loudly: exit 70 (EX_SOFTWARE) with one
+line naming the error and the file that holds its traceback (in the session's log folder)."""
 
 from __future__ import annotations
 
@@ -38,10 +39,14 @@ def test_exception_in_the_loop_disables_the_amplifier(capsys, tmp_path, schedule
                 channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
                 "--autostart", "--max-seconds", "5",
                 *[a for x in (*SETS, *LENIENT) for a in ("--set", x)]]
-        with pytest.raises(RuntimeError, match="injected bug"):
-            run_cli(argv, capsys)
+        rc, out, err = run_cli(argv, capsys)
         frames = listener.frames()
-    out = capsys.readouterr().out
+    assert rc == 70, (rc, err)
+    lines = [ln for ln in err.splitlines() if "internal error" in ln]
+    assert len(lines) == 1 and "RuntimeError: injected bug" in lines[0], err
+    trace_file = lines[0].rsplit("full traceback in ", 1)[1].strip()
+    assert str(tmp_path / "logs") in trace_file, trace_file
+    assert "injected bug" in open(trace_file).read()
     cmds = [f for f in frames if isinstance(f, CurrentCommandFrame)]
     assert "ARMED -> RUNNING" in out and "amplifier disabled" in out, out
     assert any(f.enable and f.current_A != 0.0 for f in cmds)       # it was energized
