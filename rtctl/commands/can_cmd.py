@@ -8,7 +8,6 @@ import can
 
 from rtctl.host.cli import CommandError
 from rtctl.host.exitcodes import EX_DATAERR, EX_NOINPUT, EX_UNAVAILABLE
-from rtctl.runtime.capture import play_capture
 
 
 def register(sub) -> None:
@@ -26,6 +25,7 @@ def register(sub) -> None:
 
 
 def run_play(args: argparse.Namespace) -> int:
+    from rtctl.runtime.capture import play_capture
     try:
         bus = can.Bus(interface=args.interface, channel=args.channel)
     except (can.CanError, OSError, ValueError, ImportError) as e:

@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from rtctl.config import CONTROLLERS
 from rtctl.host.cli import CommandError, add_config_options, config_from_args, set_crash_dir
 from rtctl.host.exitcodes import EX_USAGE
 from rtctl.recording.live import parse_rerun_spec
-from rtctl.runtime.daemon import DaemonError, RunOptions, run_daemon
-from rtctl.runtime.loop import CONTROLLERS
 
 
 def register(sub) -> None:
@@ -45,6 +44,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rtctl.runtime.daemon import DaemonError, RunOptions, run_daemon  # only this command
     cfg = config_from_args(args)
     try:
         parse_rerun_spec(args.rerun)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.config import load_config
+from rtctl.config import CONTROLLERS, load_config
 from rtctl.host.cli import (
     CommandError,
     add_config_options,
@@ -16,9 +16,6 @@ from rtctl.host.cli import (
 )
 from rtctl.host.exitcodes import EX_USAGE
 from rtctl.recording.live import parse_rerun_spec
-from rtctl.runtime.loop import CONTROLLERS
-from rtctl.sim.realtime import RealtimeError
-from rtctl.sim.run import simulate, simulate_realtime
 
 COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
 
@@ -53,6 +50,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rtctl.sim.realtime import RealtimeError  # here, not at import: the other
+    from rtctl.sim.run import simulate, simulate_realtime  # commands never load the emulator
     sets = list(args.sets)
     if args.duration is not None:
         sets.append(f"reference.duration_s={args.duration}")

@@ -7,12 +7,10 @@ import os
 import sys
 from pathlib import Path
 
-from rtctl.config import load_config
+from rtctl.config import CONTROLLERS, load_config
 from rtctl.host.cli import CommandError, add_config_options, print_json
 from rtctl.host.exitcodes import EX_FAIL, EX_UNAVAILABLE
-from rtctl.runtime.loop import CONTROLLERS
 from rtctl.sweep.engine import ENGINES, EngineUnavailable, make_engine
-from rtctl.sweep.run import SweepSpec, prepare, run_sweep
 from rtctl.sweep.spec import parse_vary
 
 
@@ -65,6 +63,7 @@ def _progress(quiet: bool):
 
 
 def run(args: argparse.Namespace) -> int:
+    from rtctl.sweep.run import SweepSpec, prepare, run_sweep  # loads the sessions: here only
     sets = list(args.sets)
     if args.duration is not None:
         sets.append(f"reference.duration_s={args.duration}")

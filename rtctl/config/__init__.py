@@ -11,9 +11,10 @@ from rtctl.config.load import (
     model_hash,
     parse_fault,
 )
-from rtctl.config.schema import TABLE1_KEYS, Config
+from rtctl.config.schema import CONTROLLERS, TABLE1_KEYS, Config
 
 __all__ = [
-    "Config", "ConfigError", "FAULT_KINDS", "TABLE1_KEYS", "config_from_dict", "config_to_dict",
-    "config_to_toml", "default_config", "load_config", "model_hash", "parse_fault",
+    "CONTROLLERS", "Config", "ConfigError", "FAULT_KINDS", "TABLE1_KEYS", "config_from_dict",
+    "config_to_dict", "config_to_toml", "default_config", "load_config", "model_hash",
+    "parse_fault",
 ]

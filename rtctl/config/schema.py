@@ -36,6 +36,11 @@ def _f(default: Any, doc: str, unit: str = "", lo: float | None = None,
     return field(default=default, metadata=meta)
 
 
+#: Controller names (`--controller`): which parts of the control law run in the loop. Part of
+#: the configuration vocabulary, so commands list them without loading the runtime.
+CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg",
+               "nonlinear-lqg-learning")
+
 @dataclass(frozen=True)
 class PlantConfig:
     """Rod and damped-oscillator load (Table 1; Eqs. 9–19, Appendix)."""

@@ -105,8 +105,9 @@ def log_path(log_dir: Path, prefix: str = "rtctl") -> Path:
 
 
 def read_schedule(path: str) -> Schedule:
-    """`load_schedule` with every failure as exit 65 (ScheduleError is a ValueError, which the
-    CLI maps to 64; a damaged archive can also raise from zipfile or numpy directly)."""
+    """`load_schedule` with every failure as exit 65 naming the file: a ScheduleError, and
+    whatever a damaged archive raises from zipfile or numpy directly (no input file may end
+    as an internal error)."""
     try:
         return load_schedule(path)
     except ScheduleError as e:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rtctl.config import CONTROLLERS
 from rtctl.config.schema import Config
 from rtctl.design.schedule import Schedule
 from rtctl.protocol import REJECT_KINDS, AmplifierMode, AmplifierState
@@ -69,8 +70,6 @@ _U32 = 0xFFFFFFFF                                          # u4 counters wrap, a
 _MODE_CURRENT = AmplifierMode.CURRENT
 _AMP_FAULT = int(AmplifierState.FAULT)
 
-CONTROLLERS = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "linear-lqg",
-               "nonlinear-lqg-learning")
 
 
 #: The order in which `ControlLoop._record` passes the record's values (field names of

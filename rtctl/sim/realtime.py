@@ -19,11 +19,12 @@ import time
 from pathlib import Path
 
 from rtctl.config import Config, config_to_toml
+from rtctl.host.exitcodes import EX_UNAVAILABLE
 from rtctl.sim import remote_server
 
 
 class RealtimeError(RuntimeError):
-    def __init__(self, message: str, exit_code: int = 69) -> None:
+    def __init__(self, message: str, exit_code: int = EX_UNAVAILABLE) -> None:
         super().__init__(message)
         self.exit_code = exit_code
 
