@@ -16,7 +16,7 @@ current and slew, end state, and — when the product run ends in FAULT (the saf
 a controller whose tip leaves the envelope or whose innovation is too large) — the same
 session rerun with the envelope and innovation checks opened, for the full-profile error.
 A design the pipeline refuses (a current or slew limit) is a row with the reason. Schedules
-come from the cache shared between processes (`rtctl.sweep.worker.shared_schedule`), so
+come from the cache shared between processes (`rtctl.design.cache.cached_schedule`), so
 scenarios can run on a process pool.
 """
 
@@ -30,10 +30,10 @@ import numpy as np
 
 from rtctl.baselines.python_control import python_control_gains
 from rtctl.config import load_config
+from rtctl.design.cache import cached_schedule
 from rtctl.design.nonlinear import DesignError
 from rtctl.recording.reader import read_session
 from rtctl.sim.run import simulate
-from rtctl.sweep.worker import shared_schedule
 
 
 @dataclass(frozen=True)
@@ -112,12 +112,12 @@ def design_for(sets: tuple, design: str, cache: Path, memo: dict):
     design raises DesignError). eq28 designs with the linearized coupling; the emulator stays
     quadratic because it never reads actuator.force_law."""
     if design == "quadratic":
-        return shared_schedule(load_config(None, sets), "nonlinear", cache)[0]
+        return cached_schedule(load_config(None, sets), "nonlinear", cache)[0]
     if design == "eq28":
         cfg28 = load_config(None, (*sets, "actuator.force_law=linear"))
-        return shared_schedule(cfg28, "nonlinear", cache)[0]
+        return cached_schedule(cfg28, "nonlinear", cache)[0]
     cfg = load_config(None, sets)
-    base = shared_schedule(cfg, "linear", cache)[0]
+    base = cached_schedule(cfg, "linear", cache)[0]
     if base.content_hash not in memo:
         memo[base.content_hash] = python_control_gains(base, cfg.design)
     return memo[base.content_hash]

@@ -10,8 +10,8 @@ from pathlib import Path
 from rtctl.analysis.figure import session_figure
 from rtctl.analysis.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
 from rtctl.config import Config, model_hash
-from rtctl.design.pipeline import design_schedule
-from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
+from rtctl.design.cache import cached_schedule
+from rtctl.design.schedule import Schedule
 from rtctl.learning import learner_for, save_table
 from rtctl.recording.reader import read_session
 from rtctl.sim.session import run_lockstep
@@ -20,21 +20,6 @@ SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
                  "linear-lq": "linear", "linear-lqg": "linear",
                  "nonlinear-lqg-learning": "nonlinear"}
 
-
-
-def cached_schedule(cfg: Config, kind: str, cache_dir: Path,
-                    progress: Callable | None = None) -> tuple[Schedule, bool]:
-    """The schedule for (configuration, kind), designed once and cached by model hash."""
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    path = cache_dir / f"{kind}-{model_hash(cfg)[:24]}.schedule"
-    if path.exists():
-        try:
-            return load_schedule(path), True
-        except ScheduleError:
-            path.unlink()
-    sched = design_schedule(cfg, kind, progress=progress)
-    save_schedule(sched, path)
-    return sched, False
 
 
 def new_log_dir(root: Path, label: str) -> Path:

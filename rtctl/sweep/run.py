@@ -17,12 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rtctl.config import load_config, model_hash
+from rtctl.design.cache import cached_schedule
 from rtctl.sim.run import SCHEDULE_KIND, new_log_dir
 from rtctl.sweep.engine import Engine
 from rtctl.sweep.plot import sweep_figure
 from rtctl.sweep.spec import VaryRange, draw, resolve_ranges, sample_sets, validate_samples
 from rtctl.sweep.stats import summarize
-from rtctl.sweep.worker import SampleTask, run_sample, shared_schedule
+from rtctl.sweep.worker import SampleTask, run_sample
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ def _prewarm(tasks: list[SampleTask]) -> int:
         cfg = load_config(t.config_path, [*t.sets, *t.sample_sets])
         hashes.setdefault(model_hash(cfg), cfg)
     if len(hashes) == 1 and tasks:
-        shared_schedule(next(iter(hashes.values())), tasks[0].kind, Path(tasks[0].cache_dir))
+        cached_schedule(next(iter(hashes.values())), tasks[0].kind, Path(tasks[0].cache_dir))
     return len(hashes)
 
 

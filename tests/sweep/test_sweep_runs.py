@@ -13,11 +13,11 @@ import pytest
 
 from rtctl.cli import main
 from rtctl.config import load_config
+from rtctl.design.cache import cache_path, cached_schedule
 from rtctl.design.schedule import load_schedule
 from rtctl.sweep.engine import EngineUnavailable, LocalEngine, make_engine
 from rtctl.sweep.run import SweepSpec, run_sweep
 from rtctl.sweep.spec import draw, parse_vary, resolve_ranges
-from rtctl.sweep.worker import cache_path, shared_schedule
 
 SHORT = ("reference.duration_s=0.06", "reference.ramp_s=0.01")
 VARY = (parse_vary("plant_sim.mismatch.chi_m=0.8:1.2"),
@@ -129,7 +129,7 @@ def test_missing_dask_is_a_clear_error(monkeypatch, tmp_path, capsys):
 
 def _design_in_worker(cache_dir):
     cfg = load_config(sets=list(SHORT))
-    sched, cached = shared_schedule(cfg, "nonlinear", cache_dir)
+    sched, cached = cached_schedule(cfg, "nonlinear", cache_dir)
     return sched.content_hash, cached
 
 
@@ -140,5 +140,5 @@ def test_two_processes_designing_the_same_schedule_both_succeed(tmp_path):
     assert load_schedule(path).content_hash in {h for h, _ in outs}
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]    # no temp files left
     path.write_bytes(b"damaged")
-    sched, cached = shared_schedule(load_config(sets=list(SHORT)), "nonlinear", tmp_path)
+    sched, cached = cached_schedule(load_config(sets=list(SHORT)), "nonlinear", tmp_path)
     assert not cached and load_schedule(path).content_hash == sched.content_hash
