@@ -88,9 +88,6 @@ def truth_parameters(cfg: Config, rate_hz: float | None = None) -> TruthParams:
         drift[name] = float(rate)
     rate = float(rate_hz or cfg.loop.rate_hz)
     period_ns = period_ns_from_rate(rate)
-    if period_ns % ps.substeps:
-        raise ConfigError(f"plant_sim.substeps = {ps.substeps}: must divide the control period "
-                          f"of {period_ns} ns (loop.rate_hz = {rate:g}) into whole nanoseconds")
     act: ActuatorConfig = cfg.actuator
     return TruthParams(
         plant=_scaled(cfg.plant, _PLANT_KEYS, mm),

@@ -7,7 +7,8 @@ frozen parameters, `PlantState` everything that changes, and
     new_state, samples = plant.step(state, command, t_ns, fault_mask)
 
 advances exactly one control period [t_k, t_k + Δt] (Δt = `plant.period_ns`), resolved at
-m = plant_sim.substeps nodes t_k + j·h, h = Δt/m. Per period:
+m = plant_sim.substeps nodes t_k + j·h, h = Δt/m (any m: the physics uses h exactly, the
+node times `node_offsets_ns` are j·Δt/m rounded down to whole nanoseconds). Per period:
 
 1. Amplifier target. The output is on iff the newest command has enable, it is younger than
    the watchdog (t_k − t_cmd ≤ plant_sim.watchdog_s) and no amp_fault is injected; the target is

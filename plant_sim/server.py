@@ -1,7 +1,8 @@
 """Realtime mode: the emulator on a real bus at its own fixed rate (`plant-sim serve`).
 
-The loop owns time (STYLE #2): absolute deadlines t_k = t0 + k·Δt on `time.monotonic_ns`,
-each reached by a sleep and a short busy-wait tail (loop.busy_wait_us). Per cycle:
+The loop owns time (one clock read per period; docs/architecture.md): absolute deadlines
+t_k = t0 + k·Δt on `time.monotonic_ns`, each reached by a sleep and a short busy-wait tail
+(loop.busy_wait_us). Per cycle:
 
     at t_k:          publish(t_k)          TipPosition (+ AmplifierStatus at its rate)
     at t_k + Δt/2:   consume(t_k)          commands that arrived (the controller replies to

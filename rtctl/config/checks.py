@@ -115,11 +115,6 @@ def check_cross(cfg: Config) -> None:
         raise ConfigError(f"safety.envelope_min_m = {s.envelope_min_m!r} must be below "
                           f"safety.envelope_max_m = {s.envelope_max_m!r}")
     _check_reference_band(cfg)
-    substeps, pns = cfg.plant_sim.substeps, period_ns(cfg)
-    if pns % substeps:
-        raise ConfigError(f"plant_sim.substeps = {substeps}: must divide the control period "
-                          f"of {pns} ns (loop.rate_hz = {cfg.loop.rate_hz:g}) into whole "
-                          f"nanoseconds; choose a divisor of {pns}")
 
 
 def _check_reference_band(cfg: Config) -> None:

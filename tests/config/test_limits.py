@@ -139,7 +139,6 @@ def test_the_loop_rate_must_fit_on_the_bus(sets, words):
 
 
 @pytest.mark.parametrize("sets, words", [
-    (["plant_sim.substeps=7"], ["plant_sim.substeps = 7", "500000 ns"]),
     (["reference.rpm=40000"], ["reference.rpm", "loop.rate_hz / 2"]),
     (["reference.harmonics=[[10, 0.1, 0.0]]"], ["harmonic order 10", "loop.rate_hz / 2"]),
     (["reference.kind=paper", "loop.rate_hz=100", "reference.frequency_hz=50"],
