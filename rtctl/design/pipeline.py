@@ -13,6 +13,7 @@ from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import delay_feedforward, delay_samples, design_lqg
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
 from rtctl.design.reference import reference_m, time_grid_s
+from rtctl.design.riccati import RiccatiError
 from rtctl.design.schedule import FORMAT, VERSION, Schedule
 from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
 from rtctl.model.transducer import SampledTransducer
@@ -28,14 +29,42 @@ DESIGN_REVISION = 2
 
 def design_schedule(cfg: Config, kind: str = "nonlinear",
                     progress: Callable[[int, float, float], None] | None = None) -> Schedule:
-    """Design the schedule of `kind` for the configuration (raises DesignError)."""
+    """Design the schedule of `kind` for the configuration (raises DesignError).
+
+    A model or weights for which no stabilizing gain exists (a Riccati equation without a
+    stabilizing solution, a singular system, a non-finite discrete model) is a DesignError
+    naming the keys involved, never an internal error."""
     if kind not in KINDS:
         raise DesignError(f"unknown design kind {kind!r}; use one of {', '.join(KINDS)}")
+    try:
+        return _design(cfg, kind, progress)
+    except (np.linalg.LinAlgError, RiccatiError) as e:
+        d = cfg.design
+        raise DesignError(
+            f"no stabilizing design for this model and these weights ({e}): design.Q = "
+            f"{d.Q!r}, design.R = {d.R!r}, design.q1 = {d.q1!r}, design.q2 = {d.q2!r}, "
+            f"design.R_fb = {d.R_fb!r}, design.V = {d.V!r}, design.W = {d.W!r}; bring the "
+            f"weights and the [plant] parameters back towards their defaults") from None
+
+
+def _check_finite_model(cfg: Config, model: SampledTransducer) -> None:
+    disc = model.disc
+    if not all(np.all(np.isfinite(a)) for a in (disc.Phi, disc.Gamma0, disc.Gamma1, disc.C)):
+        p = cfg.plant
+        raise DesignError(
+            f"the rod model is not finite at loop.rate_hz = {cfg.loop.rate_hz!r} (plant.kL = "
+            f"{p.kL!r}, plant.cL = {p.cL!r}, plant.mL = {p.mL!r}, plant.YM = {p.YM!r}, "
+            f"plant.cD = {p.cD!r}, plant.A = {p.A!r}, plant.L = {p.L!r}, plant.rho = "
+            f"{p.rho!r}): a parameter is far outside a physical actuator's range")
+
+
+def _design(cfg: Config, kind: str, progress) -> Schedule:
     t0 = time.perf_counter()
     dt = cfg.dt_s
     t = time_grid_s(cfg.reference, dt)
     r = reference_m(cfg.reference, t)
     model = SampledTransducer.from_config(cfg)
+    _check_finite_model(cfg, model)
     g_lin = linear_field_gain_N_per_A_per_m(cfg.actuator, cfg.plant, cfg.hysteresis)
     lq = design_linear_lq(model.disc, g_lin, cfg.design.Q, cfg.design.R)
     P = lq.terminal_weight if cfg.design.P < 0 else cfg.design.P
