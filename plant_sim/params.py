@@ -11,7 +11,7 @@ from a `Config`:
 - `plant_sim.drift` (e.g. M0_per_s = −0.02): p(t) = p·max(0, 1 + rate·t), linear in time.
   Drifts of the algebraic parameters M0, a1, chi_m and MR are supported; a drift of a rod or
   HEM-shape parameter would need the rod re-discretized or the quadrature rebuilt while running
-  and is refused with a ConfigError (exit 78).
+  and is refused at load (`rtctl.config` DRIFTABLE; a ConfigError, exit 78).
 - `plant_sim.disturbance`: force_N from start_s on, added to the tip force (like F_mag).
 - Resolution: `plant_sim.hysteresis_points` per axis; `max(plant_sim.elements, plant.elements)`
   elements (the truth is never coarser than the design).
@@ -23,11 +23,10 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from rtctl.config import Config, ConfigError
+from rtctl.config import Config
 from rtctl.config.schema import ActuatorConfig, HysteresisConfig, PlantConfig
 
 #: Parameters whose drift the emulator supports (they enter algebraically).
-DRIFT_SUPPORTED = ("M0", "a1", "chi_m", "MR")
 
 _PLANT_KEYS = tuple(f.name for f in dataclasses.fields(PlantConfig) if f.name != "elements")
 _HYST_KEYS = ("c1", "b", "Hc", "c", "MR", "chi_m")
@@ -78,14 +77,7 @@ def truth_parameters(cfg: Config, rate_hz: float | None = None) -> TruthParams:
     """Truth parameters from the configuration (optionally at another control rate)."""
     ps = cfg.plant_sim
     mm = ps.mismatch
-    drift = {}
-    for key, rate in ps.drift.items():
-        name = key[: -len("_per_s")]
-        if name not in DRIFT_SUPPORTED:
-            raise ConfigError(f"plant_sim.drift.{key}: the emulator cannot drift {name} while "
-                              f"running; supported: "
-                              f"{', '.join(k + '_per_s' for k in DRIFT_SUPPORTED)}")
-        drift[name] = float(rate)
+    drift = {key[: -len("_per_s")]: float(rate) for key, rate in ps.drift.items()}
     rate = float(rate_hz or cfg.loop.rate_hz)
     period_ns = period_ns_from_rate(rate)
     act: ActuatorConfig = cfg.actuator

@@ -31,7 +31,9 @@ FAULT_KINDS = (
     "amp_stuck", "amp_gain",
 )
 _FAULT_RE = re.compile(r"^([a-z_]+)@([0-9.eE+-]+)(?::([0-9.eE+-]+))?$")
-_DRIFT_KEYS = tuple(f"{k}_per_s" for k in TABLE1_KEYS)
+#: The parameters the emulator can drift while running (plant_sim.drift.<name>_per_s).
+DRIFTABLE = ("M0", "a1", "chi_m", "MR")
+_DRIFT_KEYS = tuple(f"{k}_per_s" for k in DRIFTABLE)
 _DISTURBANCE_KEYS = ("force_N", "start_s")
 
 #: Sections whose content defines the design model and so the schedule.

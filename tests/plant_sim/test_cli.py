@@ -32,7 +32,7 @@ def schedule_file(tmp_path_factory, short_schedule):
     ("plant_sim.faults=['sensor_stop@0.1:-1']", "duration"),
     ("plant_sim.sensor_noise_m=-1e-9", "sensor_noise_m"),
     ("plant_sim.mismatch.kL=-1", "factor must be > 0"),
-    ("plant_sim.drift.YM_per_s=0.01", "cannot drift YM"),
+    ("plant_sim.drift.YM_per_s=0.01", "drift.YM_per_s: unknown key; allowed: M0_per_s"),
     ("plant_sim.bogus=1", "unknown key plant_sim.bogus"),
 ])
 def test_bad_configuration_exits_78_with_a_clear_message(bad, message, schedule_file, capsys):
