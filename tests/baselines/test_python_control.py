@@ -12,8 +12,10 @@ from rtctl.baselines.python_control import (
     python_control_gains,
 )
 from rtctl.config import load_config
+from rtctl.design.lqg import force_units
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import load_schedule, save_schedule
+from rtctl.model.transducer import SampledTransducer
 from rtctl.sim.run import simulate
 
 control = pytest.importorskip("control")
@@ -30,12 +32,39 @@ def test_gains_match_rtctl_in_shape_meaning_and_value(extra):
     pc = python_control_gains(own, cfg.design)
     for name in GAINS:
         assert pc.arrays[name].shape == own.arrays[name].shape, name
+        if name in ("kf_K", "kf_P"):
+            continue                     # below: within python-control's own accuracy
         np.testing.assert_allclose(pc.arrays[name], own.arrays[name], rtol=1e-8,
                                    atol=1e-12 * np.max(np.abs(own.arrays[name])), err_msg=name)
+    _assert_same_kalman_solution(own, pc)
     assert np.array_equal(pc.u_star_A_per_m, own.u_star_A_per_m)
     assert pc.meta["kind"] == "linear" and pc.meta["baseline"]["name"] == BASELINE_NAME
     assert pc.meta["baseline"]["source_content_hash"] == own.content_hash
     assert pc.content_hash != own.content_hash
+
+
+def _assert_same_kalman_solution(own, pc):
+    """Both covariances solve the filter's Riccati equation; python-control's Schur solution
+    does so only to ~1e-5 of max|P| on this stiff model (and moves with the BLAS kernel),
+    rtctl's doubling solution to round-off: they must agree within 10× the reference's own
+    residual, measured in force units (`force_units`) where the states are commensurate."""
+    F, H, Q, R = own.kf_F, own.kf_H, own.kf_Q, float(own.kf_R[0, 0])
+    t = force_units(SampledTransducer.from_config(load_config(sets=SHORT)).disc, F.shape[0])
+    scale = np.outer(t, t)
+
+    def residual(P):
+        S = float((H @ P @ H.T)[0, 0]) + R
+        r = F @ P @ F.T - np.outer(F @ P @ H[0], H[0] @ P @ F.T) / S + Q - P
+        return np.abs(r / scale).max()
+
+    size = np.abs(own.kf_P / scale).max()
+    floor = 100 * F.shape[0] * np.finfo(float).eps * size
+    assert residual(own.kf_P) <= floor
+    assert np.abs((own.kf_P - pc.kf_P) / scale).max() <= 10 * residual(pc.kf_P) + floor
+    for s in (own, pc):              # each gain is the filter form of its own covariance
+        S = float((H @ s.kf_P @ H.T)[0, 0]) + R
+        np.testing.assert_allclose(s.kf_K, s.kf_P @ H.T / S, rtol=1e-10,
+                                   atol=1e-14 * np.abs(s.kf_K).max())
 
 
 def test_kalman_gain_is_the_filter_form_of_dlqe_predictor_gain():

@@ -29,8 +29,10 @@ from rtctl.model.transducer import SampledTransducer
 
 #: The paper's regulator weights at its 100 Hz with an estimator told the sensor's noise
 #: (tools/reproduce_paper.py's matched estimator): the case whose gains moved with the kernel.
-SLOW_SETS = ("loop.rate_hz=100", "design.q1=1e16", "design.q2=1e11", "design.R_fb=1e-12",
-             "design.V=1.0", "design.W=3.33333e-15", "design.delay_s=0")
+#: The gains depend on the rod and the weights only; the 20 Hz profile keeps the configuration
+#: below the Nyquist frequency of the 100 Hz loop (refused at load otherwise).
+SLOW_SETS = ("loop.rate_hz=100", "reference.rpm=600", "design.q1=1e16", "design.q2=1e11",
+             "design.R_fb=1e-12", "design.V=1.0", "design.W=3.33333e-15", "design.delay_s=0")
 G_BAR = 0.5                     # N per A/m: the mean gain only scales the field penalty
 EPS = np.finfo(float).eps
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 import plant_sim.cli as plant_cli
-import rtctl.commands.run_cmd as run_cmd
-import rtctl.commands.sim_cmd as sim_cmd
+import rtctl.runtime.daemon as daemon  # the commands import these when they run
+import rtctl.sim.run as sim_run
 from rtctl.cli import USER_ERRORS
 from rtctl.cli import main as rtctl_main
 from rtctl.config import ConfigError
@@ -114,7 +114,7 @@ def test_the_users_errors_keep_their_codes(capsys):
 
 def test_a_value_error_from_rtctl_run_is_internal_not_usage(tmp_path, capsys, monkeypatch):
     """It used to exit 64 ("usage") as if the user had typed something wrong."""
-    monkeypatch.setattr(run_cmd, "run_daemon", _raiser(ValueError("encoder: 31 A > 25 A")))
+    monkeypatch.setattr(daemon, "run_daemon", _raiser(ValueError("encoder: 31 A > 25 A")))
     log = tmp_path / "logs"
     assert rtctl_main(["run", "--schedule", "s.schedule", "--log", str(log)]) == EX_SOFTWARE
     m = _internal_line(capsys.readouterr().err)
@@ -127,7 +127,7 @@ def test_a_bad_rerun_spec_is_still_a_usage_error(capsys):
 
 
 def test_rtctl_sim_writes_the_traceback_into_its_log_folder(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(sim_cmd, "simulate", _raiser(RuntimeError("metrics: empty window")))
+    monkeypatch.setattr(sim_run, "simulate", _raiser(RuntimeError("metrics: empty window")))
     assert rtctl_main(["sim", "--quiet", "--log", str(tmp_path)]) == EX_SOFTWARE
     m = _internal_line(capsys.readouterr().err)
     assert Path(m["path"]).parent == tmp_path
@@ -135,7 +135,7 @@ def test_rtctl_sim_writes_the_traceback_into_its_log_folder(tmp_path, capsys, mo
 
 
 def test_rtctl_debug_is_a_global_option(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(sim_cmd, "simulate", _raiser(RuntimeError("x")))
+    monkeypatch.setattr(sim_run, "simulate", _raiser(RuntimeError("x")))
     assert rtctl_main(["--debug", "sim", "--quiet", "--log", str(tmp_path)]) == EX_SOFTWARE
     assert "Traceback (most recent call last):" in capsys.readouterr().err
 
