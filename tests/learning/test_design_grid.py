@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 from dataclasses import replace
 from fractions import Fraction
 
@@ -42,12 +41,10 @@ GRID = list(itertools.product(DURATIONS, RATES, RPMS, LOBES))
 
 
 def cfg_of(duration: str, rate: int, rpm: int, lobes: int, *extra: str):
-    """The grid point's configuration; plant_sim.substeps = 1 because the emulator's default 8
-    does not divide 1500 Hz's 666 667 ns (refused at load), and the learner reads no plant_sim
-    key."""
+    """The grid point's configuration (the defaults elsewhere)."""
     return load_config(None, [f"reference.duration_s={duration}", f"loop.rate_hz={rate}",
                               f"reference.rpm={rpm}", f"reference.lobes={lobes}",
-                              "learning.enabled=true", "plant_sim.substeps=1", *extra])
+                              "learning.enabled=true", *extra])
 
 
 def oracle(duration: str, rate: int, rpm: int, lobes: int) -> tuple[int | None, bool]:
@@ -147,9 +144,7 @@ def test_design_without_feedback(point):
     assert check_point(*point, feedback=False) is not None
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not os.environ.get("RTCTL_FULL_GRID"),
-                    reason="~80 s: set RTCTL_FULL_GRID=1 to design all 176 grid points")
+@pytest.mark.slow                 # ~40-80 s on 2 cores: all 176 whole-sample grid points
 def test_design_and_check_over_the_whole_grid():
     for duration, rate, rpm, lobes in GRID:
         if oracle(duration, rate, rpm, lobes)[0] is not None:
