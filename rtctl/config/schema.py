@@ -140,6 +140,13 @@ class DesignConfig:
     tolerance: float = _f(1e-6, "relative convergence tolerance of the nonlinear solve", "",
                           0, 1, lo_open=True)
     max_iterations: int = _f(50, "iteration limit of the nonlinear solve", "", 1, 10000)
+    initial_state: str = _f("paper", "magnetic state the design's HEM starts in, at H = 0 with "
+                            "its remanence absorbed in M0 (rod at rest): paper = demagnetized, "
+                            "then +prefield (Section 4.1.1), then 0; demagnetized; saturated",
+                            "", choices=("paper", "demagnetized", "saturated"))
+    prefield_A_per_m: float = _f(0.0, "peak of the paper's pre-field before control (0 = "
+                                 "actuator.current_limit_A × actuator.turns_per_m)", "A/m", 0,
+                                 1e8)
 
 
 @dataclass(frozen=True)
@@ -243,6 +250,22 @@ class PlantSimConfig:
                      allowed="<Table 1 key>_per_s = finite, -1 … 1")
     disturbance: dict = _f({}, "disturbance force steps: disturbance.force_N, "
                            "disturbance.start_s", "", allowed="force_N, start_s = finite")
+    truth: str = _f("independent", "the emulator's physics: independent = plant_sim.physics "
+                    "(written from the paper apart from rtctl.model, docs/paper_reproduction.md); "
+                    "design-model = the design model refined (TruthPlant, ~2.8x faster, for "
+                    "sweeps)", "", choices=("independent", "design-model"))
+    initial_state: str = _f("paper", "the truth's magnetic state before control, at H = 0 with "
+                            "its remanence absorbed in M0 (rod at rest): paper = demagnetized, "
+                            "then +prefield (Section 4.1.1), then 0; demagnetized; saturated "
+                            "(independent truth only)", "",
+                            choices=("paper", "demagnetized", "saturated"))
+    prefield_A_per_m: float = _f(0.0, "peak of the paper's pre-field (0 = "
+                                 "actuator.current_limit_A × actuator.turns_per_m; independent "
+                                 "truth only)", "A/m", 0, 1e8)
+    coercive_reading: str = _f("dHc", "reading of Eq. 7's coercive-field density: dHc = a "
+                               "density in H_c as Eq. 6 integrates (the design's), dlnHc = a "
+                               "density over ln H_c (median coercive field 3.3 instead of 7.7 "
+                               "kA/m; independent truth only)", "", choices=("dHc", "dlnHc"))
 
 
 @dataclass(frozen=True)
