@@ -10,8 +10,10 @@ evaluated at its start, middle and end (3m instants; jumps between substeps are 
 1. Amplifier: on iff the newest command has enable, is younger than the watchdog and no
    amp_fault is injected; target = setpoint clamped to ±current_limit_A, else 0. Hold
    "linear": the current ramps from the previous target (reached at t_k) to the new one at
-   t_{k+1}; "zero": it steps at t_k. Optional current loop di/dt = ω (i_cmd − i), solved in
-   closed form at every instant. Optional electronics delay (whole substeps).
+   t_{k+1}; "zero": it steps at t_k. Injected: amp_stuck holds the target at the one reached
+   at t_k, amp_gain scales the setpoint by AMP_GAIN_FAULT_FACTOR. Optional current loop
+   di/dt = ω (i_cmd − i), solved in closed form at every instant. Optional electronics delay
+   (whole substeps).
 2. Field H = turns_per_m · i (the coil), HEM (Eqs. 5–7) at every instant, with memory.
 3. M = M0 + χ_m H + M_R (2 P_up − 1) − M_irr,0: M0 includes "the initial magnetized state of
    the material" (the paper, after Eq. 8), so the rod starts at rest (F = 0 at H = 0) in
@@ -29,6 +31,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from plant_sim.faults import AMP_GAIN_FAULT_FACTOR
 from plant_sim.physics.hem import INITIAL_STATES, ExactHEM
 from plant_sim.physics.hem_sampled import SampledHEM
 from plant_sim.physics.rod import PeriodRod
@@ -36,6 +39,8 @@ from rtctl.config import FAULT_KINDS
 from rtctl.protocol import AmplifierState
 
 AMP_FAULT_BIT = 1 << FAULT_KINDS.index("amp_fault")
+AMP_STUCK_BIT = 1 << FAULT_KINDS.index("amp_stuck")
+AMP_GAIN_BIT = 1 << FAULT_KINDS.index("amp_gain")
 FAULT_CODE_NONE = 0
 FAULT_CODE_COMMAND_TIMEOUT = 0x01
 FAULT_CODE_INJECTED = 0x80
@@ -153,6 +158,10 @@ class IndependentTruth:
         if self.output_on(probe, t_ns, fault_mask):
             lim = self.params.current_limit_A
             target = min(max(float(cmd_in.current_A), -lim), lim)
+            if fault_mask & AMP_STUCK_BIT:
+                target = state.ramp_end_A
+            elif fault_mask & AMP_GAIN_BIT:
+                target *= AMP_GAIN_FAULT_FACTOR
             if self.params.hold == "linear":
                 cmd = state.ramp_end_A + (target - state.ramp_end_A) * self._frac
             else:
