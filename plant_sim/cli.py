@@ -21,9 +21,9 @@ import can
 
 from plant_sim.node import Emulator
 from plant_sim.openloop import play_schedule, schedule_config, truth_tracking
-from plant_sim.params import truth_parameters
 from plant_sim.plant import TruthPlant
 from plant_sim.server import StopFlag, serve
+from plant_sim.truth_factory import initial_state_of, make_truth, truth_kind
 from plant_sim.truth_writer import TruthWriter, TruthWriterConfig, TruthWriterError
 from plant_sim.truthlog import TruthLog, truth_layout
 from rtctl.config import Config, ConfigError, config_to_toml, load_config, model_hash
@@ -137,7 +137,7 @@ def open_bus(cfg: Config) -> can.BusABC:
 def cmd_serve(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, _serve_sets(args))
     set_crash_dir(args, args.log or cfg.log.dir)
-    plant = TruthPlant(truth_parameters(cfg))
+    plant = make_truth(cfg)
     stop = StopFlag()
     stop.install()
     bus = open_bus(cfg)
@@ -195,7 +195,7 @@ def cmd_open_loop(args: argparse.Namespace) -> int:
     design_cfg = schedule_config(schedule)
     cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop,
                                                             rate_hz=schedule.rate_hz))
-    plant = TruthPlant(truth_parameters(cfg, rate_hz=schedule.rate_hz))
+    plant = make_truth(cfg, rate_hz=schedule.rate_hz)
     notes = []
     if model_hash(cfg) != model_hash(design_cfg):
         notes.append("the configuration's model differs from the schedule's design: the truth "
@@ -212,7 +212,8 @@ def cmd_open_loop(args: argparse.Namespace) -> int:
         if log is not None:
             log.close()
     out = truth_tracking(run, schedule)
-    out.update(substeps=plant.substeps, rate_hz=schedule.rate_hz,
+    out.update(substeps=plant.substeps, rate_hz=schedule.rate_hz, truth=truth_kind(plant),
+               initial_state=initial_state_of(plant),
                design_rms_error_m=schedule.meta.get("design_rms_error_m"),
                truth_log=None if log is None else str(log.path), notes=notes)
     if args.json:

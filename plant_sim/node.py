@@ -40,8 +40,8 @@ from plant_sim.faults import (
     SENSOR_DELAY_PERIODS,
     FaultSchedule,
 )
-from plant_sim.params import truth_parameters
 from plant_sim.plant import FAULT_BITS, AmpCommand, PlantState, TruthPlant
+from plant_sim.truth_factory import make_truth
 from plant_sim.truth_writer import TruthRingSink
 from plant_sim.truthlog import TruthLog
 from rtctl.config import Config
@@ -97,7 +97,7 @@ class Emulator:
                  plant: TruthPlant | None = None) -> None:
         self.cfg = cfg
         self.bus = bus
-        self.plant = plant or TruthPlant(truth_parameters(cfg))
+        self.plant = plant or make_truth(cfg)
         self.period_ns = self.plant.period_ns
         self.protocol = protocol_from_config(cfg)
         self.decoder = FrameDecoder(self.protocol, cfg.can.max_counter_delta)

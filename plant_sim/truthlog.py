@@ -4,9 +4,10 @@ One record per substep node t_k + j·Δt/m (`TRUTH_DTYPE`; the format, shared wi
 is `rtctl.recording.truth_format`), so tracking is judged on the true intersample motion.
 Protobuf schema `rtctl.PlantTruth` derived from the dtype
 (`rtctl.recording.codec.RecordCodec`), so Foxglove and `rerun file.mcap` plot every field.
-Metadata: `config` {toml: the effective configuration}, `plant_sim` {substeps, period_ns,
-latency, points, elements, ...}. Records are buffered and written one chunk per batch
-(`plant_sim.mcap_bulk`): ~0.3 µs a record instead of ~5 µs through `mcap.writer`.
+Metadata: `config` {toml: the effective configuration}, `plant_sim` {truth, initial_state,
+substeps, period_ns, latency, points or hysterons, elements, ...}. Records are buffered and
+written one chunk per batch (`plant_sim.mcap_bulk`): ~0.3 µs a record instead of ~5 µs
+through `mcap.writer`.
 
 The records are encoded straight into the codec's fixed wire layout (`RecordCodec.wire_dtype`,
 tag bytes taken once from the codec's own encoding of a zero record): one strided copy per
@@ -31,6 +32,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from plant_sim.mcap_bulk import BulkMcapWriter, fill_message_header, message_dtype
 from plant_sim.plant import PeriodSamples, TruthPlant
+from plant_sim.truth_factory import initial_state_of, truth_kind
 from rtctl.recording.codec import RecordCodec
 from rtctl.recording.truth_format import (  # noqa: F401 - re-exported: the format's old home
     TRUTH_DTYPE,
@@ -62,10 +64,16 @@ class TruthLayout(NamedTuple):
 def truth_layout(plant: TruthPlant) -> TruthLayout:
     """The plant's `TruthLayout` (what `TruthLog` writes into the file's metadata)."""
     p = plant.params
-    meta = {"substeps": str(plant.substeps), "period_ns": str(plant.period_ns),
-            "latency_s": repr(plant.latency_s), "hysteresis_points": str(p.points),
-            "elements": str(p.elements), "hold": p.hold,
+    truth = truth_kind(plant)
+    meta = {"truth": truth, "initial_state": initial_state_of(plant),
+            "substeps": str(plant.substeps), "period_ns": str(plant.period_ns),
+            "latency_s": repr(plant.latency_s), "elements": str(p.elements), "hold": p.hold,
             "bandwidth_hz": repr(p.bandwidth_hz)}
+    if truth == "design-model":
+        meta["hysteresis_points"] = str(p.points)
+    else:
+        meta["hysterons"] = str(getattr(plant.hem, "n", 0))      # 0: the exact (Everett) HEM
+        meta["coercive_reading"] = plant.hem.coercive_reading
     return TruthLayout(int(plant.substeps), int(plant.period_ns),
                        tuple(int(o) for o in plant.node_offsets_ns), meta)
 

@@ -1,9 +1,12 @@
 """Benchmark of the plant emulator (prints results; writes nothing).
 
-Measured at 2 kHz with 64 × 64 HEM points, 16 elements, 8 substeps, on python-can's
-`virtual` bus, each figure over R repeats of the same deterministic session:
+Measured at 2 kHz, 16 elements, 8 substeps, with the truth `plant_sim.truth` names
+(`--truth`; default the independent truth, 2·2¹⁶ hysterons; the design-model truth with
+64 × 64 HEM points), on python-can's `virtual` bus, each figure over R repeats of the same
+deterministic session:
 
-1. physics: `TruthPlant.step` alone, per control period;
+1. physics: the truth's `step` alone, per control period, for both truths (same run; their
+   ratio is printed);
 2. emulator: publish + consume + advance per period inside a lockstep loop (frames encoded,
    sent, received and checked; a controller peer replies with one CurrentCommand);
 3. baselines, same run: the bare virtual bus carrying the same frames (each period a tip
@@ -24,6 +27,7 @@ shared machine: the quiet-machine cost). Real-time factor = period / cost per pe
 Goals: ≥ 10× in lockstep, 5 kHz in realtime.
 
     python tools/bench_plant_sim.py [--periods N] [--repeats R] [--realtime-s S]
+                                    [--truth independent|design-model]
 """
 
 from __future__ import annotations
@@ -42,9 +46,9 @@ import can
 import numpy as np
 
 from plant_sim.node import Emulator, protocol_from_config
-from plant_sim.params import truth_parameters
-from plant_sim.plant import AmpCommand, TruthPlant
+from plant_sim.plant import AmpCommand
 from plant_sim.server import StopFlag, serve
+from plant_sim.truth_factory import TRUTHS, make_truth
 from plant_sim.truth_writer import TruthWriter, TruthWriterConfig
 from plant_sim.truthlog import TruthLog, truth_layout
 from rtctl.config import config_to_toml, load_config
@@ -69,8 +73,8 @@ def profile_A(n: int, rate_hz: float) -> np.ndarray:
 
 
 def bench_physics(cfg, n: int) -> np.ndarray:
-    """Seconds per period of `TruthPlant.step`, one entry per period."""
-    plant = TruthPlant(truth_parameters(cfg))
+    """Seconds per period of the truth's `step`, one entry per period."""
+    plant = make_truth(cfg)
     u = profile_A(n, cfg.loop.rate_hz).tolist()
     st = plant.rest_state()
     out = np.empty(n)
@@ -88,7 +92,7 @@ def bench_lockstep(cfg, n: int, channel: str, log_dir: Path | None) -> dict:
     emu_bus = can.Bus(interface="virtual", channel=channel)
     ctl_bus = can.Bus(interface="virtual", channel=channel)
     log = None
-    plant = TruthPlant(truth_parameters(cfg))
+    plant = make_truth(cfg)
     if log_dir is not None:
         log = TruthLog(log_dir / f"{channel}.mcap", plant, config_toml=config_to_toml(cfg))
     emu = Emulator(cfg, emu_bus, truth_log=log, plant=plant)
@@ -174,12 +178,12 @@ class _IdleNode:
         pass
 
 
-def bench_realtime(seconds: float, bare: bool) -> dict:
+def bench_realtime(seconds: float, bare: bool, truth: str) -> dict:
     """`serve` at 5 kHz (CAN FD) with the truth writer process, or (bare) with a node doing
     nothing. With the truth log, "truth" holds the writer's final `TruthWriterStats`."""
     cfg = load_config(None, ["loop.rate_hz=5000", "can.fd=true",
-                             "plant_sim.hysteresis_points=64"])
-    plant = TruthPlant(truth_parameters(cfg))
+                             "plant_sim.hysteresis_points=64", f"plant_sim.truth={truth}"])
+    plant = make_truth(cfg)
     busy = cfg.loop.busy_wait_us
     if bare:
         t0 = time.monotonic_ns() + 10 * plant.period_ns
@@ -222,8 +226,12 @@ def main() -> None:
     ap.add_argument("--periods", type=int, default=4000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--realtime-s", type=float, default=3.0)
+    ap.add_argument("--truth", choices=TRUTHS, default="independent",
+                    help="the truth of the emulator rows (physics rows: both)")
     args = ap.parse_args()
-    cfg = load_config(None, SETS)
+    cfg = load_config(None, [*SETS, f"plant_sim.truth={args.truth}"])
+    other = load_config(None, [*SETS, "plant_sim.truth="
+                               + next(t for t in TRUTHS if t != args.truth)])
     period_s = cfg.dt_s
     gc.collect()
     gc.freeze()          # as the realtime loops do (loop.gc_freeze): no collection in loops
@@ -231,13 +239,16 @@ def main() -> None:
     n, R = args.periods, args.repeats
     bench_physics(cfg, 200)                                     # warm-up
     phys = [bench_physics(cfg, n) for _ in range(R)]
+    bench_physics(other, 200)
+    phys_other = [bench_physics(other, n) for _ in range(R)]
     status_every = max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz))
     bus = [bench_bus(n, f"bench_bus_{r}", status_every) for r in range(R)]
     runs = [bench_lockstep(cfg, n, f"bench_ls_{r}", None) for r in range(R)]
     with tempfile.TemporaryDirectory() as d:
         logged = [bench_lockstep(cfg, n, f"bench_log_{r}", Path(d)) for r in range(R)]
     rows = {
-        "physics  TruthPlant.step": stats(phys),
+        f"physics  {args.truth} truth step": stats(phys),
+        f"physics  {other.plant_sim.truth} truth step": stats(phys_other),
         "baseline bare virtual bus, same frames": stats([b["total"] for b in bus]),
         "baseline  its emulator side (sends, polls)": stats([b["emulator"] for b in bus]),
         "emulator publish+consume+advance": stats([r["emulator"] for r in runs]),
@@ -251,7 +262,8 @@ def main() -> None:
     rows["emulator  own (minus its bus side)"] = (emu[0] - side[0], emu[1] - side[1])
     us = 1e6
     print(f"plant_sim benchmark: {cfg.loop.rate_hz:g} Hz (period {period_s * us:.0f} us), "
-          f"64x64 HEM points, 16 elements, 8 substeps, virtual bus; {R} repeats x {n} periods")
+          f"{args.truth} truth (design model: 64x64 HEM points), 16 elements, 8 substeps, "
+          f"virtual bus; {R} repeats x {n} periods")
     print(f"  machine: {platform.platform()}, {os.cpu_count()} CPUs, Python "
           f"{sys.version.split()[0]}, numpy {np.__version__}, python-can {can.__version__}; "
           f"{time.strftime('%Y-%m-%d')}")
@@ -259,12 +271,16 @@ def main() -> None:
     for label, (best, floor) in rows.items():
         print(f"  {label:45s} {best * us:8.1f} {period_s / best:5.1f}x "
               f"{floor * us:9.1f} {period_s / floor:5.1f}x")
+    ind = rows["physics  independent truth step"]
+    des = rows["physics  design-model truth step"]
+    print(f"  physics independent / design-model truth: best {ind[0] / des[0]:.2f}, "
+          f"floor {ind[1] / des[1]:.2f}")
     base = rows["baseline bare virtual bus, same frames"]
     print(f"  emulator / bare virtual bus: best {emu[0] / base[0]:.2f}, "
           f"floor {emu[1] / base[1]:.2f}")
     if args.realtime_s > 0:
         for name, bare in (("bare serve loop", True), ("realtime serve 5 kHz", False)):
-            rt = bench_realtime(args.realtime_s, bare)
+            rt = bench_realtime(args.realtime_s, bare, args.truth)
             total = rt["cycles"] + rt["missed"]
             print(f"  {name:21s} {args.realtime_s:g} s: {total} periods, {rt['missed']} "
                   f"missed ({rt['missed'] / max(total, 1):.2%}), lateness median "

@@ -22,10 +22,15 @@ from plant_sim.physics.truth import IndependentTruth
 
 def independent_truth(cfg, rate_hz: float | None = None, **options) -> IndependentTruth:
     """The independent truth for a Config: `truth_parameters(cfg)` (Table 1 × mismatch,
-    drifts, disturbance, resolution) plus `plant_sim.initial_state` when the configuration
-    has that key (default "paper"); `options` override (initial_state, coercive_reading,
+    drifts, disturbance, resolution) in the magnetic state `plant_sim.initial_state` after
+    the pre-field `plant_sim.prefield_A_per_m` (0: current limit × turns) with Eq. 7 read as
+    `plant_sim.coercive_reading`; `options` override (initial_state, coercive_reading,
     hem_method, log2_hysterons, prefield_A_per_m)."""
-    opts = {"initial_state": getattr(cfg.plant_sim, "initial_state", "paper")}
+    ps = cfg.plant_sim
+    prefield = float(getattr(ps, "prefield_A_per_m", 0.0))
+    opts = {"initial_state": getattr(ps, "initial_state", "paper"),
+            "coercive_reading": getattr(ps, "coercive_reading", "dHc"),
+            "prefield_A_per_m": prefield if prefield > 0.0 else None}
     opts.update(options)
     return IndependentTruth(truth_parameters(cfg, rate_hz=rate_hz), **opts)
 

@@ -45,6 +45,7 @@ class SampledHEM:
                              f"{', '.join(COERCIVE_READINGS)}")
         self.chi_m = float(chi_m)
         self.MR_A_per_m = float(MR_A_per_m)
+        self.coercive_reading = coercive_reading
         sigma = math.sqrt(2.0) * c
         mu = math.log(Hc_A_per_m) + (2.0 * c * c if coercive_reading == "dHc" else 0.0)
         u = qmc.Sobol(d=2, scramble=True, seed=seed).random_base2(log2_points)

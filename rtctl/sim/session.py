@@ -23,8 +23,7 @@ from pathlib import Path
 import can
 
 from plant_sim.node import Emulator
-from plant_sim.params import truth_parameters
-from plant_sim.plant import TruthPlant
+from plant_sim.truth_factory import make_truth
 from plant_sim.truthlog import TruthLog
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml
@@ -71,7 +70,7 @@ def run_lockstep(cfg: Config, sched: Schedule, log_dir: Path, *,
     bus_ctrl = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     bus_emu = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     toml = config_to_toml(cfg)
-    plant = TruthPlant(truth_parameters(cfg))
+    plant = make_truth(cfg)
     truth = TruthLog(log_dir / TRUTH_LOG, plant, config_toml=toml,
                      session={"controller": controller, "mode": "lockstep"})
     emu = Emulator(cfg, bus_emu, truth_log=truth, plant=plant)
