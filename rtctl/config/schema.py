@@ -239,7 +239,8 @@ class PlantSimConfig:
     amplifier_hold: str = _f("linear", "amplifier hold", "", choices=("linear", "zero"))
     amplifier_bandwidth_hz: float = _f(0.0, "first-order current-loop bandwidth (0 = ideal)",
                                        "Hz", 0)
-    hysteresis_points: int = _f(128, "truth quadrature points per axis", "", 16, 1024)
+    hysteresis_points: int = _f(128, "truth quadrature points per axis (design-model truth; "
+                                "the independent truth samples 2·2¹⁶ hysterons)", "", 16, 1024)
     elements: int = _f(16, "truth finite elements", "", 1, 256)
     substeps: int = _f(8, "truth integration substeps per control period", "", 1, 1000,
                        allowed="divides the period round(1e9 / loop.rate_hz) ns")
@@ -260,12 +261,12 @@ class PlantSimConfig:
                     "sweeps)", "", choices=("independent", "design-model"))
     initial_state: str = _f("paper", "the truth's magnetic state before control, at H = 0 with "
                             "its remanence absorbed in M0 (rod at rest): paper = demagnetized, "
-                            "then +prefield (Section 4.1.1), then 0; demagnetized; saturated "
-                            "(independent truth only)", "",
+                            "then +prefield (Section 4.1.1), then 0; demagnetized; saturated",
+                            "",
                             choices=("paper", "demagnetized", "saturated"))
     prefield_A_per_m: float = _f(0.0, "peak of the paper's pre-field (0 = "
-                                 "actuator.current_limit_A × actuator.turns_per_m; independent "
-                                 "truth only)", "A/m", 0, 1e8)
+                                 "actuator.current_limit_A × actuator.turns_per_m)", "A/m", 0,
+                                 1e8)
     coercive_reading: str = _f("dHc", "reading of Eq. 7's coercive-field density: dHc = a "
                                "density in H_c as Eq. 6 integrates (the design's), dlnHc = a "
                                "density over ln H_c (median coercive field 3.3 instead of 7.7 "
