@@ -100,13 +100,21 @@ class PeriodSamples(NamedTuple):
 class TruthPlant:
     """Frozen structure of the truth plant for one control period and substep count."""
 
-    def __init__(self, params: TruthParams) -> None:
+    def __init__(self, params: TruthParams, *, initial_state: str = "demagnetized",
+                 prefield_A_per_m: float = 0.0) -> None:
+        """`initial_state`: the HEM's magnetic state before control (rtctl.model's
+        `HEM.initial`; "paper": +prefield, 0 = current limit × turns, then 0); its remanence
+        is absorbed in M0, so the rod starts at rest (0 when demagnetized: same bits)."""
         p = params
         self.params = p
         self.period_ns = p.period_ns
         m = self.substeps = p.substeps
         self.h_s = p.period_s / m
         self.hem = SweepHEM.from_config(p.hysteresis, points=p.points)
+        self.initial_state = initial_state
+        self._hem0 = self.hem.initial(initial_state, prefield_A_per_m
+                                      or p.current_limit_A * p.turns_per_m)
+        self._remanence = self.hem.magnetization(self._hem0)
         self.rod = LiftedRod(rod_model(p.plant, p.elements), p.period_s, m)
         self.delay_substeps = latency_substeps(p)
         self.latency_s = self.delay_substeps * self.h_s
@@ -121,7 +129,7 @@ class TruthPlant:
         # Without delay line and current loop the field over a period is a monotone ramp
         # (or a constant after one step) from the last field: no run split needed.
         self._monotone = self._loop is None and self.delay_substeps == 0
-        self._M0 = p.M0_A_per_m
+        self._M0 = p.M0_A_per_m - self._remanence
         self._chi = self.hem.chi_m
         self._mr_n = self.hem.MR_A_per_m / self.hem.n_hysterons
         self._a_a1 = p.plant.A * p.a1
@@ -143,8 +151,8 @@ class TruthPlant:
 
     # ----------------------------------------------------------------- states
     def rest_state(self, t_ns: int = 0) -> PlantState:
-        """At rest at t_ns: demagnetized HEM, rod at rest, zero current, no command."""
-        return PlantState(int(t_ns), self.hem.demagnetized(), np.zeros(self.rod.n_states), 0.0,
+        """At rest at t_ns: HEM in the initial state, rod at rest, zero current, no command."""
+        return PlantState(int(t_ns), self._hem0, np.zeros(self.rod.n_states), 0.0,
                           0.0, np.zeros((self.delay_substeps, 2)), NO_COMMAND)
 
     def tip_m(self, state: PlantState) -> float:
@@ -246,7 +254,8 @@ class TruthPlant:
         p = self.params
         chi = self._chi * drift_factor(p, "chi_m", t_s)
         mr = self._mr_n * drift_factor(p, "MR", t_s)
-        M = self._M0 * drift_factor(p, "M0", t_s) + chi * H + mr * sums
+        M = (p.M0_A_per_m * drift_factor(p, "M0", t_s) - self._remanence + chi * H
+             + mr * sums)
         F_mag = self._a_a1 * drift_factor(p, "a1", t_s) * (M * M - self._M0_rest_sq)
         return M, F_mag
 

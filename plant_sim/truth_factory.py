@@ -4,8 +4,8 @@
   from the paper apart from rtctl.model (docs/paper_reproduction.md, "Two implementations
   check each other"), in the magnetic state `plant_sim.initial_state`.
 - "design-model": `TruthPlant(truth_parameters(cfg))` — the design model refined (finer HEM
-  quadrature, more elements, substeps); ~2.8x faster, for sweeps. It always starts
-  demagnetized (`plant_sim.initial_state` is not used).
+  quadrature, more elements, substeps); ~2.8x faster, for sweeps. Same initial states
+  (rtctl.model's `HEM.initial`).
 
 Both have the step interface the node, the truth log and `play_schedule` use: `rest_state`,
 `step`, `amplifier_status`, `output_on`, `tip_m`, `period_ns`, `substeps`,
@@ -29,7 +29,9 @@ def make_truth(cfg: Config, rate_hz: float | None = None):
     if kind == "independent":
         return independent_truth(cfg, rate_hz=rate_hz)
     if kind == "design-model":
-        return TruthPlant(truth_parameters(cfg, rate_hz=rate_hz))
+        ps = cfg.plant_sim
+        return TruthPlant(truth_parameters(cfg, rate_hz=rate_hz),
+                          initial_state=ps.initial_state, prefield_A_per_m=ps.prefield_A_per_m)
     raise ValueError(f"plant_sim.truth = {kind!r}: use one of {', '.join(TRUTHS)}")
 
 
@@ -39,5 +41,5 @@ def truth_kind(plant) -> str:
 
 
 def initial_state_of(plant) -> str:
-    """The plant's initial magnetic state (the design-model truth starts demagnetized)."""
-    return getattr(plant, "initial_state", "demagnetized")
+    """The plant's initial magnetic state (paper, demagnetized, saturated)."""
+    return plant.initial_state

@@ -23,8 +23,10 @@ KINDS = ("nonlinear", "linear")
 #: Revision of the design's numerics, stored in every schedule's meta. 2: the LQG Riccati
 #: equations are solved by structured doubling in force units (at low loop rates the Schur
 #: solution's Kalman gain on the rod states was wrong by orders of magnitude and moved with the
-#: BLAS kernel). A cache must redesign a schedule for which `is_current` is false.
-DESIGN_REVISION = 2
+#: BLAS kernel). 3: the design's HEM starts in `design.initial_state` (default "paper": after
+#: the pre-field, remanence absorbed in M0) instead of demagnetized. A cache must redesign a
+#: schedule for which `is_current` is false.
+DESIGN_REVISION = 3
 
 
 def design_schedule(cfg: Config, kind: str = "nonlinear",

@@ -36,6 +36,9 @@ from scipy.special import ndtri
 
 from rtctl.config.schema import HysteresisConfig
 
+#: Magnetic states before control (`design.initial_state`), see `HEM.initial`.
+INITIAL_STATES = ("paper", "demagnetized", "saturated")
+
 
 @dataclass(frozen=True)
 class HEMState:
@@ -88,6 +91,24 @@ class HEM:
         _, state = self.step(self.demagnetized(), sign * big)
         _, state = self.step(state, 0.0)
         return state
+
+    def initial(self, kind: str, prefield_A_per_m: float) -> HEMState:
+        """The magnetic state before control, at H = 0 (Section 4.1.1: "we apply a large
+        input field to the rod model to simulate magnetization of the Terfenol-D rod prior to
+        control"): "paper" = demagnetized, then +prefield_A_per_m, then back to 0;
+        "demagnetized"; "saturated" (positive saturation, then 0). Its remanence
+        `magnetization(state)` belongs to M0 (the paper, after Eq. 8): `SampledTransducer`
+        subtracts it, so F = 0 at H = 0 and the rod starts at rest."""
+        if kind == "demagnetized":
+            return self.demagnetized()
+        if kind == "saturated":
+            return self.saturated(1)
+        if kind == "paper":
+            _, state = self.step(self.demagnetized(), float(prefield_A_per_m))
+            _, state = self.step(state, 0.0)
+            return state
+        raise ValueError(f"design.initial_state = {kind!r}: use one of "
+                         f"{', '.join(INITIAL_STATES)}")
 
     # ----------------------------------------------------------------- steps
     def magnetization(self, state: HEMState) -> float:

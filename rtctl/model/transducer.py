@@ -1,7 +1,10 @@
 """The sampled transducer: field samples → HEM → force law → discrete rod → tip position.
 
 This is the design model (and, with other settings, the simplest truth model): the field
-u_k = H(t_k) at the sample times, M_k = M0 + M_HEM(u_0..u_k) (Eqs. 5–7, with memory),
+u_k = H(t_k) at the sample times, M_k = M0 + M_HEM(u_0..u_k) − M_irr,0 (Eqs. 5–7, with
+memory, from the initial magnetic state `design.initial_state`; M_irr,0 = M_HEM of that state
+at H = 0, its remanence, which the paper's M0 includes: "the permanent magnet and the initial
+magnetized state of the material", after Eq. 8 — so F = 0 at u = 0 and the rod starts at rest),
 F_k = F(M_k) (Eq. 11 with bias or Eq. 28), and the rod (Eqs. 18–21) in the standard form
 z_{k+1} = Φ z_k + Γ F_k, y_k = C z_k + D F_k of the hold-matched discretization.
 """
@@ -36,14 +39,24 @@ class SampledTransducer:
     disc: DiscreteModel
     M0_A_per_m: float
     hysteretic: bool = True
+    initial: HEMState | None = None          # None: demagnetized
+    remanence_A_per_m: float = 0.0           # M_irr,0 = M_HEM(initial), absorbed in M0
 
     @classmethod
     def from_config(cls, cfg: Config, dt_s: float | None = None, *, law: str | None = None,
-                    method: str | None = None, hysteretic: bool = True) -> SampledTransducer:
+                    method: str | None = None, hysteretic: bool = True,
+                    initial_state: str | None = None) -> SampledTransducer:
+        """From the configuration; the HEM starts in `design.initial_state` (or
+        `initial_state`) after the pre-field `design.prefield_A_per_m` (0: current limit ×
+        turns, the largest field the amplifier can apply)."""
         dt = dt_s or cfg.dt_s
         disc = discretize(rod_model(cfg.plant), dt, method or hold_method(cfg.actuator.hold))
-        return cls(HEM.from_config(cfg.hysteresis), force_law(cfg.plant, cfg.actuator, law),
-                   disc, cfg.actuator.M0, hysteretic)
+        hem = HEM.from_config(cfg.hysteresis)
+        d, act = cfg.design, cfg.actuator
+        prefield = d.prefield_A_per_m or act.current_limit_A * act.turns_per_m
+        initial = hem.initial(initial_state or d.initial_state, prefield)
+        return cls(hem, force_law(cfg.plant, act, law), disc, act.M0, hysteretic, initial,
+                   hem.magnetization(initial))
 
     def magnetization(self, u_A_per_m: np.ndarray, state: HEMState | None = None,
                       probe_A_per_m: float = 500.0) -> tuple[np.ndarray, np.ndarray]:
@@ -52,7 +65,7 @@ class SampledTransducer:
         if not self.hysteretic:
             return self.M0_A_per_m + self.hem.chi_m * u, np.full(u.shape, self.hem.chi_m)
         hem = self.hem
-        st = state or hem.demagnetized()
+        st = state or self.initial or hem.demagnetized()
         M = np.empty(u.size)
         chi = np.empty(u.size)
         prev = st.H_A_per_m
@@ -60,7 +73,7 @@ class SampledTransducer:
             M[k], st = hem.step(st, H)
             chi[k] = hem.tangent_susceptibility(st, 1 if H >= prev else -1, probe_A_per_m)
             prev = H
-        return self.M0_A_per_m + M, chi
+        return self.M0_A_per_m - self.remanence_A_per_m + M, chi
 
     def respond(self, u_A_per_m: np.ndarray, state: HEMState | None = None) -> SampledResponse:
         """Simulate the sampled transducer from rest for field samples u_0..u_T."""
