@@ -26,13 +26,14 @@ from plant_sim.server import StopFlag, serve
 from plant_sim.truth_factory import initial_state_of, make_truth, truth_kind
 from plant_sim.truth_writer import TruthWriter, TruthWriterConfig, TruthWriterError
 from plant_sim.truthlog import TruthLog, truth_layout
-from rtctl.config import Config, ConfigError, config_to_toml, load_config, model_hash
+from rtctl.config import Config, ConfigError, config_to_toml, model_hash
 from rtctl.design.schedule import ScheduleError, load_schedule
 from rtctl.host.cli import (
     CommandError,
     UserError,
     add_config_options,
     add_debug_option,
+    config_from_args,
     run_command,
     set_crash_dir,
 )
@@ -117,7 +118,7 @@ def _serve_sets(args: argparse.Namespace) -> list[str]:
         sets.append(f"can.channel={json.dumps(args.channel)}")
     if args.bitrate:
         sets.append(f"can.bitrate={args.bitrate}")
-    return sets + list(args.sets)
+    return sets
 
 
 def open_bus(cfg: Config) -> can.BusABC:
@@ -135,7 +136,7 @@ def open_bus(cfg: Config) -> can.BusABC:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config, _serve_sets(args))
+    cfg = config_from_args(args, options=_serve_sets(args))
     set_crash_dir(args, args.log or cfg.log.dir)
     plant = make_truth(cfg)
     stop = StopFlag()
@@ -188,7 +189,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------- open-loop
 def cmd_open_loop(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config, args.sets)
+    cfg = config_from_args(args)
     if args.log:
         set_crash_dir(args, args.log)
     schedule = load_schedule(args.schedule)

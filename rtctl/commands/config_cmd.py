@@ -12,7 +12,7 @@ def register(sub) -> None:
     p = sub.add_parser("config", help="show the effective configuration")
     csub = p.add_subparsers(dest="config_command", metavar="ACTION", required=True)
     show = csub.add_parser("show", help="print the effective configuration as TOML "
-                           "(defaults <- --config <- --set)")
+                           "(defaults <- --scenario <- --config <- --set)")
     add_config_options(show)
     show.set_defaults(func=run_show)
 

@@ -113,6 +113,7 @@ def print_inspect(r: dict) -> None:
     dur = "-" if r["duration_s"] is None else f"{r['duration_s']:.4f} s"
     print(f"session      {r['controller'] or '-'}: {r['cycles']} cycles over {dur} at {rate}, "
           f"final state {r['final_state'] or '-'}")
+    print(f"scenario     {r['scenario'] or '-'}")
     print(f"tracking     truth RMS {um(r['truth_rms_error_m'])} um, max "
           f"{um(r['truth_max_error_m'])} um (intersample); measured RMS "
           f"{um(r['measured_rms_error_m'])} um")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.config import CONTROLLERS, load_config
+from rtctl.config import CONTROLLERS
 from rtctl.host.cli import (
     CommandError,
     add_config_options,
@@ -52,10 +52,8 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from rtctl.sim.realtime import RealtimeError  # here, not at import: the other
     from rtctl.sim.run import simulate, simulate_realtime  # commands never load the emulator
-    sets = list(args.sets)
-    if args.duration is not None:
-        sets.append(f"reference.duration_s={args.duration}")
-    cfg = load_config(args.config, sets) if args.duration is not None else config_from_args(args)
+    extra = [] if args.duration is None else [f"reference.duration_s={args.duration}"]
+    cfg = config_from_args(args, extra)
     root = Path(args.log or cfg.log.dir)
     try:
         parse_rerun_spec(args.rerun)
@@ -92,7 +90,7 @@ def _um(v) -> str:
 
 def print_report(r: dict) -> None:
     print(f"session      {r['controller']}  ({r['cycles']} cycles at {r['rate_hz']:.0f} Hz, "
-          f"final state {r['final_state']})")
+          f"final state {r['final_state']}; scenario {r.get('scenario') or '-'})")
     print(f"truth error  RMS {_um(r['truth_rms_error_m'])} um, max {_um(r['truth_max_error_m'])}"
           f" um (intersample)   measured RMS {_um(r['measured_rms_error_m'])} um")
     revs = r.get("revolution_rms_error_m") or []
@@ -117,6 +115,8 @@ def print_report(r: dict) -> None:
 
 
 def print_compare(reports: dict) -> None:
+    scenarios = sorted({r.get("scenario") or "-" for r in reports.values()})
+    print(f"scenario {', '.join(scenarios)}")
     print(f"{'controller':<24} {'truth RMS um':>12} {'truth max um':>12} {'meas RMS um':>12} "
           f"{'peak A':>7} {'state':>6}")
     for name, r in reports.items():

@@ -7,8 +7,14 @@ import os
 import sys
 from pathlib import Path
 
-from rtctl.config import CONTROLLERS, load_config
-from rtctl.host.cli import CommandError, add_config_options, print_json
+from rtctl.config import CONTROLLERS
+from rtctl.host.cli import (
+    CommandError,
+    add_config_options,
+    config_from_args,
+    config_sets,
+    print_json,
+)
 from rtctl.host.exitcodes import EX_FAIL, EX_UNAVAILABLE
 from rtctl.sweep.engine import ENGINES, EngineUnavailable, make_engine
 from rtctl.sweep.spec import parse_vary
@@ -64,10 +70,9 @@ def _progress(quiet: bool):
 
 def run(args: argparse.Namespace) -> int:
     from rtctl.sweep.run import SweepSpec, prepare, run_sweep  # loads the sessions: here only
-    sets = list(args.sets)
-    if args.duration is not None:
-        sets.append(f"reference.duration_s={args.duration}")
-    cfg = load_config(args.config, sets)
+    extra = [] if args.duration is None else [f"reference.duration_s={args.duration}"]
+    sets = config_sets(args, extra)       # --scenario (plant_sim.scenario), --set, --duration
+    cfg = config_from_args(args, extra)
     if args.workers < 1:
         raise CommandError("--workers must be >= 1", 2)
     spec = SweepSpec(args.config, tuple(sets), tuple(parse_vary(v) for v in args.vary),

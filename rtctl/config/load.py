@@ -1,8 +1,9 @@
 """Load, override, validate and print the configuration.
 
-One TOML format for every command: built-in defaults (the machining scenario), then a
-`--config FILE`, then repeated `--set section.key=value` overrides (values parsed as TOML
-values; a bare word is a string). Anything unknown, mistyped or out of range raises
+One TOML format for every command: built-in defaults (the machining scenario), then the
+scenario named by `plant_sim.scenario` (`rtctl.config.scenario`), then a `--config FILE`, then
+repeated `--set section.key=value` overrides (values parsed as TOML values; a bare word is a
+string). Anything unknown, mistyped or out of range raises
 `ConfigError`, whose message names the key, the value and what is allowed; the CLI turns it
 into exit code 78 (EX_CONFIG).
 """
@@ -22,6 +23,13 @@ import tomli_w
 
 from rtctl.config.checks import check_cross, check_wire
 from rtctl.config.errors import ConfigError
+from rtctl.config.scenario import (
+    DEFAULT_SCENARIO,
+    SCENARIO_KEY,
+    located,
+    parse_scenario,
+    resolve_scenario,
+)
 from rtctl.config.schema import TABLE1_KEYS, Config
 
 #: Fault kinds the emulator can inject (see plant_sim.faults).
@@ -95,28 +103,58 @@ def _deep_update(base: dict, new: dict, prefix: str = "") -> None:
 
 
 def load_config(path: str | Path | None = None, sets: list[str] | tuple = ()) -> Config:
-    """Defaults ← TOML file ← `--set` overrides, validated. Raises ConfigError."""
-    data = config_to_dict(default_config())
-    if path is not None:
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as e:
-            raise ConfigError(f"--config {p}: cannot read ({e.strerror})") from None
-        except UnicodeDecodeError as e:
-            raise ConfigError(f"--config {p}: not a UTF-8 text (TOML) file ({e.reason} at "
-                              f"byte {e.start})") from None
-        try:
-            file_data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"--config {p}: not valid TOML: {e}") from None
-        _check_unknown(file_data, str(p))
-        _deep_update(data, file_data)
+    """Defaults ← scenario ← TOML file ← `--set` overrides, validated. Raises ConfigError.
+
+    The scenario is the last `plant_sim.scenario` given (by the overrides, else the file,
+    else "default"); its name is recorded in that key of the result.
+    """
+    file_data = _read_config_file(Path(path)) if path is not None else {}
+    overrides = []
     for item in sets:
         keypath, value = parse_set(item)
         _check_unknown(_nest(keypath, value), f"--set {item}")
+        overrides.append((keypath, value))
+    spec = file_data.get(SCENARIO_KEY[0], {}).get(SCENARIO_KEY[1], DEFAULT_SCENARIO)
+    for keypath, value in overrides:
+        spec = value if keypath == list(SCENARIO_KEY) else spec
+    data = _scenario_layer(spec)
+    _deep_update(data, file_data)
+    for keypath, value in overrides:
         _merge(data, keypath, value)
     return config_from_dict(data)
+
+
+def _read_config_file(p: Path) -> dict:
+    """A `--config` file's TOML as a dict (keys checked against the schema)."""
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(f"--config {p}: cannot read ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"--config {p}: not a UTF-8 text (TOML) file ({e.reason} at "
+                          f"byte {e.start})") from None
+    try:
+        file_data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"--config {p}: not valid TOML: {e}") from None
+    _check_unknown(file_data, str(p))
+    return file_data
+
+
+def _scenario_layer(spec) -> dict:
+    """Defaults with the scenario `spec` applied, validated on its own (so an error names the
+    scenario's file and line), its name recorded in plant_sim.scenario."""
+    src = resolve_scenario(spec)
+    scen = parse_scenario(src)
+    data = config_to_dict(default_config())
+    try:
+        _check_unknown(scen, "scenario")
+        _deep_update(data, scen)
+        data[SCENARIO_KEY[0]][SCENARIO_KEY[1]] = src.name
+        config_from_dict(data)
+    except ConfigError as e:
+        raise located(src, ConfigError(str(e).removeprefix("scenario: "))) from None
+    return data
 
 
 def _nest(path: list[str], value: Any) -> dict:

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rtctl.config import Config, load_config
-from rtctl.host.exitcodes import EX_FAIL, EX_INTERRUPTED, EX_OK, EX_SOFTWARE
+from rtctl.config.scenario import ScenarioNotFound
+from rtctl.host.exitcodes import EX_FAIL, EX_INTERRUPTED, EX_NOINPUT, EX_OK, EX_SOFTWARE
 
 
 class CommandError(RuntimeError):
@@ -56,7 +57,12 @@ def add_debug_option(p: argparse.ArgumentParser) -> None:
 
 
 def add_config_options(p: argparse.ArgumentParser) -> None:
-    """--config FILE and repeated --set section.key=value."""
+    """--scenario NAME|PATH, --config FILE and repeated --set section.key=value (layered in
+    that order over the built-in defaults; see rtctl.config.scenario)."""
+    p.add_argument("--scenario", metavar="NAME|PATH",
+                   help="the world the session runs in, applied before --config and --set: "
+                        "a built-in scenario (default, shop-floor) or a scenario TOML file "
+                        "(sets plant_sim.scenario)")
     p.add_argument("--config", metavar="FILE", help="TOML configuration file (defaults: the "
                    "built-in machining scenario)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
@@ -65,8 +71,25 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
                         "string)")
 
 
-def config_from_args(args: argparse.Namespace) -> Config:
-    return load_config(args.config, args.sets)
+def config_sets(args: argparse.Namespace, extra: Sequence[str] = (),
+                options: Sequence[str] = ()) -> list[str]:
+    """The command's overrides in the order they apply: `--scenario` (as plant_sim.scenario:
+    a --set of that key wins), `options` (a command's options that --set may override), the
+    --set items, then `extra` (a command's options that override --set)."""
+    scenario = getattr(args, "scenario", None)
+    head = [f"plant_sim.scenario={json.dumps(scenario)}"] if scenario is not None else []
+    return [*head, *options, *args.sets, *extra]
+
+
+def config_from_args(args: argparse.Namespace, extra: Sequence[str] = (),
+                     options: Sequence[str] = ()) -> Config:
+    """Defaults <- scenario <- --config <- `options` <- --set <- `extra` (see `config_sets`),
+    validated. A scenario file that does not exist is exit 66 (EX_NOINPUT); anything invalid
+    is ConfigError (exit 78)."""
+    try:
+        return load_config(args.config, config_sets(args, extra, options))
+    except ScenarioNotFound as e:
+        raise CommandError(f"configuration error: {e}", EX_NOINPUT) from None
 
 
 def set_crash_dir(args: argparse.Namespace, folder: str | Path) -> None:

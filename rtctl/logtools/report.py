@@ -29,6 +29,7 @@ def empty_report() -> dict:
         "measured_rms_error_m": None, "truth_rms_error_m": None, "truth_max_error_m": None,
         "truth_peak_current_A": None, "revolution_rms_error_m": [], "final_state": None,
         "faults": [], "transitions": [], "controller": "", "truth_records": 0,
+        "scenario": "",
     }
 
 
@@ -105,6 +106,7 @@ def log_report(log: LoadedLog) -> dict:
         controller=(log.meta.get("session", {}).get("controller")
                     or log.meta.get("plant_sim", {}).get("controller", "")),
         truth_records=int(log.truth.size),
+        scenario=cfg.plant_sim.scenario if cfg is not None else "",
         schedule_hash=log.meta.get("session", {}).get("schedule_hash", ""),
         start_s=_start_s(log),
         files=[f.as_dict() for f in log.files],

@@ -44,6 +44,7 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
     report.update(truth_metrics(truth, window, cfg))
     report["log_dir"] = str(log_dir)
     report["controller"] = label_of(log.meta)
+    report["scenario"] = cfg.plant_sim.scenario if cfg is not None else ""
     return report, truth, log.cycles, window, cfg
 
 
