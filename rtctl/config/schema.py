@@ -90,6 +90,10 @@ class ActuatorConfig:
                                    lo_open=True)
     hold: str = _f("linear", "amplifier hold between setpoints: linear ramp over one period "
                    "(first-order hold) or zero-order hold", "", choices=("linear", "zero"))
+    lookahead_cycles: int = _f(1, "look-ahead setpoints each CurrentCommand carries and the "
+                               "amplifier plays through a controller stall of up to this many "
+                               "cycles (docs/protocol.md, Look-ahead)", "cycles", 0, 4,
+                               allowed="classic CAN: 0 … 1; can.fd: 0 … 4")
 
 
 @dataclass(frozen=True)
@@ -162,6 +166,9 @@ class LoopConfig:
     cpu: int = _f(-1, "pin the loop to this CPU (-1 = no affinity)", "", -1, 1023)
     mlockall: bool = _f(False, "lock memory (mlockall)", "")
     gc_freeze: bool = _f(True, "gc.freeze() and no collection inside the loop", "")
+    stalls: list = _f([], "lockstep only: injected controller stalls 'stall@start_s:cycles' "
+                      "(the loop skips that many cycles from start_s, as if it lost the CPU)",
+                      "", allowed="start_s finite 0 … 1e9, cycles 1 … 1000")
 
 
 @dataclass(frozen=True)
@@ -184,6 +191,13 @@ class CanConfig:
                                       0x7FF, allowed="distinct IDs")
     max_counter_delta: int = _f(3, "largest accepted rolling-counter step (frames lost)", "",
                                 1, 14)
+    sync: bool = _f(False, "synchronous cycles: the controller sends a SYNC at the start of "
+                    "each cycle, the sensor samples on it, the amplifier applies the command "
+                    "received after SYNC k at SYNC k+1 (docs/protocol.md, Sync mode)", "")
+    sync_id: int = _f(0x080, "arbitration ID of Sync", "", 0, 0x7FF, allowed="distinct IDs")
+    sensor_conversion_s: float = _f(0.0, "the sensor's documented conversion time: its sample "
+                                    "shows the tip this long before its sampling instant",
+                                    "s", 0, 0.01)
 
 
 @dataclass(frozen=True)
