@@ -8,6 +8,7 @@ import can
 
 from rtctl.host.cli import CommandError
 from rtctl.host.exitcodes import EX_DATAERR, EX_NOINPUT, EX_UNAVAILABLE
+from rtctl.host.netns import bus_options
 
 
 def register(sub) -> None:
@@ -27,7 +28,8 @@ def register(sub) -> None:
 def run_play(args: argparse.Namespace) -> int:
     from rtctl.runtime.capture import play_capture
     try:
-        bus = can.Bus(interface=args.interface, channel=args.channel)
+        bus = can.Bus(interface=args.interface, channel=args.channel,
+                      **bus_options(args.interface, args.channel))  # udp_multicast: netns
     except (can.CanError, OSError, ValueError, ImportError) as e:
         raise CommandError(f"CAN bus {args.interface}:{args.channel} unavailable: {e}",
                            EX_UNAVAILABLE) from None

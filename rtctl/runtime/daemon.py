@@ -20,6 +20,7 @@ from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
 from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_UNAVAILABLE
+from rtctl.host.netns import bus_options
 from rtctl.host.realtime import apply_realtime_settings, restore_gc
 from rtctl.learning import learner_for, load_table, save_table, table_path
 from rtctl.protocol import AmplifierMode
@@ -69,7 +70,8 @@ def open_bus(cfg: Config, interface: str | None, channel: str | None) -> can.Bus
     if cfg.can.fd:
         kwargs.update(fd=True, data_bitrate=cfg.can.data_bitrate)
     try:
-        return can.Bus(interface=iface, channel=chan, receive_own_messages=False, **kwargs)
+        return can.Bus(interface=iface, channel=chan, receive_own_messages=False, **kwargs,
+                       **bus_options(iface, chan))   # udp_multicast: private netns only
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
         raise DaemonError(f"CAN bus {iface}:{chan} unavailable: {e}", EX_UNAVAILABLE) from None
 
