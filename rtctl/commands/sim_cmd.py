@@ -41,7 +41,8 @@ def register(sub) -> None:
                    help="live view: spawn | save:PATH | connect:URL")
     p.add_argument("--realtime", action="store_true",
                    help="run controller and emulator as separate processes in real time on "
-                        "SocketCAN vcan0 where it exists, else python-can-remote on 127.0.0.1")
+                        "SocketCAN vcan0 where it exists, else udp_multicast in a private "
+                        "network namespace, else python-can-remote on 127.0.0.1")
     p.add_argument("--interface", help="with --realtime: python-can interface to use")
     p.add_argument("--channel", help="with --realtime: python-can channel to use")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -108,7 +109,7 @@ def print_report(r: dict) -> None:
               f"({r['realtime_factor']:.2f}x real time end to end; the cycles alone "
               f"{r['stepping_s']:.2f} s, {r['stepping_realtime_factor']:.2f}x)")
     else:
-        print(f"realtime     {r.get('bus', '')}, {r['wall_s']:.1f} s wall")
+        print(f"realtime     bus {r['bus']['kind']}, {r['wall_s']:.1f} s wall")
     for f in r["faults"]:
         print(f"fault        t = {f['t_s']:.4f} s: {f['kind']}")
     print(f"logs         {r['log_dir']}  (figure {r['figure']})")

@@ -1,14 +1,28 @@
 """`rtctl sim --realtime`: controller and emulator as separate processes on a real bus.
 
-The bus is one that works on the machine at hand without further flags: SocketCAN `vcan0`
-where the kernel has AF_CAN and the interface exists, otherwise python-can-remote with its
-server bound to 127.0.0.1 (nothing leaves loopback). `--interface`/`--channel` choose
-explicitly. The two processes are `plant-sim serve` and `rtctl run --autostart`, exactly as
-an operator would start them; the session ends when the schedule is done.
+The bus is the first that works on the machine at hand without further flags:
+
+1. SocketCAN `vcan0`, where the kernel has AF_CAN and the interface exists;
+2. python-can's `udp_multicast` on the project's IPv4 group, with both processes inside a
+   private network namespace whose only interface is `lo` (`rtctl.sim.netns` makes it with
+   `unshare --net`; both programs refuse `udp_multicast` anywhere else, `rtctl.host.netns`),
+   so nothing leaves the namespace; tens of microseconds a frame;
+3. python-can-remote with its server bound to 127.0.0.1 (~0.2-0.5 ms a frame).
+
+Each bus passed over is named with its reason in the progress output and in the report's
+"bus" entry. `--interface`/`--channel` choose explicitly (`--interface udp_multicast` still
+gets a private namespace). The two processes are `plant-sim serve` and `rtctl run
+--autostart`, exactly as an operator would start them; the session ends when the schedule is
+done.
+
+A `udp_multicast` bus delivers every frame to each member of the group, the sender included
+(python-can does not implement `receive_own_messages=False` there): each end polls its own
+frames too and rejects them as an ID it does not read (counted as unknown-ID rejections).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import signal
@@ -16,11 +30,14 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from rtctl.config import Config, config_to_toml
+from rtctl.host import netns as guard
 from rtctl.host.exitcodes import EX_UNAVAILABLE
 from rtctl.sim import remote_server
+from rtctl.sim.netns import NetnsUnavailable, PrivateNetns, open_private_netns
 
 
 class RealtimeError(RuntimeError):
@@ -29,19 +46,58 @@ class RealtimeError(RuntimeError):
         self.exit_code = exit_code
 
 
-def socketcan_available(channel: str = "vcan0") -> bool:
-    """True when an AF_CAN socket can be bound to `channel` here."""
+def socketcan_problem(channel: str = "vcan0") -> str | None:
+    """Why no AF_CAN socket can be bound to `channel` here, or None when one can."""
     try:
         s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     except (AttributeError, OSError):
-        return False
+        return "no AF_CAN in this kernel (SocketCAN unavailable)"
     try:
         s.bind((channel,))
-        return True
-    except OSError:
-        return False
+        return None
+    except OSError as e:
+        return f"cannot bind {channel}: {e.strerror or e}"
     finally:
         s.close()
+
+
+def socketcan_available(channel: str = "vcan0") -> bool:
+    """True when an AF_CAN socket can be bound to `channel` here."""
+    return socketcan_problem(channel) is None
+
+
+@dataclass
+class ChosenBus:
+    """The bus a session runs on, what starting a child on it takes, and what was passed over.
+
+    `kind` is "vcan0", "udp_multicast-netns", "remote-websocket" or, for an interface given
+    explicitly, "explicit"; `enter` is the argv prefix that starts a child on it (nsenter into
+    the private namespace, or nothing); `passed_over` names each faster bus not used and why."""
+
+    kind: str
+    interface: str
+    channel: str
+    enter: tuple[str, ...] = ()
+    helper: subprocess.Popen | None = None
+    netns: PrivateNetns | None = None
+    namespace: str = ""
+    passed_over: dict[str, str] = field(default_factory=dict)
+
+    def report(self) -> dict:
+        """What the session report records under "bus"."""
+        out = {"kind": self.kind, "interface": self.interface, "channel": self.channel,
+               "passed_over": dict(self.passed_over)}
+        if self.interface == guard.UDP_MULTICAST:
+            out.update(port=guard.PORT, ttl=guard.TTL, namespace=self.namespace)
+        return out
+
+    def close(self) -> None:
+        """Stop the helper server and let the namespace go (children have exited by now)."""
+        if self.helper is not None:
+            self.helper.terminate()
+            self.helper.wait(timeout=10)
+        if self.netns is not None:
+            self.netns.close()
 
 
 def start_remote_server(log_dir: Path) -> tuple[subprocess.Popen, str]:
@@ -60,52 +116,92 @@ def start_remote_server(log_dir: Path) -> tuple[subprocess.Popen, str]:
         raise RealtimeError(str(e)) from None
 
 
-def choose_bus(interface: str | None, channel: str | None, log_dir: Path):
-    """(interface, channel, helper process or None) for this machine."""
+def udp_multicast_netns(passed_over: dict[str, str]) -> ChosenBus:
+    """python-can `udp_multicast` on the project's group inside a private network namespace:
+    this process's own when it already is one (`ip netns exec`), else a new one. Raises
+    NetnsUnavailable saying why not."""
+    if importlib.util.find_spec("msgpack") is None:
+        raise NetnsUnavailable("msgpack (needed by python-can's udp_multicast) is not "
+                               "installed: pip install msgpack")
+    here = guard.current_namespace_problem()
+    if here is None:
+        return ChosenBus("udp_multicast-netns", guard.UDP_MULTICAST, guard.GROUP,
+                         namespace="this process's (loopback only)", passed_over=passed_over)
+    ns = open_private_netns()
+    how = "unshare --net" + ("" if ns.privileged else " --map-root-user")
+    return ChosenBus("udp_multicast-netns", guard.UDP_MULTICAST, guard.GROUP, enter=ns.enter,
+                     netns=ns, namespace=f"new ({how}; lo only)", passed_over=passed_over)
+
+
+def choose_bus(interface: str | None, channel: str | None, log_dir: Path) -> ChosenBus:
+    """The bus for this machine: an explicit --interface as given (`udp_multicast` inside a
+    private namespace), else vcan0, else udp_multicast in a private network namespace, else
+    python-can-remote on 127.0.0.1; each bus passed over is named with its reason."""
+    if interface == guard.UDP_MULTICAST:
+        try:
+            bus = udp_multicast_netns({})
+        except NetnsUnavailable as e:
+            raise RealtimeError(f"--interface udp_multicast: no private network namespace: "
+                                f"{e}") from None
+        bus.channel = channel or guard.GROUP
+        return bus
     if interface:
-        return interface, channel or "vcan0", None
-    if socketcan_available("vcan0"):
-        return "socketcan", "vcan0", None
+        return ChosenBus("explicit", interface, channel or "vcan0")
+    passed_over = {}
+    problem = socketcan_problem("vcan0")
+    if problem is None:
+        return ChosenBus("vcan0", "socketcan", "vcan0")
+    passed_over["vcan0"] = problem
+    try:
+        return udp_multicast_netns(passed_over)
+    except NetnsUnavailable as e:
+        passed_over["udp_multicast-netns"] = str(e)
     proc, url = start_remote_server(log_dir)
-    return "remote", url, proc
+    return ChosenBus("remote-websocket", "remote", url, helper=proc, passed_over=passed_over)
 
 
-#: Said when no CAN interface exists and the session runs over the loopback websocket bus.
+#: Said when the session runs over the loopback websocket bus.
 WEBSOCKET_NOTE = (
-    "note: no SocketCAN here, so the session runs over python-can-remote on 127.0.0.1: each "
+    "note: the session runs over python-can-remote on 127.0.0.1: each "
     "frame takes ~0.2-0.5 ms and the two processes run at an arbitrary phase, so at "
     "{rate:g} Hz the commands land 1-2 periods late and the loop may fault (innovation). "
     "What this transport carries: --set loop.rate_hz=500 --set design.delay_s=0.002 "
-    "--set reference.rpm=600; tracking at full rate needs SocketCAN or a CAN FD adapter.")
+    "--set reference.rpm=600; tracking at full rate needs SocketCAN, udp_multicast in a "
+    "private network namespace, or a CAN FD adapter.")
 
 
 def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller: str,
                  interface: str | None, channel: str | None, say) -> dict:
-    """Run one realtime session; returns paths and both processes' exit codes."""
+    """Run one realtime session; returns the two logs' paths, the daemon's output and the
+    bus that ran (`ChosenBus.report`)."""
     log_dir.mkdir(parents=True, exist_ok=True)
     cfg_file = log_dir / "config.toml"
     cfg_file.write_text(config_to_toml(cfg))
-    iface, chan, helper = choose_bus(interface, channel, log_dir)
-    say(f"realtime bus: {iface} {chan}")
-    if helper is not None:
-        say(WEBSOCKET_NOTE.format(rate=cfg.loop.rate_hz, period_s=1.0 / cfg.loop.rate_hz))
+    bus = choose_bus(interface, channel, log_dir)
+    for name, why in bus.passed_over.items():
+        say(f"realtime bus: not {name}: {why}")
+    say(f"realtime bus: {bus.kind} ({bus.interface} {bus.channel}"
+        f"{', namespace ' + bus.namespace if bus.namespace else ''})")
+    if bus.kind == "remote-websocket":
+        say(WEBSOCKET_NOTE.format(rate=cfg.loop.rate_hz))
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     emu = ctl = None
     try:
-        emu = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", "serve", "--config",
-                                str(cfg_file), "--interface", iface, "--channel", chan,
-                                "--log", str(log_dir / "emulator")],
+        emu = subprocess.Popen([*bus.enter, sys.executable, "-m", "plant_sim.cli", "serve",
+                                "--config", str(cfg_file), "--interface", bus.interface,
+                                "--channel", bus.channel, "--log", str(log_dir / "emulator")],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                env=env)
         line = emu.stderr.readline()
         if "serving on" not in line:
             raise RealtimeError(f"plant-sim serve did not start: {line.strip()}")
         limit = cfg.reference.duration_s + 30.0
-        ctl = subprocess.Popen([sys.executable, "-m", "rtctl.cli", "run", "--config",
-                                str(cfg_file), "--schedule", str(schedule_path), "--interface",
-                                iface, "--channel", chan, "--log", str(log_dir), "--autostart",
-                                "--controller", controller, "--socket",
-                                str(_socket_path()), "--max-seconds", str(limit)],
+        ctl = subprocess.Popen([*bus.enter, sys.executable, "-m", "rtctl.cli", "run",
+                                "--config", str(cfg_file), "--schedule", str(schedule_path),
+                                "--interface", bus.interface, "--channel", bus.channel,
+                                "--log", str(log_dir), "--autostart", "--controller",
+                                controller, "--socket", str(_socket_path()), "--max-seconds",
+                                str(limit)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                env=env)
         out = _follow(ctl, say, cfg)
@@ -118,9 +214,7 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
                     proc.wait(timeout=30)
                 except subprocess.TimeoutExpired:
                     proc.kill()
-        if helper is not None:
-            helper.terminate()
-            helper.wait(timeout=10)
+        bus.close()
     if ctl_rc != 0:
         raise RealtimeError(f"rtctl run exited {ctl_rc}: {ctl.stderr.read().strip()}", 1)
     (ctl_log,) = sorted(log_dir.glob("rtctl-*.mcap"))[:1] or [None]
@@ -131,7 +225,7 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
     shutil.move(ctl_log, final)
     shutil.move(truth[0], log_dir / "truth.mcap")
     return {"controller_log": final, "truth_log": log_dir / "truth.mcap", "output": out,
-            "bus": f"{iface} {chan}"}
+            "bus": bus.report()}
 
 
 def _socket_path() -> Path:

@@ -12,8 +12,9 @@ from rtctl.analysis.metrics import controller_metrics, log_config, running_windo
 from rtctl.config import Config, model_hash
 from rtctl.design.cache import cached_schedule
 from rtctl.design.schedule import Schedule
+from rtctl.host.exitcodes import EX_IOERR
 from rtctl.learning import learner_for, save_table
-from rtctl.recording.reader import read_session
+from rtctl.recording.reader import LogError, read_session
 from rtctl.sim.session import run_lockstep
 
 SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
@@ -51,8 +52,10 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
 def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                       interface: str | None = None, channel: str | None = None,
                       progress: Callable[[str], None] | None = None) -> dict:
-    """The realtime variant: `plant-sim serve` and `rtctl run` as two processes."""
-    from rtctl.sim.realtime import run_realtime
+    """The realtime variant: `plant-sim serve` and `rtctl run` as two processes on the bus
+    `rtctl.sim.realtime.choose_bus` picks; the report's "bus" says which ran and why the
+    faster ones did not. An unreadable log is a RealtimeError (exit 74)."""
+    from rtctl.sim.realtime import RealtimeError, run_realtime
 
     say = progress or (lambda text: None)
     kind = SCHEDULE_KIND[controller]
@@ -63,8 +66,14 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
     res = run_realtime(cfg, sched_path, log_dir, controller=controller, interface=interface,
                        channel=channel, say=say)
     wall = time.perf_counter() - t0
-    report, truth, cycles, window, log_cfg = session_report(log_dir, res["controller_log"],
-                                                            res["truth_log"])
+    try:
+        report, truth, cycles, window, log_cfg = session_report(log_dir, res["controller_log"],
+                                                                res["truth_log"])
+    except LogError as e:     # e.g. the recorder died: the daemon said why in its output
+        said = [ln.strip() for ln in res["output"].splitlines() if "recorder" in ln]
+        raise RealtimeError(f"the realtime session on bus {res['bus']['kind']} left an "
+                            f"unreadable log: {e}" + (f"; rtctl run said: {said[-1]}"
+                                                      if said else ""), EX_IOERR) from None
     report.update(wall_s=wall, mode="realtime", bus=res["bus"],
                   schedule_hash=sched.content_hash)
     report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,

@@ -1,41 +1,97 @@
-"""`rtctl sim --realtime`: two processes on the bus this machine has (here python-can-remote
-on 127.0.0.1, since there is no SocketCAN)."""
+"""`rtctl sim --realtime`: two processes on the bus this machine has, and the report says which
+(vcan0 where SocketCAN exists; here, without AF_CAN, udp_multicast in a private network
+namespace; python-can-remote on 127.0.0.1 when no namespace can be made)."""
 
 import json
 
 import pytest
 
 from rtctl.cli import main
+from rtctl.sim import realtime
+from rtctl.sim.netns import NetnsUnavailable, open_private_netns
 from tests.reliability.realtime import JITTER_FAULTS
 
 pytestmark = pytest.mark.realtime
 
+#: The bus kinds a report may name (an explicit --interface is "explicit").
+KINDS = ("vcan0", "udp_multicast-netns", "remote-websocket")
 
-def test_realtime_sim_runs_both_processes_and_reports(tmp_path, capsys):
-    pytest.importorskip("can_remote", reason="python-can-remote is not installed")
+
+def expected_kind() -> str:
+    """The bus the automatic choice must take on this machine, probed independently."""
+    if realtime.socketcan_available("vcan0"):
+        return "vcan0"
+    try:
+        open_private_netns().close()
+    except NetnsUnavailable:
+        return "remote-websocket"
+    return "udp_multicast-netns"
+
+
+def run_sim(tmp_path, capsys, duration_s: float, sets: tuple[str, ...] = ()) -> dict:
     args = ["sim", "--realtime", "--json", "--quiet", "--log", str(tmp_path),
-            "--duration", "0.4", "--set", "loop.rate_hz=500", "--set", "reference.rpm=600",
-            "--set", "plant_sim.hysteresis_points=32", "--set", "design.delay_s=0.002",
-            "--set", "safety.innovation_limit_m=1e-4"]
+            "--duration", str(duration_s), *[a for s in sets for a in ("--set", s)]]
     assert main(args) == 0
-    r = json.loads(capsys.readouterr().out)
-    assert r["mode"] == "realtime" and r["bus"].startswith(("remote ws://127.0.0.1",
-                                                           "socketcan"))
-    # whichever way it ended: no limit violated, every cycle recorded, both logs measured
+    return json.loads(capsys.readouterr().out)
+
+
+def check_outcome(r: dict, tmp_path, duration_s: float) -> str:
+    """The asserts every realtime session shares, then the outcome's own: the schedule ran
+    to its end, or a fault that the machine's timing explains."""
+    assert r["mode"] == "realtime" and r["bus"]["kind"] in KINDS
     assert r["limit_violations"] == 0 and r["truth_rms_error_m"] is not None
     assert r["missing_cycles"] == 0 and r["dropped_records"] == 0
     assert r["overruns"] >= 0                      # counted, never asserted to be zero
-    # then the outcome's own: the schedule ran to its end, or a fault that timing explains
     if r["final_state"] == "DONE":
         assert not r["faults"], r["faults"]
-        assert r["cycles"] > 0.4 * 500              # the whole schedule (0.4 s at 500 Hz)
+        assert r["cycles"] > duration_s * r["rate_hz"]      # the whole schedule
         assert {"from": "RUNNING", "to": "DONE", "cause": "schedule complete"} in [
             {k: t[k] for k in ("from", "to", "cause")} for t in r["transitions"]]
     else:
         assert r["final_state"] == "FAULT" and r["faults"], r
         for fault in r["faults"]:
             assert fault["code"] and not fault["code"] & ~int(JITTER_FAULTS), fault
-    print(f"realtime sim: {r['final_state']}, {r['cycles']} cycles, {r['faults']}")
     folder = tmp_path / r["log_dir"].split("/")[-1]
     assert (folder / "controller.mcap").is_file() and (folder / "truth.mcap").is_file()
     assert (folder / "report.png").is_file()
+    assert json.loads((folder / "report.json").read_text())["bus"] == r["bus"]
+    print(f"realtime sim on {r['bus']['kind']}: {r['final_state']}, {r['cycles']} cycles, "
+          f"{r['overruns']} overruns, {r['faults']}")
+    return r["final_state"]
+
+
+def test_default_2khz_session_runs_on_the_automatic_bus(tmp_path, capsys):
+    """The default configuration (2 kHz) for 1 s, as a user types it."""
+    kind = expected_kind()
+    if kind == "remote-websocket":
+        pytest.importorskip("can_remote", reason="no namespace and no python-can-remote")
+    r = run_sim(tmp_path, capsys, 1.0)
+    assert r["bus"]["kind"] == kind, r["bus"]
+    check_outcome(r, tmp_path, 1.0)
+    if kind == "udp_multicast-netns":
+        assert r["bus"]["interface"] == "udp_multicast" and r["bus"]["channel"] == "239.255.82.84"
+        assert r["bus"]["ttl"] == 0 and r["bus"]["namespace"]
+        assert set(r["bus"]["passed_over"]) == {"vcan0"}
+
+
+def test_websocket_fallback_when_no_namespace_can_be_made(tmp_path, capsys, monkeypatch):
+    """unshare refused (simulated): the session runs over python-can-remote on 127.0.0.1 and
+    the report says why the namespace bus was passed over."""
+    pytest.importorskip("can_remote", reason="python-can-remote is not installed")
+    if realtime.socketcan_available("vcan0"):
+        pytest.skip("vcan0 exists here: the automatic choice never reaches the fallback")
+
+    def refused(timeout_s: float = 10.0):
+        raise NetnsUnavailable("`unshare --net` did not give a private namespace: refused "
+                               "(simulated by the test)")
+
+    monkeypatch.setattr(realtime, "open_private_netns", refused)
+    monkeypatch.setattr(realtime.guard, "current_namespace_problem", lambda: "not private")
+    r = run_sim(tmp_path, capsys, 0.4, ("loop.rate_hz=500", "reference.rpm=600",
+                                         "plant_sim.hysteresis_points=32",
+                                         "design.delay_s=0.002",
+                                         "safety.innovation_limit_m=1e-4"))
+    assert r["bus"]["kind"] == "remote-websocket", r["bus"]
+    assert r["bus"]["channel"].startswith("ws://127.0.0.1:")
+    assert "simulated by the test" in r["bus"]["passed_over"]["udp_multicast-netns"]
+    check_outcome(r, tmp_path, 0.4)
