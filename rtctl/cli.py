@@ -1,10 +1,12 @@
 """`rtctl` command line: one subcommand per job; see `rtctl --help`.
 
-Exit codes follow sysexits (`rtctl.host.exitcodes`): 0 ok, 1 failure (e.g. a design that did
-not converge), 2 usage, 3 lossy recovery (`rtctl log recover`), 64 bad option value, 65 bad data
+Exit codes follow sysexits (`rtctl.host.exitcodes`): 0 ok, 1 failure (e.g. a sweep with failed
+samples), 2 usage, 3 lossy recovery (`rtctl log recover`), 64 bad option value, 65 bad data
 (schedule, learned table or log file), 66 missing input, 69 bus unavailable, 70 internal error
 (one line names it and the file holding its traceback; `rtctl --debug` prints the traceback),
-73 cannot create output, 74 incomplete output, 78 bad configuration, 130 interrupted.
+73 cannot create output, 74 incomplete output, 78 bad configuration (also a configuration for
+which no design exists: the nonlinear solve does not converge, no stabilizing gains, a schedule
+beyond the current limit — the message names the keys), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -30,12 +32,12 @@ from rtctl.config import ConfigError
 from rtctl.design.nonlinear import DesignError
 from rtctl.design.schedule import ScheduleError
 from rtctl.host.cli import UserError, add_debug_option, run_command
-from rtctl.host.exitcodes import EX_CONFIG, EX_DATAERR, EX_FAIL
+from rtctl.host.exitcodes import EX_CONFIG, EX_DATAERR
 
 #: The errors that are the user's to fix (anything else is internal: exit 70).
 USER_ERRORS = (UserError(ConfigError, "configuration error", EX_CONFIG),
                UserError(ScheduleError, "schedule error", EX_DATAERR),
-               UserError(DesignError, "design failed", EX_FAIL))
+               UserError(DesignError, "design failed", EX_CONFIG))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -134,7 +134,7 @@ def test_cli_errors_have_exit_codes(tmp_path, capsys):
     assert main(["design", "--out", str(tmp_path / "no" / "x"), "--quiet",
                  "--set", "reference.duration_s=0.06", "--set", "reference.ramp_s=0.01"]) == 73
     assert main(["design", "--out", str(tmp_path / "x"), "--quiet",
-                 "--set", "reference.stroke_m=0.0003"]) == 1
+                 "--set", "reference.stroke_m=0.0003"]) == 78    # no design within the limits
     assert "current_limit_A" in capsys.readouterr().err
 
 
