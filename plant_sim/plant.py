@@ -83,6 +83,7 @@ class PlantState(NamedTuple):
     current_A: float
     delay_line: np.ndarray
     command: AmpCommand
+    machine: object = None      # the independent truth's machine state (None here)
 
 
 class PeriodSamples(NamedTuple):
@@ -95,6 +96,7 @@ class PeriodSamples(NamedTuple):
     disturbance_N: np.ndarray      # external tip force
     current_cmd_A: np.ndarray      # amplifier command after hold, limit and gating
     current_A: np.ndarray          # amplifier output current (before the electronics delay)
+    cutting_edge_m: np.ndarray     # cutting edge (truth metric); a rigid tool holder: the tip
 
 
 class TruthPlant:
@@ -236,9 +238,10 @@ class TruthPlant:
         new = PlantState(t_ns + self.period_ns, hem, rod_out[:n], target, current_end,
                          delay_line, cmd_in)
         cmd_samples = cmd[0::2]
-        return new, PeriodSamples(rod_out[n:n + m], rod_out[n + m:], H[0::2], M[0::2],
+        tip = rod_out[n:n + m]
+        return new, PeriodSamples(tip, rod_out[n + m:], H[0::2], M[0::2],
                                   F_mag[0::2], dist_samples, cmd_samples,
-                                  cmd_samples if out is cmd else out[0::2])
+                                  cmd_samples if out is cmd else out[0::2], tip)
 
     @staticmethod
     def _faulty_target(state: PlantState, target_A: float, fault_mask: int) -> float:

@@ -17,6 +17,7 @@ parameters (plant_sim.params, itself configuration only).
 from __future__ import annotations
 
 from plant_sim.params import truth_parameters
+from plant_sim.physics.machine import machine_params
 from plant_sim.physics.truth import IndependentTruth
 
 
@@ -30,7 +31,8 @@ def independent_truth(cfg, rate_hz: float | None = None, **options) -> Independe
     prefield = float(getattr(ps, "prefield_A_per_m", 0.0))
     opts = {"initial_state": getattr(ps, "initial_state", "paper"),
             "coercive_reading": getattr(ps, "coercive_reading", "dHc"),
-            "prefield_A_per_m": prefield if prefield > 0.0 else None}
+            "prefield_A_per_m": prefield if prefield > 0.0 else None,
+            "machine": machine_params(cfg)}
     opts.update(options)
     return IndependentTruth(truth_parameters(cfg, rate_hz=rate_hz), **opts)
 

@@ -34,6 +34,8 @@ import numpy as np
 from plant_sim.faults import AMP_GAIN_FAULT_FACTOR
 from plant_sim.physics.hem import INITIAL_STATES, ExactHEM
 from plant_sim.physics.hem_sampled import SampledHEM
+from plant_sim.physics.initial import random_initial
+from plant_sim.physics.machine import Machine, MachineParams
 from plant_sim.physics.rod import PeriodRod
 from rtctl.config import FAULT_KINDS
 from rtctl.protocol import AmplifierState
@@ -62,7 +64,8 @@ class IndependentState(NamedTuple):
 
     hem: HEM memory; x: rod state [w; ẇ] (2N,); ramp_end_A: target reached at t_ns;
     current_A: amplifier output at t_ns; delay_line: (d, 3) pending substep currents (start,
-    mid, end, A); command: newest command."""
+    mid, end, A); command: newest command; machine: the machine's state
+    (plant_sim.physics.machine.MachineState; None without machine effects)."""
     t_ns: int
     hem: Any
     x: np.ndarray
@@ -70,6 +73,7 @@ class IndependentState(NamedTuple):
     current_A: float
     delay_line: np.ndarray
     command: Any
+    machine: Any = None
 
 
 class PeriodSamples(NamedTuple):
@@ -82,6 +86,7 @@ class PeriodSamples(NamedTuple):
     disturbance_N: np.ndarray
     current_cmd_A: np.ndarray
     current_A: np.ndarray
+    cutting_edge_m: np.ndarray     # the tip without tool-holder compliance
 
 
 class IndependentTruth:
@@ -89,8 +94,9 @@ class IndependentTruth:
 
     def __init__(self, params, *, initial_state: str = "paper", coercive_reading: str = "dHc",
                  hem_method: str = "sampled", log2_hysterons: int = 16,
-                 prefield_A_per_m: float | None = None) -> None:
-        if initial_state not in INITIAL_STATES:
+                 prefield_A_per_m: float | None = None,
+                 machine: MachineParams | None = None) -> None:
+        if initial_state not in INITIAL_STATES + ("random",):
             raise ValueError(f"plant_sim.initial_state = {initial_state!r}: use one of "
                              f"{', '.join(INITIAL_STATES)}")
         if hem_method not in HEM_METHODS:
@@ -108,10 +114,16 @@ class IndependentTruth:
         self.initial_state = initial_state
         self.prefield_A_per_m = (p.current_limit_A * p.turns_per_m if prefield_A_per_m is None
                                  else float(prefield_A_per_m))
-        self._hem0 = self.hem.initial(initial_state, self.prefield_A_per_m)
+        if initial_state == "random":          # seeded by plant_sim.seed (machine.seed)
+            self._hem0 = random_initial(self.hem, machine.seed if machine else 1,
+                                        self.prefield_A_per_m)
+        else:
+            self._hem0 = self.hem.initial(initial_state, self.prefield_A_per_m)
         self._M_irr0 = self.hem.magnetization(self._hem0)          # at H = 0
         self.rod = PeriodRod(p.plant, p.elements, p.period_s, m)
         self.tip_index = self.rod.tip_index
+        self.machine = (Machine(machine, p, self.rod, self.h_s, m)
+                        if machine is not None and machine.any else None)
         self.delay_substeps = int(math.floor(p.latency_s / self.h_s + 0.5))
         self.latency_s = self.delay_substeps * self.h_s
         self.watchdog_ns = int(round(p.watchdog_s * 1e9))
@@ -125,7 +137,8 @@ class IndependentTruth:
     def rest_state(self, t_ns: int = 0) -> IndependentState:
         """At rest at t_ns in the configured initial magnetic state, zero current."""
         return IndependentState(int(t_ns), self._hem0, np.zeros(self.rod.n_states), 0.0, 0.0,
-                                np.zeros((self.delay_substeps, 3)), NO_COMMAND)
+                                np.zeros((self.delay_substeps, 3)), NO_COMMAND,
+                                self.machine.initial() if self.machine else None)
 
     def tip_m(self, state: IndependentState) -> float:
         return float(state.x[self.tip_index])
@@ -170,20 +183,35 @@ class IndependentTruth:
             target = 0.0
             cmd = np.zeros(self._frac.size)
         out, current_end = self._current_loop(state.current_A, cmd)
+        mach = self.machine
+        if mach is not None:                    # the coil's voltage limit
+            out, current_end = mach.coil_current(state.current_A, out)
         if self.delay_substeps:
             seq = np.concatenate((state.delay_line.ravel(), out))
             coil, delay_line = seq[:out.size], seq[out.size:].reshape(-1, 3)
         else:
             coil, delay_line = out, state.delay_line
         H = coil * self.params.turns_per_m
-        P, hem = self.hem.apply(state.hem, H)
-        M, F_mag = self._force(H, P, t_ns * 1e-9)
-        F_dist = self._disturbance(t_ns)
-        x_end, tip, vel = self.rod.propagate(state.x, F_mag + F_dist)
+        if mach is None:
+            P, hem = self.hem.apply(state.hem, H)
+            M, F_mag = self._force(H, P, t_ns * 1e-9)
+            F_dist = self._disturbance(t_ns)
+            x_end, tip, vel = self.rod.propagate(state.x, F_mag + F_dist)
+            edge, ms = tip, None
+        else:                                   # eddy lag, thermal drifts, tip forces
+            ms = state.machine
+            H = mach.rod_field(ms, H)
+            P, hem = self.hem.apply(state.hem, H)
+            M, F_mag = self._force(H, P, t_ns * 1e-9, mach.factors(ms))
+            forces = mach.tip_forces(self.rod, state.x, F_mag, self._disturbance(t_ns), ms)
+            x_end, tip, vel, edge = forces.x_end, forces.tip_m, forces.velocity_m_per_s, \
+                forces.edge_m
+            F_dist = forces.external_N
+            ms = mach.advance(ms, H, coil, forces.edges)
         new = IndependentState(t_ns + self.period_ns, hem, x_end, target, current_end,
-                               delay_line, cmd_in)
+                               delay_line, cmd_in, ms)
         return new, PeriodSamples(tip, vel, H[0::3], M[0::3], F_mag[0::3], F_dist[0::3],
-                                  cmd[0::3], out[0::3])
+                                  cmd[0::3], out[0::3], edge)
 
     def _current_loop(self, i0_A: float, cmd: np.ndarray) -> tuple[np.ndarray, float]:
         """Output current at the 3m instants for di/dt = ω (i_cmd − i) (ω = 0: i = i_cmd).
@@ -204,13 +232,16 @@ class IndependentTruth:
             i = float(out[3 * j + 2])
         return out, i
 
-    def _force(self, H: np.ndarray, P: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """M (A/m) and F_mag = A a1 (M² − M0²) (N) with drifting M0, a1, χ_m, M_R at t_s."""
+    def _force(self, H: np.ndarray, P: np.ndarray, t_s: float,
+               thermal: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> tuple[np.ndarray, ...]:
+        """M (A/m) and F_mag = A a1 (M² − M0²) (N) with drifting M0, a1, χ_m, M_R at t_s;
+        `thermal`: the temperature's (χ_m, a1, M0) factors (plant_sim.physics.thermal)."""
         p, hy = self.params, self.params.hysteresis
-        chi = hy.chi_m * _drift(p, "chi_m", t_s)
+        chi = hy.chi_m * _drift(p, "chi_m", t_s) * thermal[0]
         MR = hy.MR * _drift(p, "MR", t_s)
-        M = p.M0_A_per_m * _drift(p, "M0", t_s) + chi * H + MR * (2.0 * P - 1.0) - self._M_irr0
-        F = self._a_a1 * _drift(p, "a1", t_s) * (M * M - p.M0_A_per_m ** 2)
+        M0 = p.M0_A_per_m * _drift(p, "M0", t_s) * thermal[2]
+        M = M0 + chi * H + MR * (2.0 * P - 1.0) - self._M_irr0
+        F = self._a_a1 * _drift(p, "a1", t_s) * thermal[1] * (M * M - p.M0_A_per_m ** 2)
         return M, F
 
     def _disturbance(self, t_ns: int) -> np.ndarray:

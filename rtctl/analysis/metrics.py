@@ -1,9 +1,11 @@
 """Session metrics from the logs alone (the controller's MCAP and the emulator's truth).
 
-Tracking is judged on the truth: the true tip at every substep node while the schedule plays
-(RUNNING, from its first sample to its last), against r(t − t_start) recomputed from the
-configuration in the log's metadata. The measured error (sensor − reference at the samples)
-is reported beside it. Timing statistics come from the per-cycle records.
+Tracking is judged on the truth: the true cutting edge (the tip less the tool holder's
+deflection; the tip itself when the holder is rigid) at every substep node while the
+schedule plays (RUNNING, from its first sample to its last), against r(t − t_start)
+recomputed from the configuration in the log's metadata. The measured error (sensor −
+reference at the samples) is reported beside it. Timing statistics come from the per-cycle
+records.
 """
 
 from __future__ import annotations
@@ -108,11 +110,14 @@ def truth_metrics(truth: np.ndarray, window_ns: tuple[int, int] | None,
     t0, t1 = window_ns
     sel = (truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)
     tt = (truth["t_ns"][sel] - t0) * 1e-9
-    e = truth["tip_m"][sel] - reference_m(cfg.reference, tt)
+    r = reference_m(cfg.reference, tt)
+    e = truth["cutting_edge_m"][sel] - r          # the edge cuts the part, not the tip
     if e.size == 0:
         return out
     out["truth_rms_error_m"] = float(np.sqrt(np.mean(e * e)))
     out["truth_max_error_m"] = float(np.max(np.abs(e)))
+    e_tip = truth["tip_m"][sel] - r                # where the sensor looks
+    out["truth_tip_rms_error_m"] = float(np.sqrt(np.mean(e_tip * e_tip)))
     out["truth_peak_current_A"] = float(np.max(np.abs(truth["current_A"])))
     out["revolution_rms_error_m"] = revolution_rms(tt, e, cfg)
     return out

@@ -275,9 +275,10 @@ class PlantSimConfig:
                     "sweeps)", "", choices=("independent", "design-model"))
     initial_state: str = _f("paper", "the truth's magnetic state before control, at H = 0 with "
                             "its remanence absorbed in M0 (rod at rest): paper = demagnetized, "
-                            "then +prefield (Section 4.1.1), then 0; demagnetized; saturated",
-                            "",
-                            choices=("paper", "demagnetized", "saturated"))
+                            "then +prefield (Section 4.1.1), then 0; demagnetized; saturated; "
+                            "random = an unknown history seeded by plant_sim.seed (independent "
+                            "truth only)", "",
+                            choices=("paper", "demagnetized", "saturated", "random"))
     prefield_A_per_m: float = _f(0.0, "peak of the paper's pre-field (0 = "
                                  "actuator.current_limit_A × actuator.turns_per_m)", "A/m", 0,
                                  1e8)
@@ -285,6 +286,64 @@ class PlantSimConfig:
                                "density in H_c as Eq. 6 integrates (the design's), dlnHc = a "
                                "density over ln H_c (median coercive field 3.3 instead of 7.7 "
                                "kA/m; independent truth only)", "", choices=("dHc", "dlnHc"))
+    # The machine around the rod (independent truth only; plant_sim.physics.machine). Each
+    # effect is off at its default; the doc gives a typical magnitude and its source.
+    coil_resistance_ohm: float = _f(0.0, "coil resistance: the amplifier needs R i + L di/dt "
+                                    "and heats the coil by R i^2 (typical 2.5: ~1000 turns "
+                                    "of 1 mm copper, 0.13 m a turn)", "ohm", 0, 1e3)
+    coil_inductance_H: float = _f(0.0, "coil inductance (0 = off; typical 0.03: long "
+                                  "solenoid mu0 n^2 l (mu_r A_rod + gap), n = 1e4/m, "
+                                  "l = 0.1 m, mu_r = 5)", "H", 0, 10)
+    amplifier_voltage_limit_V: float = _f(0.0, "amplifier output voltage limit with the coil "
+                                          "inductance: beyond it the current slews at "
+                                          "(V - R i)/L (0 = unlimited; typical 48, a common "
+                                          "servo-amplifier bus)", "V", 0, 1e4)
+    eddy_conductivity_S_per_m: float = _f(0.0, "rod conductivity for the eddy-current lag of "
+                                          "its field, tau = mu0 mu_r sigma a^2/8 (0 = off; "
+                                          "typical 1.7e6: Terfenol-D resistivity ~6e-7 ohm*m, "
+                                          "ETREMA data sheet; a 25 mm rod gives skin depth "
+                                          "17 mm at 100 Hz, tau 0.21 ms)", "S/m", 0, 1e8)
+    eddy_relative_permeability: float = _f(5.0, "rod relative permeability for the eddy lag "
+                                           "(Terfenol-D 3 ... 10, ETREMA data sheet)", "", 1,
+                                           1e3)
+    thermal_resistance_K_per_W: float = _f(0.0, "temperature rise per watt of coil I^2R loss "
+                                           "(0 = off; typical 2: a small air-cooled "
+                                           "actuator)", "K/W", 0, 1e3)
+    thermal_time_constant_s: float = _f(600.0, "thermal time constant R_th C (typical "
+                                        "300 ... 1800: ~0.5 kg of rod and coil, C ~ 300 J/K)",
+                                        "s", 0, 1e6, lo_open=True)
+    thermal_expansion_per_K: float = _f(0.0, "rod thermal expansion (typical 12e-6: "
+                                        "Terfenol-D 11 ... 12 ppm/K, ETREMA data sheet; "
+                                        "~1.1 um/K of tip over 0.1 m)", "1/K", -1e-4, 1e-4)
+    thermal_chi_m_per_K: float = _f(0.0, "relative drift of chi_m with temperature (order of "
+                                    "magnitude 3e-3: anisotropy falls with temperature)",
+                                    "1/K", -0.1, 0.1)
+    thermal_a1_per_K: float = _f(0.0, "relative drift of a1 with temperature (order of "
+                                 "magnitude -3e-3: Terfenol-D's saturation strain falls with "
+                                 "temperature)", "1/K", -0.1, 0.1)
+    thermal_M0_per_K: float = _f(0.0, "relative drift of M0 with temperature (typical "
+                                 "-1.2e-3: NdFeB bias magnet remanence -0.12 %/K)", "1/K",
+                                 -0.1, 0.1)
+    holder_stiffness_N_per_m: float = _f(0.0, "tool-holder stiffness between the sensed tip "
+                                         "and the cutting edge (0 = rigid; typical 1e7 ... "
+                                         "5e7: 10-40 N of cutting force deflect the edge "
+                                         "0.2-4 um the sensor never sees)", "N/m", 0, 1e12)
+    cut_specific_force_N_per_m2: float = _f(0.0, "cutting force along the tool axis per chip "
+                                            "cross-section (0 = off; typical 5e8 for Al-Si "
+                                            "piston alloys: ~20-30 N over the stroke at the "
+                                            "typical feed and depth)", "N/m^2", 0, 1e10)
+    cut_feed_m: float = _f(2e-4, "feed per revolution (chip width; typical 1e-4 ... 3e-4 "
+                           "finishing)", "m", 0, 1e-2, lo_open=True)
+    cut_depth_m: float = _f(2e-4, "depth of cut at the rest position (typical 1e-4 ... 5e-4 "
+                            "finishing)", "m", 0, 1e-2)
+    cut_overlap: float = _f(0.0, "regenerative overlap: the depth less this share of the edge "
+                            "one revolution earlier (0 = round stock each revolution; 1 = "
+                            "full overlap, regenerative chatter's term)", "", 0, 1)
+    delta_e_per_Pa: float = _f(0.0, "Delta-E effect: relative change of Y^M per Pa of "
+                               "compressive stress above the rest prestress (0 = off; "
+                               "typical 2e-8, i.e. 2 %/MPa over the stroke's ~3 MPa; "
+                               "Terfenol-D's modulus moves by tens of percent over 0-20 MPa "
+                               "prestress)", "1/Pa", -1e-6, 1e-6)
 
 
 @dataclass(frozen=True)

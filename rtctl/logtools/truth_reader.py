@@ -31,7 +31,12 @@ from mcap.stream_reader import get_chunk_data_stream
 from rtctl.recording.codec import RecordCodec, decode_generic
 from rtctl.recording.scan import MCAP_MAGIC, LogError, check_mcap_file
 from rtctl.recording.schema import message_class_from_fds
-from rtctl.recording.truth_format import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC
+from rtctl.recording.truth_format import (
+    TRUTH_DTYPE,
+    TRUTH_MESSAGE,
+    TRUTH_TOPIC,
+    fill_missing_fields,
+)
 
 __all__ = ["TruthRead", "read_truth_log"]
 
@@ -84,7 +89,7 @@ class _Decoder:
         try:
             if self.native:
                 return self.codec.decode(payloads)
-            return decode_generic(payloads, self.message_class, TRUTH_DTYPE)[0]
+            return fill_missing_fields(*decode_generic(payloads, self.message_class, TRUTH_DTYPE))
         except Exception as exc:  # noqa: BLE001 - protobuf DecodeError and friends
             raise LogError(f"{self.path}: {TRUTH_TOPIC} messages do not decode: {exc}") from exc
 

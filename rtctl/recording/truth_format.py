@@ -31,8 +31,15 @@ TRUTH_FIELDS = (
     ("current_cmd_A", "<f8", "commanded current after hold, limit and gating, A"),
     ("current_A", "<f8", "amplifier output current, A"),
     ("fault_mask", "<u4", "active injected faults, bit i = rtctl.config.FAULT_KINDS[i]"),
+    ("cutting_edge_m", "<f8", "true cutting-edge position above rest (the tip less the "
+     "tool holder's deflection under the cutting force; the tip when the holder is rigid): "
+     "what tracking is judged on, m. Absent from older logs: their readers take tip_m"),
 )
 TRUTH_DTYPE = np.dtype([(name, typ) for name, typ, _ in TRUTH_FIELDS])
+
+#: Fields added after the first format, each with the field an older log's reader takes
+#: instead (the values it stood for then).
+TRUTH_FIELD_FALLBACKS = {"cutting_edge_m": "tip_m"}
 
 
 def truth_codec() -> RecordCodec:
@@ -40,11 +47,34 @@ def truth_codec() -> RecordCodec:
     return RecordCodec(TRUTH_DTYPE, TRUTH_MESSAGE)
 
 
+def fill_missing_fields(records: np.ndarray, missing: list[str] | tuple[str, ...]) -> np.ndarray:
+    """Records of a log written before a field existed: each missing field of
+    TRUTH_FIELD_FALLBACKS takes its fallback's values (in place; returns `records`)."""
+    for name in missing:
+        source = TRUTH_FIELD_FALLBACKS.get(name)
+        if source is not None and source not in missing:
+            records[name] = records[source]
+    return records
+
+
+def schema_missing_fields(schema_data: bytes, schema_name: str) -> list[str]:
+    """TRUTH_DTYPE fields the file's `/truth` schema does not have (an older format)."""
+    from rtctl.recording.schema import message_class_from_fds
+
+    known = message_class_from_fds(schema_data, schema_name).DESCRIPTOR.fields_by_name
+    return [name for name in TRUTH_DTYPE.names if name not in known]
+
+
 def read_truth(path: str | Path) -> np.ndarray:
     """All `/truth` records of an intact file as a TRUTH_DTYPE array (tests and analysis;
-    `rtctl.logtools.truth_reader` reads damaged files too)."""
+    `rtctl.logtools.truth_reader` reads damaged files too). A log of an older format gets
+    its missing fields from TRUTH_FIELD_FALLBACKS."""
     from mcap.reader import make_reader
 
+    datas, missing = [], []
     with open(path, "rb") as f:
-        datas = [msg.data for _, _, msg in make_reader(f).iter_messages(topics=[TRUTH_TOPIC])]
-    return truth_codec().decode(datas)
+        for schema, _, msg in make_reader(f).iter_messages(topics=[TRUTH_TOPIC]):
+            if not datas and schema is not None:
+                missing = schema_missing_fields(schema.data, schema.name)
+            datas.append(msg.data)
+    return fill_missing_fields(truth_codec().decode(datas), missing)
