@@ -14,9 +14,11 @@ from rtctl.protocol.builders import (
     build_control,
     build_controller_heartbeat,
     build_current_command,
+    build_sync,
     build_tip_position,
     current_uA_from_A,
     encode_frame,
+    lookahead_raws,
     next_counter,
     quantize_position_nm,
     time_us_from_ns,
@@ -27,6 +29,7 @@ from rtctl.protocol.decoder import (
     REJECT_KINDS,
     FrameDecoder,
     RejectKind,
+    lookahead_currents_A,
 )
 from rtctl.protocol.encoder import FrameEncoder
 from rtctl.protocol.frames import (
@@ -40,11 +43,14 @@ from rtctl.protocol.frames import (
     CurrentCommandFrame,
     Decoded,
     Frame,
+    SyncFrame,
     TipPositionFrame,
 )
 from rtctl.protocol.markdown import render_protocol_markdown
 from rtctl.protocol.poll import nonblocking_poll
 from rtctl.protocol.spec import (
+    LOOKAHEAD_CAPACITY,
+    LOOKAHEAD_UNIT_UA,
     MESSAGE_KINDS,
     MessageKind,
     MessageSpec,
@@ -58,6 +64,8 @@ from rtctl.protocol.spec import (
 
 __all__ = [
     "DEFAULT_MAX_COUNTER_DELTA",
+    "LOOKAHEAD_CAPACITY",
+    "LOOKAHEAD_UNIT_UA",
     "MESSAGE_KINDS",
     "REJECT_KINDS",
     "AmplifierMode",
@@ -77,11 +85,13 @@ __all__ = [
     "Protocol",
     "ProtocolIds",
     "RejectKind",
+    "SyncFrame",
     "TipPositionFrame",
     "build_amplifier_status",
     "build_control",
     "build_controller_heartbeat",
     "build_current_command",
+    "build_sync",
     "build_tip_position",
     "current_uA_from_A",
     "default_dbc_path",
@@ -89,6 +99,8 @@ __all__ = [
     "encode_frame",
     "load_dbc",
     "load_protocol",
+    "lookahead_currents_A",
+    "lookahead_raws",
     "next_counter",
     "nonblocking_poll",
     "quantize_position_nm",

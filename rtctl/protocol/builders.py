@@ -25,10 +25,17 @@ from rtctl.protocol.frames import (
     ControllerState,
     Frame,
 )
-from rtctl.protocol.spec import MessageKind, MessageSpec, Protocol
+from rtctl.protocol.spec import (
+    LOOKAHEAD_CAPACITY,
+    LOOKAHEAD_UNIT_UA,
+    MessageKind,
+    MessageSpec,
+    Protocol,
+)
 
 INT32_MIN = -(1 << 31)
 INT32_MAX = (1 << 31) - 1
+INT16_MIN, INT16_MAX = -(1 << 15), (1 << 15) - 1
 TIME_US_MODULUS = 1 << 32
 
 
@@ -67,6 +74,33 @@ def current_uA_from_A(current_A: float) -> int:
     if not math.isfinite(current_A):
         raise ValueError(f"current must be finite, got {current_A!r}")
     return round(current_A * 1e6)
+
+
+def lookahead_raws(current_uA: int, lookahead_A, capacity: int,
+                   saturate: bool = False) -> tuple[int, ...]:
+    """(n, d_1, …, d_capacity): the look-ahead setpoints as differences in 64 µA units, each
+    from the previous *quantized* setpoint (so rounding does not accumulate), unused slots 0.
+
+    More setpoints than `capacity` raise ValueError. A difference outside int16 (±2.097 A in
+    one period) raises ValueError, or with `saturate` is clipped (the hot path's choice: the
+    amplifier then plays a setpoint nearer the last one, only through a stall)."""
+    n = len(lookahead_A)
+    if n > capacity:
+        raise ValueError(f"{n} look-ahead setpoints, the frame carries at most {capacity}")
+    deltas = [0] * capacity
+    uA = current_uA
+    for i, target_A in enumerate(lookahead_A):
+        d = round((current_uA_from_A(target_A) - uA) / LOOKAHEAD_UNIT_UA)
+        if d < INT16_MIN or d > INT16_MAX:
+            if not saturate:
+                most_A = INT16_MAX * LOOKAHEAD_UNIT_UA / 1e6
+                raise ValueError(f"look-ahead setpoint {i + 1} ({target_A!r} A) is "
+                                 f"{(d * LOOKAHEAD_UNIT_UA) / 1e6:.3f} A from the one before; "
+                                 f"a frame carries at most ±{most_A:.3f} A")
+            d = min(max(d, INT16_MIN), INT16_MAX)
+        deltas[i] = d
+        uA += d * LOOKAHEAD_UNIT_UA
+    return (n, *deltas)
 
 
 def _fd_field(spec: MessageSpec, value: int | None, name: str) -> tuple[int, ...]:
@@ -111,11 +145,14 @@ def build_tip_position(
     sensor_fault: bool = False,
     counter: int,
     sample_time_us: int | None = None,
+    sample_tag: int = 0,
 ) -> Frame:
     """TipPosition (classic) or TipPosition_FD frame (sensor -> controller).
 
     position_nm: tip displacement, int32 nm (see `quantize_position_nm`).
     sample_time_us: sensor sample time, µs mod 2^32, required iff protocol.fd.
+    sample_tag: sync mode, the sync_counter of the SYNC sampled on; free-running, the sample
+    time in µs mod 2^16 (0..65535).
     """
     spec = protocol.specs[MessageKind.TIP_POSITION]
     raws = (
@@ -125,6 +162,7 @@ def build_tip_position(
         int(bool(saturated)),
         int(bool(sensor_fault)),
         operator.index(position_nm),
+        operator.index(sample_tag),
         *_fd_field(spec, sample_time_us, "sample_time_us"),
     )
     return encode_frame(protocol, spec, raws)
@@ -138,19 +176,26 @@ def build_current_command(
     mode: AmplifierMode | int,
     counter: int,
     command_time_us: int | None = None,
+    lookahead_A: tuple[float, ...] = (),
 ) -> Frame:
     """CurrentCommand (classic) or CurrentCommand_FD frame (controller -> amplifier).
 
     current_A: coil current setpoint (A), sent as round(current_A * 1e6) µA, |I| <= 25 A.
     command_time_us: controller cycle time, µs mod 2^32, required iff protocol.fd.
+    lookahead_A: the next setpoints (A), one period apart, that the amplifier plays if no
+    command arrives in time (at most 1 classic, 4 FD; `lookahead_raws`).
     """
     spec = protocol.specs[MessageKind.CURRENT_COMMAND]
+    current_uA = current_uA_from_A(current_A)
+    n, *deltas = lookahead_raws(current_uA, tuple(lookahead_A), LOOKAHEAD_CAPACITY[spec.is_fd])
     raws = (
         0,
         operator.index(counter),
         int(bool(enable)),
         _enum_raw(mode, AmplifierMode),
-        current_uA_from_A(current_A),
+        current_uA,
+        n,
+        *deltas,
         *_fd_field(spec, command_time_us, "command_time_us"),
     )
     return encode_frame(protocol, spec, raws)
@@ -163,8 +208,12 @@ def build_amplifier_status(
     state: AmplifierState | int,
     fault_code: int,
     counter: int,
+    lookahead_active: bool = False,
+    lookahead_played: int = 0,
 ) -> Frame:
-    """AmplifierStatus heartbeat (amplifier -> controller). measured_current_A in A."""
+    """AmplifierStatus heartbeat (amplifier -> controller). measured_current_A in A;
+    lookahead_active: the last period was played from the look-ahead buffer;
+    lookahead_played: such periods since power-up, modulo 256."""
     spec = protocol.specs[MessageKind.AMPLIFIER_STATUS]
     raws = (
         0,
@@ -172,8 +221,17 @@ def build_amplifier_status(
         _enum_raw(state, AmplifierState),
         current_uA_from_A(measured_current_A),
         operator.index(fault_code),
+        int(bool(lookahead_active)),
+        operator.index(lookahead_played),
     )
     return encode_frame(protocol, spec, raws)
+
+
+def build_sync(protocol: Protocol, sync_counter: int, *, counter: int) -> Frame:
+    """Sync (controller -> sensor and amplifier): cycle index modulo 2^16."""
+    spec = protocol.specs[MessageKind.SYNC]
+    return encode_frame(protocol, spec, (0, operator.index(counter),
+                                         operator.index(sync_counter)))
 
 
 def build_controller_heartbeat(

@@ -48,9 +48,14 @@ def frame_time_s(
     return nominal / nominal_bit_rate_bps + data / data_bit_rate_bps
 
 
+#: Payload of the Sync frame (bytes): CRC, counter, 16-bit cycle counter.
+SYNC_LENGTH_BYTES = 4
+
+
 @dataclass(frozen=True, slots=True)
 class LoadCase:
-    """A bus-load scenario: per-cycle data frames at `loop_rate_Hz`, heartbeats at their rate."""
+    """A bus-load scenario: per-cycle data frames at `loop_rate_Hz` (plus a Sync frame a
+    cycle when `sync`, FD like the data frames), heartbeats at their rate."""
 
     label: str
     loop_rate_Hz: float
@@ -61,6 +66,7 @@ class LoadCase:
     data_frames_per_cycle: int = 2  # TipPosition + CurrentCommand
     heartbeat_rate_Hz: float = 100.0  # AmplifierStatus and ControllerHeartbeat, each
     heartbeats: int = 2
+    sync: bool = False
 
 
 def bus_load(case: LoadCase) -> float:
@@ -70,17 +76,25 @@ def bus_load(case: LoadCase) -> float:
         case.data_bit_rate_bps,
     )
     heartbeat = frame_time_s(8, False, case.nominal_bit_rate_bps, case.nominal_bit_rate_bps)
-    return (case.loop_rate_Hz * case.data_frames_per_cycle * data
+    sync = frame_time_s(SYNC_LENGTH_BYTES, case.data_frames_fd, case.nominal_bit_rate_bps,
+                        case.data_bit_rate_bps) if case.sync else 0.0
+    return (case.loop_rate_Hz * (case.data_frames_per_cycle * data + sync)
             + case.heartbeat_rate_Hz * case.heartbeats * heartbeat)
 
 
 def standard_load_cases() -> tuple[LoadCase, ...]:
-    """The scenarios documented in docs/protocol.md."""
+    """The scenarios documented in docs/protocol.md. Both data frames are counted at the
+    longer one's length (CurrentCommand_FD, 20 B): the worst case, as the load check does."""
     return (
         LoadCase("2 kHz, classic, 1 Mbit/s", 2000.0, False, 8, 1e6, 1e6),
+        LoadCase("2 kHz, classic, 1 Mbit/s, sync", 2000.0, False, 8, 1e6, 1e6, sync=True),
         LoadCase("3 kHz, classic, 1 Mbit/s", 3000.0, False, 8, 1e6, 1e6),
+        LoadCase("3 kHz, classic, 1 Mbit/s, sync", 3000.0, False, 8, 1e6, 1e6, sync=True),
         LoadCase("5 kHz, classic, 1 Mbit/s", 5000.0, False, 8, 1e6, 1e6),
-        LoadCase("5 kHz, FD 12 B, 1/2 Mbit/s", 5000.0, True, 12, 1e6, 2e6),
-        LoadCase("5 kHz, FD 12 B, 1/5 Mbit/s", 5000.0, True, 12, 1e6, 5e6),
-        LoadCase("5 kHz, FD 12 B, 1/8 Mbit/s", 5000.0, True, 12, 1e6, 8e6),
+        LoadCase("2 kHz, FD 20 B, 1/5 Mbit/s, sync", 2000.0, True, 20, 1e6, 5e6, sync=True),
+        LoadCase("5 kHz, FD 20 B, 1/2 Mbit/s", 5000.0, True, 20, 1e6, 2e6),
+        LoadCase("5 kHz, FD 20 B, 1/5 Mbit/s", 5000.0, True, 20, 1e6, 5e6),
+        LoadCase("5 kHz, FD 20 B, 1/5 Mbit/s, sync", 5000.0, True, 20, 1e6, 5e6, sync=True),
+        LoadCase("5 kHz, FD 20 B, 1/8 Mbit/s", 5000.0, True, 20, 1e6, 8e6),
+        LoadCase("5 kHz, FD 20 B, 1/8 Mbit/s, sync", 5000.0, True, 20, 1e6, 8e6, sync=True),
     )

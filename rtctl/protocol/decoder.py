@@ -5,7 +5,7 @@ the counters of accepted and rejected frames.
 
 Checks, in this order (the first failing check decides the rejection kind):
 
-1. `unknown_id`   -- extended (29-bit) ID, or an 11-bit ID that is not one of the five.
+1. `unknown_id`   -- extended (29-bit) ID, or an 11-bit ID that is not one of the six.
 2. `wrong_format` -- FD flag differs from the message's (an FD frame where a classic one
    is expected or vice versa), or a remote / error frame.
 3. `bad_length`   -- payload length differs from the DBC length.
@@ -42,9 +42,10 @@ from rtctl.protocol.frames import (
     ControllerState,
     CurrentCommandFrame,
     Decoded,
+    SyncFrame,
     TipPositionFrame,
 )
-from rtctl.protocol.spec import MESSAGE_KINDS, Protocol
+from rtctl.protocol.spec import LOOKAHEAD_UNIT_UA, MESSAGE_KINDS, Protocol
 
 
 class RejectKind(IntEnum):
@@ -96,7 +97,7 @@ def _control(raws: list[int], counter: int, lost: int, t_s: float) -> ControlFra
 
 
 def _tip_position(raws: list[int], counter: int, lost: int, t_s: float) -> TipPositionFrame:
-    _crc, _ctr, valid, saturated, fault, position_nm, *fd = raws
+    _crc, _ctr, valid, saturated, fault, position_nm, tag, *fd = raws
     return TipPositionFrame(
         position_nm,
         position_nm / 1e9,
@@ -107,29 +108,43 @@ def _tip_position(raws: list[int], counter: int, lost: int, t_s: float) -> TipPo
         counter,
         lost,
         t_s,
+        tag,
     )
 
 
+def lookahead_currents_A(current_uA: int, n: int, deltas: list[int]) -> tuple[float, ...]:
+    """The look-ahead setpoints (A) of a CurrentCommand: running sums of the first n
+    differences (64 µA units) from current_uA."""
+    out, uA = [], current_uA
+    for d in deltas[:n]:
+        uA += d * LOOKAHEAD_UNIT_UA
+        out.append(uA / 1e6)
+    return tuple(out)
+
+
 def _current_command(raws: list[int], counter: int, lost: int, t_s: float) -> CurrentCommandFrame:
-    _crc, _ctr, enable, mode, current_uA, *fd = raws
+    _crc, _ctr, enable, mode, current_uA, n, d1, *fd = raws
+    deltas = [d1, *fd[:3]]
     return CurrentCommandFrame(
         current_uA,
         current_uA / 1e6,
         enable == 1,
         _MODES[mode],
-        fd[0] if fd else None,
+        fd[3] if fd else None,
         counter,
         lost,
         t_s,
+        lookahead_currents_A(current_uA, n, deltas),
     )
 
 
 def _amplifier_status(
     raws: list[int], counter: int, lost: int, t_s: float
 ) -> AmplifierStatusFrame:
-    _crc, _ctr, state, current_uA, fault_code = raws
+    _crc, _ctr, state, current_uA, fault_code, active, played = raws
     return AmplifierStatusFrame(
-        current_uA, current_uA / 1e6, _AMP_STATES[state], fault_code, counter, lost, t_s
+        current_uA, current_uA / 1e6, _AMP_STATES[state], fault_code, counter, lost, t_s,
+        active == 1, played,
     )
 
 
@@ -140,9 +155,13 @@ def _controller_heartbeat(
     return ControllerHeartbeatFrame(_CTRL_STATES[state], fault_code, counter, lost, t_s)
 
 
+def _sync(raws: list[int], counter: int, lost: int, t_s: float) -> SyncFrame:
+    return SyncFrame(raws[2], counter, lost, t_s)
+
+
 # Converters in MESSAGE_KINDS order.
 _CONVERTERS = (_control, _tip_position, _current_command, _amplifier_status,
-               _controller_heartbeat)
+               _controller_heartbeat, _sync)
 
 
 class FrameDecoder:

@@ -96,6 +96,7 @@ class TipPositionFrame(NamedTuple):
     counter: int
     frames_lost: int
     rx_timestamp_s: float
+    sample_tag: int = 0     # sync mode: SYNC counter sampled on; free-running: µs mod 2^16
 
 
 class CurrentCommandFrame(NamedTuple):
@@ -113,15 +114,30 @@ class CurrentCommandFrame(NamedTuple):
     counter: int
     frames_lost: int
     rx_timestamp_s: float
+    lookahead_A: tuple[float, ...] = ()   # the next setpoints after current_A (A)
 
 
 class AmplifierStatusFrame(NamedTuple):
-    """Decoded AmplifierStatus. measured_current_A = measured_current_uA * 1e-6."""
+    """Decoded AmplifierStatus. measured_current_A = measured_current_uA * 1e-6.
+
+    lookahead_active: the period before the report was played from the look-ahead buffer;
+    lookahead_played: such periods since power-up, modulo 256."""
 
     measured_current_uA: int
     measured_current_A: float
     state: AmplifierState
     fault_code: int
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+    lookahead_active: bool = False
+    lookahead_played: int = 0
+
+
+class SyncFrame(NamedTuple):
+    """Decoded Sync: the controller's cycle index modulo 2^16."""
+
+    sync_counter: int
     counter: int
     frames_lost: int
     rx_timestamp_s: float
@@ -143,4 +159,5 @@ Decoded = (
     | CurrentCommandFrame
     | AmplifierStatusFrame
     | ControllerHeartbeatFrame
+    | SyncFrame
 )

@@ -1,4 +1,4 @@
-"""Loading the DBC into a `Protocol`: the five active messages at configured IDs.
+"""Loading the DBC into a `Protocol`: the six active messages at configured IDs.
 
 `load_protocol(ids, fd)` reads `rtctl.dbc` (package data), picks the classic or CAN FD
 variant of the two data frames, re-addresses every message to `ids`, checks that the DBC
@@ -30,8 +30,8 @@ MESSAGE_KINDS: tuple[str, ...] = (
     "CurrentCommand",
     "AmplifierStatus",
     "ControllerHeartbeat",
+    "Sync",
 )
-
 
 
 class MessageKind(IntEnum):
@@ -42,37 +42,55 @@ class MessageKind(IntEnum):
     CURRENT_COMMAND = 2
     AMPLIFIER_STATUS = 3
     CONTROLLER_HEARTBEAT = 4
+    SYNC = 5
 
 
 # Signal order of the raw value tuples, per DBC message. Must equal the DBC's signal set.
 SIGNAL_ORDER: dict[str, tuple[str, ...]] = {
     "Control": ("crc", "counter", "command"),
-    "TipPosition": ("crc", "counter", "valid", "saturated", "sensor_fault", "position_nm"),
+    "TipPosition": ("crc", "counter", "valid", "saturated", "sensor_fault", "position_nm",
+                    "sample_tag"),
     "TipPosition_FD": (
-        "crc", "counter", "valid", "saturated", "sensor_fault", "position_nm", "sample_time_us",
+        "crc", "counter", "valid", "saturated", "sensor_fault", "position_nm", "sample_tag",
+        "sample_time_us",
     ),
-    "CurrentCommand": ("crc", "counter", "enable", "mode", "current_uA"),
-    "CurrentCommand_FD": ("crc", "counter", "enable", "mode", "current_uA", "command_time_us"),
-    "AmplifierStatus": ("crc", "counter", "state", "measured_current_uA", "fault_code"),
+    "CurrentCommand": ("crc", "counter", "enable", "mode", "current_uA", "lookahead_n",
+                       "lookahead1_64uA"),
+    "CurrentCommand_FD": ("crc", "counter", "enable", "mode", "current_uA", "lookahead_n",
+                          "lookahead1_64uA", "lookahead2_64uA", "lookahead3_64uA",
+                          "lookahead4_64uA", "command_time_us"),
+    "AmplifierStatus": ("crc", "counter", "state", "measured_current_uA", "fault_code",
+                        "lookahead_active", "lookahead_played"),
     "ControllerHeartbeat": ("crc", "counter", "state", "fault_code"),
+    "Sync": ("crc", "counter", "sync_counter"),
+    "Sync_FD": ("crc", "counter", "sync_counter"),
 }
+
+#: Look-ahead setpoints a CurrentCommand carries: one in the classic frame's spare 16 bits,
+#: four in the 20-byte FD frame (docs/protocol.md, "Look-ahead").
+LOOKAHEAD_CAPACITY = {False: 1, True: 4}
+#: Unit of a look-ahead difference on the wire, µA (64 µA: ±2.097 A per period in int16).
+LOOKAHEAD_UNIT_UA = 64
 
 # CAN FD variant of each per-cycle data frame (sent at the classic message's ID when fd=True).
 FD_VARIANTS: dict[str, str] = {
     "TipPosition": "TipPosition_FD",
     "CurrentCommand": "CurrentCommand_FD",
+    "Sync": "Sync_FD",
 }
 
 
 @dataclass(frozen=True, slots=True)
 class ProtocolIds:
-    """11-bit arbitration IDs of the five messages (lower ID = higher bus priority)."""
+    """11-bit arbitration IDs of the six messages (lower ID = higher bus priority; SYNC
+    highest, as in CANopen)."""
 
     control_id: int = 0x100
     tip_position_id: int = 0x110
     current_command_id: int = 0x120
     amplifier_status_id: int = 0x130
     controller_heartbeat_id: int = 0x140
+    sync_id: int = 0x080
 
     def __post_init__(self) -> None:
         values = [getattr(self, f.name) for f in fields(self)]
@@ -110,7 +128,7 @@ class MessageSpec:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Protocol:
-    """The loaded protocol. `database` holds the five active messages at the configured IDs.
+    """The loaded protocol. `database` holds the six active messages at the configured IDs.
 
     Compared and hashed by identity (eq=False): two loads are distinct objects.
     """
@@ -165,9 +183,11 @@ def _check_e2e_slots(layout: MessageLayout) -> None:
 
 
 def ids_from_can_config(can_cfg) -> ProtocolIds:
-    """ProtocolIds from a `[can]` configuration section (anything with the five *_id fields)."""
+    """ProtocolIds from a `[can]` configuration section (anything with the *_id fields;
+    sync_id defaults to 0x080 when the section has none)."""
     return ProtocolIds(can_cfg.control_id, can_cfg.tip_position_id, can_cfg.current_command_id,
-                       can_cfg.amplifier_status_id, can_cfg.controller_heartbeat_id)
+                       can_cfg.amplifier_status_id, can_cfg.controller_heartbeat_id,
+                       getattr(can_cfg, "sync_id", 0x080))
 
 
 def load_protocol(

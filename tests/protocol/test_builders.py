@@ -21,9 +21,11 @@ from rtctl.protocol import (
     build_control,
     build_controller_heartbeat,
     build_current_command,
+    build_sync,
     build_tip_position,
     current_uA_from_A,
     load_protocol,
+    lookahead_raws,
     next_counter,
     quantize_position_nm,
     time_us_from_ns,
@@ -100,9 +102,51 @@ def test_golden_tip_position_fd(protocol_fd):
 
 def test_golden_current_command_fd(protocol_fd):
     # -1 uA = 0xFFFFFFFF; counter 3 + enable + CURRENT -> 0x33; time 0xDEADBEEF
+    # bytes 10..18: lookahead_n 0 and four zero differences (20-byte frame)
     frame = build_current_command(protocol_fd, -1e-6, enable=True, mode=1, counter=3,
                                   command_time_us=0xDEADBEEF)
-    _assert_golden(frame, 0x120, 0x39, "33 FF FF FF FF EF BE AD DE 00 00", is_fd=True)
+    _assert_golden(frame, 0x120, 0xDD, "33 FF FF FF FF EF BE AD DE 00 00" + " 00" * 8,
+                   is_fd=True)
+
+
+def test_golden_current_command_lookahead(protocol):
+    # counter 2 + enable + CURRENT + lookahead_n (bit 15) -> 0xB2; 1 A = 0x000F4240;
+    # look-ahead 1.000064 A = +1 unit of 64 uA in bytes 6..7
+    frame = build_current_command(protocol, 1.0, enable=True, mode=1, counter=2,
+                                  lookahead_A=(1.000064,))
+    _assert_golden(frame, 0x120, 0x77, "B2 40 42 0F 00 01 00")
+
+
+def test_golden_sync(protocol):
+    # counter 7 in bits 8..11; sync_counter 0xBEEF in bytes 2..3; a 4-byte frame at 0x080
+    frame = build_sync(protocol, 0xBEEF, counter=7)
+    _assert_golden(frame, 0x080, 0x5B, "07 EF BE")
+
+
+def test_golden_amplifier_status_lookahead(protocol):
+    # as test_golden_amplifier_status plus lookahead_active (bit 14) and 200 played (byte 7)
+    frame = build_amplifier_status(protocol, 0.25, state=AmplifierState.FAULT, fault_code=0x2A,
+                                   counter=7, lookahead_active=True, lookahead_played=200)
+    _assert_golden(frame, 0x130, 0x37, "67 90 D0 03 00 2A C8")
+
+
+def test_golden_tip_position_sample_tag(protocol):
+    # as test_golden_at_custom_id's body at 0x110, sample_tag 0xABCD in bytes 6..7
+    frame = build_tip_position(protocol, -123456, valid=True, counter=5, sample_tag=0xABCD)
+    _assert_golden(frame, 0x110, 0x4B, "15 C0 1D FE FF CD AB")
+
+
+def test_lookahead_differences_do_not_accumulate_rounding():
+    # each difference is taken from the previous quantized setpoint: 4 steps of 100 uA
+    # (1.5625 units each) end within half a unit of 400 uA (rounding each step alone: 512)
+    n, *d = lookahead_raws(0, tuple(1e-4 * i for i in range(1, 5)), 4)
+    assert n == 4
+    assert abs(sum(d) * 64 - 400) <= 32
+    with pytest.raises(ValueError, match="at most 1"):
+        lookahead_raws(0, (0.0, 0.0), 1)
+    with pytest.raises(ValueError, match="from the one before"):
+        lookahead_raws(0, (2.2,), 1)
+    assert lookahead_raws(0, (2.2,), 1, saturate=True) == (1, 32767)
 
 
 def test_golden_at_custom_id():

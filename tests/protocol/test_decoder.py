@@ -68,7 +68,7 @@ def test_reject_kind_names_and_order():
                             "stale_repeat", "out_of_range", "wrong_format")
     d = FrameDecoder(CLASSIC)
     assert d.counts.dtype == np.int64 and d.counts.shape == (7,)
-    assert d.accepted.shape == (5,)
+    assert d.accepted.shape == (6,)
 
 
 # ----------------------------------------------------------------------------- round trips
@@ -126,7 +126,7 @@ def test_roundtrip_heartbeat_and_control(state, fault_code, command, counter, fd
     ctl = d.decode(to_can_message(build_control(p, command, counter=counter)))
     assert hb == ControllerHeartbeatFrame(state, fault_code, counter, 0, 0.0)
     assert ctl == ControlFrame(command, counter, 0, 0.0)
-    assert list(d.accepted) == [1, 0, 0, 0, 1] and not d.counts.any()
+    assert list(d.accepted) == [1, 0, 0, 0, 1, 0] and not d.counts.any()
 
 
 # -------------------------------------------------------------------- each rejection kind
@@ -151,9 +151,9 @@ SCENARIOS = {
     "counter_jump": (RejectKind.COUNTER_JUMP, lambda: [tip(0), tip(4)]),
     "stale_repeat": (RejectKind.STALE_REPEAT, lambda: [tip(6), tip(6)]),
     "out_of_range_enum": (RejectKind.OUT_OF_RANGE, lambda: [
-        crafted(CLASSIC, "CurrentCommand", [0, 0, 1, 3, 0])]),
+        crafted(CLASSIC, "CurrentCommand", [0, 0, 1, 3, 0, 0, 0])]),
     "out_of_range_value": (RejectKind.OUT_OF_RANGE, lambda: [
-        crafted(CLASSIC, "CurrentCommand", [0, 0, 1, 1, 25_000_001])]),
+        crafted(CLASSIC, "CurrentCommand", [0, 0, 1, 1, 25_000_001, 0, 0])]),
     "out_of_range_state": (RejectKind.OUT_OF_RANGE, lambda: [
         crafted(CLASSIC, "ControllerHeartbeat", [0, 0, 5, 0])]),
     "wrong_format_fd_flag": (RejectKind.WRONG_FORMAT, lambda: [
@@ -253,7 +253,7 @@ def test_out_of_range_frame_still_advances_reference():
     d = FrameDecoder(CLASSIC, max_counter_delta=1)
     assert d.decode(to_can_message(build_current_command(CLASSIC, 0.0, enable=True, mode=1,
                                                          counter=0))) is not None
-    assert d.decode(crafted(CLASSIC, "CurrentCommand", [0, 1, 1, 3, 0])) is None
+    assert d.decode(crafted(CLASSIC, "CurrentCommand", [0, 1, 1, 3, 0, 0, 0])) is None
     nxt = d.decode(to_can_message(build_current_command(CLASSIC, 0.0, enable=True, mode=1,
                                                         counter=2)))
     assert nxt is not None and nxt.frames_lost == 0
@@ -273,11 +273,11 @@ def test_counters_are_per_message_and_reset():
     d = FrameDecoder(CLASSIC, max_counter_delta=1)
     hb = to_can_message(build_controller_heartbeat(CLASSIC, 0, fault_code=0, counter=9))
     assert d.decode(tip(0)) is not None and d.decode(hb) is not None
-    assert d.last_counters == (-1, 0, -1, -1, 9)
+    assert d.last_counters == (-1, 0, -1, -1, 9, -1)
     d.reset()
-    assert d.last_counters == (-1,) * 5
+    assert d.last_counters == (-1,) * 6
     assert d.decode(tip(0)) is not None  # no reference after reset: accepted
-    assert list(d.accepted) == [0, 2, 0, 0, 1]
+    assert list(d.accepted) == [0, 2, 0, 0, 1, 0]
 
 
 @pytest.mark.parametrize("bad", [0, 16])

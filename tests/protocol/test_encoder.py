@@ -18,6 +18,7 @@ from rtctl.protocol import (
     build_control,
     build_controller_heartbeat,
     build_current_command,
+    build_sync,
     build_tip_position,
     load_protocol,
     to_can_message,
@@ -34,21 +35,31 @@ def _random_cases(rng, fd: bool, n: int):
         nm = int(rng.integers(-(2**31), 2**31))
         v, s, f = (int(b) for b in rng.integers(0, 2, 3))
         t = int(rng.integers(0, 2**32))
-        raws = (c, v, s, f, nm) + ((t,) if fd else ())
-        yield MessageKind.TIP_POSITION, raws, lambda p, c=c, v=v, s=s, f=f, nm=nm, t=t: (
+        tag = int(rng.integers(0, 2**16))
+        raws = (c, v, s, f, nm, tag) + ((t,) if fd else ())
+        yield MessageKind.TIP_POSITION, raws, lambda p, c=c, v=v, s=s, f=f, nm=nm, t=t, tag=tag: (
             build_tip_position(p, nm, valid=v, saturated=s, sensor_fault=f, counter=c,
-                               sample_time_us=t if fd else None))
-        ua = int(rng.integers(-25_000_000, 25_000_001))
+                               sample_time_us=t if fd else None, sample_tag=tag))
+        ua = int(rng.integers(-20_000_000, 20_000_001))
         en, mode = int(rng.integers(0, 2)), int(rng.integers(0, len(AmplifierMode)))
-        raws = (c, en, mode, ua) + ((t,) if fd else ())
-        yield MessageKind.CURRENT_COMMAND, raws, lambda p, c=c, en=en, mode=mode, ua=ua, t=t: (
-            build_current_command(p, ua / 1e6, enable=en, mode=mode, counter=c,
-                                  command_time_us=t if fd else None))
+        cap = 4 if fd else 1
+        n_la = int(rng.integers(0, cap + 1))
+        deltas = [int(d) for d in rng.integers(-(2**15), 2**15, n_la)] + [0] * (cap - n_la)
+        la = tuple((ua + 64 * sum(deltas[:i + 1])) / 1e6 for i in range(n_la))
+        raws = (c, en, mode, ua, n_la, *deltas) + ((t,) if fd else ())
+        yield MessageKind.CURRENT_COMMAND, raws, (
+            lambda p, c=c, en=en, mode=mode, ua=ua, t=t, la=la: build_current_command(
+                p, ua / 1e6, enable=en, mode=mode, counter=c,
+                command_time_us=t if fd else None, lookahead_A=la))
         st, code = int(rng.integers(0, len(AmplifierState))), int(rng.integers(0, 256))
         mua = int(rng.integers(-(2**31), 2**31))
-        yield MessageKind.AMPLIFIER_STATUS, (c, st, mua, code), (
-            lambda p, c=c, st=st, mua=mua, code=code: build_amplifier_status(
-                p, mua / 1e6, state=st, fault_code=code, counter=c))
+        act, played = int(rng.integers(0, 2)), int(rng.integers(0, 256))
+        yield MessageKind.AMPLIFIER_STATUS, (c, st, mua, code, act, played), (
+            lambda p, c=c, st=st, mua=mua, code=code, act=act, played=played:
+            build_amplifier_status(p, mua / 1e6, state=st, fault_code=code, counter=c,
+                                   lookahead_active=act, lookahead_played=played))
+        sc = int(rng.integers(0, 2**16))
+        yield MessageKind.SYNC, (c, sc), lambda p, c=c, sc=sc: build_sync(p, sc, counter=c)
         cs = int(rng.integers(0, len(ControllerState)))
         yield MessageKind.CONTROLLER_HEARTBEAT, (c, cs, code), (
             lambda p, c=c, cs=cs, code=code: build_controller_heartbeat(
@@ -73,14 +84,15 @@ def test_encoder_bytes_equal_builders(fd):
         assert [getattr(msg, f) for f in fields] == [getattr(ref, f) for f in fields]
         assert bytes(msg.data) == bytes(ref.data)
         n += 1
-    assert n == 1500
+    assert n == 1800
 
 
 @pytest.mark.parametrize("raws, where", [
-    ((16, 1, 0, 0), "counter"),                      # 4-bit counter: no silent wrap
-    ((0, 1, 3, 0), "mode"),                          # not an AmplifierMode
-    ((0, 1, 0, 25_000_001), "current_uA"),           # beyond the DBC's ±25 A
-    ((0, 2, 0, 0), "enable"),
+    ((16, 1, 0, 0, 0, 0), "counter"),                # 4-bit counter: no silent wrap
+    ((0, 1, 3, 0, 0, 0), "mode"),                    # not an AmplifierMode
+    ((0, 1, 0, 25_000_001, 0, 0), "current_uA"),     # beyond the DBC's ±25 A
+    ((0, 2, 0, 0, 0, 0), "enable"),
+    ((0, 1, 0, 0, 2, 0), "lookahead_n"),             # classic carries one look-ahead
 ])
 def test_encoder_refuses_what_the_dbc_refuses(raws, where):
     enc = FrameEncoder(load_protocol(), MessageKind.CURRENT_COMMAND)
@@ -91,7 +103,7 @@ def test_encoder_refuses_what_the_dbc_refuses(raws, where):
 def test_encoder_wants_every_signal():
     enc = FrameEncoder(load_protocol(fd=True), MessageKind.CURRENT_COMMAND)
     with pytest.raises(ValueError, match="command_time_us"):
-        enc.payload((0, 1, 0, 0))                    # FD: the timestamp is not optional
+        enc.payload((0, 1, 0, 0, 0, 0, 0, 0, 0))    # FD: the timestamp is not optional
 
 
 @pytest.mark.parametrize("fd", [False, True])

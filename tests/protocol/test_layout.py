@@ -61,26 +61,29 @@ def test_checks_only_constraining_fields():
         "TipPosition": [],
         "TipPosition_FD": [],
         "CurrentCommand": ["mode", "current_uA"],
-        "CurrentCommand_FD": ["mode", "current_uA"],
+        "CurrentCommand_FD": ["mode", "current_uA", "lookahead_n"],
         "AmplifierStatus": ["state"],
         "ControllerHeartbeat": ["state"],
+        "Sync": [],
+        "Sync_FD": [],
     }
 
 
 def test_first_violation_names_the_field():
     layout = LAYOUTS["CurrentCommand"]
-    assert layout.first_violation([0, 0, 1, 3, 0]) == "mode"  # 3 is no AmplifierMode
-    assert layout.first_violation([0, 0, 1, 1, 25_000_001]) == "current_uA"
-    assert layout.first_violation([0, 0, 1, 1, -25_000_000]) is None
+    assert layout.first_violation([0, 0, 1, 3, 0, 0, 0]) == "mode"  # 3 is no AmplifierMode
+    assert layout.first_violation([0, 0, 1, 1, 25_000_001, 0, 0]) == "current_uA"
+    assert layout.first_violation([0, 0, 1, 1, -25_000_000, 0, 0]) is None
 
 
 @pytest.mark.parametrize(
     ("raws", "match"),
     [
-        ([0, 16, 1, 1, 0], "counter"),
-        ([0, 0, 2, 1, 0], "enable"),
-        ([0, 0, 1, 1, -25_000_001], "current_uA"),
-        ([0, 0, 1, 1], "5 values expected"),
+        ([0, 16, 1, 1, 0, 0, 0], "counter"),
+        ([0, 0, 2, 1, 0, 0, 0], "enable"),
+        ([0, 0, 1, 1, -25_000_001, 0, 0], "current_uA"),
+        ([0, 0, 1, 1, 0, 0, 40000], "lookahead1_64uA"),
+        ([0, 0, 1, 1], "7 values expected"),
     ],
 )
 def test_pack_range_checks(raws, match):

@@ -23,6 +23,7 @@ DEFAULT_IDS = {
     "CurrentCommand": 0x120,
     "AmplifierStatus": 0x130,
     "ControllerHeartbeat": 0x140,
+    "Sync": 0x080,
 }
 
 
@@ -49,9 +50,11 @@ def test_dbc_file_reports_fd_variants():
         "TipPosition": (False, 8),
         "TipPosition_FD": (True, 12),
         "CurrentCommand": (False, 8),
-        "CurrentCommand_FD": (True, 12),
+        "CurrentCommand_FD": (True, 20),
         "AmplifierStatus": (False, 8),
         "ControllerHeartbeat": (False, 8),
+        "Sync": (False, 4),
+        "Sync_FD": (True, 4),
     }
 
 
@@ -61,14 +64,16 @@ def test_fd_protocol_moves_fd_variants_to_data_ids(protocol_fd):
     assert protocol_fd.message("CurrentCommand").frame_id == 0x120
     assert protocol_fd.spec("TipPosition").is_fd and protocol_fd.spec("CurrentCommand").is_fd
     assert not protocol_fd.spec("Control").is_fd
+    assert protocol_fd.spec("Sync").is_fd and protocol_fd.spec("Sync").arbitration_id == 0x080
     assert protocol_fd.database.get_message_by_frame_id(0x110).is_fd
 
 
 def test_custom_ids_readdress_database():
-    ids = ProtocolIds(0x010, 0x011, 0x012, 0x7F0, 0x7F1)
+    ids = ProtocolIds(0x010, 0x011, 0x012, 0x7F0, 0x7F1, 0x001)
     p = load_protocol(ids)
     assert p.database.get_message_by_name("AmplifierStatus").frame_id == 0x7F0
-    assert sorted(p.by_id) == [0x010, 0x011, 0x012, 0x7F0, 0x7F1]
+    assert p.database.get_message_by_name("Sync").frame_id == 0x001
+    assert sorted(p.by_id) == [0x001, 0x010, 0x011, 0x012, 0x7F0, 0x7F1]
     assert p.spec("TipPosition").crc_seed != load_protocol().spec("TipPosition").crc_seed
 
 
