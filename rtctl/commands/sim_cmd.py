@@ -18,6 +18,9 @@ from rtctl.host.exitcodes import EX_USAGE
 from rtctl.recording.live import parse_rerun_spec
 
 COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
+#: The compare table's settled column: the worst revolution RMS from this revolution on (the
+#: learning has had its passes by then; 1-based, as users count revolutions).
+SETTLED_REVOLUTION = 20
 
 
 def register(sub) -> None:
@@ -115,12 +118,20 @@ def print_report(r: dict) -> None:
     print(f"logs         {r['log_dir']}  (figure {r['figure']})")
 
 
+def settled_revolution_rms(r: dict, first: int = SETTLED_REVOLUTION) -> float | None:
+    """The worst revolution RMS error [m] from revolution `first` (1-based) on; None if the
+    session has fewer revolutions."""
+    revs = (r.get("revolution_rms_error_m") or [])[first - 1:]
+    return max(revs) if revs else None
+
+
 def print_compare(reports: dict) -> None:
     scenarios = sorted({r.get("scenario") or "-" for r in reports.values()})
     print(f"scenario {', '.join(scenarios)}")
-    print(f"{'controller':<24} {'truth RMS um':>12} {'truth max um':>12} {'meas RMS um':>12} "
-          f"{'peak A':>7} {'state':>6}")
+    settled = f"rev{SETTLED_REVOLUTION}+ max um"
+    print(f"{'controller':<24} {'truth RMS um':>12} {'truth max um':>12} {settled:>13} "
+          f"{'meas RMS um':>12} {'peak A':>7} {'state':>6}")
     for name, r in reports.items():
         print(f"{name:<24} {_um(r['truth_rms_error_m']):>12} {_um(r['truth_max_error_m']):>12} "
-              f"{_um(r['measured_rms_error_m']):>12} {r['peak_current_A']:>7.3f} "
-              f"{r['final_state']:>6}")
+              f"{_um(settled_revolution_rms(r)):>13} {_um(r['measured_rms_error_m']):>12} "
+              f"{r['peak_current_A']:>7.3f} {r['final_state']:>6}")

@@ -212,3 +212,18 @@ def test_short_shop_floor_session_is_done_and_reports_its_scenario(tmp_path, cap
     assert json.loads(capsys.readouterr().out)["scenario"] == "shop-floor"
     assert main(["inspect", r["log_dir"]]) == 0
     assert "scenario     shop-floor" in capsys.readouterr().out
+
+
+def test_compare_table_names_the_scenario_and_the_settled_revolutions(capsys):
+    from rtctl.commands.sim_cmd import SETTLED_REVOLUTION, print_compare
+
+    revs = [5e-6] * (SETTLED_REVOLUTION - 1) + [2e-6, 3e-6, 1e-6]
+    base = {"truth_rms_error_m": 4e-6, "truth_max_error_m": 9e-6, "measured_rms_error_m": 1e-6,
+            "peak_current_A": 1.5, "final_state": "DONE", "scenario": "shop-floor"}
+    print_compare({"long": {**base, "revolution_rms_error_m": revs},
+                   "short": {**base, "revolution_rms_error_m": revs[:SETTLED_REVOLUTION - 1]}})
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "scenario shop-floor"
+    long_row, short_row = lines[2].split(), lines[3].split()
+    assert long_row[3] == f"{max(revs[SETTLED_REVOLUTION - 1:]) * 1e6:.3f}"
+    assert short_row[3] == "-"
