@@ -5,12 +5,15 @@ a1 M², Eqs. 8–11) the rod's elastic tip force is Y A w_N / L for a uniform st
 Y(σ) = Y^M (1 + κ σ), σ the compressive stress above the rest prestress, the extra elastic
 force on the tip is
 
-    ΔF = −κ σ · (Y^M A / L) · w_N,   σ = (F_mag − (Y^M A / L) w_N) / A   (= k_L w_N / A static),
+    ΔF = −κ σ k_r w_N,   k_r = Y^M A / L,   σ A = F_mag + ΔF − k_r w_N   (= k_L w_N static),
+
+so σ = (F_mag − k_r w_N) / (A + κ k_r w_N) at each instant,
 
 added to the tip force (positive κ: stiffer under more compression, a smaller stroke). Over
 the stroke the stress swings k_L · 100 µm / A ≈ 3 MPa (Table 1). Static closed form: the tip
-solves κ k_L k_r w²/A + (k_r + k_L) w − F = 0, k_r = Y^M A / L. The truth evaluates ΔF on the
-tip predicted without it (one fixed-point pass: its error is second order in κσ).
+solves κ k_L k_r w²/A + (k_r + k_L) w − F = 0. The truth evaluates ΔF on the tip predicted
+with the previous period's end value of ΔF held (plant_sim.physics.machine): exact at rest,
+else in error by the response to ΔF's change over one period.
 """
 
 from __future__ import annotations
@@ -31,8 +34,8 @@ class DeltaE:
     def force_N(self, F_mag_N: np.ndarray, tip_m: np.ndarray) -> np.ndarray:
         """ΔF at the instants, from F_mag and the tip there."""
         elastic = self.k_rod_N_per_m * tip_m
-        stress = (F_mag_N - elastic) / self.area_m2
-        return -self.per_Pa * stress * elastic
+        kappa_elastic = self.per_Pa * elastic
+        return -kappa_elastic * (F_mag_N - elastic) / (self.area_m2 + kappa_elastic)
 
 
 def static_tip_m(force_N: float, per_Pa: float, YM: float, area_m2: float, length_m: float,

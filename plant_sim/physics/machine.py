@@ -82,21 +82,25 @@ MACHINE_OFF = MachineParams(CoilParams(0.0, 0.0, 0.0), 0.0, 5.0,
 
 class MachineState(NamedTuple):
     """What the machine adds to the truth's state, at the period start: the rod's (lagged)
-    field (A/m), the temperature rise (K) and the cutting edge's history."""
+    field (A/m), the temperature rise (K), the cutting edge's history and the tip force of the
+    cut and the ΔE effect at the period start (N; the prediction's starting guess)."""
     rod_field_A_per_m: float
     rise_K: float
     edges: EdgeHistory | None
+    extra_N: float = 0.0
 
 
 class TipForces(NamedTuple):
     """The rod pass of one period: end state, tip and velocity at the substep starts, the
-    cutting edge there, the external tip force at the 3m instants (disturbance − F_cut)."""
+    cutting edge there, the external tip force at the 3m instants (disturbance − F_cut), the
+    edge history and the cut + ΔE force at the period end."""
     x_end: np.ndarray
     tip_m: np.ndarray
     velocity_m_per_s: np.ndarray
     edge_m: np.ndarray
     external_N: np.ndarray
     edges: EdgeHistory | None
+    extra_end_N: float = 0.0
 
 
 class Machine:
@@ -150,27 +154,32 @@ class Machine:
         if not self.predicts:
             x_end, tip, vel = rod.propagate(x0, F)
             return TipForces(x_end, tip, vel, tip, external, ms.edges)
-        tip3 = self._W3 @ np.concatenate((x0, F))           # predicted, 3m instants
+        # Tip predicted at the 3m instants with the last period's end value of these forces
+        # held (exact when they do not change; else its error is their change over a period).
+        tip3 = self._W3 @ np.concatenate((x0, F + ms.extra_N))
         F_cut = None
+        extra = 0.0
         if self.cutting is not None:
             F_cut = self.cutting.force_N(tip3, ms.edges)
             external = F_dist - F_cut
-            F = F - F_cut
+            extra = -F_cut
         if self.delta_e is not None:
-            F = F + self.delta_e.force_N(F_mag, tip3)
-        x_end, tip, vel = rod.propagate(x0, F)
+            extra = extra + self.delta_e.force_N(F_mag, tip3)
+        x_end, tip, vel = rod.propagate(x0, F + extra)
+        extra_end = float(extra[-1])
         if F_cut is None:
-            return TipForces(x_end, tip, vel, tip, external, ms.edges)
+            return TipForces(x_end, tip, vel, tip, external, ms.edges, extra_end)
         edge = tip - F_cut[0::3] * self.cutting.compliance_m_per_N
-        return TipForces(x_end, tip, vel, edge, external, self.cutting.record(ms.edges, edge))
+        return TipForces(x_end, tip, vel, edge, external, self.cutting.record(ms.edges, edge),
+                         extra_end)
 
     def advance(self, ms: MachineState, H_rod: np.ndarray, coil_A: np.ndarray,
-                edges: EdgeHistory | None) -> MachineState:
+                forces: TipForces) -> MachineState:
         """The machine state at the period end."""
         rise = ms.rise_K
         if self.thermal is not None:
             rise = self.thermal.step(rise, self.thermal.mean_square(coil_A))
-        return MachineState(float(H_rod[-1]), rise, edges)
+        return MachineState(float(H_rod[-1]), rise, forces.edges, forces.extra_end_N)
 
 
 def instants_map(rod, h_s: float) -> np.ndarray:

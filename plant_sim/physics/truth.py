@@ -207,7 +207,7 @@ class IndependentTruth:
             x_end, tip, vel, edge = forces.x_end, forces.tip_m, forces.velocity_m_per_s, \
                 forces.edge_m
             F_dist = forces.external_N
-            ms = mach.advance(ms, H, coil, forces.edges)
+            ms = mach.advance(ms, H, coil, forces)
         new = IndependentState(t_ns + self.period_ns, hem, x_end, target, current_end,
                                delay_line, cmd_in, ms)
         return new, PeriodSamples(tip, vel, H[0::3], M[0::3], F_mag[0::3], F_dist[0::3],
