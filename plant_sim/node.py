@@ -23,7 +23,20 @@ objects.
 
 Sensor (at publish): position = tip(t_k − plant_sim.sensor_latency_s) + noise
 (plant_sim.sensor_noise_m RMS, seeded by plant_sim.seed) quantized to 1 nm; the tip between
-substep nodes is interpolated linearly. Faults act here (see `plant_sim.faults`).
+substep nodes is interpolated linearly. The frame is stamped with the sampling instant t_k
+(FD `sample_time_us`; free-running `sample_tag` = t_k in µs mod 2^16). Faults act here (see
+`plant_sim.faults`).
+
+Sync mode (can.sync = true; docs/protocol.md): the node is event-driven. `consume` reads the
+bus; a Sync frame at t_k latches the command received since the previous SYNC as the one the
+amplifier applies over [t_k, t_{k+1}] (so the command received after SYNC k is applied at
+SYNC k+1) and publishes the sample taken on it (`sample_tag` = the SYNC's counter). The caller
+calls `consume(t_k)` then `advance(t_k, Δt)` and never `publish`. A period without a SYNC (the
+controller stalled) is a flywheel period: no sample, and the amplifier plays its look-ahead.
+
+Look-ahead (actuator.lookahead_cycles): each CurrentCommand carries the next setpoints; a
+period for which no new command arrived plays the next of them, up to lookahead_cycles in a
+row, then holds the last. AmplifierStatus reports it (`lookahead_active`, `lookahead_played`).
 """
 
 from __future__ import annotations
@@ -53,6 +66,7 @@ from rtctl.protocol import (
     current_uA_from_A,
     ids_from_can_config,
     load_protocol,
+    lookahead_currents_A,
     nonblocking_poll,
     quantize_position_nm,
     time_us_from_ns,
@@ -67,6 +81,7 @@ _SENSOR_FRAME_FAULTS = (_B["sensor_stop"] | _B["sensor_garbage"] | _B["bad_crc"]
 
 _CURRENT_COMMAND = int(MessageKind.CURRENT_COMMAND)
 _CONTROL = int(MessageKind.CONTROL)
+_SYNC = int(MessageKind.SYNC)
 _MODE_OFF = int(AmplifierMode.OFF)
 
 
@@ -86,6 +101,10 @@ class EmulatorStats:
     commands_superseded: int = 0
     control_frames: int = 0
     other_frames: int = 0
+    syncs: int = 0
+    flywheel_periods: int = 0         # sync mode: periods without a SYNC
+    lookahead_periods: int = 0        # periods played from the look-ahead buffer
+    held_periods: int = 0             # periods with neither a new command nor look-ahead left
     sent: dict = field(default_factory=dict)
 
 
@@ -107,6 +126,8 @@ class Emulator:
         self.t0_ns = int(t0_ns)
         self.state: PlantState = self.plant.rest_state(self.t0_ns)
         self._pending: AmpCommand | None = None
+        self._pending_la: tuple[float, ...] = ()
+        self._latched_la: tuple[float, ...] = ()
         ps = cfg.plant_sim
         noise_seq, fault_seq = np.random.SeedSequence(ps.seed).spawn(2)
         self._noise_rng = np.random.default_rng(noise_seq)
@@ -135,10 +156,19 @@ class Emulator:
         self._flood_ids = np.array(sorted(set(range(0x800)) - set(self.protocol.by_id)))
         self._tip_enc = FrameEncoder(self.protocol, MessageKind.TIP_POSITION)
         self._status_enc = FrameEncoder(self.protocol, MessageKind.AMPLIFIER_STATUS)
-        self._sample_lag_ns = round(self._lat_sub * self._h_ns)   # sensor latency, ns
         self._has_faults = bool(self.faults.windows)
         self._poll = nonblocking_poll(bus)
         self._bus_send = bus.send
+        self.sync = bool(cfg.can.sync)
+        self.lookahead_cycles = int(cfg.actuator.lookahead_cycles)
+        self._latched: AmpCommand | None = None     # sync mode: latched at the last SYNC
+        self._sync_seen = False                      # a SYNC arrived in this period
+        self._sync_tag = 0
+        self._buffer: tuple[float, ...] = ()         # look-ahead of the last command (A)
+        self._buffer_cmd: AmpCommand | None = None
+        self._played = 0                             # look-ahead periods played in a row
+        self._la_active = False
+        self._la_count = 0                           # periods played, ever (mod 256 on wire)
 
     # ----------------------------------------------------------------- sensor
     def _tip_at_latency(self) -> float:
@@ -197,7 +227,8 @@ class Emulator:
                 self._status_counter = counter = (self._status_counter + 1) & 0xF
                 status = self._status_enc
                 self._bus_send(status.message(status.payload(
-                    (counter, report[0], current_uA_from_A(state.current_A), code))))
+                    (counter, report[0], current_uA_from_A(state.current_A), code,
+                     int(self._la_active), self._la_count & 0xFF))))
                 stats.status_frames_sent += 1
         if mask & _B["bus_flood"]:
             self._flood()
@@ -212,11 +243,12 @@ class Emulator:
             self._stuck_nm = None
             position_nm, saturated = self.measure_nm(mask)
         self._tip_counter = counter = (self._tip_counter + counter_step) & 0xF
+        sample_us = time_us_from_ns(t_ns)            # the sampling instant
+        tag = self._sync_tag if self.sync else sample_us & 0xFFFF
         if self._fd:
-            sample_us = time_us_from_ns(max(0, t_ns - self._sample_lag_ns))
-            return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm,
+            return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag,
                                           sample_us))
-        return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm))
+        return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag))
 
     def _tip_frame(self, t_ns: int, mask: int, counter_step: int) -> Frame:
         enc = self._tip_enc
@@ -294,24 +326,71 @@ class Emulator:
                     stats.commands_superseded += 1
                 self._pending = AmpCommand(raws[4] / 1e6, raws[2] == 1 and raws[3] != _MODE_OFF,
                                            int(t_ns))
+                self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:10])
                 stats.commands += 1
+            elif kind == _SYNC and self.sync:
+                self._on_sync(t_ns, raws[2])
             elif kind == _CONTROL:
                 stats.control_frames += 1
             else:
                 stats.other_frames += 1
         return n
 
+    def _on_sync(self, t_ns: int, sync_counter: int) -> None:
+        """SYNC at t_ns: latch the command received since the last SYNC, sample, publish."""
+        self.stats.syncs += 1
+        if self._sync_seen:                 # a second SYNC in one period: sample only
+            self._sync_tag = sync_counter
+            return
+        self._sync_seen = True
+        self._latched, self._latched_la = self._pending, self._pending_la
+        self._pending, self._pending_la = None, ()
+        self._sync_tag = sync_counter
+        self.publish(t_ns)
+
+    def _period_command(self) -> AmpCommand | None:
+        """The command of the coming period: a new one if one arrived for it (free-running:
+        since the last period; sync mode: latched at this period's SYNC, or, without a SYNC,
+        whatever arrived), else the next look-ahead setpoint (up to lookahead_cycles in a
+        row), else None (the plant holds the last)."""
+        if self.sync:
+            if self._sync_seen:
+                new, la = self._latched, self._latched_la
+                self._latched, self._latched_la = None, ()
+            else:
+                self.stats.flywheel_periods += 1
+                new, la = self._pending, self._pending_la
+                self._pending, self._pending_la = None, ()
+            self._sync_seen = False
+        else:
+            new, la = self._pending, self._pending_la
+            self._pending, self._pending_la = None, ()
+        if new is not None:
+            self._buffer, self._buffer_cmd, self._played = la, new, 0
+            self._la_active = False
+            return new
+        base = self._buffer_cmd
+        if base is not None and self._played < min(len(self._buffer), self.lookahead_cycles):
+            current_A = self._buffer[self._played]
+            self._played += 1
+            self._la_active = True
+            self._la_count += 1
+            self.stats.lookahead_periods += 1
+            return AmpCommand(current_A, base.enable, base.t_ns)
+        self._la_active = False
+        self.stats.held_periods += base is not None
+        return None
+
     # ----------------------------------------------------------------- advance
     def advance(self, t_ns: int, period_ns: int) -> None:
-        """Integrate the plant over [t_ns, t_ns + period_ns] with the newest command."""
+        """Integrate the plant over [t_ns, t_ns + period_ns] with the period's command."""
         if t_ns != self.state.t_ns:
             self._check_time(t_ns)
         if period_ns != self.period_ns:
             raise ValueError(f"advance by {period_ns} ns: this emulator steps exactly one "
                              f"control period of {self.period_ns} ns")
         mask = self.faults.active_mask(t_ns) if self._has_faults else 0
-        self.state, samples = self.plant.step(self.state, self._pending, t_ns, mask)
-        self._pending = None
+        self.state, samples = self.plant.step(self.state, self._period_command(), t_ns, mask)
         m = self.plant.substeps
         if self._no_lag:
             self._tip_now = float(self.state.x[self._tip_index])

@@ -38,6 +38,14 @@ class LoopState(enum.IntEnum):
 #: ``CYCLE_DTYPE['flags']`` bit 0: a fresh sensor (tip position) frame arrived this cycle.
 FLAG_SENSOR_FRESH = 1 << 0
 
+#: ``flags`` bit 1: the amplifier's newest status says its last period was played from the
+#: look-ahead buffer (no command arrived in time).
+FLAG_AMP_LOOKAHEAD = 1 << 1
+#: ``flags`` bit 2: synchronous cycles (can.sync): this cycle began with a SYNC.
+FLAG_SYNC = 1 << 2
+#: ``flags`` bit 3: the first cycle after skipped deadlines (a stall or an overrun).
+FLAG_RESUMED = 1 << 3
+
 #: Number of CAN-frame rejection kinds counted in ``CYCLE_DTYPE['rejected']``.
 N_REJECT_KINDS = 8
 
@@ -84,6 +92,14 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("overruns", "<u4", (), "cumulative skipped (overrun) cycles [-]"),
     Field("dropped_records", "<u4", (), "cumulative records the ring refused [-]"),
     Field("schedule_index", "<i8", (), "schedule sample j while RUNNING, -1 otherwise [-]"),
+    # Layout 2 (issue 14): timing of the samples and the amplifier's look-ahead.
+    Field("sample_age_s", "<f8", (), "age of the position sample this cycle used: sync mode "
+          "fixed (SYNC to use + conversion), free-running from the stamps; NaN unknown [s]"),
+    Field("clock_offset_s", "<f8", (), "free-running: sensor clock minus loop clock, filtered; "
+          "NaN in sync mode [s]"),
+    Field("clock_offset_sigma_s", "<f8", (), "uncertainty (1 sigma) of clock_offset_s [s]"),
+    Field("lookahead_played", "<u4", (), "periods the amplifier played from its look-ahead "
+          "buffer, as it last reported (mod 256) [-]"),
 )
 
 EVENT_FIELDS: tuple[Field, ...] = (

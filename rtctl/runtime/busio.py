@@ -6,10 +6,17 @@ frames are counted by kind in the decoder (never raised). This is the loop's hot
 polls with `nonblocking_poll` (no generic recv machinery), checks frames with
 `FrameDecoder.check` (no frame objects) and encodes the command with a pre-bound
 `FrameEncoder` (the builders' bytes); exactly one `bus.send` per frame.
+
+Timing (rtctl.runtime.timing): in sync mode (can.sync) `send_sync` starts each cycle and a
+sample's age follows from the SYNC it echoes; free-running, the sample stamps feed the clock
+offset filter. Either way `BusInputs` carries the newest sample's age, the offset and its
+uncertainty. The command frame carries look-ahead setpoints (`send_command(lookahead_A=…)`),
+which the amplifier plays through a controller stall.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import can
@@ -17,6 +24,7 @@ import numpy as np
 
 from rtctl.config.schema import CanConfig
 from rtctl.protocol import (
+    LOOKAHEAD_CAPACITY,
     AmplifierMode,
     AmplifierState,
     ControlCommand,
@@ -26,10 +34,13 @@ from rtctl.protocol import (
     current_uA_from_A,
     ids_from_can_config,
     load_protocol,
+    lookahead_raws,
     nonblocking_poll,
     time_us_from_ns,
 )
+from rtctl.protocol.busload import frame_time_s
 from rtctl.runtime.safety import Request
+from rtctl.runtime.timing import OffsetFilter, SyncAges
 
 _REQUESTS = {int(ControlCommand.ARM): Request.ARM, int(ControlCommand.START): Request.START,
              int(ControlCommand.STOP): Request.STOP,
@@ -49,6 +60,20 @@ class BusInputs:
     amp_fault_code: int = 0
     amp_current_A: float = 0.0
     amp_fresh: bool = False      # an AmplifierStatus frame arrived in this read
+    amp_lookahead_active: bool = False   # the amplifier's last period came from look-ahead
+    amp_lookahead_played: int = 0        # its count of such periods, modulo 256
+    sample_age_ns: float = math.nan      # age of the newest sample when read (ns)
+    clock_offset_ns: float = math.nan    # free-running: sensor clock − loop clock (ns)
+    clock_offset_sigma_ns: float = math.nan
+
+
+def wire_time_ns(can_cfg: CanConfig, length_bytes: int, is_fd: bool) -> int:
+    """Worst-case wire time (ns) of a frame on the configured bus; 0 on python-can's
+    in-process `virtual` bus, where a frame arrives the instant it is sent."""
+    if can_cfg.interface == "virtual":
+        return 0
+    data = can_cfg.data_bitrate if is_fd else can_cfg.bitrate
+    return round(frame_time_s(length_bytes, is_fd, can_cfg.bitrate, data) * 1e9)
 
 
 class BusIO:
@@ -69,9 +94,22 @@ class BusIO:
         self._tip_i = (tip.index("valid"), tip.index("sensor_fault"), tip.index("position_nm"))
         self._amp_i = (amp.index("state"), amp.index("measured_current_uA"),
                        amp.index("fault_code"))
+        self._amp_la_i = (amp.index("lookahead_active"), amp.index("lookahead_played"))
         self._ctl_i = specs[_CONTROL].layout.index("command")
+        self._tag_i = tip.index("sample_tag")
+        self._stamp_i = tip.index("sample_time_us") if can_cfg.fd else self._tag_i
         self._cmd_counter = 0
         self._hb_counter = 0
+        self._sync_counter = 0
+        self.sync = bool(getattr(can_cfg, "sync", False))
+        self.lookahead_capacity = LOOKAHEAD_CAPACITY[bool(can_cfg.fd)]
+        conversion_ns = round(getattr(can_cfg, "sensor_conversion_s", 0.0) * 1e9)
+        sync_spec = specs[MessageKind.SYNC]
+        self._sync = FrameEncoder(self.protocol, MessageKind.SYNC)
+        self.sync_ages = SyncAges(wire_time_ns(can_cfg, sync_spec.length_bytes, sync_spec.is_fd),
+                                  conversion_ns)
+        tip_wire = wire_time_ns(can_cfg, tip.length_bytes, tip.is_fd)
+        self.offset = OffsetFilter(1 << 32 if can_cfg.fd else 1 << 16, tip_wire, conversion_ns)
         self.tx_errors = 0           # sends the bus refused, ever
         self.tx_errors_in_row = 0    # ... since the last send it accepted (the supervisor's)
 
@@ -95,6 +133,7 @@ class BusIO:
                     inp.position_m = raws[position] / 1e9
                     inp.position_fresh = True
                     inp.last_position_t_ns = t_ns
+                    self._age(inp, t_ns, raws)
             elif kind == _AMP:
                 state, current, code = self._amp_i
                 inp.amp_t_ns = t_ns
@@ -102,11 +141,33 @@ class BusIO:
                 inp.amp_fault_code = raws[code]
                 inp.amp_current_A = raws[current] / 1e6
                 inp.amp_fresh = True
+                active, played = self._amp_la_i
+                inp.amp_lookahead_active = raws[active] == 1
+                inp.amp_lookahead_played = raws[played]
             elif kind == _CONTROL:
                 req = _REQUESTS.get(raws[self._ctl_i])
                 if req is not None:
                     requests.append(req)
         return inp
+
+    def _age(self, inp: BusInputs, t_ns: int, raws: list[int]) -> None:
+        """The fresh sample's age (and, free-running, the clock offset) at t_ns."""
+        if self.sync:
+            inp.sample_age_ns = self.sync_ages.age_ns(t_ns, raws[self._tag_i])
+            return
+        off = self.offset
+        inp.sample_age_ns = float(off.update(t_ns, raws[self._stamp_i]))
+        inp.clock_offset_ns = float(off.offset_ns)
+        inp.clock_offset_sigma_ns = off.sigma_ns
+
+    def send_sync(self, k: int, t_ns: int) -> None:
+        """Sync frame of cycle k (counter k mod 2^16), remembered for the age of the sample
+        taken on it."""
+        c = k & 0xFFFF
+        self.sync_ages.sent(c, t_ns)
+        raws = (self._sync_counter, c)
+        self._sync_counter = (self._sync_counter + 1) & 0xF
+        self._send(self._sync, self._sync.payload(raws))
 
     def discard_pending(self, max_frames: int = 1 << 20) -> int:
         """Drop every frame queued so far, unread (call once, just before the first cycle).
@@ -123,9 +184,13 @@ class BusIO:
         return self.decoder.counts
 
     def send_command(self, current_A: float, enable: bool, mode: AmplifierMode,
-                     t_ns: int) -> None:
-        """One CurrentCommand frame (current in A; FD frames carry the cycle time)."""
-        raws = (self._cmd_counter, 1 if enable else 0, mode, current_uA_from_A(current_A))
+                     t_ns: int, lookahead_A: tuple[float, ...] = ()) -> None:
+        """One CurrentCommand frame (current in A; FD frames carry the cycle time), with the
+        next setpoints `lookahead_A` (A, at most `lookahead_capacity`; a difference beyond
+        the frame's ±2.097 A per period is clipped)."""
+        current_uA = current_uA_from_A(current_A)
+        raws = (self._cmd_counter, 1 if enable else 0, mode, current_uA,
+                *lookahead_raws(current_uA, lookahead_A, self.lookahead_capacity, True))
         if self.fd:
             raws += (time_us_from_ns(t_ns),)
         self._cmd_counter = (self._cmd_counter + 1) & 0xF

@@ -22,6 +22,17 @@ the newest tip position; the command sent is the setpoint the amplifier reaches 
 (it ramps to it over the period with the linear hold). The record's `position_ref_m` is r_j
 (same instant as the measurement); `u_star_A_per_m`, `du_A_per_m`, `field_A_per_m` and
 `current_cmd_A` are the setpoint for t_{j+1}.
+
+Sync mode (can.sync): each cycle begins with a SYNC; the sample read is the one taken on the
+previous SYNC and the amplifier applies this cycle's command at the next SYNC, so the sensor
+age is one period (plus the conversion time) and the command lands one period later than in
+free-running mode: fixed and known, recorded every cycle (`sample_age_s`), and given to the
+design as design.delay_s and design.sensor_delay_s (`rtctl.runtime.timing.sync_latencies`).
+
+Look-ahead: the command frame carries the next actuator.lookahead_cycles setpoints of the
+schedule (u* + the learning correction + this cycle's feedback, clamped to the current limit)
+while RUNNING, so an amplifier whose controller stalls plays them instead of holding.
+`lockstep_cycle` injects the stalls of loop.stalls (deterministic, as if the loop lost the CPU).
 """
 
 from __future__ import annotations
@@ -39,7 +50,10 @@ from rtctl.design.schedule import Schedule
 from rtctl.protocol import REJECT_KINDS, AmplifierMode, AmplifierState
 from rtctl.recording.record import (
     CYCLE_DTYPE,
+    FLAG_AMP_LOOKAHEAD,
+    FLAG_RESUMED,
     FLAG_SENSOR_FRESH,
+    FLAG_SYNC,
     N_REJECT_KINDS,
     LoopState,
     make_event,
@@ -79,7 +93,28 @@ RECORD_ORDER = (
     "u_star_A_per_m", "du_A_per_m", "field_A_per_m", "current_cmd_A", "est_position_m",
     "est_velocity_m_per_s", "innovation_m", "state", "fault_flags", "rejected",
     "correction_A_per_m", "flags", "overruns", "dropped_records", "schedule_index",
+    "sample_age_s", "clock_offset_s", "clock_offset_sigma_s", "lookahead_played",
 )
+
+
+def parse_stalls(specs: list, rate_hz: float) -> dict[int, int]:
+    """loop.stalls ('stall@start_s:cycles') as {first skipped cycle index: cycles}.
+
+    Raises ValueError naming the entry and the expected form."""
+    out: dict[int, int] = {}
+    for spec in specs:
+        text = str(spec)
+        try:
+            kind, rest = text.split("@", 1)
+            start, cycles = rest.split(":", 1)
+            start_s, n = float(start), int(cycles)
+        except ValueError:
+            kind, start_s, n = "", math.nan, 0
+        if kind != "stall" or not 0.0 <= start_s <= 1e9 or not 1 <= n <= 1000:
+            raise ValueError(f"loop.stalls: {text!r} is not 'stall@start_s:cycles' with "
+                             f"0 <= start_s <= 1e9 and 1 <= cycles <= 1000, e.g. 'stall@0.2:3'")
+        out[int(round(start_s * rate_hz))] = n
+    return out
 
 
 @dataclass(slots=True)
@@ -180,6 +215,17 @@ class ControlLoop:
         self.on_transition: Callable[[Transition], None] | None = None
         self.tick: Callable[[int], None] | None = None      # daemon housekeeping hook
         self.tick_every = max(1, int(cfg.loop.rate_hz // 100))
+        self.sync = bool(cfg.can.sync)
+        self.n_lookahead = min(int(cfg.actuator.lookahead_cycles), busio.lookahead_capacity)
+        self._la_sent: tuple[float, ...] = ()      # look-ahead of the last command frame
+        self._la_band = (0.0, 0.0)                 # ... of the frame before the last gap
+        self._la_band_until = -1
+        self._age_ns = _NAN                        # age of the newest sample when read
+        self._age_t_ns = 0
+        self.stalls = parse_stalls(cfg.loop.stalls, cfg.loop.rate_hz)
+        self._stall_left = 0
+        self._stall_skipped = 0
+        self.stalled_cycles = 0
 
     # ------------------------------------------------------------------ time
     def run(self, stop: Callable[[], bool], max_cycles: int | None = None) -> None:
@@ -193,14 +239,35 @@ class ControlLoop:
             self.cycle(k, wake, late, skipped > 0)
             k += 1
 
+    def lockstep_cycle(self, k: int, t_ns: int) -> bool:
+        """Cycle k under a simulated clock, or nothing when an injected stall (loop.stalls)
+        covers it: the first cycle after a stall runs as a realtime loop would after waking
+        late (the skipped deadlines counted as overruns). Returns whether the cycle ran."""
+        n = self.stalls.get(k)
+        if n is not None:
+            self._stall_left = max(self._stall_left, n)
+        if self._stall_left > 0:
+            self._stall_left -= 1
+            self._stall_skipped += 1
+            self.stalled_cycles += 1
+            return False
+        skipped, self._stall_skipped = self._stall_skipped, 0
+        self.counters.overruns += skipped
+        self.cycle(k, t_ns, 0, skipped > 0)
+        return True
+
     # ------------------------------------------------------------------ one cycle
     def cycle(self, k: int, t_ns: int, lateness_ns: int = 0, overrun: bool = False) -> None:
         """Cycle k at loop time t_ns: read, requests, correct, field, supervise, command,
         send, predict, record. Every transition is stamped (k, t_ns)."""
         wall0 = time.perf_counter_ns()
         sup, ctrl = self.sup, self.ctrl
+        if self.sync:
+            self.busio.send_sync(k, t_ns)
         inp = self.busio.read(t_ns, sup.pending)
         fresh = inp.position_fresh
+        if fresh:
+            self._age_ns, self._age_t_ns = inp.sample_age_ns, t_ns
         self.since_sensor = 0 if fresh else self.since_sensor + 1
         y = inp.position_m if fresh else None
         x = self._inputs
@@ -220,19 +287,24 @@ class ControlLoop:
         x.amp_faulted = inp.amp_state == _AMP_FAULT
         x.overrun = overrun
         x.missed = k - self.last_k - 1 if overrun and self.last_k >= 0 else 0
+        if x.missed > 0 and self._la_sent:   # the amplifier may have played this look-ahead
+            self._la_band = (min(self._la_sent), max(self._la_sent))
+            self._la_band_until = k + 3
         x.innovation_m = innovation
         x.nonfinite = not math.isfinite(field)
         x.recorder_ok = self._recorder_poll(k)
         x.schedule_done = running and j >= ctrl.steps
         x.tx_errors_in_row = self.busio.tx_errors_in_row
         if inp.amp_fresh:                # the sample reflects commands already sent
-            self._amp_band(x, inp.amp_current_A)
+            self._amp_band(x, inp.amp_current_A, k)
         else:
             x.amp_fresh = False
         for tr in sup.supervise(x):
             self._enter(tr, k)
         cmd, enable, mode = self._command(j, field)
-        self.busio.send_command(cmd, enable, mode, t_ns)
+        la = self._lookahead(j, cmd) if self.n_lookahead and sup.state == _RUNNING else ()
+        self.busio.send_command(cmd, enable, mode, t_ns, la)
+        self._la_sent = la
         parts = self._parts
         if sup.state == _RUNNING:       # after the send: not on the sensor-to-command path
             ctrl.predict(j, parts.du_A_per_m)
@@ -249,19 +321,41 @@ class ControlLoop:
         if abs(cmd) > c.peak_current_A:
             c.peak_current_A = abs(cmd)
         self.lateness.add(lateness_ns)
-        self._record(k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts)
+        self._record(k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts,
+                     overrun)
         if self.tick is not None and k % self.tick_every == 0:
             self.tick(k)
 
-    def _amp_band(self, x: CycleInputs, measured_A: float) -> None:
+    def _amp_band(self, x: CycleInputs, measured_A: float, k: int) -> None:
         """Fill the amplifier-tracking inputs: the sample and the band of the commands sent
         in the three cycles before this one (the amplifier reaches c_{k−1} at t_k, ramping
-        from c_{k−2}; one more period allows for the frame's age)."""
+        from c_{k−2}; one more period allows for the frame's age; in sync mode the command
+        lands a period later, still inside the band). For three cycles after skipped
+        deadlines the band also holds the look-ahead the amplifier may have played."""
         a, b, c = self.current_A, self._cmd_prev_A, self._cmd_prev2_A
         x.amp_fresh = True
         x.amp_current_A = measured_A
-        x.cmd_lo_A = min(a, b, c)
-        x.cmd_hi_A = max(a, b, c)
+        lo, hi = min(a, b, c), max(a, b, c)
+        if k <= self._la_band_until:
+            lo, hi = min(lo, self._la_band[0]), max(hi, self._la_band[1])
+        x.cmd_lo_A = lo
+        x.cmd_hi_A = hi
+
+    def _lookahead(self, j: int, cmd_A: float) -> tuple[float, ...]:
+        """RUNNING: the setpoints for t_{j+2} … t_{j+1+n} (A): u* + learning correction +
+        this cycle's feedback δu (held), clamped to the current limit; past the schedule's end
+        the last setpoint repeats."""
+        ctrl, parts = self.ctrl, self._parts
+        du, turns, lim = parts.du_A_per_m, self.turns, self.limits.current_limit_A
+        out, last = [], cmd_A
+        for i in range(2, self.n_lookahead + 2):
+            if j + i <= ctrl.steps:
+                u = ctrl.scheduled_field(j + i) + du
+                if self.learning is not None:
+                    u += self.learning.correction(j + i)
+                last = min(max(u / turns, -lim), lim)
+            out.append(last)
+        return tuple(out)
 
     @property
     def safe(self) -> bool:
@@ -359,18 +453,24 @@ class ControlLoop:
             self._rejected = tuple(n & _U32 for n in decoder.counts.tolist()) + _REJECT_PAD
         return self._rejected
 
-    def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts):
+    def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts,
+                resumed):
         """Pack the fixed-size record in place (one packer call, values in RECORD_ORDER and
         written at the fields of those names), hand it over."""
         c = self.counters
         sup = self.sup
+        flags = ((FLAG_SENSOR_FRESH if fresh else 0) | (FLAG_SYNC if self.sync else 0)
+                 | (FLAG_AMP_LOOKAHEAD if inp.amp_lookahead_active else 0)
+                 | (FLAG_RESUMED if resumed else 0))
+        age_s = (self._age_ns + (t_ns - self._age_t_ns)) * 1e-9
         self._pack(
             self._rec_bytes, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,
             inp.position_m, self.ctrl.reference(j) if j >= 0 else 0.0, parts.u_star_A_per_m,
             parts.du_A_per_m, parts.field_A_per_m, cmd, parts.est_position_m,
             parts.est_velocity_m_per_s, innovation, sup.state, sup.faults,
-            self._rejected_fields(), parts.correction_A_per_m,
-            FLAG_SENSOR_FRESH if fresh else 0, c.overruns & _U32, c.dropped_records & _U32, j)
+            self._rejected_fields(), parts.correction_A_per_m, flags, c.overruns & _U32,
+            c.dropped_records & _U32, j, age_s, inp.clock_offset_ns * 1e-9,
+            inp.clock_offset_sigma_ns * 1e-9, inp.amp_lookahead_played)
         rec = self._rec
         while not self.sink.push(rec):
             if not self.block_on_full or not self._recorder_ok():

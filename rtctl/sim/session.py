@@ -6,7 +6,16 @@ clock. Per cycle k at t_k = k·Δt:
     emulator.publish(t_k)  →  loop.cycle(k, t_k)  →  emulator.consume(t_k)  →  emulator.advance
 
 so the sensor frame of t_k is what the controller reads, and the command it sends is the
-setpoint the amplifier reaches at t_{k+1}. The same `ControlLoop` code runs as in `rtctl run`;
+setpoint the amplifier reaches at t_{k+1}. In sync mode (can.sync) the controller's SYNC is the
+clock of the bus:
+
+    loop.cycle(k, t_k) [SYNC k first]  →  emulator.consume(t_k) [on SYNC k: latch the command
+    received after SYNC k−1, sample, publish]  →  emulator.advance
+
+so the sample read in cycle k is the one taken on SYNC k−1 and the command sent in cycle k is
+applied from SYNC k+1: both one period, fixed. Injected controller stalls (loop.stalls) skip
+`loop.cycle` for their cycles (`ControlLoop.lockstep_cycle`) while the plant runs on.
+The same `ControlLoop` code runs as in `rtctl run`;
 only the clock is simulated, so a session is deterministic and faster than real time. The
 controller's log goes through the recorder process as in the daemon (with back-pressure
 instead of drops, since nothing here is realtime); the emulator writes its truth log.
@@ -93,11 +102,13 @@ def run_lockstep(cfg: Config, sched: Schedule, log_dir: Path, *,
         period = emu.period_ns
         tail = int(round(0.005 * cfg.loop.rate_hz))      # let the plant settle, 5 ms
         t_wall = time.perf_counter()
+        sync = cfg.can.sync
         for k in range(total):
             t = k * period
             clock.advance_to(t)
-            emu.publish(t)
-            loop.cycle(k, t)
+            if not sync:
+                emu.publish(t)
+            loop.lockstep_cycle(k, t)
             emu.consume(t)
             emu.advance(t, period)
             if progress is not None and k % 500 == 0:

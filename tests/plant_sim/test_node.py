@@ -64,11 +64,13 @@ def test_sensor_latency_reports_the_past_position(rig_factory):
 
 
 def test_fd_frames_carry_the_sample_time(rig_factory):
+    # the stamp is the sampling instant t_k; the value shows the tip 200 µs (the sensor's
+    # latency, its conversion time) before it
     rig = rig_factory(*FAST, "can.fd=true", "loop.rate_hz=5000",
                       "plant_sim.sensor_latency_s=0.0002")
     for k in range(5):
         (tip,) = tip_positions(rig.cycle(0.1))
-        assert tip.sample_time_us == max(0, (k - 1) * 200)
+        assert tip.sample_time_us == k * 200 and tip.sample_tag == k * 200
     assert rig.emu.stats.commands == 5 and rig.decoder.counts.sum() == 0
 
 
