@@ -227,3 +227,21 @@ def test_compare_table_names_the_scenario_and_the_settled_revolutions(capsys):
     long_row, short_row = lines[2].split(), lines[3].split()
     assert long_row[3] == f"{max(revs[SETTLED_REVOLUTION - 1:]) * 1e6:.3f}"
     assert short_row[3] == "-"
+
+
+def test_config_sets_order_scenario_options_sets_extra(tmp_path):
+    """What rtctl sweep hands its workers: --scenario first (a --set of the key wins), then
+    a command's options, the --set items, then options that beat --set."""
+    import argparse
+
+    from rtctl.host.cli import config_sets
+
+    args = argparse.Namespace(scenario="shop-floor", sets=["plant_sim.seed=7"], config=None)
+    sets = config_sets(args, extra=["plant_sim.seed=9"], options=["plant_sim.seed=3"])
+    assert sets == ['plant_sim.scenario="shop-floor"', "plant_sim.seed=3", "plant_sim.seed=7",
+                    "plant_sim.seed=9"]
+    cfg = load_config(None, sets)
+    assert cfg.plant_sim.scenario == "shop-floor" and cfg.plant_sim.seed == 9
+    shop = load_config(None, ['plant_sim.scenario="shop-floor"'])
+    assert cfg.plant_sim.mismatch == shop.plant_sim.mismatch
+    assert config_sets(argparse.Namespace(scenario=None, sets=["a.b=1"])) == ["a.b=1"]
