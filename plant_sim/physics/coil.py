@@ -54,6 +54,18 @@ class VoltageLimitedCoil:
             self.reach_A = V * dt / L
         self._decay = self.decay.tolist()
         self._reach = self.reach_A.tolist()
+        self._period_s = m * h_s
+
+    def keeps_up_on_ramp(self, i0_A: float, start_A: float, end_A: float) -> bool:
+        """A target ramping linearly from start_A = i0_A to end_A over the period needs
+        |R i + L di/dt| ≤ V at its ends (its maximum): then the coil current is the target
+        (a sufficient test in scalars, for the hold "linear" without a current loop)."""
+        if start_A != i0_A:
+            return False
+        p = self.params
+        v_slope = p.inductance_H * (end_A - start_A) / self._period_s      # L di/dt
+        r, v_max = p.resistance_ohm, p.voltage_limit_V
+        return abs(r * start_A + v_slope) <= v_max and abs(r * end_A + v_slope) <= v_max
 
     def follow(self, i0_A: float, target_A: np.ndarray) -> tuple[np.ndarray, float]:
         """Coil current at the 3m instants from i0_A (at the period start, before the first

@@ -68,9 +68,18 @@ class Cutting:
         self.compliance_m_per_N = 1.0 / k_h if k_h > 0.0 else 0.0
         self._solve = self.gain_N_per_m / (1.0 + self.gain_N_per_m * self.compliance_m_per_N)
         back = (np.arange(m)[:, None] + np.array([0.0, 0.5, 1.0])).ravel() - self.delay_substeps
-        self._back = np.floor(back).astype(np.int64)       # whole substeps back, per instant
-        self._w = back - self._back                          # and the fraction (fixed)
-        self._w0 = 1.0 - self._w
+        whole = np.floor(back).astype(np.int64)             # whole substeps back, per instant
+        frac = back - whole                                  # and the fraction (fixed)
+        # Window of ring slots next + first … next + first + width − 1, and the (3m, width)
+        # linear interpolation from it to the 3m delayed instants.
+        self._first = int(whole.min())
+        width = int(whole.max()) - self._first + 2
+        self._window = np.arange(width) + self._first
+        interp = np.zeros((back.size, width))
+        rows = np.arange(back.size)
+        interp[rows, whole - self._first] += 1.0 - frac
+        interp[rows, whole - self._first + 1] += frac
+        self._interp = interp
         self._starts = np.arange(m)
 
     def initial(self) -> EdgeHistory:
@@ -80,9 +89,7 @@ class Cutting:
         """edge(t − T_rev) at the period's 3m instants, linear between substep starts (0
         before the first revolution: the ring's slots behind index 0 are not yet written,
         since size > T_rev/h + m + 1)."""
-        i = self._back + hist.next
-        ring = hist.ring
-        return self._w0 * ring.take(i, mode="wrap") + self._w * ring.take(i + 1, mode="wrap")
+        return self._interp @ hist.ring.take(self._window + hist.next, mode="wrap")
 
     def force_N(self, tip_m: np.ndarray, hist: EdgeHistory) -> np.ndarray:
         """F ≥ 0 at the 3m instants for the tip positions there (edge relation solved)."""

@@ -126,15 +126,21 @@ class Machine:
         self.m = m
         self.h_s = h_s
         self._W3 = instants_map(rod, h_s) if self.predicts else None
+        self._zeros = np.zeros(3 * m)
+        self._zeros.flags.writeable = False
 
     def initial(self) -> MachineState:
         return MachineState(0.0, 0.0, self.cutting.initial() if self.cutting else None)
 
-    def coil_current(self, i0_A: float, target_A: np.ndarray) -> tuple[np.ndarray, float]:
-        """Coil current at the 3m instants under the voltage limit (or the target itself)."""
-        if self.coil is None:
+    def coil_current(self, i0_A: float, target_A: np.ndarray,
+                     ramp: bool) -> tuple[np.ndarray, float]:
+        """Coil current at the 3m instants under the voltage limit (or the target itself);
+        ramp: the target is a linear ramp over the period (a test in scalars suffices)."""
+        coil = self.coil
+        if coil is None or (ramp and coil.keeps_up_on_ramp(i0_A, float(target_A[0]),
+                                                          float(target_A[-1]))):
             return target_A, float(target_A[-1])
-        return self.coil.follow(i0_A, target_A)
+        return coil.follow(i0_A, target_A)
 
     def rod_field(self, ms: MachineState, H_coil: np.ndarray) -> np.ndarray:
         """The field the HEM sees at the 3m instants (the eddy lag, or H_coil itself)."""
@@ -147,10 +153,10 @@ class Machine:
     def tip_forces(self, rod, x0: np.ndarray, F_mag: np.ndarray, F_dist: np.ndarray,
                    ms: MachineState) -> TipForces:
         """Propagate the rod with every tip force of the machine (module docstring order)."""
-        F = F_mag + F_dist
+        F = F_mag if F_dist is None else F_mag + F_dist
         if self.thermal is not None and self.thermal.force_per_K != 0.0:
             F = F + self.thermal.force_per_K * ms.rise_K
-        external = F_dist
+        external = self._zeros if F_dist is None else F_dist
         if not self.predicts:
             x_end, tip, vel = rod.propagate(x0, F)
             return TipForces(x_end, tip, vel, tip, external, ms.edges)
@@ -161,7 +167,7 @@ class Machine:
         extra = 0.0
         if self.cutting is not None:
             F_cut = self.cutting.force_N(tip3, ms.edges)
-            external = F_dist - F_cut
+            external = -F_cut if F_dist is None else F_dist - F_cut
             extra = -F_cut
         if self.delta_e is not None:
             extra = extra + self.delta_e.force_N(F_mag, tip3)

@@ -124,6 +124,8 @@ class IndependentTruth:
         self.tip_index = self.rod.tip_index
         self.machine = (Machine(machine, p, self.rod, self.h_s, m)
                         if machine is not None and machine.any else None)
+        # The amplifier's output over a period is a linear ramp (for the coil's test).
+        self._ramps = p.hold == "linear" and p.bandwidth_hz <= 0.0
         self.delay_substeps = int(math.floor(p.latency_s / self.h_s + 0.5))
         self.latency_s = self.delay_substeps * self.h_s
         self.watchdog_ns = int(round(p.watchdog_s * 1e9))
@@ -185,7 +187,7 @@ class IndependentTruth:
         out, current_end = self._current_loop(state.current_A, cmd)
         mach = self.machine
         if mach is not None:                    # the coil's voltage limit
-            out, current_end = mach.coil_current(state.current_A, out)
+            out, current_end = mach.coil_current(state.current_A, out, self._ramps)
         if self.delay_substeps:
             seq = np.concatenate((state.delay_line.ravel(), out))
             coil, delay_line = seq[:out.size], seq[out.size:].reshape(-1, 3)
@@ -203,7 +205,8 @@ class IndependentTruth:
             H = mach.rod_field(ms, H)
             P, hem = self.hem.apply(state.hem, H)
             M, F_mag = self._force(H, P, t_ns * 1e-9, mach.factors(ms))
-            forces = mach.tip_forces(self.rod, state.x, F_mag, self._disturbance(t_ns), ms)
+            F_dist = self._disturbance(t_ns) if self.params.disturbance_force_N else None
+            forces = mach.tip_forces(self.rod, state.x, F_mag, F_dist, ms)
             x_end, tip, vel, edge = forces.x_end, forces.tip_m, forces.velocity_m_per_s, \
                 forces.edge_m
             F_dist = forces.external_N
