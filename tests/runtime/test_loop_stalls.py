@@ -1,0 +1,92 @@
+"""Injected controller stalls in lockstep, played through by the amplifier's look-ahead; sync
+mode's fixed sample age; the free-running age and clock offset in every record.
+
+The stall goal (issue 14): stalls of 1-4 cycles, 40 per 10 s, truth RMS <= 0.2 µm. A 1 s
+session carries four stalls (1, 2, 3 and 4 cycles): the same rate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
+from rtctl.recording.record import FLAG_RESUMED, FLAG_SYNC, LoopState
+from rtctl.runtime.loop import parse_stalls
+from rtctl.sim.run import session_report
+from rtctl.sim.session import run_lockstep
+
+STALLS = 'loop.stalls=["stall@0.1:1","stall@0.33:2","stall@0.57:3","stall@0.81:4"]'
+LONG = ("reference.duration_s=1.0", "can.fd=true")
+GOAL_RMS_M = 0.2e-6
+
+
+@pytest.fixture(scope="module")
+def long_schedule():
+    return design_schedule(load_config(None, list(LONG)))
+
+
+def _run(tmp_path, sched, *sets):
+    cfg = load_config(None, [*LONG, *sets])
+    res = run_lockstep(cfg, sched, tmp_path)
+    report, _truth, cycles, _window, _cfg = session_report(tmp_path, res.controller_log,
+                                                           res.truth_log)
+    return res, report, cycles
+
+
+@pytest.mark.parametrize("truth", ["design-model", "independent"])
+def test_lookahead_keeps_tracking_through_stalls(tmp_path, long_schedule, truth):
+    res, report, cycles = _run(tmp_path, long_schedule, STALLS, "actuator.lookahead_cycles=4",
+                               f'plant_sim.truth="{truth}"')
+    assert res.final_state == "DONE" and res.overruns == 1 + 2 + 3 + 4
+    assert report["truth_rms_error_m"] <= GOAL_RMS_M
+    assert int(np.count_nonzero(cycles["flags"] & FLAG_RESUMED)) == 4
+    assert int(cycles["lookahead_played"][-1]) == 10      # the amplifier reported each one
+
+
+def test_without_lookahead_each_stall_holds_the_command(tmp_path, long_schedule):
+    """Today's behaviour: the same stalls with no look-ahead miss the goal."""
+    res, report, _cycles = _run(tmp_path, long_schedule, STALLS, "actuator.lookahead_cycles=0",
+                                'plant_sim.truth="design-model"')
+    assert res.overruns == 10
+    assert report["truth_rms_error_m"] > GOAL_RMS_M
+    assert report["truth_max_error_m"] > 5e-6           # ~0.031 m/s for up to 2 ms
+
+
+SHORT = ("reference.duration_s=0.06", "reference.ramp_s=0.02")
+
+
+def test_sync_mode_is_deterministic_and_its_age_fixed(tmp_path):
+    sets = [*SHORT, "can.sync=true", "can.sensor_conversion_s=0.0001",
+            "plant_sim.sensor_latency_s=0.0001", "design.delay_s=0.0005"]
+    cfg = load_config(None, sets)
+    sched = design_schedule(cfg)
+    a = run_lockstep(cfg, sched, tmp_path / "a", controller="nonlinear-open")
+    b = run_lockstep(cfg, sched, tmp_path / "b", controller="nonlinear-open")
+    ca = session_report(tmp_path / "a", a.controller_log, a.truth_log)[2]
+    cb = session_report(tmp_path / "b", b.controller_log, b.truth_log)[2]
+    assert a.final_state == "DONE"
+    keep = [n for n in ca.dtype.names if n not in ("compute_ns",)]
+    assert all(np.array_equal(ca[n], cb[n], equal_nan=True) for n in keep)
+    run = ca[ca["state"] == LoopState.RUNNING]
+    assert np.all(run["flags"] & FLAG_SYNC)
+    # the sample used in cycle k was taken on SYNC k-1: one period + the conversion time
+    assert np.allclose(run["sample_age_s"], 0.0005 + 0.0001, rtol=0, atol=1e-12)
+
+
+def test_free_running_age_and_offset_recorded(tmp_path):
+    cfg = load_config(None, [*SHORT, "can.sensor_conversion_s=0.00015"])
+    res = run_lockstep(cfg, design_schedule(cfg), tmp_path, controller="nonlinear-open")
+    cycles = session_report(tmp_path, res.controller_log, res.truth_log)[2]
+    run = cycles[cycles["state"] == LoopState.RUNNING]
+    # one clock in lockstep and a frame that arrives at once: offset 0, age = the conversion
+    assert np.all(run["clock_offset_s"] == 0.0)
+    assert np.allclose(run["sample_age_s"], 0.00015, rtol=0, atol=1e-12)
+    assert np.all((run["clock_offset_sigma_s"] > 0) & (run["clock_offset_sigma_s"] < 1e-6))
+
+
+def test_stall_specs_parsed_and_refused():
+    assert parse_stalls(["stall@0.2:3", "stall@0:1"], 2000.0) == {400: 3, 0: 1}
+    for bad in ("stall@0.2", "pause@0.2:3", "stall@-1:3", "stall@0.2:0", "stall@x:1"):
+        with pytest.raises(ValueError, match="stall@start_s:cycles"):
+            parse_stalls([bad], 2000.0)
