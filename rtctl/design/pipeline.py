@@ -10,12 +10,14 @@ import numpy as np
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
-from rtctl.design.lqg import delay_feedforward, delay_samples, design_lqg
+from rtctl.design.lqg import delay_feedforward, delay_samples, design_lqg, design_timing
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
 from rtctl.design.reference import reference_m, time_grid_s
 from rtctl.design.riccati import RiccatiError
 from rtctl.design.schedule import FORMAT, VERSION, Schedule
+from rtctl.design.timing import timing_meta, timing_series
 from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
+from rtctl.model.rod import rod_model
 from rtctl.model.transducer import SampledTransducer
 
 KINDS = ("nonlinear", "linear")
@@ -25,8 +27,9 @@ KINDS = ("nonlinear", "linear")
 #: solution's Kalman gain on the rod states was wrong by orders of magnitude and moved with the
 #: BLAS kernel). 3: the design's HEM starts in `design.initial_state` (default "paper": after
 #: the pre-field, remanence absorbed in M0) instead of demagnetized. A cache must redesign a
-#: schedule for which `is_current` is false.
-DESIGN_REVISION = 3
+#: schedule for which `is_current` is false. 4: timing-true LQG (fractional command and sensor
+#: delays in the model, delayed-output states, the nominal output at the sample's instant).
+DESIGN_REVISION = 4
 
 
 def design_schedule(cfg: Config, kind: str = "nonlinear",
@@ -64,7 +67,9 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
     t0 = time.perf_counter()
     dt = cfg.dt_s
     t = time_grid_s(cfg.reference, dt)
-    r = reference_m(cfg.reference, t)
+    r_true = reference_m(cfg.reference, t)
+    tm = design_timing(cfg.design, dt)      # solved against r(t + τ_c): see rtctl.design.lqg
+    r = reference_m(cfg.reference, t + tm.command_delay_s) if tm.command_delay_s else r_true
     model = SampledTransducer.from_config(cfg)
     _check_finite_model(cfg, model)
     g_lin = linear_field_gain_N_per_A_per_m(cfg.actuator, cfg.plant, cfg.hysteresis)
@@ -83,9 +88,10 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
     _check_limits(cfg, u)
     g_bar = float(np.mean(resp.gain_N_per_A_per_m[1:]))
     n_tip = cfg.plant.elements
-    gains = design_lqg(model.disc, g_bar, cfg.design, n_tip)
+    rod = rod_model(cfg.plant)
+    gains = design_lqg(model.disc, g_bar, cfg.design, n_tip, rod)
     r_shift = reference_m(cfg.reference, t + cfg.design.delay_s)
-    dF_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r, r_shift)
+    dF_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r_true, r_shift)
     du_ff = dF_ff / resp.gain_N_per_A_per_m
     arrays = {
         "u_star_A_per_m": u, "x_star": resp.x, "y_star_m": resp.y_m, "r_m": r,
@@ -96,6 +102,7 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
         "kf_H": gains.kf_H, "kf_Q": gains.kf_Q, "kf_R": gains.kf_R, "kf_K": gains.kf_K,
         "kf_P": gains.kf_P, "tip_selector": gains.tip_selector,
     }
+    arrays.update(timing_series(gains.timing, rod, model.disc, t, arrays, r_true))
     e = resp.y_m - r
     meta = {
         "format": FORMAT, "version": VERSION, "kind": kind, "rtctl_version": __version__,
@@ -103,7 +110,7 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
         "model_hash": model_hash(cfg), "design_revision": DESIGN_REVISION,
         "g_bar_N_per_A_per_m": g_bar,
         "disturbance_state": bool(cfg.design.disturbance_state),
-        "delay_samples": delay_samples(cfg.design, dt),
+        "delay_samples": delay_samples(cfg.design, dt), "timing": timing_meta(gains.timing),
         "turns_per_m": cfg.actuator.turns_per_m, "elements": n_tip,
         "P": P,
         "solve": {"iterations": report.iterations, "residual": report.residual,

@@ -1,12 +1,16 @@
 """The schedule file: a versioned, validated, hashed container of one offline design.
 
-Format (version 1): a NumPy `.npz` archive (no pickles) with
+Format (version 2; version 1 files, designed before the timing-true LQG, are refused): a
+NumPy `.npz` archive (no pickles) with
 - arrays: `u_star_A_per_m`, `x_star`, `y_star_m`, `r_m`, `M_star_A_per_m`, `F_star_N`,
-  `g_star_N_per_A_per_m`, `du_ff_A_per_m` (length T+1, or (T+1, 2N) for x*), the discrete model
+  `g_star_N_per_A_per_m`, `du_ff_A_per_m`, the timing series `y_meas_star_m`,
+  `r_meas_m` (`rtctl.design.timing.timing_series`)
+  (length T+1, or (T+1, 2N) for x*), the discrete model
   `Phi`, `Gamma0`, `Gamma1`, `C`, and the gains `K_fb`, `kf_F`, `kf_B`, `kf_H`, `kf_Q`, `kf_R`,
   `kf_K`, `kf_P`, `tip_selector`;
 - `meta`: UTF-8 JSON with `format`, `version`, `kind` (nonlinear | linear), `rate_hz`, `hold`,
-  `steps`, `model_hash`, `g_bar`, `disturbance_state`, `solve` (iterations, residual, ...),
+  `steps`, `model_hash`, `g_bar`, `disturbance_state`, `delay_samples`, `timing` (the
+  modelled command and sensor delays, `rtctl.design.timing.timing_meta`), `solve` (...),
   `scenario` and `config_toml` (the configuration it came from);
 - `content_hash`: SHA-256 over the meta JSON and every array's name, dtype, shape and bytes.
 Loading checks the archive, version, names, shapes, finiteness and hash, and raises
@@ -28,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "rtctl-schedule"
-VERSION = 1
+VERSION = 2
 _SERIES = ("u_star_A_per_m", "y_star_m", "r_m", "M_star_A_per_m", "F_star_N",
-           "g_star_N_per_A_per_m", "du_ff_A_per_m")
+           "g_star_N_per_A_per_m", "du_ff_A_per_m", "y_meas_star_m", "r_meas_m")
 _MATRICES = ("x_star", "Phi", "Gamma0", "Gamma1", "C", "K_fb", "kf_F", "kf_B", "kf_H", "kf_Q",
              "kf_R", "kf_K", "kf_P", "tip_selector")
 ARRAY_NAMES = _SERIES + _MATRICES
@@ -137,7 +141,8 @@ def load_schedule(path: str | Path) -> Schedule:
         raise ScheduleError(f"{path}: not an rtctl schedule (format {meta.get('format')!r})")
     if meta.get("version") != VERSION:
         raise ScheduleError(f"{path}: schedule format version {meta.get('version')!r} is not "
-                            f"supported (this rtctl reads version {VERSION}); redesign it with "
+                            f"supported (this rtctl reads version {VERSION}: the timing-true "
+                            f"LQG with command and sensor delays); redesign it with "
                             f"`rtctl design`")
     _check_arrays(path, data, meta)
     if content_hash(data, meta) != stored:
@@ -156,9 +161,9 @@ def _check_arrays(path: Path, data: dict, meta: dict) -> None:
             raise ScheduleError(f"{path}: {name} has shape {data[name].shape}, expected "
                                 f"({steps + 1},) for {steps} steps")
     n = data["Phi"].shape[0]
-    nd = int(meta.get("delay_samples", 0))
+    nq = int(meta.get("timing", {}).get("command_slots", 1))
     expected = {"x_star": (steps + 1, n), "Phi": (n, n), "Gamma0": (n,), "Gamma1": (n,),
-                "C": (n,), "K_fb": (n + 1 + nd,)}
+                "C": (n,), "K_fb": (n + nq,)}
     for name, shape in expected.items():
         if data[name].shape != shape:
             raise ScheduleError(f"{path}: {name} has shape {data[name].shape}, expected {shape}")

@@ -1,11 +1,14 @@
 """The loop the learner acts on, and the start-up stability check of the update law (1).
 
 Loop model. T(z) (m/N) is the response from the table's force v (added to the setpoint of
-sample m) to the measured tip y_m: the rod in standard form P(z) = C (zI − Φ)⁻¹ Γ + D (force
-at sample m → tip at t_m, z = x − Γ1F, Γ = Γ0 + Φ Γ1, D = C Γ1), the perturbation controller
-K(z) = C_c (zI − A_c)⁻¹ B_c + D_c deciding the next sample's force from y_j (one-sample
-command delay z⁻¹), a known command delay of n_d = meta `delay_samples` samples on every
-command, and a truth gain γ × the model's:
+sample m) to the measured tip y_m: the plant P(z) = C (zI − Φ)⁻¹ Γ + D from the setpoint of
+sample m (the command c_m, decided at cycle m − 1) to the sample read at t_m, the perturbation
+controller K(z) = C_c (zI − A_c)⁻¹ B_c + D_c deciding the next setpoint from y_j (z⁻¹), and a
+truth gain γ × the model's. P is the design's timing-true model (`rtctl.design.lqg`: the
+command delay τ_c and the sensor delay τ_s, fractional ones included, so the learner's phase
+has them): with the estimator's model e' = F e + B c, δy = H e without its disturbance state,
+the state p_m = e_m − B c_m gives Φ = F, Γ = F B, C = H, D = H B (n_d = 0: the delays are
+inside P; a loop model built by hand may still give n_d whole samples of extra delay):
 
     y = γ z^{−n_d} P (z⁻¹ K y + v)   ⇒   T = γ z^{−n_d} P / (1 − γ z^{−n_d−1} P K).
 
@@ -61,7 +64,7 @@ def controller_state_space(sched: Schedule, *, feedback: bool = True, j: int = 0
     ctrl = LQGController(flat, feedback=feedback)
     ne = ctrl.kf.F.shape[0]
     j = min(max(j, 0), sched.steps - 1)
-    y_star = float(np.asarray(sched.y_star_m)[j])
+    y_star = float(np.asarray(sched.y_meas_star_m)[j])
 
     def step(x: np.ndarray, dy: float) -> tuple[np.ndarray, float]:
         ctrl.kf.x = x.reshape(-1, 1).copy()
@@ -82,8 +85,9 @@ def controller_state_space(sched: Schedule, *, feedback: bool = True, j: int = 0
 
 @dataclass(frozen=True)
 class LoopModel:
-    """The pieces of T: rod (Φ, Γ, C, D) in standard form, the command delay n_d and the
-    controller (A_c, B_c, C_c, D_c), or None when the loop runs without feedback (K = 0)."""
+    """The pieces of T: the plant (Φ, Γ, C, D) from a sample's setpoint to the sample read
+    then, an extra command delay n_d and the controller (A_c, B_c, C_c, D_c), or None when
+    the loop runs without feedback (K = 0)."""
     Phi: np.ndarray
     Gamma: np.ndarray
     C: np.ndarray
@@ -93,17 +97,18 @@ class LoopModel:
 
 
 def loop_model(sched: Schedule, *, feedback: bool = True, j: int = 0) -> LoopModel:
-    """The rod of the schedule in standard form and, with feedback, its controller at j."""
-    Phi = np.asarray(sched.Phi, dtype=float)
-    G1 = np.asarray(sched.Gamma1, dtype=float)
-    Gam = np.asarray(sched.Gamma0, dtype=float) + Phi @ G1
-    Cm = np.asarray(sched.C, dtype=float)
+    """The schedule's timing-true plant (module docstring) and, with feedback, its controller
+    at j."""
+    F = np.asarray(sched.kf_F, dtype=float)
+    B = np.asarray(sched.kf_B, dtype=float)[:, 0]
+    H = np.asarray(sched.kf_H, dtype=float)[0]
+    m = F.shape[0] - (1 if sched.meta["disturbance_state"] else 0)
+    F, B, H = F[:m, :m], B[:m], H[:m]
     ctrl = None
     if feedback:
         Ac, Bc, Cc, Dc = controller_state_space(sched, feedback=True, j=j)
         ctrl = (Ac, Bc, Cc, float(Dc))
-    return LoopModel(Phi, Gam, Cm, float(Cm @ G1), int(sched.meta.get("delay_samples", 0)),
-                     ctrl)
+    return LoopModel(F, F @ B, H, float(H @ B), 0, ctrl)
 
 
 def closed_loop(model: LoopModel, gamma: float = 1.0):

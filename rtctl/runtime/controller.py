@@ -1,19 +1,23 @@
 """The per-cycle control law: stored schedule plus perturbation LQG (Eqs. 50–57).
 
-At cycle j of the schedule (time t_j) the loop has the newest measurement y_j and decides the
-setpoint the amplifier reaches at t_{j+1} (see `rtctl.design.lqg`):
+At cycle j of the schedule (time t_j) the loop has the newest measurement y_j, taken at
+t_j − τ_s (design.sensor_delay_s), and decides the setpoint c_{j+1} the command ramp reaches at
+t_{j+1}, which acts τ_c (design.delay_s) later (see `rtctl.design.lqg`):
 
-    δy_j = y_j − y*_j                                   (Eq. 47, measured perturbation)
+    δy_j = y_j − y*(t_j − τ_s)                          (Eq. 47 at the sample's instant)
     ê_j|j = ê_j|j−1 + K_kf (δy_j − H ê_j|j−1)          (filterpy update_steadystate, Eq. 52)
-    δF_{j+1} = −K_fb [δẑ_j; δF_j + d̂_j] − d̂_j          (Eq. 50, force coordinates; the
+    δc_{j+1} = −K_fb [δx̂_j; q̂_j + d̂_j] − d̂_j          (Eq. 50, force coordinates; the
                                                           regulator sees the total force)
-    δu_{j+1} = δF_{j+1} / g_{j+1}                        (local tangent gain)
+    δu_{j+1} = δc_{j+1} / g_{j+1}                        (local tangent gain)
     u_{j+1} = u*_{j+1} + c_{j+1} + δu_{j+1}             (c: learned correction, if any)
-    ê_{j+1|j} = F ê_j|j + B g_{j+1} δu_applied          (filterpy predict_steadystate)
+
+With a command delay the schedule u* was solved against the reference advanced by τ_c, so the
+stored x*, y* are the nominal at the truth's instants (`rtctl.design.timing.timing_series`).
+    ê_{j+1|j} = F ê_j|j + B g δu_applied                (filterpy predict_steadystate)
 
 δu_applied is what was really sent after the current and slew limits, so the estimator always
-knows the true input. The estimator state is e = [δz; δF; q_1..q_nd; d] (q: commands in
-flight for a known delay of nd samples, played ahead by the schedule; d: disturbance, N).
+knows the true input. The estimator state is e = [δx; q; w; d] (q: the force commands still
+to act; w: the delayed output parts the samples will report; d: disturbance, N).
 """
 
 from __future__ import annotations
@@ -33,8 +37,9 @@ class LQGController:
 
     def __init__(self, sched: Schedule, feedback: bool = True) -> None:
         self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float).tolist()
-        self.y_star = np.asarray(sched.y_star_m, dtype=float).tolist()
+        self.y_nominal = np.asarray(sched.y_meas_star_m, dtype=float).tolist()
         self.r = np.asarray(sched.r_m, dtype=float).tolist()
+        self.r_meas = np.asarray(sched.r_meas_m, dtype=float).tolist()
         self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
         self.g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float).tolist()
         self.steps = sched.steps
@@ -42,7 +47,7 @@ class LQGController:
         self.g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
         self.K_fb = np.asarray(sched.K_fb, dtype=float)
         self.n_reg = self.K_fb.size
-        self.lead = int(sched.meta.get("delay_samples", 0))   # known command delay
+        self.command_slots = int(sched.meta["timing"]["command_slots"])
         self.disturbance = bool(sched.meta["disturbance_state"])
         self.tip_sel = np.asarray(sched.tip_selector, dtype=float)
         x_star = np.asarray(sched.x_star, dtype=float)
@@ -72,13 +77,14 @@ class LQGController:
         """k_F with δF_{j+1} = k_F ê_j|j (Eq. 50 in force coordinates, module docstring).
 
         With a disturbance state d the regulator acts on the total force: its input is
-        s = ê[:n_reg] with d added to δF and to the commands in flight, and the loop supplies
-        δF = −K_fb s − d, so k_F[:n_reg] = −K_fb and k_F[d] = −(Σ K_fb[tail] + 1)."""
+        s = ê[:n_reg] with d added to the commands in flight q (the last `command_slots` of s),
+        and the loop supplies δc = −K_fb s − d, so k_F[:n_reg] = −K_fb and
+        k_F[d] = −(Σ K_fb[q] + 1); d is the estimate's last state."""
         row = np.zeros(ne)
         row[: self.n_reg] = -self.K_fb
         if self.disturbance:
-            tail = self.K_fb[self.n_reg - 1 - self.lead:]
-            row[self.n_reg] = -(float(tail.sum()) + 1.0)
+            tail = self.K_fb[self.n_reg - self.command_slots:]
+            row[ne - 1] = -(float(tail.sum()) + 1.0)
         return row
 
     def reset(self) -> None:
@@ -89,7 +95,7 @@ class LQGController:
         """Measurement update at schedule index j; returns the innovation (m), 0 if no frame."""
         if y_meas_m is None:
             return 0.0
-        self._z[0, 0] = y_meas_m - self.y_star[j]
+        self._z[0, 0] = y_meas_m - self.y_nominal[j]
         self.kf.update_steadystate(self._z)
         return self.kf.y.item()
 
@@ -104,21 +110,23 @@ class LQGController:
         self.tip_estimate = (self.tip_pos_star[jj] + dp, self.tip_vel_star[jj] + dv)
         if not self.feedback:
             return 0.0
-        return dF / self.g[min(j + 1 + self.lead, self.steps)]
+        return dF / self.g[min(j + 1, self.steps)]
 
     def predict(self, j: int, du_applied: float) -> None:
         """Time update with the field perturbation really applied at sample j+1."""
-        self._u[0, 0] = du_applied * self.g[min(j + 1 + self.lead, self.steps)]
+        self._u[0, 0] = du_applied * self.g[min(j + 1, self.steps)]
         self.kf.predict_steadystate(self._u)
 
     def scheduled_field(self, j: int) -> float:
-        """u*_{j+lead} (A/m): the schedule played ahead by the known command delay; zero past
-        its end."""
-        i = j + self.lead
-        return self.u_star[i] if 0 <= i <= self.steps else 0.0
+        """u*_j (A/m), zero past its end. With a command delay τ_c the schedule was solved
+        against r(t + τ_c): sent at t_j, it acts where the design put it."""
+        return self.u_star[j] if 0 <= j <= self.steps else 0.0
 
     def reference(self, j: int) -> float:
-        return self.r[min(max(j, 0), self.steps)]
+        """r(t_j − τ_s) (m): the reference at the instant the sample read at cycle j was taken
+        (design.sensor_delay_s; r(t_j) without one), so that sample minus this is the error
+        the learner corrects and the record shows, not the error plus ṙ τ_s."""
+        return self.r_meas[min(max(j, 0), self.steps)]
 
     def estimate(self, j: int) -> tuple[float, float]:
         """Estimated tip position (m) and velocity (m/s) at schedule index j, from the

@@ -25,6 +25,7 @@ GAINS = ("K_fb", "kf_F", "kf_B", "kf_H", "kf_Q", "kf_R", "kf_K", "kf_P")
 
 
 @pytest.mark.parametrize("extra", [[], ["design.delay_s=0.001"],
+                                   ["design.delay_s=0.0007", "design.sensor_delay_s=0.00015"],
                                    ["design.disturbance_state=false"]])
 def test_gains_match_rtctl_in_shape_meaning_and_value(extra):
     cfg = load_config(sets=SHORT + extra)
@@ -70,7 +71,7 @@ def _assert_same_kalman_solution(own, pc):
 def test_kalman_gain_is_the_filter_form_of_dlqe_predictor_gain():
     cfg = load_config(sets=SHORT)
     pc = python_control_gains(design_schedule(cfg, "linear"), cfg.design)
-    F, _, H, Qn, Rn = estimator_model(pc, cfg.design, 0)
+    F, _, H, Qn, Rn = estimator_model(pc, cfg.design)
     L, P, _ = control.dlqe(F, np.eye(F.shape[0]), H, Qn, Rn)
     K = pc.kf_K
     np.testing.assert_allclose(K, pc.kf_P @ H.T / float((H @ pc.kf_P @ H.T + Rn)[0, 0]),

@@ -1,15 +1,19 @@
 """The loop model T(z) of the learner: one closed-loop state-space system, finite on the whole
 unit circle (z = 1 included, where the controller's integrator has its pole), equal to the
-transfer quotient γ z^{−n_d} P / (1 − γ z^{−n_d−1} P K) wherever that quotient is defined, and
-refused (LearningError) when the loop it describes is not stable."""
+transfer quotient γ P / (1 − γ z⁻¹ P K) wherever that quotient is defined (P with the command
+delay, fractional ones included, from the sub-sample discretization), and refused
+(LearningError) when the loop it describes is not stable."""
 
 from __future__ import annotations
+
+import tomllib
 
 import numpy as np
 import pytest
 
-from rtctl.config import load_config
+from rtctl.config import config_from_dict, load_config
 from rtctl.design.pipeline import design_schedule
+from rtctl.design.timing import sample_map, timing
 from rtctl.learning import (
     LearningError,
     check_stability,
@@ -20,31 +24,36 @@ from rtctl.learning import (
     rod_dc_gain_m_per_N,
 )
 from rtctl.learning.stability import LoopModel, model_response
+from rtctl.model.rod import rod_model
 
 BASE = ["reference.duration_s=0.3", "reference.ramp_s=0.03"]
 #: Round-off of a (≈ 40 × 40) solve relative to the rod's DC gain, with room for its condition.
 RTOL = 1e-8
 
 
-@pytest.fixture(scope="module", params=[0.0, 7e-4], ids=["no-delay", "delay-1"])
+@pytest.fixture(scope="module", params=[0.0, 5e-4, 7e-4], ids=["no-delay", "delay-1",
+                                                                "delay-1.4"])
 def sched(request):
     """Linear schedules (the learner reads only the model and the gains from them), without
-    and with a known command delay of one sample (design.delay_s = 0.7 ms at 2 kHz)."""
+    and with a known command delay of one and of 1.4 samples (0.5 and 0.7 ms at 2 kHz)."""
     return design_schedule(load_config(None, BASE + [f"design.delay_s={request.param}"]),
                            "linear")
 
 
 def quotient(sched, z: complex, gamma: float, j: int) -> complex:
-    """T = γ z^{−n_d} P / (1 − γ z^{−n_d−1} P K) from P and K evaluated apart (off z = 1)."""
-    Phi = np.asarray(sched.Phi)
-    G1 = np.asarray(sched.Gamma1)
-    Gam = np.asarray(sched.Gamma0) + Phi @ G1
-    C = np.asarray(sched.C)
-    P = C @ np.linalg.solve(z * np.eye(Phi.shape[0]) - Phi, Gam) + C @ G1
+    """T = γ P / (1 − γ z⁻¹ P K) from P and K evaluated apart (off z = 1). P(z) from the
+    sub-sample map of the continuous rod: with τ_c = (n + f) Δt, x_{j+1} = Φ x_j + M_a c_{j−n−1}
+    + M_b c_{j−n} + M_c c_{j−n+1}, so P = C (zI − Φ)⁻¹ (M_a z^{−n−1} + M_b z^{−n} + M_c z^{1−n})
+    (without delay the design's C (zI − Φ)⁻¹ (Γ0 + Φ Γ1) + C Γ1)."""
+    cfg = config_from_dict(tomllib.loads(sched.meta["config_toml"]))
+    tm = timing(cfg.design.delay_s, 0.0, cfg.dt_s)
+    Phi, M = sample_map(rod_model(cfg.plant), cfg.dt_s, tm.f_c, cfg.dt_s, "foh")
+    n = tm.n_c
+    rhs = M[:, 0] * z ** (-n - 1) + M[:, 1] * z ** (-n) + M[:, 2] * z ** (1 - n)
+    P = np.asarray(sched.C) @ np.linalg.solve(z * np.eye(Phi.shape[0]) - Phi, rhs)
     Ac, Bc, Cc, Dc = controller_state_space(sched, feedback=True, j=j)
     K = Cc @ np.linalg.solve(z * np.eye(Ac.shape[0]) - Ac, Bc) + Dc
-    delay = z ** (-int(sched.meta["delay_samples"]))
-    return gamma * delay * P / (1.0 - gamma * delay / z * P * K)
+    return gamma * P / (1.0 - gamma / z * P * K)
 
 
 def test_controller_has_its_integrator_pole_on_the_unit_circle(sched):
@@ -89,7 +98,7 @@ def test_a_controller_pole_exactly_at_one_is_evaluated_at_one():
 
 def test_an_unstable_loop_is_refused_not_inverted(sched):
     with pytest.raises(LearningError, match=r"stable loop .* pole at \|z\|"):
-        loop_response(sched, np.exp(1j * np.linspace(0, np.pi, 5)), 10.0, feedback=True, j=60)
+        loop_response(sched, np.exp(1j * np.linspace(0, np.pi, 5)), 20.0, feedback=True, j=60)
     cfg = load_config(None, BASE)
     design = design_learning(cfg, sched)
     with pytest.raises(LearningError, match=r"plant gain -?[0-9.]+ × the model.s has") as exc:
