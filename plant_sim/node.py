@@ -313,28 +313,40 @@ class Emulator:
         A valid CurrentCommand becomes the amplifier's newest command, stamped t_ns (the
         watchdog counts from it); enable = enable bit and mode ≠ OFF. Control and other
         frames are counted and ignored; invalid frames are counted by `decoder`."""
-        poll, check, stats = self._poll, self.decoder.check, self.stats
+        poll, receive = self._poll, self.receive
         n = 0
         while (msg := poll()) is not None:
             n += 1
-            checked = check(msg)
-            if checked is None:
-                continue
-            kind, raws, _lost = checked
-            if kind == _CURRENT_COMMAND:      # raws: crc, counter, enable, mode, current_uA…
-                if self._pending is not None:
-                    stats.commands_superseded += 1
-                self._pending = AmpCommand(raws[4] / 1e6, raws[2] == 1 and raws[3] != _MODE_OFF,
-                                           int(t_ns))
-                self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:10])
-                stats.commands += 1
-            elif kind == _SYNC and self.sync:
-                self._on_sync(t_ns, raws[2])
-            elif kind == _CONTROL:
-                stats.control_frames += 1
-            else:
-                stats.other_frames += 1
+            receive(msg, t_ns)
         return n
+
+    def receive(self, msg: can.Message, t_ns: int) -> None:
+        """Handle one received frame at node time t_ns (what `consume` does for each; the
+        event-driven sync-mode server calls it for the frame it waited for)."""
+        checked = self.decoder.check(msg)
+        if checked is None:
+            return
+        stats = self.stats
+        kind, raws, _lost = checked
+        if kind == _CURRENT_COMMAND:      # raws: crc, counter, enable, mode, current_uA…
+            if self._pending is not None:
+                stats.commands_superseded += 1
+            self._pending = AmpCommand(raws[4] / 1e6, raws[2] == 1 and raws[3] != _MODE_OFF,
+                                       int(t_ns))
+            self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:10])
+            stats.commands += 1
+        elif kind == _SYNC and self.sync:
+            self._on_sync(t_ns, raws[2])
+        elif kind == _CONTROL:
+            stats.control_frames += 1
+        else:
+            stats.other_frames += 1
+
+    @property
+    def synced(self) -> bool:
+        """Sync mode: a SYNC arrived in the current period (its sample is out, the command
+        latched): the period can be advanced at once."""
+        return self._sync_seen
 
     def _on_sync(self, t_ns: int, sync_counter: int) -> None:
         """SYNC at t_ns: latch the command received since the last SYNC, sample, publish."""

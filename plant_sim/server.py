@@ -17,6 +17,14 @@ in lockstep. A cycle whose deadline has already passed by a whole period is not 
 plant), and it is counted in `missed`. SIGTERM/SIGINT stop the loop between cycles; the truth
 MCAP is finished and the exit code is 0.
 
+Sync mode (can.sync = true, `serve_sync`): the node is event-driven, woken by the controller's
+SYNC instead of its own clock. It blocks on the bus; a SYNC k publishes the sample taken on it,
+latches the command received after SYNC k−1 and advances the physics over [t_k, t_{k+1}] at
+once (it needs nothing else). Without a SYNC for 1.5 periods (the controller lost the CPU) it
+flywheels: the physics advances a period on its own clock and the amplifier plays its
+look-ahead. A SYNC whose counter jumps over periods not yet flywheeled advances them first; one
+that arrives after its period was already flywheeled is counted in `sync_late`.
+
 The truth log's encoding and file I/O are not in this process: `plant_sim.truth_writer` runs
 them in a child process fed through a shared-memory ring (the loop only copies each period
 into a ring slot, ~2 µs). A writer that dies or fails is reported in `ServeReport` (and through
@@ -34,6 +42,7 @@ import numpy as np
 
 from plant_sim.node import Emulator
 from plant_sim.truth_writer import TruthWriter
+from rtctl.protocol import MessageKind
 
 #: Cycles whose lateness and work the medians are taken over (the most recent ones); max
 #: and the count of late cycles cover every cycle. Bounded: serve runs for hours.
@@ -75,6 +84,9 @@ class ServeReport:
     rejected_frames: int = 0
     truth_periods_dropped: int = 0    # truth ring full: periods the writer never got
     truth_writer_error: str = ""      # first problem TruthWriter.check() reported
+    syncs: int = 0                    # sync mode: SYNC frames that started a period
+    flywheel_periods: int = 0         # sync mode: periods advanced without a SYNC
+    sync_late: int = 0                # sync mode: SYNCs for a period already flywheeled
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -121,7 +133,11 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
 
     The emulator must have been built with t0_ns on `clock` (its first deadline), and with
     `truth.sink` as its truth_log when `truth` is given: the loop then checks the writer
-    every TRUTH_CHECK_NS after advance and reports its first error (also to `warn`)."""
+    every TRUTH_CHECK_NS after advance and reports its first error (also to `warn`).
+    An emulator in sync mode runs `serve_sync` instead (busy_wait_us unused)."""
+    if emu.sync:
+        return serve_sync(emu, stop=stop, duration_s=duration_s, truth=truth, warn=warn,
+                          clock=clock)
     period = emu.period_ns
     half = period // 2
     busy_ns = int(busy_wait_us * 1000)
@@ -155,6 +171,11 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
             rep.truth_writer_error = truth.check()      # after the work, before t_{k+1}
             if rep.truth_writer_error and warn is not None:
                 warn(rep.truth_writer_error)
+    return _finish(rep, emu, truth, lateness, work)
+
+
+def _finish(rep: ServeReport, emu: Emulator, truth: TruthWriter | None, lateness: _RecentNs,
+            work: _RecentNs) -> ServeReport:
     if lateness.n:
         rep.lateness_median_us = lateness.median_us()
         rep.lateness_max_us = lateness.max * 1e-3
@@ -166,3 +187,77 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         rep.truth_periods_dropped = int(truth.ring.dropped)
         rep.truth_writer_error = rep.truth_writer_error or truth.check()
     return rep
+
+
+#: Sync mode: periods without a SYNC after which the node flywheels one period.
+FLYWHEEL_PERIODS = 1.5
+#: Sync mode: most periods one SYNC's counter jump may advance (a restarted controller's
+#: counter says nothing about the time that passed).
+MAX_CATCH_UP = 1000
+
+
+def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
+               truth: TruthWriter | None = None, warn: Callable[[str], None] | None = None,
+               clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
+    """Sync mode's event-driven loop (module docstring) until `stop.stop` or `duration_s` of
+    node time. Lateness is the wake-up's delay after the SYNC's arrival would have been
+    noticed (recv return to handling), work the handling of a SYNC period."""
+    period = emu.period_ns
+    t = emu.state.t_ns
+    end = t + int(duration_s * 1e9) if duration_s > 0 else None
+    check_every = max(1, TRUTH_CHECK_NS // period)
+    lateness, work = _RecentNs(), _RecentNs()
+    rep = ServeReport()
+    last_wall: int | None = None        # wall time of the last SYNC (None: not started)
+    last_counter = 0
+    flywheeled = 0                      # periods advanced since the last SYNC without one
+    recv = emu.bus.recv
+    while not stop.stop and (end is None or t < end):
+        due = None if last_wall is None else last_wall + (flywheeled + FLYWHEEL_PERIODS) * period
+        msg = recv(0.05 if due is None else max(0.0, (due - clock()) * 1e-9))
+        now = clock()
+        if msg is None:
+            if due is not None and now >= due:
+                t = _advance(emu, t, period, rep, truth, check_every, warn)
+                rep.flywheel_periods += 1
+                flywheeled += 1
+            continue
+        counter = _sync_counter(emu, msg)
+        if counter is not None and last_wall is not None:
+            gap = (counter - last_counter) & 0xFFFF
+            behind = min(gap - 1 - flywheeled, MAX_CATCH_UP)
+            if behind < 0:
+                rep.sync_late += 1
+            for _ in range(max(0, behind)):
+                t = _advance(emu, t, period, rep, truth, check_every, warn)
+                rep.flywheel_periods += 1
+        emu.receive(msg, t)
+        if counter is None or not emu.synced:
+            continue
+        last_wall, last_counter, flywheeled = now, counter, 0
+        rep.syncs += 1
+        lateness.add(clock() - now)
+        t = _advance(emu, t, period, rep, truth, check_every, warn)
+        work.add(clock() - now)
+        rep.cycles += 1
+    return _finish(rep, emu, truth, lateness, work)
+
+
+def _sync_counter(emu: Emulator, msg) -> int | None:
+    """The sync_counter of a Sync frame at the node's Sync ID (unchecked: `receive` checks
+    it), else None."""
+    spec = emu.protocol.specs[MessageKind.SYNC]
+    if msg.arbitration_id != spec.arbitration_id or len(msg.data) != spec.length_bytes:
+        return None
+    return spec.layout.unpack(msg.data)[spec.layout.index("sync_counter")]
+
+
+def _advance(emu: Emulator, t: int, period: int, rep: ServeReport, truth: TruthWriter | None,
+             check_every: int, warn) -> int:
+    """One period of physics from t; the truth writer checked every check_every periods."""
+    emu.advance(t, period)
+    if truth is not None and emu.cycle % check_every == 0 and not rep.truth_writer_error:
+        rep.truth_writer_error = truth.check()
+        if rep.truth_writer_error and warn is not None:
+            warn(rep.truth_writer_error)
+    return t + period

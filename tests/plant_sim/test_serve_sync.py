@@ -1,0 +1,33 @@
+"""`plant-sim serve` in sync mode: woken by SYNC (not its own clock), flywheeling through a
+missing SYNC and catching up a counter jump; deterministic with an injected clock."""
+
+from __future__ import annotations
+
+import itertools
+
+from plant_sim.server import StopFlag, serve
+from rtctl.protocol import AmplifierMode, build_current_command, build_sync, to_can_message
+from tests.plant_sim.conftest import tip_positions
+
+FAST = ("plant_sim.hysteresis_points=32", "can.sync=true")
+
+
+def test_serve_sync_is_woken_by_sync_and_flywheels(rig_factory):
+    rig = rig_factory(*FAST)
+    period = rig.period_ns
+    for i, k in enumerate((0, 1, 2, 5)):          # SYNC 3 and 4 never come: a stall
+        rig.ctl_bus.send(to_can_message(build_sync(rig.protocol, k, counter=i & 0xF)))
+        rig.ctl_bus.send(to_can_message(build_current_command(
+            rig.protocol, 0.1 * (k + 1), enable=True, mode=AmplifierMode.CURRENT,
+            counter=(i + 1) & 0xF)))
+    ticks = itertools.count()
+    clock = lambda: next(ticks) * period // 4     # noqa: E731 -- a quarter period per read
+    rep = serve(rig.emu, busy_wait_us=0.0, stop=StopFlag(), duration_s=8 * period * 1e-9,
+                clock=clock)
+    tags = [f.sample_tag for f in tip_positions(rig.receive())]
+    assert tags == [0, 1, 2, 5]                   # one sample per SYNC, none without
+    assert rep.syncs == 4 and rep.cycles == 4
+    # SYNC 5 after SYNC 2: periods 3 and 4 advanced first; 6 and 7 flywheel on the clock
+    assert rep.flywheel_periods == 4 and rep.sync_late == 0
+    assert rig.emu.state.t_ns == 8 * period
+    assert rig.emu.stats.commands == 4 and rig.emu.decoder.counts.sum() == 0
