@@ -22,6 +22,11 @@ evaluated at its start, middle and end (3m instants; jumps between substeps are 
    all 3m instants — the force is quadratic in time within each substep, not linear within
    the control period — plus the external tip force.
 5. Rod: exact for that quadratic force (plant_sim.physics.rod.PeriodRod).
+6. The machine around the rod, when a plant_sim machine key is on (plant_sim.physics.machine;
+   None otherwise, and the step above is unchanged): the coil's voltage limit on the current
+   of 1, the eddy lag of the field of 2, thermal drifts of χ_m, a1, M0 in 3, the expansion,
+   cutting and ΔE forces beside 4, and the cutting edge = tip − F_cut / k_h (the samples'
+   cutting_edge_m; the tip itself without a cut).
 """
 
 from __future__ import annotations
