@@ -6,14 +6,17 @@
    `plant_sim.physics.IndependentTruth.step` and of `plant_sim.plant.TruthPlant.step`, in the
    same run, interleaved in rounds (the machines are shared: the ratio is what to compare).
    Goal: ≤ 250 µs a 500 µs period (2× faster than real time).
-2. Accuracy: the default schedule (rtctl design on the configuration) played open loop into
-   the independent truth from each initial magnetic state and both readings of Eq. 7, and
-   into the design-model truth: truth RMS and max error against r(t) at every substep node.
+2. Accuracy: the default schedule (rtctl design on the configuration), designed from the
+   paper's initial state (design.initial_state, default) and from the demagnetized one,
+   played open loop into the independent truth from each initial magnetic state and both
+   readings of Eq. 7, and into the design-model truth (paper / demagnetized): truth RMS and
+   max error against r(t) at every substep node.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -23,6 +26,7 @@ from plant_sim.params import truth_parameters
 from plant_sim.physics import independent_truth
 from plant_sim.physics.truth import AmpCommand
 from plant_sim.plant import TruthPlant
+from plant_sim.truth_factory import make_truth
 from rtctl.config import load_config
 
 
@@ -59,19 +63,30 @@ def speed(cfg, periods: int, rounds: int = 3) -> dict:
 
 
 def accuracy(cfg) -> dict:
-    """Open-loop truth error of the default schedule in each truth variant (µm)."""
+    """Open-loop truth error of the default schedule in each truth variant (µm), for the
+    design started in the paper's state (design.initial_state, the default) and demagnetized:
+    {design state: {truth variant: (rms, max)}}."""
     from rtctl.design.pipeline import design_schedule
-    sched = design_schedule(cfg)
-    u, turns = sched.u_star_A_per_m, cfg.actuator.turns_per_m
-    variants = {"design-model": TruthPlant(truth_parameters(cfg))}
-    for reading in ("dHc", "dlnHc"):
-        for init in ("paper", "demagnetized", "saturated"):
-            variants[f"independent/{init}/{reading}"] = independent_truth(
-                cfg, initial_state=init, coercive_reading=reading)
     out = {}
-    for name, plant in variants.items():
-        m = truth_tracking(play_schedule(plant, u, turns), sched)
-        out[name] = (m["truth_rms_error_m"] * 1e6, m["truth_max_error_m"] * 1e6)
+    for design_state in ("paper", "demagnetized"):
+        dcfg = dataclasses.replace(cfg, design=dataclasses.replace(
+            cfg.design, initial_state=design_state))
+        sched = design_schedule(dcfg)
+        u, turns = sched.u_star_A_per_m, cfg.actuator.turns_per_m
+        variants = {}
+        for init in ("paper", "demagnetized"):
+            tcfg = dataclasses.replace(cfg, plant_sim=dataclasses.replace(
+                cfg.plant_sim, truth="design-model", initial_state=init))
+            variants[f"design-model/{init}"] = make_truth(tcfg)
+        for reading in ("dHc", "dlnHc"):
+            for init in ("paper", "demagnetized", "saturated"):
+                variants[f"independent/{init}/{reading}"] = independent_truth(
+                    cfg, initial_state=init, coercive_reading=reading)
+        out[design_state] = {}
+        for name, plant in variants.items():
+            m = truth_tracking(play_schedule(plant, u, turns), sched)
+            out[design_state][name] = (m["truth_rms_error_m"] * 1e6,
+                                       m["truth_max_error_m"] * 1e6)
     return out
 
 
@@ -91,9 +106,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  ratio independent/design-model (median): "
           f"{sp['independent']['median_us'] / sp['design-model']['median_us']:.2f}")
     if not args.no_accuracy:
-        print("open-loop default schedule, truth error against r(t) (RMS / max µm):")
-        for name, (rms, mx) in accuracy(cfg).items():
-            print(f"  {name:34s} {rms:7.3f} {mx:7.3f}")
+        print("open-loop default schedule, truth error against r(t) (RMS / max µm), by the "
+              "design's initial state:")
+        for design_state, rows in accuracy(cfg).items():
+            print(f"  design.initial_state = {design_state}")
+            for name, (rms, mx) in rows.items():
+                print(f"    {name:32s} {rms:7.3f} {mx:7.3f}")
     return 0
 
 

@@ -8,7 +8,8 @@ deterministic session:
 1. physics: the truth's `step` alone, per control period, for both truths (same run; their
    ratio is printed);
 2. emulator: publish + consume + advance per period inside a lockstep loop (frames encoded,
-   sent, received and checked; a controller peer replies with one CurrentCommand);
+   sent, received and checked; a controller peer replies with one CurrentCommand); the
+   lockstep loop also with the other truth, same run;
 3. baselines, same run: the bare virtual bus carrying the same frames (each period a tip
    position out and a command back, the amplifier status out every `status_rate_hz` period;
    prebuilt, no codec), and its emulator-side share alone (the sends and the emulator's
@@ -244,6 +245,7 @@ def main() -> None:
     status_every = max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz))
     bus = [bench_bus(n, f"bench_bus_{r}", status_every) for r in range(R)]
     runs = [bench_lockstep(cfg, n, f"bench_ls_{r}", None) for r in range(R)]
+    runs_other = [bench_lockstep(other, n, f"bench_lso_{r}", None) for r in range(R)]
     with tempfile.TemporaryDirectory() as d:
         logged = [bench_lockstep(cfg, n, f"bench_log_{r}", Path(d)) for r in range(R)]
     rows = {
@@ -254,6 +256,7 @@ def main() -> None:
         "emulator publish+consume+advance": stats([r["emulator"] for r in runs]),
         "emulator  own (minus its bus side)": (0.0, 0.0),
         "lockstep loop (emulator + peer)": stats([r["total"] for r in runs]),
+        f"lockstep loop, {other.plant_sim.truth} truth": stats([r["total"] for r in runs_other]),
         "lockstep loop + truth MCAP": stats([r["total"] for r in logged]),
         "  emulator with truth MCAP": stats([r["emulator"] for r in logged]),
     }

@@ -58,6 +58,8 @@ PAPER_SETS = (
     "design.Q=1e12", "design.R=1e-10", "design.P=-1",
     "design.q1=1e16", "design.q2=1e11", "design.R_fb=1e-12",
     "design.V=1e8", "design.W=1e-7", "design.delay_s=0",
+    # The closed-loop plant below starts demagnetized (plant_start), so the design does too.
+    "design.initial_state=demagnetized",
 )
 DELAY_S = 0.03                  # the paper's δt (section 4.3.1)
 NOISE_AMPLITUDE_M = 1e-6        # Fig. 8(b) caption: "random signal with an amplitude of 1 µm"

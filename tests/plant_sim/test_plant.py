@@ -12,9 +12,13 @@ import pytest
 from plant_sim.openloop import play_schedule, truth_tracking
 from plant_sim.params import truth_parameters
 from plant_sim.plant import AMP_FAULT_BIT, AmpCommand, TruthPlant
+from plant_sim.truth_factory import make_truth
 from rtctl.config import TABLE1_KEYS, ConfigError
 from rtctl.protocol import AmplifierState
 from tests.plant_sim.conftest import DESIGN_MATCHED, short_config
+
+#: These tests are about the design-model truth (TruthPlant) itself.
+DESIGN_MODEL = "plant_sim.truth=design-model"
 
 
 def plant_of(*sets: str) -> TruthPlant:
@@ -38,8 +42,9 @@ def static_gain(plant) -> float:
 
 # ----------------------------------------------------------------- check 1
 def test_one_substep_reproduces_the_design_exactly(short_schedule):
-    cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=1")
-    plant = TruthPlant(truth_parameters(cfg))
+    # The design-model truth in the design's initial state (the paper's, by default).
+    cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=1", DESIGN_MODEL)
+    plant = make_truth(cfg)
     res = play_schedule(plant, short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m)
     assert np.max(np.abs(res.tip_at_samples_m - short_schedule.y_star_m)) < 1e-15
 
@@ -53,14 +58,14 @@ def test_open_loop_matches_design_prediction_at_the_samples(short_schedule):
     F_k and F_{k+1}. That difference is the whole gap (measured: 0.14 µm max, 0.058 µm RMS at
     8 substeps; the same within 1 % at 16 and 32, so it is not the substep resolution).
     """
-    cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=8")
+    cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=8", DESIGN_MODEL)
     u, turns = short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m
-    res8 = play_schedule(TruthPlant(truth_parameters(cfg)), u, turns)
+    res8 = play_schedule(make_truth(cfg), u, turns)
     err = res8.tip_at_samples_m - short_schedule.y_star_m
     assert np.max(np.abs(err)) < 0.25e-6
     assert np.sqrt(np.mean(err ** 2)) < 0.1e-6
-    cfg32 = short_config(*DESIGN_MATCHED, "plant_sim.substeps=32")
-    res32 = play_schedule(TruthPlant(truth_parameters(cfg32)), u, turns)
+    cfg32 = short_config(*DESIGN_MATCHED, "plant_sim.substeps=32", DESIGN_MODEL)
+    res32 = play_schedule(make_truth(cfg32), u, turns)
     assert np.max(np.abs(res32.tip_at_samples_m - res8.tip_at_samples_m)) < 0.02e-6
     metrics = truth_tracking(res8, short_schedule)
     assert metrics["truth_rms_error_m"] < 1e-6 and metrics["steps"] == short_schedule.steps
