@@ -135,7 +135,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
     `truth.sink` as its truth_log when `truth` is given: the loop then checks the writer
     every TRUTH_CHECK_NS after advance and reports its first error (also to `warn`).
     An emulator in sync mode runs `serve_sync` instead (busy_wait_us unused)."""
-    if emu.sync:
+    if getattr(emu, "sync", False):          # fakes of the node may lack it
         return serve_sync(emu, stop=stop, duration_s=duration_s, truth=truth, warn=warn,
                           clock=clock)
     period = emu.period_ns
