@@ -113,7 +113,7 @@ def bench_lockstep(cfg, n: int, channel: str, log_dir: Path | None) -> dict:
             checked = check(msg)
             if checked is not None and checked[0] == _TIP:
                 counter = (counter + 1) & 0xF
-                send(enc.message(enc.payload((counter, 1, _CURRENT, round(i * 1e6)))))
+                send(enc.message(enc.payload((counter, 1, _CURRENT, round(i * 1e6), 0, 0))))
         c = pc()
         emu.consume(t)
         emu.advance(t, period)
@@ -164,6 +164,7 @@ class _IdleNode:
 
     def __init__(self, period_ns: int, t0_ns: int) -> None:
         self.period_ns = period_ns
+        self.sync = False                       # free-running (no SYNC mode)
         self.state = SimpleNamespace(t_ns=t0_ns)
         self.truth_log = None
         self.stats = SimpleNamespace(commands=0)
