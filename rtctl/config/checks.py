@@ -20,7 +20,7 @@ from cantools.database.can import Database
 from rtctl.config.errors import ConfigError
 from rtctl.config.schema import Config
 from rtctl.protocol.busload import LoadCase, bus_load
-from rtctl.protocol.spec import FD_VARIANTS, ids_from_can_config, load_dbc
+from rtctl.protocol.spec import FD_VARIANTS, LOOKAHEAD_CAPACITY, ids_from_can_config, load_dbc
 
 
 @dataclass(frozen=True)
@@ -87,13 +87,20 @@ def check_bus_load(cfg: Config, db: Database) -> None:
     name = FD_VARIANTS["CurrentCommand"] if c.fd else "CurrentCommand"
     length = db.get_message_by_name(name).length
     case = LoadCase("configured", cfg.loop.rate_hz, c.fd, length, float(c.bitrate),
-                    float(c.data_bitrate if c.fd else c.bitrate))
+                    float(c.data_bitrate if c.fd else c.bitrate), sync=c.sync)
+    most = LOOKAHEAD_CAPACITY[c.fd]     # look-ahead setpoints a CurrentCommand carries
+    if cfg.actuator.lookahead_cycles > most:
+        raise ConfigError(f"actuator.lookahead_cycles = {cfg.actuator.lookahead_cycles}: a "
+                          f"{'CAN FD' if c.fd else 'classic'} CurrentCommand carries at most "
+                          f"{most} look-ahead setpoint(s); set it <= {most}"
+                          f"{'' if c.fd else ' or can.fd = true (up to 4)'}")
     load = bus_load(case)
     if load > 1.0:
         per_frame = "CAN FD" if c.fd else "classic CAN"
         hint = ("lower loop.rate_hz or raise can.data_bitrate" if c.fd
                 else "lower loop.rate_hz, raise can.bitrate or set can.fd = true")
         raise ConfigError(f"loop.rate_hz = {cfg.loop.rate_hz!r}: two {per_frame} frames "
+                          f"{'and a Sync ' if c.sync else ''}"
                           f"({length} B) per cycle at can.bitrate = {c.bitrate}"
                           f"{f', can.data_bitrate = {c.data_bitrate}' if c.fd else ''} need "
                           f"{load:.0%} of the bus (the worst case must stay <= 100%); {hint}")
