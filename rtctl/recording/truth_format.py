@@ -24,10 +24,12 @@ TRUTH_FIELDS = (
     ("substep", "<u4", "substep j, 0..m−1"),
     ("tip_m", "<f8", "true tip position above rest, m"),
     ("tip_velocity_m_per_s", "<f8", "true tip velocity, m/s"),
-    ("field_A_per_m", "<f8", "coil field H acting on the rod (after the electronics delay), A/m"),
+    ("field_A_per_m", "<f8", "field H acting on the rod (after the electronics delay and "
+     "the eddy-current lag), A/m"),
     ("magnetization_A_per_m", "<f8", "total magnetization M = M0 + M_HEM, A/m"),
     ("force_N", "<f8", "magnetostrictive tip force F = A a1 (M² − M0²), N"),
-    ("disturbance_N", "<f8", "external tip force (plant_sim.disturbance), N"),
+    ("disturbance_N", "<f8", "external tip force (plant_sim.disturbance, less the cutting "
+     "force), N"),
     ("current_cmd_A", "<f8", "commanded current after hold, limit and gating, A"),
     ("current_A", "<f8", "amplifier output current, A"),
     ("fault_mask", "<u4", "active injected faults, bit i = rtctl.config.FAULT_KINDS[i]"),

@@ -124,9 +124,9 @@ def test_first_order_lag_phase_matches_the_cylinder_formula(freq_hz):
 
 
 def test_lifted_eddy_lag_has_the_first_order_phase_at_100_hz():
-    """EddyLag driven by a 100 Hz sine for 20 periods of the control loop... in steady state the
-    output lags by atan(ωτ) and is attenuated by 1/√(1 + (ωτ)²) (exact discretization: the
-    input is linear between instants, error ~ (ωh)²/12 of the amplitude)."""
+    """EddyLag driven by a 100 Hz sine over 200 control periods: in steady state the output
+    lags by atan(ωτ) and is attenuated by 1/√(1 + (ωτ)²); the lag is exact for an input
+    linear between instants, so the error is the sine's interpolation, ≤ (ωh/2)²."""
     tau = eddy_time_constant_s(SIGMA_TERFENOL, MU_R, 5e-4)
     lag = EddyLag(tau, H_S, M)
     periods = 200                                     # 0.1 s = 10 cycles of 100 Hz
