@@ -18,7 +18,8 @@ from plant_sim.params import truth_parameters
 from plant_sim.physics import independent_truth
 from plant_sim.physics.truth import IndependentTruth
 from plant_sim.plant import TruthPlant
-from rtctl.config import Config
+from rtctl.config import Config, ConfigError
+from rtctl.model.hysteresis import INITIAL_STATES
 
 TRUTHS = ("independent", "design-model")
 
@@ -30,6 +31,11 @@ def make_truth(cfg: Config, rate_hz: float | None = None):
         return independent_truth(cfg, rate_hz=rate_hz)
     if kind == "design-model":
         ps = cfg.plant_sim
+        if ps.initial_state not in INITIAL_STATES:
+            raise ConfigError(
+                f"plant_sim.initial_state = {ps.initial_state!r} needs plant_sim.truth = "
+                f"\"independent\"; the design-model truth starts in one of "
+                f"{', '.join(INITIAL_STATES)}: set one of those or the independent truth")
         return TruthPlant(truth_parameters(cfg, rate_hz=rate_hz),
                           initial_state=ps.initial_state, prefield_A_per_m=ps.prefield_A_per_m)
     raise ValueError(f"plant_sim.truth = {kind!r}: use one of {', '.join(TRUTHS)}")

@@ -107,7 +107,7 @@ class HEM:
             _, state = self.step(self.demagnetized(), float(prefield_A_per_m))
             _, state = self.step(state, 0.0)
             return state
-        raise ValueError(f"design.initial_state = {kind!r}: use one of "
+        raise ValueError(f"initial magnetic state {kind!r}: use one of "
                          f"{', '.join(INITIAL_STATES)}")
 
     # ----------------------------------------------------------------- steps
