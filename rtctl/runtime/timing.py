@@ -12,15 +12,16 @@ its sampling instant.)
 
 Free-running: the sensor stamps its sampling instant on its own clock (µs modulo 2^16 in the
 classic frame's `sample_tag`, modulo 2^32 in the FD frame's `sample_time_us`). The apparent
-delay d_k = t_read − stamp_k (modular) is the clock offset θ plus the frame's transport. One-way
-stamps determine θ + (the smallest transport) and not each alone (PTP needs the return path),
-so the filter takes the lower envelope of d over the last WINDOW samples as θ + d_min, with
-d_min the TipPosition's wire time (0 on the virtual bus), and smooths it:
+delay d_k = t_read − stamp_k (modular) is the frame's transport minus the clock offset θ
+(sensor clock − loop clock). One-way stamps determine d_min − θ (d_min: the smallest transport)
+and not each alone (PTP needs the return path), so the filter takes the lower envelope of d
+over the last WINDOW samples as d_min − θ, with d_min the TipPosition's wire time (0 on the
+virtual bus), and smooths it (λ = −θ, the loop clock minus the sensor clock):
 
-    θ_target = min_{last WINDOW} d_i − d_min
-    θ̂ ← θ̂ + GAIN · (θ_target − θ̂)                     (after the window has filled)
-    σ_θ² = q²/12 + EWMA((θ_target − θ̂)²)               (q: the stamp's 1 µs quantum)
-    age_k = wrap(d_k − θ̂) + τ_conv
+    λ_target = min_{last WINDOW} d_i − d_min
+    λ̂ ← λ̂ + GAIN · (λ_target − λ̂)                     (after the window has filled)
+    σ_θ² = q²/12 + EWMA((λ_target − λ̂)²)               (q: the stamp's 1 µs quantum)
+    age_k = wrap(d_k − λ̂) + τ_conv,   θ̂ = −λ̂
 
 σ_θ is the filter's own wander plus quantization; it cannot see a bias in the assumed d_min.
 All arithmetic is in integer ns modulo the stamp's wrap, so any true offset is fine (only
@@ -45,10 +46,10 @@ _QUANTUM_NS = 1000.0
 class OffsetFilter:
     """Free-running clock-offset estimate from one-way sample stamps (module docstring).
 
-    State: the last WINDOW apparent delays (ns, modulo `wrap_ns`), θ̂, the EWMA of the squared
-    residual and the sample count."""
+    State: the last WINDOW apparent delays (ns, modulo `wrap_ns`), λ̂ = −θ̂, the EWMA of the
+    squared residual and the sample count."""
 
-    __slots__ = ("wrap_ns", "floor_ns", "conversion_ns", "_d", "_n", "offset_ns", "_var")
+    __slots__ = ("wrap_ns", "floor_ns", "conversion_ns", "_d", "_n", "_lam", "_var")
 
     def __init__(self, wrap_us: int, floor_ns: int, conversion_ns: int) -> None:
         self.wrap_ns = int(wrap_us) * 1000
@@ -56,7 +57,7 @@ class OffsetFilter:
         self.conversion_ns = int(conversion_ns)
         self._d = np.zeros(WINDOW, dtype=np.int64)
         self._n = 0
-        self.offset_ns = 0
+        self._lam = 0
         self._var = 0.0
 
     def _wrap(self, x: int) -> int:
@@ -69,19 +70,24 @@ class OffsetFilter:
         d = (t_read_ns - int(stamp_us) * 1000) % self.wrap_ns
         n = self._n
         if n == 0:
-            self.offset_ns = d - self.floor_ns
+            self._lam = d - self.floor_ns
         self._d[n % WINDOW] = d
         self._n = n + 1
         valid = self._d[:min(self._n, WINDOW)]
-        rel = (valid - self.offset_ns + self.wrap_ns // 2) % self.wrap_ns - self.wrap_ns // 2
-        target = self._wrap(self.offset_ns + int(rel.min()) - self.floor_ns)
-        residual = self._wrap(target - self.offset_ns)
+        rel = (valid - self._lam + self.wrap_ns // 2) % self.wrap_ns - self.wrap_ns // 2
+        target = self._wrap(self._lam + int(rel.min()) - self.floor_ns)
+        residual = self._wrap(target - self._lam)
         if self._n < WINDOW:
-            self.offset_ns = target
+            self._lam = target
         else:
-            self.offset_ns = self._wrap(self.offset_ns + int(round(GAIN * residual)))
+            self._lam = self._wrap(self._lam + int(round(GAIN * residual)))
         self._var += GAIN * (residual * residual - self._var)
-        return self._wrap(d - self.offset_ns) + self.conversion_ns
+        return self._wrap(d - self._lam) + self.conversion_ns
+
+    @property
+    def offset_ns(self) -> int:
+        """θ̂: the sensor clock minus the loop clock (ns), modulo the stamp wrap."""
+        return self._wrap(-self._lam)
 
     @property
     def sigma_ns(self) -> float:
