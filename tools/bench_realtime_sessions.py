@@ -8,7 +8,9 @@ Each session is `rtctl sim --realtime --json --duration D` in its own process, e
 user types it, on the bus it picks itself (vcan0, else udp_multicast in a private network
 namespace, else python-can-remote on 127.0.0.1): final state, cycles, overruns (deadlines
 skipped), the loop's lateness p50/p99, truth RMS and max (the emulator's intersample truth
-over the running window), the first fault's kind and when it came (seconds after RUNNING).
+over the running window), the first fault's kind and when it came (seconds after RUNNING),
+and the share of its periods the emulator woke too late to publish (`plant-sim serve`'s own
+count).
 The schedule is designed once (cached under the log folder) before the first session.
 
 The baseline is the loop's bare timing skeleton (`wait_for_cycle` on `MonotonicClock` with the
@@ -106,7 +108,14 @@ def summary(report: dict) -> dict:
             "lateness_p99_us": report["lateness_us"]["p99"],
             "truth_rms_um": _um(report["truth_rms_error_m"]),
             "truth_max_um": _um(report["truth_max_error_m"]),
-            "fault": faults[0]["kind"] if faults else "", "fault_after_running_s": fault_at}
+            "fault": faults[0]["kind"] if faults else "", "fault_after_running_s": fault_at,
+            "emulator_missed": _missed(report.get("emulator") or {})}
+
+
+def _missed(emu: dict) -> float | None:
+    """Share of the emulator's periods it woke too late to publish (physics only)."""
+    total = emu.get("cycles", 0) + emu.get("missed", 0)
+    return emu["missed"] / total if total else None
 
 
 def _um(v) -> float | None:
@@ -125,22 +134,23 @@ def render(rows: list[dict], cfg, args) -> str:
              f"{time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC",
              "",
              "| run | bus | final | cycles | overruns | lateness p50/p99 µs | truth RMS µm | "
-             "truth max µm | fault (s after RUNNING) | bare loop p50/p99/max µs | bare "
-             "skipped | bare > 1 ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "truth max µm | fault (s after RUNNING) | emulator missed | bare loop "
+             "p50/p99/max µs | bare skipped | bare > 1 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, row in enumerate(rows, 1):
         s, b = row["session"], row["bare"]
         bare = (f"{b['p50_us']:.1f} / {b['p99_us']:.0f} / {b['max_us']:.0f} | {b['skipped']} | "
                 f"{b['lost_cpu_1ms']}")
         if s["final_state"] == "ERROR":
-            lines.append(f"| {i} | – | ERROR: {s['error'][:80]} | | | | | | | {bare} |")
+            lines.append(f"| {i} | – | ERROR: {s['error'][:80]} | | | | | | | | {bare} |")
             continue
         fault = (f"{s['fault']} ({_f(s['fault_after_running_s'], '.3f')})" if s["fault"]
                  else "–")
         lines.append(f"| {i} | {s['bus']} | {s['final_state']} | {s['cycles']} | "
                      f"{s['overruns']} | {s['lateness_p50_us']:.1f} / "
                      f"{s['lateness_p99_us']:.0f} | {_f(s['truth_rms_um'], '.2f')} | "
-                     f"{_f(s['truth_max_um'], '.2f')} | {fault} | {bare} |")
+                     f"{_f(s['truth_max_um'], '.2f')} | {fault} | "
+                     f"{_f(s['emulator_missed'], '.0%')} | {bare} |")
     done = sum(r["session"]["final_state"] == "DONE" for r in rows)
     lines += ["", f"DONE in {done} of {len(rows)} runs."]
     return "\n".join(lines)

@@ -23,6 +23,7 @@ frames too and rejects them as an ID it does not read (counted as unknown-ID rej
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import shutil
 import signal
@@ -189,8 +190,9 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
     try:
         emu = subprocess.Popen([*bus.enter, sys.executable, "-m", "plant_sim.cli", "serve",
                                 "--config", str(cfg_file), "--interface", bus.interface,
-                                "--channel", bus.channel, "--log", str(log_dir / "emulator")],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                "--channel", bus.channel, "--log", str(log_dir / "emulator"),
+                                "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                env=env)
         line = emu.stderr.readline()
         if "serving on" not in line:
@@ -207,16 +209,11 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
         out = _follow(ctl, say, cfg)
         ctl_rc = ctl.wait(timeout=60)
     finally:
-        for proc in (ctl, emu):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+        ctl_err = _stop(ctl)[1] if ctl is not None else ""
+        emu_out = _stop(emu)[0] if emu is not None else ""
         bus.close()
     if ctl_rc != 0:
-        raise RealtimeError(f"rtctl run exited {ctl_rc}: {ctl.stderr.read().strip()}", 1)
+        raise RealtimeError(f"rtctl run exited {ctl_rc}: {ctl_err.strip()}", 1)
     (ctl_log,) = sorted(log_dir.glob("rtctl-*.mcap"))[:1] or [None]
     truth = sorted((log_dir / "emulator").glob("*.mcap"))
     if ctl_log is None or not truth:
@@ -225,7 +222,40 @@ def run_realtime(cfg: Config, schedule_path: Path, log_dir: Path, *, controller:
     shutil.move(ctl_log, final)
     shutil.move(truth[0], log_dir / "truth.mcap")
     return {"controller_log": final, "truth_log": log_dir / "truth.mcap", "output": out,
-            "bus": bus.report()}
+            "bus": bus.report(), "emulator": emulator_report(emu_out)}
+
+
+def _stop(proc: subprocess.Popen) -> tuple[str, str]:
+    """SIGTERM `proc` if it still runs, wait (kill after 30 s); its remaining stdout and
+    stderr."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        out, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate(timeout=10)
+    return out or "", err or ""
+
+
+#: The emulator's figures the session report keeps (plant-sim serve --json).
+EMULATOR_KEYS = ("cycles", "missed", "late_over_100us", "lateness_median_us",
+                 "lateness_max_us", "work_median_us", "work_max_us", "commands",
+                 "rejected_frames", "truth_periods_dropped", "syncs", "flywheel_periods",
+                 "sync_late")
+
+
+def emulator_report(stdout: str) -> dict:
+    """What `plant-sim serve --json` said about its realtime loop (its last JSON line): the
+    periods it ran and missed, lateness and work; {} if it printed none."""
+    for line in reversed(stdout.strip().splitlines()):
+        try:
+            data = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(data, dict):
+            return {k: data[k] for k in EMULATOR_KEYS if k in data}
+    return {}
 
 
 def _socket_path() -> Path:

@@ -74,7 +74,7 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
         raise RealtimeError(f"the realtime session on bus {res['bus']['kind']} left an "
                             f"unreadable log: {e}" + (f"; rtctl run said: {said[-1]}"
                                                       if said else ""), EX_IOERR) from None
-    report.update(wall_s=wall, mode="realtime", bus=res["bus"],
+    report.update(wall_s=wall, mode="realtime", bus=res["bus"], emulator=res["emulator"],
                   schedule_hash=sched.content_hash)
     report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,
                                           log_cfg, f"rtctl sim --realtime — {controller}"))

@@ -42,6 +42,8 @@ def check_outcome(r: dict, tmp_path, duration_s: float) -> str:
     assert r["limit_violations"] == 0 and r["truth_rms_error_m"] is not None
     assert r["missing_cycles"] == 0 and r["dropped_records"] == 0
     assert r["overruns"] >= 0                      # counted, never asserted to be zero
+    emu = r["emulator"]                            # plant-sim serve's own account
+    assert emu["cycles"] > 0 and emu["missed"] >= 0 and emu["commands"] > 0, emu
     if r["final_state"] == "DONE":
         assert not r["faults"], r["faults"]
         assert r["cycles"] > duration_s * r["rate_hz"]      # the whole schedule
