@@ -262,12 +262,8 @@ class ControlLoop:
         send, predict, record. Every transition is stamped (k, t_ns)."""
         wall0 = time.perf_counter_ns()
         sup, ctrl = self.sup, self.ctrl
-        if self.sync:
-            self.busio.send_sync(k, t_ns)
-        inp = self.busio.read(t_ns, sup.pending)
+        inp = self._read(k, t_ns)
         fresh = inp.position_fresh
-        if fresh:
-            self._age_ns, self._age_t_ns = inp.sample_age_ns, t_ns
         self.since_sensor = 0 if fresh else self.since_sensor + 1
         y = inp.position_m if fresh else None
         x = self._inputs
@@ -287,9 +283,8 @@ class ControlLoop:
         x.amp_faulted = inp.amp_state == _AMP_FAULT
         x.overrun = overrun
         x.missed = k - self.last_k - 1 if overrun and self.last_k >= 0 else 0
-        if x.missed > 0 and self._la_sent:   # the amplifier may have played this look-ahead
-            self._la_band = (min(self._la_sent), max(self._la_sent))
-            self._la_band_until = k + 3
+        if x.missed > 0 and self._la_sent:
+            self._note_gap(k)
         x.innovation_m = innovation
         x.nonfinite = not math.isfinite(field)
         x.recorder_ok = self._recorder_poll(k)
@@ -302,9 +297,9 @@ class ControlLoop:
         for tr in sup.supervise(x):
             self._enter(tr, k)
         cmd, enable, mode = self._command(j, field)
-        la = self._lookahead(j, cmd) if self.n_lookahead and sup.state == _RUNNING else ()
+        self._la_sent = la = (self._lookahead(j, cmd) if self.n_lookahead
+                              and sup.state == _RUNNING else ())
         self.busio.send_command(cmd, enable, mode, t_ns, la)
-        self._la_sent = la
         parts = self._parts
         if sup.state == _RUNNING:       # after the send: not on the sensor-to-command path
             ctrl.predict(j, parts.du_A_per_m)
@@ -340,6 +335,21 @@ class ControlLoop:
             lo, hi = min(lo, self._la_band[0]), max(hi, self._la_band[1])
         x.cmd_lo_A = lo
         x.cmd_hi_A = hi
+
+    def _read(self, k: int, t_ns: int):
+        """SYNC first in sync mode, then the bus; keeps the newest sample's age."""
+        if self.sync:
+            self.busio.send_sync(k, t_ns)
+        inp = self.busio.read(t_ns, self.sup.pending)
+        if inp.position_fresh:
+            self._age_ns, self._age_t_ns = inp.sample_age_ns, t_ns
+        return inp
+
+    def _note_gap(self, k: int) -> None:
+        """After skipped deadlines the amplifier may have played the last frame's look-ahead:
+        keep its range in the tracking band for three cycles."""
+        self._la_band = (min(self._la_sent), max(self._la_sent))
+        self._la_band_until = k + 3
 
     def _lookahead(self, j: int, cmd_A: float) -> tuple[float, ...]:
         """RUNNING: the setpoints for t_{j+2} … t_{j+1+n} (A): u* + learning correction +
