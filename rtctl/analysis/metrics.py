@@ -64,7 +64,8 @@ def controller_metrics(cycles: np.ndarray, events: list, cfg: Config | None) -> 
     out["overruns"] = int(cycles["overruns"][-1])
     out["dropped_records"] = int(cycles["dropped_records"][-1])
     gaps = np.diff(cycles["cycle"]) - 1
-    out["missing_cycles"] = int(np.sum(gaps[gaps > 0])) - out["overruns"]
+    out["missing_cycles"] = int(np.sum(gaps[gaps > 0])) - (out["overruns"]      # skips before
+                                                           - int(cycles["overruns"][0]))  # rec 0
     out["lateness_us"] = _stats_us(cycles["lateness_ns"])
     out["compute_us"] = _stats_us(cycles["compute_ns"])
     cur = cycles["current_cmd_A"]
