@@ -146,6 +146,11 @@ class DesignConfig:
                                "(sensor and bus latency): modelled exactly in the Kalman filter "
                                "(delayed-output states) and compared with the nominal output at "
                                "the sample's instant; any fraction of a period", "s", 0, 1.0)
+    delay_uncertainty_s: float = _f(0.0, "how far the true sensor latency may be from "
+                                    "design.sensor_delay_s: the Kalman filter treats the "
+                                    "timing error ṙ·δτ as measurement noise (intensity "
+                                    "(ṙ_rms δτ)² × the profile's period added to design.W)",
+                                    "s", 0, 1e-3)
     tolerance: float = _f(1e-6, "relative convergence tolerance of the nonlinear solve", "",
                           0, 1, lo_open=True)
     max_iterations: int = _f(50, "iteration limit of the nonlinear solve", "", 1, 10000)

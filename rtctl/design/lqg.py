@@ -259,14 +259,28 @@ def estimator_noise(F: np.ndarray, G: np.ndarray, i_d: int | None, disc: Discret
     return Qn, np.array([[d.W / disc.dt_s]])
 
 
+def timing_noise_m2_s(d: DesignConfig, r_m: np.ndarray, dt_s: float, period_s: float) -> float:
+    """Measurement-noise intensity (m²·s) of a sensor latency known to ±design.
+    delay_uncertainty_s = δτ: the sample is off by ṙ δτ, a signal of variance (ṙ_rms δτ)² that
+    repeats with the profile (correlation time ≈ its period), so its intensity is
+    (ṙ_rms δτ)² × period; added to design.W it makes the filter lean on its model as much as
+    the timing error demands (0 without uncertainty)."""
+    if d.delay_uncertainty_s == 0.0 or np.asarray(r_m).size < 2:
+        return 0.0
+    rdot = np.diff(np.asarray(r_m, dtype=float)) / dt_s
+    return float(np.mean(rdot * rdot)) * d.delay_uncertainty_s ** 2 * period_s
+
+
 def design_lqg(disc: DiscreteModel, g_bar: float, d: DesignConfig, n_tip: int,
-               rod: RodModel | None = None) -> LQGGains:
+               rod: RodModel | None = None, timing_noise_m2s: float = 0.0) -> LQGGains:
     """Regulator and steady-state Kalman gains of the perturbation system (Eqs. 48–56) with
-    the design's command and sensor delays (`rod` needed for fractional ones)."""
+    the design's command and sensor delays (`rod` needed for fractional ones) and the
+    measurement noise of an uncertain latency (`timing_noise_m2_s`, m²·s, added to W)."""
     tm = design_timing(d, disc.dt_s)
     _, _, K, _, _ = _regulator(disc, g_bar, d, n_tip, tm, rod)
     F, B, H, G, i_d = timing_model(disc, tm, rod, d.disturbance_state)
     Qn, Rn = estimator_noise(F, G, i_d, disc, tm, d)
+    Rn = Rn + timing_noise_m2s / disc.dt_s
     T = standard_coordinates(F, B, tm, disc.Phi.shape[0])
     Ti = np.linalg.inv(T)
     Pz = solve_dare((T @ F @ Ti).T, (H @ Ti).T, T @ Qn @ T.T, Rn,

@@ -10,9 +10,15 @@ import numpy as np
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
-from rtctl.design.lqg import delay_feedforward, delay_samples, design_lqg, design_timing
+from rtctl.design.lqg import (
+    delay_feedforward,
+    delay_samples,
+    design_lqg,
+    design_timing,
+    timing_noise_m2_s,
+)
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
-from rtctl.design.reference import reference_m, time_grid_s
+from rtctl.design.reference import profile_period_s, reference_m, time_grid_s
 from rtctl.design.riccati import RiccatiError
 from rtctl.design.schedule import FORMAT, VERSION, Schedule
 from rtctl.design.timing import timing_meta, timing_series
@@ -89,7 +95,8 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
     g_bar = float(np.mean(resp.gain_N_per_A_per_m[1:]))
     n_tip = cfg.plant.elements
     rod = rod_model(cfg.plant)
-    gains = design_lqg(model.disc, g_bar, cfg.design, n_tip, rod)
+    gains = design_lqg(model.disc, g_bar, cfg.design, n_tip, rod,
+                       timing_noise_m2_s(cfg.design, r_true, dt, profile_period_s(cfg.reference)))
     r_shift = reference_m(cfg.reference, t + cfg.design.delay_s)
     dF_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r_true, r_shift)
     du_ff = dF_ff / resp.gain_N_per_A_per_m
