@@ -140,8 +140,8 @@ class DesignConfig:
                                  "disturbance state (integral action)", "")
     Vd: float = _f(1e7, "random-walk intensity of the disturbance force state", "N^2/s", 0)
     delay_s: float = _f(0.0, "known command delay δt: modelled in the LQG and compensated by "
-                        "playing the schedule ahead (δν of Eq. 51 is stored too); any "
-                        "fraction of a period", "s", 0, 1.0)
+                        "solving the schedule against r(t + δt) (δν of Eq. 51 is stored too); "
+                        "any fraction of a period", "s", 0, 1.0)
     sensor_delay_s: float = _f(0.0, "known age of each position sample when the loop reads it "
                                "(sensor and bus latency): modelled exactly in the Kalman filter "
                                "(delayed-output states) and compared with the nominal output at "
