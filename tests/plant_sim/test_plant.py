@@ -185,11 +185,11 @@ def test_disturbance_force_step_enters_at_the_tip():
     assert plant.tip_m(out[-1][0]) == pytest.approx(-30.0 * static_gain(plant), rel=1e-6)
 
 
-def test_unsupported_drift_and_bad_substeps_are_config_errors():
-    with pytest.raises(ConfigError, match="kL"):
-        truth_parameters(short_config("plant_sim.drift.kL_per_s=0.01"))
-    with pytest.raises(ConfigError, match="substeps"):
-        truth_parameters(short_config("plant_sim.substeps=7"))  # 500000 ns / 7
+def test_unsupported_drift_is_a_config_error_at_load():
+    with pytest.raises(ConfigError, match="kL"):      # refused by the loader, before a design
+        short_config("plant_sim.drift.kL_per_s=0.01")
+    # any substep count is accepted: 500000 ns / 7 gives node times rounded to whole ns
+    assert truth_parameters(short_config("plant_sim.substeps=7")).substeps == 7
 
 
 def test_truth_never_uses_fewer_elements_than_the_design():
