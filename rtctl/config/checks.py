@@ -19,7 +19,7 @@ from cantools.database.can import Database
 
 from rtctl.config.errors import ConfigError
 from rtctl.config.schema import Config
-from rtctl.protocol.busload import LoadCase, bus_load
+from rtctl.protocol.busload import SYNC_LENGTH_BYTES, LoadCase, bus_load, frame_time_s
 from rtctl.protocol.spec import FD_VARIANTS, LOOKAHEAD_CAPACITY, ids_from_can_config, load_dbc
 
 
@@ -79,6 +79,29 @@ def check_wire(cfg: Config) -> None:
     except ValueError as e:
         raise ConfigError(f"can.*_id: {e}; give each message its own 11-bit ID") from None
     check_bus_load(cfg, db)
+    check_sync_design(cfg)
+
+
+def check_sync_design(cfg: Config) -> None:
+    """Sync mode fixes the latencies (docs/protocol.md, Sync mode): the command lands one
+    period later and the sample is one period old (less the Sync frame's wire time, plus
+    can.sensor_conversion_s). A design more than half a period off either would run on
+    samples the loop must discard as stale: refused, naming the values to set."""
+    c = cfg.can
+    if not c.sync:
+        return
+    period_s = 1.0 / cfg.loop.rate_hz
+    wire_s = 0.0 if c.interface == "virtual" else frame_time_s(
+        SYNC_LENGTH_BYTES, c.fd, float(c.bitrate), float(c.data_bitrate if c.fd else c.bitrate))
+    want = {"design.delay_s": period_s,
+            "design.sensor_delay_s": period_s - wire_s + c.sensor_conversion_s}
+    for key, value in want.items():
+        have = _value(cfg, key)
+        if abs(have - value) > 0.5 * period_s:
+            raise ConfigError(f"{key} = {have!r}: can.sync = true fixes it at {value:.6g} s "
+                              f"(docs/protocol.md, Sync mode); set design.delay_s = "
+                              f"{want['design.delay_s']:.6g} and design.sensor_delay_s = "
+                              f"{want['design.sensor_delay_s']:.6g}, or can.sync = false")
 
 
 def check_bus_load(cfg: Config, db: Database) -> None:

@@ -45,6 +45,9 @@ FLAG_AMP_LOOKAHEAD = 1 << 1
 FLAG_SYNC = 1 << 2
 #: ``flags`` bit 3: the first cycle after skipped deadlines (a stall or an overrun).
 FLAG_RESUMED = 1 << 3
+#: ``flags`` bit 4: the sample was older than the design's sensor age by more than half a
+#: period and was not fused into the estimate.
+FLAG_SAMPLE_STALE = 1 << 4
 
 #: Number of CAN-frame rejection kinds counted in ``CYCLE_DTYPE['rejected']``.
 N_REJECT_KINDS = 8
@@ -88,7 +91,8 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("fault_flags", "<u4", (), "active fault bitmask (bits defined by runtime.safety)"),
     Field("rejected", "<u4", (N_REJECT_KINDS,), "cumulative rejected CAN frames by kind [-]"),
     Field("correction_A_per_m", "<f8", (), "learning (repetitive) correction, 0 if none [A/m]"),
-    Field("flags", "<u4", (), "spare bits; bit0 FLAG_SENSOR_FRESH"),
+    Field("flags", "<u4", (), "bit0 SENSOR_FRESH, bit1 AMP_LOOKAHEAD, bit2 SYNC, bit3 RESUMED, "
+          "bit4 SAMPLE_STALE (FLAG_* in rtctl.recording.record)"),
     Field("overruns", "<u4", (), "cumulative skipped (overrun) cycles [-]"),
     Field("dropped_records", "<u4", (), "cumulative records the ring refused [-]"),
     Field("schedule_index", "<i8", (), "schedule sample j while RUNNING, -1 otherwise [-]"),

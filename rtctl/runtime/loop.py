@@ -33,6 +33,9 @@ Look-ahead: the command frame carries the next actuator.lookahead_cycles setpoin
 schedule (u* + the learning correction + this cycle's feedback, clamped to the current limit)
 while RUNNING, so an amplifier whose controller stalls plays them instead of holding.
 `lockstep_cycle` injects the stalls of loop.stalls (deterministic, as if the loop lost the CPU).
+The loop resumes with the age it measures: a sample older than design.sensor_delay_s by more
+than half a period (in sync mode, the one taken on the last SYNC before a stall) is not fused
+into the estimate (counted in `stale_samples`, flagged FLAG_SAMPLE_STALE in the record).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from rtctl.recording.record import (
     CYCLE_DTYPE,
     FLAG_AMP_LOOKAHEAD,
     FLAG_RESUMED,
+    FLAG_SAMPLE_STALE,
     FLAG_SENSOR_FRESH,
     FLAG_SYNC,
     N_REJECT_KINDS,
@@ -166,6 +170,7 @@ class LoopCounters:
     limit_hits: int = 0
     last_fault: str = ""
     peak_current_A: float = 0.0
+    stale_samples: int = 0       # samples older than the design's age + half a period
 
 
 class ControlLoop:
@@ -226,6 +231,10 @@ class ControlLoop:
         self._stall_left = 0
         self._stall_skipped = 0
         self.stalled_cycles = 0
+        # A sample older than the designed age by more than half a period (e.g. the last one
+        # taken before a stall in sync mode) is not fused: the estimator predicts over it.
+        self.stale_age_ns = (getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
+                             + 0.5 * self.period_ns)
 
     # ------------------------------------------------------------------ time
     def run(self, stop: Callable[[], bool], max_cycles: int | None = None) -> None:
@@ -265,7 +274,8 @@ class ControlLoop:
         inp = self._read(k, t_ns)
         fresh = inp.position_fresh
         self.since_sensor = 0 if fresh else self.since_sensor + 1
-        y = inp.position_m if fresh else None
+        stale = fresh and self._age_ns > self.stale_age_ns     # NaN (unknown) is not stale
+        y = inp.position_m if fresh and not stale else None
         x = self._inputs
         x.t_ns = t_ns
         if self.autostart and sup.state == _ARMED:
@@ -316,8 +326,9 @@ class ControlLoop:
         if abs(cmd) > c.peak_current_A:
             c.peak_current_A = abs(cmd)
         self.lateness.add(lateness_ns)
+        self.counters.stale_samples += stale
         self._record(k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts,
-                     overrun)
+                     overrun, stale)
         if self.tick is not None and k % self.tick_every == 0:
             self.tick(k)
 
@@ -464,14 +475,14 @@ class ControlLoop:
         return self._rejected
 
     def _record(self, k, t_ns, lateness_ns, wall0, inp, fresh, j, innovation, cmd, parts,
-                resumed):
+                resumed, stale):
         """Pack the fixed-size record in place (one packer call, values in RECORD_ORDER and
         written at the fields of those names), hand it over."""
         c = self.counters
         sup = self.sup
         flags = ((FLAG_SENSOR_FRESH if fresh else 0) | (FLAG_SYNC if self.sync else 0)
                  | (FLAG_AMP_LOOKAHEAD if inp.amp_lookahead_active else 0)
-                 | (FLAG_RESUMED if resumed else 0))
+                 | (FLAG_RESUMED if resumed else 0) | (FLAG_SAMPLE_STALE if stale else 0))
         age_s = (self._age_ns + (t_ns - self._age_t_ns)) * 1e-9
         self._pack(
             self._rec_bytes, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,

@@ -11,7 +11,7 @@ import pytest
 
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
-from rtctl.recording.record import FLAG_RESUMED, FLAG_SYNC, LoopState
+from rtctl.recording.record import FLAG_RESUMED, FLAG_SAMPLE_STALE, FLAG_SYNC, LoopState
 from rtctl.runtime.loop import parse_stalls
 from rtctl.sim.run import session_report
 from rtctl.sim.session import run_lockstep
@@ -44,6 +44,25 @@ def test_lookahead_keeps_tracking_through_stalls(tmp_path, long_schedule, truth)
     assert int(cycles["lookahead_played"][-1]) == 10      # the amplifier reported each one
 
 
+SYNC_DESIGN = ("can.sync=true", "design.delay_s=0.0005", "design.sensor_delay_s=0.0005")
+
+
+def test_sync_mode_stalls_played_through_and_stale_samples_not_fused(tmp_path):
+    """Sync mode with the design told its fixed latencies: the first sample after each stall
+    was taken on the last SYNC before it (older than designed) and is not fused."""
+    cfg = load_config(None, [*LONG, *SYNC_DESIGN])
+    sched = design_schedule(cfg)
+    res, report, cycles = _run(tmp_path, sched, *SYNC_DESIGN, STALLS,
+                               "actuator.lookahead_cycles=4", 'plant_sim.truth="design-model"')
+    assert res.final_state == "DONE" and res.overruns == 10
+    assert report["truth_rms_error_m"] <= GOAL_RMS_M
+    stale = cycles[(cycles["flags"] & FLAG_SAMPLE_STALE) != 0]
+    assert stale.size == 4 and np.all(stale["flags"] & FLAG_RESUMED)
+    # taken on SYNC s-1, used at s+n: (n + 1) periods old after a stall of n cycles
+    assert np.allclose(stale["sample_age_s"], [0.0005 * (n + 1) for n in (1, 2, 3, 4)],
+                       rtol=0, atol=1e-12)
+
+
 def test_without_lookahead_each_stall_holds_the_command(tmp_path, long_schedule):
     """Today's behaviour: the same stalls with no look-ahead miss the goal."""
     res, report, _cycles = _run(tmp_path, long_schedule, STALLS, "actuator.lookahead_cycles=0",
@@ -58,7 +77,8 @@ SHORT = ("reference.duration_s=0.06", "reference.ramp_s=0.02")
 
 def test_sync_mode_is_deterministic_and_its_age_fixed(tmp_path):
     sets = [*SHORT, "can.sync=true", "can.sensor_conversion_s=0.0001",
-            "plant_sim.sensor_latency_s=0.0001", "design.delay_s=0.0005"]
+            "plant_sim.sensor_latency_s=0.0001", "design.delay_s=0.0005",
+            "design.sensor_delay_s=0.0006"]
     cfg = load_config(None, sets)
     sched = design_schedule(cfg)
     a = run_lockstep(cfg, sched, tmp_path / "a", controller="nonlinear-open")
