@@ -143,7 +143,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
     busy_ns = int(busy_wait_us * 1000)
     t = emu.state.t_ns
     end = t + int(duration_s * 1e9) if duration_s > 0 else None
-    check_every = max(1, TRUTH_CHECK_NS // period)
+    next_check = t + TRUTH_CHECK_NS     # by loop time: missed periods count (a loaded machine)
     lateness, work = _RecentNs(), _RecentNs()       # bounded: no growth over a long run
     rep = ServeReport()
     while not stop.stop and (end is None or t < end):
@@ -167,7 +167,8 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
         work.add(busy + clock() - woke)
         rep.cycles += 1
         t += period
-        if truth is not None and rep.cycles % check_every == 0 and not rep.truth_writer_error:
+        if truth is not None and t >= next_check and not rep.truth_writer_error:
+            next_check = t + TRUTH_CHECK_NS
             rep.truth_writer_error = truth.check()      # after the work, before t_{k+1}
             if rep.truth_writer_error and warn is not None:
                 warn(rep.truth_writer_error)
