@@ -144,9 +144,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
     stop.install()
     bus = open_bus(cfg)
     writer = truth = None
+    blocks: tuple[str, ...] = ()
     try:
         if not args.no_log:       # before the realtime settings: the child must not inherit them
             writer = _truth_writer(cfg, plant, args.log or cfg.log.dir)
+            blocks = writer.block_names()
         for note in apply_realtime_settings(cfg.loop):     # rtctl run's, gc.freeze included
             if "failed" in note:
                 print(f"plant-sim: warning: {note}", file=sys.stderr)
@@ -166,7 +168,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         bus.shutdown()
     out = report.as_dict()
     out["truth_log"] = None if writer is None else str(writer.path)
-    out["truth"] = None if truth is None else truth.as_dict()
+    out["truth"] = None if truth is None else {**truth.as_dict(), "shared_memory": blocks}
     if args.json:
         print(json.dumps(out))
     else:

@@ -92,7 +92,6 @@ def _serve(tmp_path, *extra, new_session: bool = False):
 def test_serve_stops_cleanly_on_signal_and_finishes_the_truth_log(tmp_path, sig, group):
     """Signal to serve alone, or to its whole process group (the truth writer included: it
     keeps draining until serve asks it to stop): the file holds every period."""
-    blocks_before = set(Path("/dev/shm").glob("rtctl_truth_*"))
     proc = _serve(tmp_path, new_session=group)
     line = proc.stderr.readline()
     assert "serving on virtual:cli_test" in line
@@ -111,7 +110,8 @@ def test_serve_stops_cleanly_on_signal_and_finishes_the_truth_log(tmp_path, sig,
     assert truth["periods_written"] == periods
     rec = read_truth(report["truth_log"])                  # summary and footer are there
     assert rec.size == 8 * periods
-    assert set(Path("/dev/shm").glob("rtctl_truth_*")) <= blocks_before   # ring unlinked
+    assert truth["shared_memory"]                          # this run's ring and status...
+    assert not any((Path("/dev/shm") / n).exists() for n in truth["shared_memory"])  # unlinked
 
 
 def test_serve_duration(tmp_path):
