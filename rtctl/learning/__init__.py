@@ -21,6 +21,7 @@ from rtctl.learning.design import (
     zero_phase_lowpass,
 )
 from rtctl.learning.errors import LearningError
+from rtctl.learning.margins import MarginError, check_margins
 from rtctl.learning.stability import (
     StabilityReport,
     check_stability,
@@ -45,7 +46,8 @@ from rtctl.runtime.learner import (
 
 __all__ = [
     "MATRIX_MAX_SAMPLES", "TABLE_FORMAT", "TABLE_VERSION", "LearningDesign", "LearningError",
-    "LearningTableError", "RepetitiveLearner", "StabilityReport", "check_stability",
+    "LearningTableError", "MarginError", "RepetitiveLearner", "StabilityReport",
+    "check_margins", "check_stability",
     "controller_state_space", "design_learning", "learner_for", "learner_from_config",
     "learning_window", "load_table", "loop_response", "period_samples", "rod_dc_gain_m_per_N",
     "save_table", "stability_report", "table_path", "update_table", "zero_phase_lowpass",
@@ -66,8 +68,11 @@ def learner_for(cfg: Config, sched: Schedule, controller: str,
     """The learner when the controller (`…-learning`) or `learning.enabled` asks for one.
 
     Raises LearningError (a ConfigError, exit 78) for a setting learning cannot work with or
-    beyond the stability bound.
+    beyond the stability bound. Called at start-up by `rtctl run` and `rtctl sim` before
+    energizing, it first checks the LQG loop's gain and phase margins over the configured
+    latencies and their uncertainty (`rtctl.learning.margins.check_margins`, MarginError).
     """
+    check_margins(cfg, sched, controller)
     if not (controller.endswith("-learning") or cfg.learning.enabled):
         return None
     return learner_from_config(cfg, sched, feedback="lqg" in controller,
