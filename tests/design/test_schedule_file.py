@@ -57,6 +57,22 @@ def _rewrite(src, dst, edit):
     np.savez(dst, **data)
 
 
+def test_a_version_1_file_from_before_the_timing_true_lqg_is_refused_by_name(sched, tmp_path):
+    """Version 1 had no timing series and a K_fb in other coordinates: it must be refused with
+    its version and this rtctl's, never read."""
+    src, dst = tmp_path / "s.npz", tmp_path / "t.npz"
+    save_schedule(sched, src)
+
+    def old(d):
+        d.update(meta=_meta(d, version=1))
+        d.pop("y_meas_star_m")
+        d.pop("r_meas_m")
+    _rewrite(src, dst, old)
+    with pytest.raises(ScheduleError, match=r"version 1 is not supported \(this rtctl reads "
+                                            r"version 2: the timing-true LQG.*redesign"):
+        load_schedule(dst)
+
+
 def test_altered_array_fails_the_hash(sched, tmp_path):
     src, dst = tmp_path / "s.npz", tmp_path / "t.npz"
     save_schedule(sched, src)
