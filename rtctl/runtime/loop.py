@@ -208,6 +208,7 @@ class ControlLoop:
         self.current_A = 0.0                 # the command sent last cycle, c_{k−1}
         self._cmd_prev_A = 0.0               # c_{k−2}
         self._cmd_prev2_A = 0.0              # c_{k−3}
+        self._next_A = (0.0, 0.0, 0.0)       # first look-ahead of frames k−1, k−2, k−3
         self.k_start = -1
         self.last_k = -1
         self.since_sensor = 1 << 30
@@ -320,6 +321,7 @@ class ControlLoop:
         self._cmd_prev2_A = self._cmd_prev_A
         self._cmd_prev_A = self.current_A
         self.current_A = cmd
+        self._next_A = (la[0] if la else cmd, *self._next_A[:2])
         self.last_k = k
         c = self.counters
         c.cycles += 1
@@ -337,11 +339,14 @@ class ControlLoop:
         in the three cycles before this one (the amplifier reaches c_{k−1} at t_k, ramping
         from c_{k−2}; one more period allows for the frame's age; in sync mode the command
         lands a period later, still inside the band). For three cycles after skipped
-        deadlines the band also holds the look-ahead the amplifier may have played."""
+        deadlines the band also holds the look-ahead the amplifier may have played; always,
+        the first look-ahead of those three frames (a command that arrives after the
+        amplifier's period has begun is replaced by the previous frame's first look-ahead)."""
         a, b, c = self.current_A, self._cmd_prev_A, self._cmd_prev2_A
+        n1, n2, n3 = self._next_A
         x.amp_fresh = True
         x.amp_current_A = measured_A
-        lo, hi = min(a, b, c), max(a, b, c)
+        lo, hi = min(a, b, c, n1, n2, n3), max(a, b, c, n1, n2, n3)
         if k <= self._la_band_until:
             lo, hi = min(lo, self._la_band[0]), max(hi, self._la_band[1])
         x.cmd_lo_A = lo
