@@ -147,3 +147,26 @@ def test_namespace_holder_exits_when_closed():
     finally:
         ns.close()
     assert ns.holder.returncode == 0
+
+
+def test_missing_tools_are_named(monkeypatch):
+    from rtctl.sim import netns
+
+    monkeypatch.setattr(netns.shutil, "which",
+                        lambda name, path=None: None if name == "nsenter" else f"/bin/{name}")
+    with pytest.raises(netns.NetnsUnavailable, match="nsenter not found"):
+        netns.open_private_netns()
+
+
+def test_a_refused_unshare_is_reported_with_its_words(tmp_path, monkeypatch):
+    """`unshare` that refuses (here a stand-in that prints unshare's words and exits 1)."""
+    from rtctl.sim import netns
+
+    fake = tmp_path / "unshare"
+    fake.write_text("#!/bin/sh\necho 'unshare: unshare failed: Operation not permitted' >&2\n"
+                    "exit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(netns.shutil, "which", lambda name, path=None:
+                        str(fake) if name == "unshare" else f"/usr/bin/{name}")
+    with pytest.raises(netns.NetnsUnavailable, match="Operation not permitted"):
+        netns.open_private_netns()
