@@ -150,6 +150,7 @@ class Emulator:
         self._status_every = max(1, int(round(1e9 / (cfg.plant_sim.status_rate_hz
                                                      * self.period_ns))))
         self._status_sent: tuple[int, int] | None = None     # (state, code) last sent
+        self._status_cycle = -(1 << 30)                      # cycle it was last sent in
         self._stuck_nm: int | None = None
         self._delayed: list[tuple[int, Frame]] = []   # (due cycle, frame)
         self._cycle = 0
@@ -222,8 +223,13 @@ class Emulator:
             state = self.state
             amp_state, code = self.plant.amplifier_status(state, t_ns, mask)
             report = (int(amp_state), code)
-            if self._cycle % self._status_every == 0 or report != self._status_sent:
+            # free-running: every status period; sync mode, where flywheel periods publish
+            # nothing: at the first SYNC a status period after the last one
+            due = (self._cycle - self._status_cycle >= self._status_every if self.sync
+                   else self._cycle % self._status_every == 0)
+            if due or report != self._status_sent:
                 self._status_sent = report
+                self._status_cycle = self._cycle
                 self._status_counter = counter = (self._status_counter + 1) & 0xF
                 status = self._status_enc
                 self._bus_send(status.message(status.payload(

@@ -75,7 +75,8 @@ def test_classic_frame_carries_one_lookahead(rig_factory):
 
 
 def test_sync_mode_samples_on_sync_and_applies_the_command_one_sync_later(rig_factory):
-    rig = rig_factory(*FAST, "can.sync=true")
+    rig = rig_factory(*FAST, "can.sync=true", "design.delay_s=0.0005",
+                      "design.sensor_delay_s=0.0005")
     rig.emu.consume(rig.t_ns)                     # nothing on the bus: nothing published
     assert rig.receive() == []
     applied = []
@@ -94,7 +95,8 @@ def test_sync_mode_samples_on_sync_and_applies_the_command_one_sync_later(rig_fa
 
 
 def test_sync_mode_without_sync_flywheels_on_the_lookahead(rig_factory):
-    rig = rig_factory(*FAST, "can.sync=true", "can.fd=true", "actuator.lookahead_cycles=4")
+    rig = rig_factory(*FAST, "can.sync=true", "design.delay_s=0.0005",
+                      "design.sensor_delay_s=0.0005", "can.fd=true", "actuator.lookahead_cycles=4")
     _sync(rig, 0)
     _command(rig, 1.0, (1.1, 1.2))
     rig.emu.consume(rig.t_ns)
@@ -114,3 +116,19 @@ def test_sync_mode_without_sync_flywheels_on_the_lookahead(rig_factory):
     assert reached == pytest.approx([1.1, 1.2, 1.2], abs=1e-4)
     assert rig.emu.stats.flywheel_periods == 3
     assert tip_positions(rig.receive()) == []     # the sensor samples only on SYNC
+
+
+def test_sync_mode_status_keeps_its_rate_when_syncs_skip_periods(rig_factory):
+    # SYNC only in odd periods (every other one flywheels): the status (100 Hz = every 20
+    # periods at 2 kHz) still goes out on the first SYNC a status period after the last
+    rig = rig_factory("plant_sim.hysteresis_points=32", "can.sync=true", "design.delay_s=0.0005",
+                      "design.sensor_delay_s=0.0005")
+    statuses = 0
+    for k in range(100):
+        if k % 2 == 1:
+            _sync(rig, k)
+        rig.emu.consume(rig.t_ns)
+        rig.emu.advance(rig.t_ns, rig.period_ns)
+        rig.t_ns += rig.period_ns
+        statuses += sum(isinstance(f, AmplifierStatusFrame) for f in rig.receive())
+    assert statuses == 5            # periods 1, 21, 41, 61, 81
