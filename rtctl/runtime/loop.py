@@ -363,9 +363,10 @@ class ControlLoop:
 
     def _note_gap(self, k: int) -> None:
         """After skipped deadlines the amplifier may have played the last frame's look-ahead:
-        keep its range in the tracking band for three cycles."""
+        keep its range in the tracking band for three cycles (four in sync mode, where the
+        first command after the gap lands a period later)."""
         self._la_band = (min(self._la_sent), max(self._la_sent))
-        self._la_band_until = k + 3
+        self._la_band_until = k + (4 if self.sync else 3)
 
     def _lookahead(self, j: int, cmd_A: float) -> tuple[float, ...]:
         """RUNNING: the setpoints for t_{j+2} … t_{j+1+n} (A): u* + learning correction +
