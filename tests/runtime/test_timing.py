@@ -58,8 +58,10 @@ def test_sync_ages_are_fixed_and_unknown_tags_nan():
 
 
 def test_sync_latencies_for_the_design():
-    cfg = load_config(None, ["can.sync=true", "can.sensor_conversion_s=0.0001"])
+    design = ["design.delay_s=0.0005", "design.sensor_delay_s=0.0005"]
+    cfg = load_config(None, ["can.sync=true", "can.sensor_conversion_s=0.0001", *design])
     command_s, sensor_s = sync_latencies(cfg)
     assert command_s == pytest.approx(0.0005) and sensor_s == pytest.approx(0.0006)
-    real = load_config(None, ["can.sync=true", "can.interface=socketcan", "can.channel=vcan0"])
+    real = load_config(None, ["can.sync=true", "can.interface=socketcan", "can.channel=vcan0",
+                              *design])
     assert sync_latencies(real)[1] == pytest.approx(0.0005 - 95e-6)   # the 4-byte SYNC
