@@ -38,6 +38,9 @@ class LQGController:
     def __init__(self, sched: Schedule, feedback: bool = True) -> None:
         self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float).tolist()
         self.y_nominal = np.asarray(sched.y_meas_star_m, dtype=float).tolist()
+        dt = 1.0 / sched.rate_hz
+        self.v_nominal = (np.gradient(np.asarray(sched.y_meas_star_m, dtype=float), dt).tolist()
+                          if sched.steps > 0 else [0.0])
         self.r = np.asarray(sched.r_m, dtype=float).tolist()
         self.r_meas = np.asarray(sched.r_meas_m, dtype=float).tolist()
         self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
@@ -88,16 +91,38 @@ class LQGController:
         return row
 
     def reset(self) -> None:
-        """Zero the perturbation estimate (start of a run)."""
+        """Zero the perturbation estimate and the timing-offset sums (start of a run)."""
         self.kf.x = np.zeros((self.kf.F.shape[0], 1))
+        self._s_dy_v = 0.0
+        self._s_v_v = 0.0
 
     def correct(self, j: int, y_meas_m: float | None) -> float:
-        """Measurement update at schedule index j; returns the innovation (m), 0 if no frame."""
+        """Measurement update at schedule index j; returns the innovation (m), 0 if no frame.
+
+        Also accumulates the timing-offset sums (`timing_offset_s`)."""
         if y_meas_m is None:
             return 0.0
-        self._z[0, 0] = y_meas_m - self.y_nominal[j]
+        dy = y_meas_m - self.y_nominal[j]
+        self._z[0, 0] = dy
+        if 0 <= j < len(self.v_nominal):
+            v = self.v_nominal[j]
+            self._s_dy_v += dy * v
+            self._s_v_v += v * v
         self.kf.update_steadystate(self._z)
         return self.kf.y.item()
+
+    @property
+    def timing_offset_s(self) -> float:
+        """How much older (s) the samples are than the design assumed (sensor and command
+        delays together, as the measurement sees them), 0 until the profile moves.
+
+        A sample δ older than modelled reads y*(t − τ_s − δ) ≈ y*(t − τ_s) − ẏ* δ, so the
+        measured perturbation is δy ≈ −ẏ* δ along the profile: least squares over the run,
+        δ̂ = −Σ δy ẏ* / Σ ẏ*² (ẏ* the nominal's slope at each sample's instant). Exact without
+        feedback; with the loop closed the feedback removes part of δy and δ̂ reads low
+        (lockstep, default scenario: 50 µs off reads 29 µs, 650 µs unmodelled reads 520 µs): a
+        detector of a wrong design latency, not yet a measurement of it."""
+        return -self._s_dy_v / self._s_v_v if self._s_v_v > 0.0 else 0.0
 
     def feedback_field(self, j: int) -> float:
         """δu_{j+1} (A/m) from the current estimate (0 when feedback is off).

@@ -66,3 +66,25 @@ def test_sensor_latency_50us_off_the_design_within_its_uncertainty_stays_within_
     sets = [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6",
             f"design.sensor_delay_s={designed_s!r}", "design.delay_uncertainty_s=50e-6"]
     assert truth_rms_m(tmp_path, sets) <= 0.3e-6
+
+
+@pytest.mark.parametrize("offset_s", [50e-6, -30e-6])
+def test_the_controller_estimates_how_much_older_the_samples_are_than_designed(offset_s):
+    """Samples of the nominal taken δ later than designed (no loop: the feedback is off and
+    predicts zero input) give δ̂ = −Σ δy ẏ*/Σ ẏ*² within the linear model's error (ẏ* δ²
+    curvature terms: a few % at 50 µs on the 100 Hz profile)."""
+    import numpy as np
+
+    from rtctl.runtime.controller import LQGController
+
+    cfg = load_config(None, ["design.sensor_delay_s=150e-6"])
+    sched = design_schedule(cfg)
+    ctrl = LQGController(sched, feedback=False)
+    t = np.arange(sched.steps + 1) / sched.rate_hz
+    y = np.interp(t - offset_s, t, np.asarray(sched.y_meas_star_m))
+    for j in range(sched.steps):
+        ctrl.correct(j, float(y[j]))
+        ctrl.predict(j, ctrl.feedback_field(j))
+    assert ctrl.timing_offset_s == pytest.approx(offset_s, rel=0.05)
+    ctrl.reset()
+    assert ctrl.timing_offset_s == 0.0
