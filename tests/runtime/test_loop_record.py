@@ -62,14 +62,14 @@ def test_one_product_gives_the_regulator_on_the_total_force():
     for sets in ([], ["design.delay_s=0.0005"]):
         cfg = load_config(sets=["reference.duration_s=0.02", "reference.ramp_s=0.005", *sets])
         ctrl = LQGController(design_schedule(cfg))
-        assert ctrl.disturbance and ctrl.lead == (1 if sets else 0)
+        assert ctrl.disturbance and ctrl.command_slots == (2 if sets else 1)
         for _ in range(20):
             x = rng.normal(size=(ctrl.kf.F.shape[0], 1))
             ctrl.kf.x = x
             n, d = ctrl.n_reg, float(x[ctrl.n_reg, 0])
             s = x[:n, 0].copy()
-            s[n - 1 - ctrl.lead:] += d
-            expected = (-float(ctrl.K_fb @ s) - d) / ctrl.g[min(5 + 1 + ctrl.lead, ctrl.steps)]
+            s[n - ctrl.command_slots:] += d
+            expected = (-float(ctrl.K_fb @ s) - d) / ctrl.g[min(5 + 1, ctrl.steps)]
             assert ctrl.feedback_field(5) == pytest.approx(expected, rel=1e-12)
             tip = ctrl.tip_sel @ x[:, 0]
             assert ctrl.tip_estimate == pytest.approx(
