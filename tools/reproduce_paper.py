@@ -769,7 +769,21 @@ Actuators Operating in Nonlinear and Hysteretic Regimes"; equation numbers are i
     table = "## Tracking errors\n\nAt the sample instants, over the whole run.\n\n"
     table += error_table(traces) + "\n"
     body = head + _settings_md(dg) + "\n" + _figures_md(tr, figs) + "\n" + table + "\n"
-    path.write_text(body + _rtctl_md(dg) + "\n" + _disagree_md(tr, dg))
+    path.write_text(body + _rtctl_md(dg) + "\n" + _disagree_md(tr, dg) + _kept_by_hand(path))
+
+
+#: Everything from this line on in the report is written by hand and kept by a rerun.
+HAND_MARKER = "<!-- Maintained by hand"
+
+
+def _kept_by_hand(path: Path) -> str:
+    """The hand-maintained tail of an existing report (from HAND_MARKER on), else ''."""
+    try:
+        old = path.read_text()
+    except FileNotFoundError:
+        return ""
+    i = old.find(HAND_MARKER)
+    return "" if i < 0 else "\n" + old[i:]
 
 
 # --------------------------------------------------------------------------- main

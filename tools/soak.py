@@ -250,7 +250,8 @@ def log_check(log_dir: Path) -> dict:
     c = log.cycles
     gaps = np.diff(c["cycle"]) - 1
     return {"files": 1, "complete": bool(log.complete), "records": int(c.size),
-            "missing_cycles": int(gaps[gaps > 0].sum()) - int(c["overruns"][-1]),
+            "missing_cycles": int(gaps[gaps > 0].sum())        # skips before record 0 are
+                              - (int(c["overruns"][-1]) - int(c["overruns"][0])),  # not gaps
             "overruns": int(c["overruns"][-1]), "dropped": int(c["dropped_records"][-1]),
             "bytes": logs[0].stat().st_size}
 

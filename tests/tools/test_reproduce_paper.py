@@ -185,3 +185,16 @@ def test_loop_radius_is_the_runtime_controllers_decay(quick_run):
     paper = tool.design_schedule(tool.paper_config(tool.QUICK_PROFILE, tool.LARGE_STROKE_M),
                                  "nonlinear")
     assert tool.loop_spectral_radius(paper) > 0.999     # paper V, W: inert
+
+
+def test_a_rerun_keeps_the_hand_maintained_tail(tmp_path):
+    """docs/paper_reproduction.md ends in a section maintained by hand (the two truths); the
+    generator rewrites everything above its marker and keeps the rest as it is."""
+    tool = _load_tool()
+    path = tmp_path / "paper_reproduction.md"
+    tail = f"{tool.HAND_MARKER} -->\n\n## Two implementations check each other\n\nkept.\n"
+    path.write_text("# old generated text\n\n" + tail)
+    assert tool._kept_by_hand(path) == "\n" + tail
+    assert tool._kept_by_hand(tmp_path / "missing.md") == ""
+    path.write_text("# generated only\n")
+    assert tool._kept_by_hand(path) == ""
