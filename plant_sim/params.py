@@ -108,6 +108,22 @@ def drift_factor(params: TruthParams, name: str, t_s: float) -> float:
     return 1.0 if rate is None else max(0.0, 1.0 + rate * t_s)
 
 
+#: A latency within this fraction of a substep of the grid is taken as on the grid (the
+#: configured value's decimal rounding, e.g. 3 × 62.5 µs written as 1.875e-4).
+LATENCY_GRID_TOLERANCE = 1e-6
+
+
+def latency_split(params: TruthParams) -> tuple[int, float]:
+    """plant_sim.latency_s = (n + f) h as (n whole substeps, fraction f in [0, 1)), h = Δt/m;
+    f = 0 when the latency is on the substep grid to within LATENCY_GRID_TOLERANCE."""
+    q = params.latency_s / (params.period_s / params.substeps)
+    n = int(math.floor(q + 0.5))
+    if abs(q - n) <= LATENCY_GRID_TOLERANCE:
+        return n, 0.0
+    n = int(math.floor(q))
+    return n, q - n
+
+
 def latency_substeps(params: TruthParams) -> int:
     """plant_sim.latency_s on the substep grid (rounded to the nearest substep)."""
     h_s = params.period_s / params.substeps

@@ -19,8 +19,12 @@ node times `node_offsets_ns` are j·Δt/m rounded down to whole nanoseconds). Pe
    the new one, reached at t_{k+1} (first-order hold); "zero": it steps to the target at t_k.
 3. Current loop (amplifier_bandwidth_hz > 0): di/dt = ω (i_cmd − i), integrated exactly per
    substep for the piecewise-linear i_cmd; 0 = ideal (i = i_cmd).
-4. Electronics delay (plant_sim.latency_s, rounded to the substep grid): the coil field is
-   H(t) = n · i(t − latency), a delay line on the command path.
+4. Electronics delay (plant_sim.latency_s = (d + f) h, any value): the coil field is
+   H(t) = n · i(t − latency), a delay line on the command path. On the grid (f = 0) the
+   delayed intervals are the source's own; off it every node value is the source's
+   piecewise-linear current at t − latency exactly (interpolated inside its substep), linear
+   between the nodes like the force: a kink or jump of i(t) lands inside one substep and is
+   resolved to h there, no rounding of the delay.
 5. HEM (Eqs. 5–7) at plant_sim.hysteresis_points per axis, swept over the period at once
    (`SweepHEM`): M = M0(t) + χ_m(t) H + M_R(t) mean(ξ).
 6. Force: F = A a1(t) (M² − M0_rest²) (quadratic, always) plus the disturbance step.
@@ -39,7 +43,7 @@ import numpy as np
 
 from plant_sim.faults import AMP_GAIN_FAULT_FACTOR
 from plant_sim.hem_sweep import SweepHEM
-from plant_sim.params import TruthParams, drift_factor, latency_substeps
+from plant_sim.params import TruthParams, drift_factor, latency_split
 from plant_sim.rod_lift import LiftedRod
 from rtctl.config import FAULT_KINDS
 from rtctl.model.hysteresis import HEMState
@@ -74,7 +78,8 @@ class PlantState(NamedTuple):
     hem: hysteron orientations and the last coil field; x: rod state [w; ẇ] (2N,);
     ramp_end_A: commanded current reached at t_ns (start of the next linear ramp);
     current_A: actual amplifier output current at t_ns; delay_line: (d, 2) pending substep
-    intervals (start, end current, A) of the electronics delay; command: newest command.
+    intervals (start, end current, A) of the electronics delay ((d + 1, 2) for a latency off
+    the substep grid); command: newest command.
     """
     t_ns: int
     hem: HEMState
@@ -118,8 +123,9 @@ class TruthPlant:
                                       or p.current_limit_A * p.turns_per_m)
         self._remanence = self.hem.magnetization(self._hem0)
         self.rod = LiftedRod(rod_model(p.plant, p.elements), p.period_s, m)
-        self.delay_substeps = latency_substeps(p)
-        self.latency_s = self.delay_substeps * self.h_s
+        self.delay_substeps, self.delay_fraction = latency_split(p)
+        self.latency_s = (self.delay_substeps + self.delay_fraction) * self.h_s
+        self._delay_rows = self.delay_substeps + (self.delay_fraction > 0.0)
         self.watchdog_ns = int(round(p.watchdog_s * 1e9))
         self.node_offsets_ns = np.array([j * p.period_ns // m for j in range(m)], dtype=np.int64)
         frac = np.arange(m + 1) / m
@@ -130,7 +136,7 @@ class TruthPlant:
         self._linear = p.hold == "linear"
         # Without delay line and current loop the field over a period is a monotone ramp
         # (or a constant after one step) from the last field: no run split needed.
-        self._monotone = self._loop is None and self.delay_substeps == 0
+        self._monotone = self._loop is None and self._delay_rows == 0
         self._M0 = p.M0_A_per_m - self._remanence
         self._chi = self.hem.chi_m
         self._mr_n = self.hem.MR_A_per_m / self.hem.n_hysterons
@@ -155,7 +161,7 @@ class TruthPlant:
     def rest_state(self, t_ns: int = 0) -> PlantState:
         """At rest at t_ns: HEM in the initial state, rod at rest, zero current, no command."""
         return PlantState(int(t_ns), self._hem0, np.zeros(self.rod.n_states), 0.0,
-                          0.0, np.zeros((self.delay_substeps, 2)), NO_COMMAND)
+                          0.0, np.zeros((self._delay_rows, 2)), NO_COMMAND)
 
     def tip_m(self, state: PlantState) -> float:
         """True tip position at state.t_ns (m)."""
@@ -209,7 +215,9 @@ class TruthPlant:
             out, current_end = cmd, target
         else:
             out, current_end = self._loop.respond(state.current_A, cmd)
-        if self.delay_substeps:
+        if self.delay_fraction:
+            coil, delay_line = self._delay_fractional(state.delay_line, out)
+        elif self.delay_substeps:
             seq = np.concatenate((state.delay_line.ravel(), out))
             n_coil = 2 * self.substeps
             coil, delay_line = seq[:n_coil], seq[n_coil:].reshape(-1, 2)
@@ -242,6 +250,20 @@ class TruthPlant:
         return new, PeriodSamples(tip, rod_out[n + m:], H[0::2], M[0::2],
                                   F_mag[0::2], dist_samples, cmd_samples,
                                   cmd_samples if out is cmd else out[0::2], tip)
+
+    def _delay_fractional(self, line: np.ndarray,
+                          out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Coil intervals (flat (2m,)) and the new delay line for latency (d + f) h, 0 < f < 1.
+
+        Node t_j − (d + f) h lies at fraction 1 − f inside source interval j − d − 1, so the
+        node value is s + (1 − f)(e − s) of that interval (the piecewise-linear current at
+        t − latency exactly, an interior point: no jump ambiguity); delayed interval j runs
+        from node j's value to node j + 1's. The line keeps the last d + 1 source intervals."""
+        m = self.substeps
+        seq = np.concatenate((line, out.reshape(m, 2)))
+        nodes = seq[:, 0] + (1.0 - self.delay_fraction) * (seq[:, 1] - seq[:, 0])
+        coil = np.stack((nodes[:m], nodes[1:m + 1]), axis=1).ravel()
+        return coil, seq[m:]
 
     @staticmethod
     def _faulty_target(state: PlantState, target_A: float, fault_mask: int) -> float:

@@ -5,7 +5,7 @@ LQG (delays in the design), lockstep, on the truth it names.
                                   [--latencies-us 0 50 150 ...] [--jobs 2] [--out DIR]
 
 For each latency τ and kind (sensor: plant_sim.sensor_latency_s = τ; command:
-plant_sim.latency_s = τ, the emulator rounds it to its substep grid, Δt/plant_sim.substeps) it
+plant_sim.latency_s = τ, applied exactly by the emulator, on or off its substep grid) it
 runs the default scenario three ways and prints the truth's intersample RMS error (µm):
 
 - `open`: nonlinear-open with the delays known to the design (the schedule alone, solved for

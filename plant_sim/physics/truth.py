@@ -13,7 +13,10 @@ evaluated at its start, middle and end (3m instants; jumps between substeps are 
    t_{k+1}; "zero": it steps at t_k. Injected: amp_stuck holds the target at the one reached
    at t_k, amp_gain scales the setpoint by AMP_GAIN_FAULT_FACTOR. Optional current loop
    di/dt = ω (i_cmd − i), solved in closed form at every instant. Optional electronics delay
-   (whole substeps).
+   i(t − latency), any latency: on the substep grid the delayed substeps are the source's
+   own; off it each delayed instant is the source's current at t − latency, interpolated
+   inside its source substep through that substep's start, middle and end (exact for the
+   linear hold's ramps); a kink or jump lands inside a substep and is resolved to h there.
 2. Field H = turns_per_m · i (the coil), HEM (Eqs. 5–7) at every instant, with memory.
 3. M = M0 + χ_m H + M_R (2 P_up − 1) − M_irr,0: M0 includes "the initial magnetized state of
    the material" (the paper, after Eq. 8), so the rod starts at rest (F = 0 at H = 0) in
@@ -131,8 +134,9 @@ class IndependentTruth:
                         if machine is not None and machine.any else None)
         # The amplifier's output over a period is a linear ramp (for the coil's test).
         self._ramps = p.hold == "linear" and p.bandwidth_hz <= 0.0
-        self.delay_substeps = int(math.floor(p.latency_s / self.h_s + 0.5))
-        self.latency_s = self.delay_substeps * self.h_s
+        self.delay_substeps, self.delay_fraction = _latency_split(p.latency_s, self.h_s)
+        self.latency_s = (self.delay_substeps + self.delay_fraction) * self.h_s
+        self._delay_rows = self.delay_substeps + (self.delay_fraction > 0.0)
         self.watchdog_ns = int(round(p.watchdog_s * 1e9))
         self.node_offsets_ns = np.array([j * p.period_ns // m for j in range(m)], dtype=np.int64)
         # Instants of the period as fractions: substep j at (j, j + ½, j + 1)/m.
@@ -144,7 +148,7 @@ class IndependentTruth:
     def rest_state(self, t_ns: int = 0) -> IndependentState:
         """At rest at t_ns in the configured initial magnetic state, zero current."""
         return IndependentState(int(t_ns), self._hem0, np.zeros(self.rod.n_states), 0.0, 0.0,
-                                np.zeros((self.delay_substeps, 3)), NO_COMMAND,
+                                np.zeros((self._delay_rows, 3)), NO_COMMAND,
                                 self.machine.initial() if self.machine else None)
 
     def tip_m(self, state: IndependentState) -> float:
@@ -193,7 +197,9 @@ class IndependentTruth:
         mach = self.machine
         if mach is not None:                    # the coil's voltage limit
             out, current_end = mach.coil_current(state.current_A, out, self._ramps)
-        if self.delay_substeps:
+        if self.delay_fraction:
+            coil, delay_line = self._delay_fractional(state.delay_line, out)
+        elif self.delay_substeps:
             seq = np.concatenate((state.delay_line.ravel(), out))
             coil, delay_line = seq[:out.size], seq[out.size:].reshape(-1, 3)
         else:
@@ -220,6 +226,22 @@ class IndependentTruth:
                                delay_line, cmd_in, ms)
         return new, PeriodSamples(tip, vel, H[0::3], M[0::3], F_mag[0::3], F_dist[0::3],
                                   cmd[0::3], out[0::3], edge)
+
+    def _delay_fractional(self, line: np.ndarray,
+                          out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The 3m delayed currents and the new delay line for latency (d + f) h, 0 < f < 1.
+
+        Instant t_j + θh (θ = 0, ½, 1) minus the latency is t_{j−d−1} + (1 − f + θ) h: at
+        fraction φ = 1 − f + θ of source substep j − d − 1 (φ − 1 of substep j − d when
+        φ ≥ 1), evaluated by the quadratic through that substep's three values."""
+        m, f = self.substeps, self.delay_fraction
+        seq = np.concatenate((line, out.reshape(m, 3)))
+        coil = np.empty((m, 3))
+        for col, theta in enumerate((0.0, 0.5, 1.0)):
+            phi = 1.0 - f + theta
+            rows = seq[0:m] if phi < 1.0 else seq[1:m + 1]
+            coil[:, col] = rows @ _lagrange_3(phi if phi < 1.0 else phi - 1.0)
+        return coil.ravel(), seq[m:]
 
     def _current_loop(self, i0_A: float, cmd: np.ndarray) -> tuple[np.ndarray, float]:
         """Output current at the 3m instants for di/dt = ω (i_cmd − i) (ω = 0: i = i_cmd).
@@ -261,6 +283,22 @@ class IndependentTruth:
         on = t >= p.disturbance_start_s
         on[2::3] = t[2::3] > p.disturbance_start_s          # substep end: left limit
         return p.disturbance_force_N * on
+
+
+def _latency_split(latency_s: float, h_s: float) -> tuple[int, float]:
+    """latency = (n + f) h: n whole substeps and 0 ≤ f < 1 (f = 0 within 1e-6 of the grid)."""
+    q = latency_s / h_s
+    n = int(math.floor(q + 0.5))
+    if abs(q - n) <= 1e-6:
+        return n, 0.0
+    n = int(math.floor(q))
+    return n, q - n
+
+
+def _lagrange_3(phi: float) -> np.ndarray:
+    """Weights of the values at fractions 0, ½, 1 of the quadratic through them, at φ."""
+    return np.array([(1.0 - phi) * (1.0 - 2.0 * phi), 4.0 * phi * (1.0 - phi),
+                     phi * (2.0 * phi - 1.0)])
 
 
 def _drift(params, name: str, t_s: float) -> float:

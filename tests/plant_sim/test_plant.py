@@ -203,7 +203,8 @@ def test_lifted_period_equals_a_plain_substep_integration():
     continuous here, so its node values describe it completely."""
     plant = plant_of("plant_sim.amplifier_bandwidth_hz=1500", "plant_sim.latency_s=0.0002",
                      "plant_sim.amplifier_hold=zero", "plant_sim.substeps=4")
-    assert not plant._monotone and plant.delay_substeps == 2
+    assert not plant._monotone and plant.delay_substeps == 1    # 1.6 substeps of 125 µs
+    assert plant.delay_fraction == pytest.approx(0.6)
     currents = np.random.default_rng(3).uniform(-2.0, 2.5, 60)
     out = run(plant, currents.tolist())
     H = np.concatenate([s.field_A_per_m for _, s in out])

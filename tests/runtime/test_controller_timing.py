@@ -40,11 +40,13 @@ def test_half_a_millisecond_command_latency_on_the_100hz_profile_within_0_3um(tm
 @pytest.mark.parametrize("plant_key, design_key, tau_s", [
     ("plant_sim.sensor_latency_s", "design.sensor_delay_s", 750e-6),   # 1.5 samples
     ("plant_sim.latency_s", "design.delay_s", 312.5e-6),               # 0.625 samples
+    ("plant_sim.latency_s", "design.delay_s", 130e-6),                 # off the substep grid
 ])
 def test_feedback_with_known_latency_is_never_worse_than_the_schedule_alone(
         tmp_path, plant_key, design_key, tau_s):
-    """The command latencies are on the emulator's substep grid (Δt/8 = 62.5 µs), where
-    plant_sim.latency_s acts exactly as configured."""
+    """130 µs is off the emulator's substep grid (Δt/8 = 62.5 µs): the emulator delays by
+    exactly that (it rounded to 125 µs before, and the LQG designed for 130 µs was 4 % worse
+    than the schedule alone)."""
     sets = [DESIGN_MODEL, f"{plant_key}={tau_s!r}", f"{design_key}={tau_s!r}"]
     lqg = truth_rms_m(tmp_path, sets)
     open_ = truth_rms_m(tmp_path, sets, "nonlinear-open")
