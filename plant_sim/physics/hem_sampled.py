@@ -7,12 +7,19 @@ ln H_c = μ + σ z_1, H_I = b z_2, each point also mirrored to −H_I so that th
 field is exactly centred (∫ν χ_m H_I = 0, as for the density). Default 2¹⁶ points mirrored:
 131072 hysterons, one switching moves M by 2 M_R / n ≈ 0.56 A/m (≈ 0.14 nm of stroke).
 
-Bookkeeping. ξ_i ∈ {−1, +1} per hysteron; thresholds α_i = H_c − H_I (up), β_i = −H_c − H_I
-(down), each sorted once. Every reachable state satisfies "α_i ≤ H ⇒ ξ_i = +1 and β_i ≥ H ⇒
-ξ_i = −1", so on a rise from H_0 to h_1 ≤ … ≤ h_k only hysterons with α ∈ (H_0, h_k] can
-switch, and the up-count after h_j is the count before plus the number of those candidates,
-up to h_j in sorted order, that were down (a cumulative sum); falls mirror it with β.
-The interface is `apply(memory, fields) -> (P_up after each, memory)`, as ExactHEM's.
+Bookkeeping: the relay of Eq. 5 switches up at α = H_c − H_I and down at β = −H_c − H_I, so
+the set is a Preisach model and its state is a starting state (the base: demagnetized,
+ξ = sign H_I, or saturated) plus the turning-point memory (wiping-out stack) of the field
+since. Rising from the last minimum m toward the maximum M before it, exactly the hysterons
+with α ∈ (H_0, h] and β ≥ m are down (they were up at M, the fall to m turned them down);
+past M the pair (M, m) is wiped and the band above M takes the minimum before it; above every
+maximum of the stack the base's orientation counts as well (down if base-down or β ≥ the
+lowest minimum). Falls mirror it with β and α ≤ M. With the thresholds sorted once
+(α-order holding β, β-order holding α), a run compares one contiguous slice of candidates
+and a cumulative sum gives the up-count after each field: no per-hysteron state, nothing
+copied, O(log n + candidates) a run. `hem_relay.RelaySampledHEM` keeps the per-hysteron
+relays as the slow reference (equal up-counts, test). The interface is
+`apply(memory, fields) -> (P_up after each, memory)`, as ExactHEM's.
 """
 
 from __future__ import annotations
@@ -27,9 +34,19 @@ from scipy.stats import qmc
 from plant_sim.physics.hem import BIG_FIELD_A_PER_M, COERCIVE_READINGS, INITIAL_STATES
 
 
+class HysteronBase(NamedTuple):
+    """A starting state, frozen: down (α-order) and up (β-order) masks of the hysterons."""
+    down_by_alpha: np.ndarray
+    up_by_beta: np.ndarray
+
+
 class HysteronState(NamedTuple):
-    """Orientations ξ (int8, one per hysteron), present field (A/m), number of ξ = +1."""
-    xi: np.ndarray
+    """Base, turning points since (alternating, oldest first; the last one is where the
+    present run began), present run's direction (+1, −1, 0 none yet), field (A/m),
+    number of ξ = +1."""
+    base: HysteronBase
+    turns: tuple
+    direction: int
     H_A_per_m: float
     n_up: int
 
@@ -59,22 +76,27 @@ class SampledHEM:
         beta = -self.Hc_A_per_m - self.HI_A_per_m
         self._up_order = np.argsort(alpha, kind="stable")
         self._alpha = alpha[self._up_order]
+        self._beta_by_alpha = beta[self._up_order]
         self._dn_order = np.argsort(beta, kind="stable")
         self._beta = beta[self._dn_order]
+        self._alpha_by_beta = alpha[self._dn_order]
         self._inv_n = 1.0 / self.n
+        up = self.HI_A_per_m > 0.0                     # demagnetized: ξ = sign H_I
+        self._demagnetized = HysteronBase(~up[self._up_order], up[self._dn_order])
+        self._saturated = HysteronBase(np.zeros(self.n, dtype=bool), np.ones(self.n, dtype=bool))
 
     # ----------------------------------------------------------------- states
     def initial(self, kind: str, prefield_A_per_m: float) -> HysteronState:
         """At H = 0: "paper" (demagnetized, +prefield, back to 0), "demagnetized"
         (ξ = sign H_I), "saturated" (every ξ = +1, then back to 0)."""
-        xi = np.where(self.HI_A_per_m > 0.0, 1, -1).astype(np.int8)
-        demag = HysteronState(xi, 0.0, int(np.count_nonzero(xi > 0)))
+        base = self._demagnetized
+        demag = HysteronState(base, (), 0, 0.0, int(np.count_nonzero(base.up_by_beta)))
         if kind == "demagnetized":
             return demag
         if kind == "paper":
             _, st = self.apply(demag, np.array([prefield_A_per_m]))
         elif kind == "saturated":
-            st = HysteronState(np.ones(self.n, dtype=np.int8), BIG_FIELD_A_PER_M, self.n)
+            st = HysteronState(self._saturated, (), 0, BIG_FIELD_A_PER_M, self.n)
         else:
             raise ValueError(f"initial magnetic state {kind!r}: use one of "
                              f"{', '.join(INITIAL_STATES)}")
@@ -89,46 +111,126 @@ class SampledHEM:
     def apply(self, st: HysteronState, H_A_per_m: np.ndarray) -> tuple[np.ndarray, HysteronState]:
         """Apply fields H[0..k−1] in order: (P_up after each, new state). Pure."""
         H = np.asarray(H_A_per_m, dtype=float)
-        hl = H.tolist()
+        Hx = np.empty(H.size + 1)                       # the present field, then H
+        Hx[0] = st.H_A_per_m
+        Hx[1:] = H
+        dH = Hx[1:] - Hx[:-1]
+        lowest, highest = float(dH.min()), float(dH.max())
+        if lowest >= 0.0 or highest <= 0.0:             # one monotone run (the usual period)
+            return self._run(st, Hx, (highest > 0.0) - (lowest < 0.0))
         out = np.empty(H.size)
-        start, direction, prev = 0, 0, st.H_A_per_m
-        copied = False
-        for i, h in enumerate(hl):
-            sgn = (h > prev) - (h < prev)
-            prev = h
+        start, direction = 0, 0
+        for i, step in enumerate(dH.tolist()):
+            sgn = (step > 0.0) - (step < 0.0)
             if sgn == 0 or sgn == direction:
                 continue
             if direction:
-                out[start:i], st, copied = self._run(st, H[start:i], direction, copied)
+                out[start:i], st = self._run(st, Hx[start:i + 1], direction)
                 start = i
             direction = sgn
-        out[start:], st, _ = self._run(st, H[start:], direction, copied)
+        out[start:], st = self._run(st, Hx[start:], direction)
         return out, st
 
-    def _run(self, st: HysteronState, seg: np.ndarray, direction: int,
-             copied: bool) -> tuple[np.ndarray, HysteronState, bool]:
-        """One monotone run (direction +1 rising, −1 falling, 0 no move)."""
+    def _run(self, st: HysteronState, seg: np.ndarray,
+             direction: int) -> tuple[np.ndarray, HysteronState]:
+        """One monotone run through seg[1:] from seg[0] = the present field (direction +1
+        rising, −1 falling, 0 no move): (P_up after each, new state)."""
         if direction == 0:
-            return np.full(seg.size, st.n_up * self._inv_n), st, copied
+            return np.full(seg.size - 1, st.n_up * self._inv_n), st
+        turns = list(st.turns)
+        if st.direction == -direction:                 # a reversal at the present field
+            turns.append(st.H_A_per_m)
+        h = float(seg[-1])
         if direction > 0:
-            i0 = int(self._alpha.searchsorted(st.H_A_per_m, side="right"))
-            pos = self._alpha.searchsorted(seg, side="right")
-            i1 = int(pos[-1])
-            ids = self._up_order[i0:i1]
-            rel = pos - i0
+            n_up = st.n_up + self._rise(st.base, seg, turns, h)
         else:
-            i1 = int(self._beta.searchsorted(st.H_A_per_m, side="left"))
-            pos = self._beta.searchsorted(seg, side="left")
-            i0 = int(pos[-1])
-            ids = self._dn_order[i0:i1][::-1]          # nearest threshold first
-            rel = i1 - pos
-        if ids.size == 0:
-            return (np.full(seg.size, st.n_up * self._inv_n),
-                    HysteronState(st.xi, float(seg[-1]), st.n_up), copied)
-        xi = st.xi if copied else st.xi.copy()
-        flips = np.empty(ids.size + 1, dtype=np.int64)
-        flips[0] = 0
-        np.cumsum(xi[ids] != direction, out=flips[1:])
-        n_up = st.n_up + direction * flips[rel]
-        xi[ids] = direction
-        return n_up * self._inv_n, HysteronState(xi, float(seg[-1]), int(n_up[-1])), True
+            n_up = st.n_up - self._fall(st.base, seg, turns, h)
+        return (n_up * self._inv_n,
+                HysteronState(st.base, tuple(turns), direction, h, int(n_up[-1])))
+
+    def _rise(self, base: HysteronBase, seg: np.ndarray, turns: list, h: float) -> np.ndarray:
+        """Hysterons switched up by the rise through seg[1:], after each field; pops the
+        maxima it passes from `turns`."""
+        alpha = self._alpha
+        ss = alpha.searchsorted(seg, side="right")
+        i0 = int(ss[0])
+        pos = ss[1:] - i0
+        size = int(pos[-1])
+        down = np.empty(size + 1, dtype=bool)
+        down[size] = False
+        lo = 0
+        while True:
+            m = turns[-1] if turns else None
+            M = turns[-2] if len(turns) >= 2 else None
+            passes = M is not None and h >= M
+            hi = int(alpha.searchsorted(M, side="right")) - i0 if passes else size
+            band = down[lo:hi]
+            if m is not None:
+                np.greater_equal(self._beta_by_alpha[i0 + lo:i0 + hi], m, out=band)
+            if M is None:                               # above every maximum: the base counts
+                if m is None:
+                    band[:] = base.down_by_alpha[i0 + lo:i0 + hi]
+                else:
+                    band |= base.down_by_alpha[i0 + lo:i0 + hi]
+            if not passes:
+                break
+            _wipe(turns)
+            lo = hi
+        starts = np.empty(pos.size, dtype=np.intp)
+        starts[0] = 0
+        starts[1:] = pos[:-1]
+        return np.cumsum(_segment_sums(down, starts), dtype=np.int64)
+
+    def _fall(self, base: HysteronBase, seg: np.ndarray, turns: list, h: float) -> np.ndarray:
+        """Hysterons switched down by the fall through seg[1:], after each field; pops the
+        minima it passes from `turns`."""
+        beta = self._beta
+        ss = beta.searchsorted(seg, side="left")
+        lo_abs = int(ss[-1])                            # candidates: β-order [lo_abs, ss[0])
+        size = int(ss[0]) - lo_abs
+        up = np.empty(size + 1, dtype=bool)
+        up[size] = False
+        hi = size
+        while True:
+            M = turns[-1] if turns else None
+            m = turns[-2] if len(turns) >= 2 else None
+            passes = m is not None and h <= m
+            lo = int(beta.searchsorted(m, side="left")) - lo_abs if passes else 0
+            band = up[lo:hi]
+            if M is not None:
+                np.less_equal(self._alpha_by_beta[lo_abs + lo:lo_abs + hi], M, out=band)
+            if m is None:                               # below every minimum: the base counts
+                if M is None:
+                    band[:] = base.up_by_beta[lo_abs + lo:lo_abs + hi]
+                else:
+                    band |= base.up_by_beta[lo_abs + lo:lo_abs + hi]
+            if not passes:
+                break
+            _wipe(turns)
+            hi = lo
+        # the fall meets the highest β first: segments [ss[j], ss[j−1]) in ascending order
+        sums = _segment_sums(up, ss[:0:-1] - lo_abs)
+        return np.cumsum(sums[::-1], dtype=np.int64)
+
+
+def _wipe(turns: list) -> None:
+    """Wiping-out: the run passed turns[−2]; drop it and turns[−1] (the extremum it began
+    from), except at the bottom of the stack, where turns[−1] stays: it is still the most
+    extreme of its kind since the base."""
+    if len(turns) == 2:
+        del turns[0]
+    else:
+        del turns[-2:]
+
+
+def _segment_sums(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Number of True in mask[starts[j]:starts[j+1]] (the last: to the end), starts
+    non-decreasing and ≤ mask.size − 1; mask ends with a False pad so a start at the pad is
+    allowed. One `add.reduceat` (a cumulative sum over the whole mask costs ~4× more)."""
+    acc = np.uint16 if mask.size <= _UINT16_MAX else np.int64
+    sums = np.add.reduceat(mask.view(np.uint8), starts, dtype=acc)
+    sums[:-1][starts[:-1] == starts[1:]] = 0        # reduceat gives the element, not 0, there
+    return sums
+
+
+_UINT16_MAX = 65535

@@ -16,7 +16,9 @@ from plant_sim.openloop import play_schedule
 from plant_sim.params import truth_parameters
 from plant_sim.physics import independent_truth
 from plant_sim.physics.hem import ExactHEM
+from plant_sim.physics.hem_relay import RelaySampledHEM
 from plant_sim.physics.hem_sampled import SampledHEM
+from plant_sim.physics.initial import random_initial
 from plant_sim.physics.rod import PeriodRod, solve_ivp_reference
 from plant_sim.physics.truth import AMP_FAULT_BIT, AmpCommand
 from plant_sim.plant import PeriodSamples, PlantState, TruthPlant
@@ -127,6 +129,69 @@ def test_major_loop_and_reversal_curves_agree_within_one_percent_of_range(readin
         design = HEM(*TABLE1[:2], TABLE1[2], TABLE1[3], TABLE1[4], points=256)
         M_design, _ = design.trajectory(design.demagnetized(), H)
         assert np.max(np.abs(M_design - M_exact)) < 0.01 * span
+
+
+def _random_history(rng: np.random.Generator) -> list[np.ndarray]:
+    """Chunks of a field history (A/m) that exercises the turning-point memory: random
+    walks with reversals, repeated values, decaying oscillations (deep stacks), excursions
+    that wipe them and pass every earlier extremum (the base's band), chunk boundaries
+    inside runs and at reversals."""
+    chunks = []
+    for _ in range(12):
+        kind = rng.integers(4)
+        if kind == 0:                                   # a random walk, some steps zero
+            steps = rng.normal(0.0, 2e3, rng.integers(1, 40)) * (rng.random() < 0.9)
+            h = np.cumsum(steps)
+        elif kind == 1:                                 # a decaying oscillation
+            k = np.arange(rng.integers(10, 60))
+            h = rng.uniform(5e3, 2.5e4) * np.exp(-k / 15.0) * np.cos(1.3 * k)
+        elif kind == 2:                                 # an excursion past everything so far
+            h = np.array([rng.choice((-1.0, 1.0)) * rng.uniform(2.5e4, 6e4)])
+        else:                                           # the plant's period: 24 monotone fields
+            h = np.linspace(rng.uniform(-2e4, 2e4), rng.uniform(-2e4, 2e4), 24)
+        h = np.round(h, int(rng.integers(-3, 3)))        # ties between consecutive fields
+        cuts = np.sort(rng.integers(0, h.size + 1, rng.integers(0, 3)))
+        chunks += [c for c in np.split(h, cuts) if c.size]
+    return chunks
+
+
+@pytest.mark.parametrize("initial", ["demagnetized", "paper", "saturated", "random"])
+def test_turning_point_memory_switches_the_same_hysterons_as_the_relays(initial):
+    """SampledHEM (stack of turning points, counts over sorted thresholds) against the
+    per-hysteron relays it replaced (hem_relay): the up-count is an integer, so every P_up
+    after every field must be equal exactly, from every initial state, whatever the
+    chunking."""
+    fast = SampledHEM(*TABLE1, log2_points=12)
+    slow = RelaySampledHEM(*TABLE1, log2_points=12)
+    rng = np.random.default_rng(20261217)
+    for trial in range(6):
+        if initial == "random":
+            st_fast = random_initial(fast, trial + 1, 3e4)
+            st_slow = random_initial(slow, trial + 1, 3e4)
+        else:
+            st_fast, st_slow = fast.initial(initial, 3e4), slow.initial(initial, 3e4)
+        assert st_fast.n_up == st_slow.n_up
+        for chunk in _random_history(rng):
+            P_fast, st_fast = fast.apply(st_fast, chunk)
+            P_slow, st_slow = slow.apply(st_slow, chunk)
+            np.testing.assert_array_equal(P_fast, P_slow)
+            assert st_fast.n_up == st_slow.n_up
+            assert fast.magnetization(st_fast) == slow.magnetization(st_slow)
+
+
+def test_turning_point_memory_on_the_major_loop_and_reversal_curves():
+    """The default 2·2¹⁶ set on the loops of the one-percent test, field by field and in
+    one call: the same up-counts as the relays."""
+    H = _loops()
+    fast, slow = SampledHEM(*TABLE1), RelaySampledHEM(*TABLE1)
+    P_slow, _ = slow.apply(slow.initial("demagnetized", 0.0), H)
+    P_fast, _ = fast.apply(fast.initial("demagnetized", 0.0), H)
+    np.testing.assert_array_equal(P_fast, P_slow)
+    st, one_by_one = fast.initial("demagnetized", 0.0), []
+    for h in H[:200]:
+        P, st = fast.apply(st, np.array([h]))
+        one_by_one.append(P[0])
+    np.testing.assert_array_equal(one_by_one, P_slow[:200])
 
 
 # ----------------------------------------------------------------- stroke
