@@ -109,53 +109,55 @@ class SampledHEM:
 
     # ----------------------------------------------------------------- fields
     def apply(self, st: HysteronState, H_A_per_m: np.ndarray) -> tuple[np.ndarray, HysteronState]:
-        """Apply fields H[0..k−1] in order: (P_up after each, new state). Pure."""
-        H = np.asarray(H_A_per_m, dtype=float)
-        Hx = np.empty(H.size + 1)                       # the present field, then H
-        Hx[0] = st.H_A_per_m
-        Hx[1:] = H
-        dH = Hx[1:] - Hx[:-1]
-        lowest, highest = float(dH.min()), float(dH.max())
-        if lowest >= 0.0 or highest <= 0.0:             # one monotone run (the usual period)
-            return self._run(st, Hx, (highest > 0.0) - (lowest < 0.0))
-        out = np.empty(H.size)
-        start, direction = 0, 0
-        for i, step in enumerate(dH.tolist()):
-            sgn = (step > 0.0) - (step < 0.0)
+        """Apply fields H[0..k−1] in order: (P_up after each, new state). Pure.
+
+        A period's 24 fields cost a dozen numpy calls, so the run splitting and the final
+        sums are plain Python over the few fields; the per-hysteron work is in numpy."""
+        hx = [st.H_A_per_m] + np.asarray(H_A_per_m, dtype=float).tolist()
+        counts: list[int] = []
+        start, direction, prev = 0, 0, hx[0]
+        for i in range(1, len(hx)):
+            h = hx[i]
+            sgn = (h > prev) - (h < prev)
+            prev = h
             if sgn == 0 or sgn == direction:
                 continue
             if direction:
-                out[start:i], st = self._run(st, Hx[start:i + 1], direction)
-                start = i
+                st = self._run(st, hx[start:i], direction, counts)
+                start = i - 1
             direction = sgn
-        out[start:], st = self._run(st, Hx[start:], direction)
-        return out, st
+        st = self._run(st, hx[start:], direction, counts)
+        inv_n = self._inv_n
+        return np.array([c * inv_n for c in counts]), st
 
-    def _run(self, st: HysteronState, seg: np.ndarray,
-             direction: int) -> tuple[np.ndarray, HysteronState]:
+    def _run(self, st: HysteronState, seg: list, direction: int, counts: list) -> HysteronState:
         """One monotone run through seg[1:] from seg[0] = the present field (direction +1
-        rising, −1 falling, 0 no move): (P_up after each, new state)."""
+        rising, −1 falling, 0 no move): appends the up-count after each field to `counts`,
+        returns the new state."""
         if direction == 0:
-            return np.full(seg.size - 1, st.n_up * self._inv_n), st
+            counts += [st.n_up] * (len(seg) - 1)
+            return st
         turns = list(st.turns)
         if st.direction == -direction:                 # a reversal at the present field
             turns.append(st.H_A_per_m)
-        h = float(seg[-1])
+        h = seg[-1]
         if direction > 0:
-            n_up = st.n_up + self._rise(st.base, seg, turns, h)
+            switched = self._rise(st.base, seg, turns, h)
         else:
-            n_up = st.n_up - self._fall(st.base, seg, turns, h)
-        return (n_up * self._inv_n,
-                HysteronState(st.base, tuple(turns), direction, h, int(n_up[-1])))
+            switched = self._fall(st.base, seg, turns, h)
+        n_up = st.n_up
+        for d in switched:
+            n_up += direction * d
+            counts.append(n_up)
+        return HysteronState(st.base, tuple(turns), direction, h, n_up)
 
-    def _rise(self, base: HysteronBase, seg: np.ndarray, turns: list, h: float) -> np.ndarray:
-        """Hysterons switched up by the rise through seg[1:], after each field; pops the
-        maxima it passes from `turns`."""
+    def _rise(self, base: HysteronBase, seg: list, turns: list, h: float) -> list:
+        """Hysterons switched up by the rise through seg[1:], field by field (the increments);
+        pops the maxima it passes from `turns`."""
         alpha = self._alpha
-        ss = alpha.searchsorted(seg, side="right")
-        i0 = int(ss[0])
-        pos = ss[1:] - i0
-        size = int(pos[-1])
+        ss = alpha.searchsorted(seg, side="right").tolist()
+        i0 = ss[0]
+        size = ss[-1] - i0
         down = np.empty(size + 1, dtype=bool)
         down[size] = False
         lo = 0
@@ -176,18 +178,15 @@ class SampledHEM:
                 break
             _wipe(turns)
             lo = hi
-        starts = np.empty(pos.size, dtype=np.intp)
-        starts[0] = 0
-        starts[1:] = pos[:-1]
-        return np.cumsum(_segment_sums(down, starts), dtype=np.int64)
+        return _segment_sums(down, [s - i0 for s in ss[:-1]])
 
-    def _fall(self, base: HysteronBase, seg: np.ndarray, turns: list, h: float) -> np.ndarray:
-        """Hysterons switched down by the fall through seg[1:], after each field; pops the
-        minima it passes from `turns`."""
+    def _fall(self, base: HysteronBase, seg: list, turns: list, h: float) -> list:
+        """Hysterons switched down by the fall through seg[1:], field by field (the
+        decrements); pops the minima it passes from `turns`."""
         beta = self._beta
-        ss = beta.searchsorted(seg, side="left")
-        lo_abs = int(ss[-1])                            # candidates: β-order [lo_abs, ss[0])
-        size = int(ss[0]) - lo_abs
+        ss = beta.searchsorted(seg, side="left").tolist()
+        lo_abs = ss[-1]                                 # candidates: β-order [lo_abs, ss[0])
+        size = ss[0] - lo_abs
         up = np.empty(size + 1, dtype=bool)
         up[size] = False
         hi = size
@@ -209,8 +208,7 @@ class SampledHEM:
             _wipe(turns)
             hi = lo
         # the fall meets the highest β first: segments [ss[j], ss[j−1]) in ascending order
-        sums = _segment_sums(up, ss[:0:-1] - lo_abs)
-        return np.cumsum(sums[::-1], dtype=np.int64)
+        return _segment_sums(up, [s - lo_abs for s in ss[:0:-1]])[::-1]
 
 
 def _wipe(turns: list) -> None:
@@ -223,13 +221,15 @@ def _wipe(turns: list) -> None:
         del turns[-2:]
 
 
-def _segment_sums(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
+def _segment_sums(mask: np.ndarray, starts: list) -> list:
     """Number of True in mask[starts[j]:starts[j+1]] (the last: to the end), starts
     non-decreasing and ≤ mask.size − 1; mask ends with a False pad so a start at the pad is
     allowed. One `add.reduceat` (a cumulative sum over the whole mask costs ~4× more)."""
     acc = np.uint16 if mask.size <= _UINT16_MAX else np.int64
-    sums = np.add.reduceat(mask.view(np.uint8), starts, dtype=acc)
-    sums[:-1][starts[:-1] == starts[1:]] = 0        # reduceat gives the element, not 0, there
+    sums = np.add.reduceat(mask.view(np.uint8), starts, dtype=acc).tolist()
+    for j in range(len(starts) - 1):
+        if starts[j] == starts[j + 1]:
+            sums[j] = 0                 # reduceat gives the element, not 0, for an empty span
     return sums
 
 
