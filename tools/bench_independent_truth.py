@@ -5,7 +5,9 @@
 1. Speed: lockstep at the configured rate (2 kHz default), CPU time a control period of
    `plant_sim.physics.IndependentTruth.step` and of `plant_sim.plant.TruthPlant.step`, in the
    same run, interleaved in rounds (the machines are shared: the ratio is what to compare).
-   Goal: ≤ 250 µs a 500 µs period (2× faster than real time).
+   Goal: ≤ 250 µs a 500 µs period (2× faster than real time). The HEM alone, same run:
+   `SampledHEM.apply` (turning-point memory) against `RelaySampledHEM.apply` (one stored
+   orientation a hysteron, the bookkeeping it replaced) on the truth's fields of that sine.
 2. Accuracy: the default schedule (rtctl design on the configuration), designed from the
    paper's initial state (design.initial_state, default) and from the demagnetized one,
    played open loop into the independent truth from each initial magnetic state and both
@@ -24,6 +26,7 @@ import numpy as np
 from plant_sim.openloop import play_schedule, truth_tracking
 from plant_sim.params import truth_parameters
 from plant_sim.physics import independent_truth
+from plant_sim.physics.hem_relay import RelaySampledHEM
 from plant_sim.physics.truth import AmpCommand
 from plant_sim.plant import TruthPlant
 from plant_sim.truth_factory import make_truth
@@ -60,6 +63,51 @@ def speed(cfg, periods: int, rounds: int = 3) -> dict:
                      "mean_us": float(np.mean(us))}
     res["period_us"] = period_s * 1e6
     return res
+
+
+def hem_speed(truth, fields_A_per_m: np.ndarray, rounds: int = 3) -> dict:
+    """Median/mean CPU µs a period of the truth's SampledHEM.apply and of the per-hysteron
+    relays (same hysterons) on the same fields (periods × instants), interleaved; and
+    whether their up-counts agree exactly."""
+    fast = truth.hem
+    slow = RelaySampledHEM.like(fast)
+    samples = {"turning points": [], "relays": []}
+    P = {}
+    for _ in range(rounds):
+        for name, hem in (("turning points", fast), ("relays", slow)):
+            st = hem.initial("paper", truth.prefield_A_per_m)
+            us = np.empty(len(fields_A_per_m))
+            out = []
+            for k, H in enumerate(fields_A_per_m):
+                c0 = time.process_time_ns()
+                p, st = hem.apply(st, H)
+                us[k] = (time.process_time_ns() - c0) * 1e-3
+                out.append(p)
+            samples[name].append(us)
+            P[name] = np.concatenate(out)
+    res = {name: {"median_us": float(np.median(np.concatenate(r))),
+                  "mean_us": float(np.mean(np.concatenate(r)))} for name, r in samples.items()}
+    res["equal"] = bool(np.array_equal(P["turning points"], P["relays"]))
+    return res
+
+
+def truth_fields(truth, currents_A: np.ndarray) -> list[np.ndarray]:
+    """The field values the truth's HEM sees each period on the current sequence (A/m)."""
+    seen = []
+    apply = truth.hem.apply
+
+    def spy(st, H):
+        seen.append(np.array(H, dtype=float))
+        return apply(st, H)
+
+    truth.hem.apply = spy
+    try:
+        state = truth.rest_state(0)
+        for i_A in currents_A.tolist():
+            state, _ = truth.step(state, AmpCommand(i_A, True, state.t_ns), state.t_ns)
+    finally:
+        del truth.hem.apply
+    return seen
 
 
 def accuracy(cfg) -> dict:
@@ -105,6 +153,14 @@ def main(argv: list[str] | None = None) -> int:
               f"   real-time factor {sp['period_us'] / r['mean_us']:.2f}x")
     print(f"  ratio independent/design-model (median): "
           f"{sp['independent']['median_us'] / sp['design-model']['median_us']:.2f}")
+    truth = independent_truth(cfg)
+    t = np.arange(args.periods) * sp["period_us"] * 1e-6
+    fields = truth_fields(truth, 0.65 + 0.65 * np.sin(2 * np.pi * 100.0 * t))
+    hs = hem_speed(truth, fields)
+    print(f"HEM alone, CPU per period ({fields[0].size} fields; median / mean µs), "
+          f"up-counts equal: {hs['equal']}")
+    for name in ("turning points", "relays"):
+        print(f"  {name:14s} {hs[name]['median_us']:8.1f} {hs[name]['mean_us']:8.1f}")
     if not args.no_accuracy:
         print("open-loop default schedule, truth error against r(t) (RMS / max µm), by the "
               "design's initial state:")

@@ -26,6 +26,13 @@ class RelayState(NamedTuple):
 class RelaySampledHEM(SampledHEM):
     """SampledHEM's hysterons, one stored orientation each; state is `RelayState`."""
 
+    @classmethod
+    def like(cls, hem: SampledHEM) -> RelaySampledHEM:
+        """The relays over `hem`'s very hysterons (its frozen arrays, shared, not copied)."""
+        relays = cls.__new__(cls)
+        relays.__dict__.update(vars(hem))
+        return relays
+
     # ----------------------------------------------------------------- states
     def initial(self, kind: str, prefield_A_per_m: float) -> RelayState:
         """At H = 0: "paper" (demagnetized, +prefield, back to 0), "demagnetized"
