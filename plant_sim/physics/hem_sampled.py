@@ -25,6 +25,8 @@ relays as the slow reference (equal up-counts, test). The interface is
 from __future__ import annotations
 
 import math
+from itertools import accumulate
+from operator import add, sub
 from typing import NamedTuple
 
 import numpy as np
@@ -115,6 +117,10 @@ class SampledHEM:
         sums are plain Python over the few fields; the per-hysteron work is in numpy."""
         hx = [st.H_A_per_m] + np.asarray(H_A_per_m, dtype=float).tolist()
         counts: list[int] = []
+        if hx == sorted(hx) or hx == sorted(hx, reverse=True):     # one run (the usual period)
+            st = self._run(st, hx, (hx[-1] > hx[0]) - (hx[-1] < hx[0]), counts)
+            inv_n = self._inv_n
+            return np.array([c * inv_n for c in counts]), st
         start, direction, prev = 0, 0, hx[0]
         for i in range(1, len(hx)):
             h = hx[i]
@@ -145,11 +151,9 @@ class SampledHEM:
             switched = self._rise(st.base, seg, turns, h)
         else:
             switched = self._fall(st.base, seg, turns, h)
-        n_up = st.n_up
-        for d in switched:
-            n_up += direction * d
-            counts.append(n_up)
-        return HysteronState(st.base, tuple(turns), direction, h, n_up)
+        after = list(accumulate(switched, add if direction > 0 else sub, initial=st.n_up))
+        counts += after[1:]
+        return HysteronState(st.base, tuple(turns), direction, h, after[-1])
 
     def _rise(self, base: HysteronBase, seg: list, turns: list, h: float) -> list:
         """Hysterons switched up by the rise through seg[1:], field by field (the increments);
@@ -227,10 +231,9 @@ def _segment_sums(mask: np.ndarray, starts: list) -> list:
     allowed. One `add.reduceat` (a cumulative sum over the whole mask costs ~4× more)."""
     acc = np.uint16 if mask.size <= _UINT16_MAX else np.int64
     sums = np.add.reduceat(mask.view(np.uint8), starts, dtype=acc).tolist()
-    for j in range(len(starts) - 1):
-        if starts[j] == starts[j + 1]:
-            sums[j] = 0                 # reduceat gives the element, not 0, for an empty span
-    return sums
+    # reduceat gives the element, not 0, for an empty span
+    return [0 if a == b else n
+            for a, b, n in zip(starts, starts[1:], sums, strict=False)] + sums[-1:]
 
 
 _UINT16_MAX = 65535
