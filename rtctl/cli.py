@@ -45,8 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rtctl",
         description="Optimal tracking controller for magnetostrictive (Terfenol-D) actuators: "
                     "offline nonlinear design, a fixed-rate LQG loop over CAN, MCAP logs.",
-        epilog="Every command takes --config FILE and repeated --set section.key=value "
-               "(e.g. --set loop.rate_hz=5000 --set plant_sim.mismatch.kL=1.1).")
+        epilog="Every command that reads a configuration takes --scenario NAME|FILE (built in: "
+               "default, shop-floor), --config FILE and repeated --set section.key=value "
+               "(e.g. --set loop.rate_hz=5000 --set plant_sim.mismatch.kL=1.1), applied in "
+               "that order over the defaults.")
     add_debug_option(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in (sim_cmd, design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd,
