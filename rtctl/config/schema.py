@@ -233,6 +233,11 @@ class SafetyConfig:
     amp_tracking_cycles: int = _f(5, "cycles the measured current may stay outside that "
                                   "tolerance before FAULT (amp_tracking; judged at each "
                                   "AmplifierStatus sample)", "", 0, 100000)
+    latency_fault_margin_s: float = _f(40e-6, "how far the controller's estimate of the loop's "
+                                       "latency error (sensor plus command, from the "
+                                       "innovation, less 3 sigma) may exceed "
+                                       "design.delay_uncertainty_s before FAULT (latency; "
+                                       "feedback controllers only)", "s", 0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -186,7 +186,8 @@ class ControlLoop:
         self.cfg = cfg
         self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
         self.ctrl = LQGController(sched, feedback="lqg" in controller)
-        self.sup = Supervisor(cfg.safety, fault_on_recorder_loss=fault_on_recorder_loss)
+        self.sup = Supervisor(cfg.safety, fault_on_recorder_loss=fault_on_recorder_loss,
+                              latency_band_s=getattr(cfg.design, "delay_uncertainty_s", 0.0))
         self.busio = busio
         self.clock = clock
         self.sink = sink
@@ -297,6 +298,7 @@ class ControlLoop:
         if x.missed > 0 and self._la_sent:
             self._note_gap(k)
         x.innovation_m = innovation
+        x.latency_error_s = ctrl.latency_error_confident_s if running and ctrl.feedback else 0.0
         x.nonfinite = not math.isfinite(field)
         x.recorder_ok = self._recorder_poll(k)
         x.schedule_done = running and j >= ctrl.steps

@@ -29,6 +29,11 @@ Checks beyond the sensor and the timing
                  frame is a period or two old when read: the band is the last three commands
                  sent, c_{k−3} … c_{k−1}, never the command of the cycle reading it). Only
                  ARMED and RUNNING are checked (energized); a ramp-down is not.
+- LATENCY        the loop's latency differs from the designed one (sensor plus command, as the
+                 estimator's innovation sees it: `LQGController.latency_error_s`, less 3σ) by
+                 more than `latency_band_s` (design.delay_uncertainty_s, what the design
+                 tolerates) + `latency_fault_margin_s`: the feedback would act on a wrong
+                 model, so the loop refuses instead of degrading silently.
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ class Fault(enum.IntFlag):
     RECORDER_LOST = 1 << 7
     TX_FAILED = 1 << 8
     AMP_TRACKING = 1 << 9
+    LATENCY = 1 << 10
 
 
 class Request(enum.IntEnum):
@@ -91,6 +97,7 @@ class CycleInputs:
     amp_current_A: float = 0.0   # its measured current
     cmd_lo_A: float = 0.0        # band of the commands it can be following (see the module)
     cmd_hi_A: float = 0.0
+    latency_error_s: float = 0.0  # confident latency-error estimate (0: none or unsure)
 
 
 @dataclass(frozen=True)
@@ -106,9 +113,11 @@ class Transition:
 class Supervisor:
     """The state machine; holds only its state, latched faults, the overrun streak and the
     amplifier's tracking run (cycles since the first of an unbroken run of bad samples, −1
-    when the newest sample was good)."""
+    when the newest sample was good). `latency_band_s`: the latency error the design
+    tolerates (design.delay_uncertainty_s)."""
     cfg: SafetyConfig
     fault_on_recorder_loss: bool = True
+    latency_band_s: float = 0.0
     state: LoopState = LoopState.IDLE
     faults: int = 0
     overrun_streak: int = 0
@@ -143,7 +152,14 @@ class Supervisor:
             bits |= Fault.TX_FAILED
         if x.amp_fresh and self.amp_off_cycles >= c.amp_tracking_cycles:
             bits |= Fault.AMP_TRACKING
+        if abs(x.latency_error_s) > self.latency_limit_s:
+            bits |= Fault.LATENCY
         return bits
+
+    @property
+    def latency_limit_s(self) -> float:
+        """Largest tolerated latency error: the design's band plus the fault margin (s)."""
+        return self.latency_band_s + self.cfg.latency_fault_margin_s
 
     def amp_tracking_error(self, x: CycleInputs) -> bool:
         """This cycle's AmplifierStatus sample lies outside the command band ± tolerance."""

@@ -15,6 +15,7 @@ from rtctl.design.schedule import Schedule
 from rtctl.host.exitcodes import EX_IOERR
 from rtctl.learning import learner_for, save_table
 from rtctl.recording.reader import LogError, read_session
+from rtctl.runtime.controller import LQGController
 from rtctl.sim.session import run_lockstep
 
 SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
@@ -49,6 +50,43 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
     return report, truth, log.cycles, window, cfg
 
 
+def latency_report(cycles, sched: Schedule, cfg: Config | None) -> dict:
+    """The report's `latency_us` block: the controller's latency estimate and the truth's.
+
+    The estimate is `LQGController.latency_error_s` replayed from the log (the innovations
+    at each schedule index, the same arithmetic the loop ran; a cycle with innovation 0 fused
+    no sample). The innovation sees only the loop's total latency error (sensor + command:
+    the same input-to-measurement delay), so `total_error_estimated` is that sum and it is
+    attributed to the command path (`command_estimated`; `sensor_estimated` is the designed
+    sensor latency, which the sensor's stamps do not contradict). `*_true`: the latencies the
+    emulator ran with (plant_sim.sensor_latency_s, plant_sim.latency_s, applied exactly)."""
+    ctrl = LQGController(sched, feedback=False)
+    prev = -1
+    for j, nu in zip(cycles["schedule_index"].tolist(), cycles["innovation_m"].tolist(),
+                     strict=True):
+        if j < 0:
+            continue
+        if j < prev:                 # re-armed and started again: the loop resets too
+            ctrl.reset()
+        ctrl.observe_latency(j, nu if nu != 0.0 else None)
+        prev = j
+    err_s, sigma_s = ctrl.latency_error_s
+    timing = sched.meta.get("timing", {})
+    sens_d = float(timing.get("sensor_delay_s", 0.0))
+    cmd_d = float(timing.get("command_delay_s", 0.0))
+    us = 1e6
+    out = {"sensor_designed": sens_d * us, "command_designed": cmd_d * us,
+           "total_error_estimated": err_s * us, "total_error_sigma": sigma_s * us,
+           "sensor_estimated": sens_d * us, "command_estimated": (cmd_d + err_s) * us,
+           "sensor_true": None, "command_true": None, "fault_limit": None}
+    if cfg is not None:
+        ps = cfg.plant_sim
+        out.update(sensor_true=ps.sensor_latency_s * us, command_true=ps.latency_s * us,
+                   fault_limit=(cfg.design.delay_uncertainty_s
+                                + cfg.safety.latency_fault_margin_s) * us)
+    return out
+
+
 def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                       interface: str | None = None, channel: str | None = None,
                       progress: Callable[[str], None] | None = None) -> dict:
@@ -75,7 +113,8 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                             f"unreadable log: {e}" + (f"; rtctl run said: {said[-1]}"
                                                       if said else ""), EX_IOERR) from None
     report.update(wall_s=wall, mode="realtime", bus=res["bus"], emulator=res["emulator"],
-                  schedule_hash=sched.content_hash)
+                  schedule_hash=sched.content_hash,
+                  latency_us=latency_report(cycles, sched, log_cfg))
     report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,
                                           log_cfg, f"rtctl sim --realtime — {controller}"))
     (log_dir / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True))
@@ -117,7 +156,8 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
     report.update(wall_s=wall, simulated_s=sim_s, realtime_factor=sim_s / wall if wall else 0.0,
                   stepping_s=result.stepping_s,
                   stepping_realtime_factor=sim_s / result.stepping_s if result.stepping_s else 0.0,
-                  schedule_hash=sched.content_hash, dropped_records=result.dropped_records)
+                  schedule_hash=sched.content_hash, dropped_records=result.dropped_records,
+                  latency_us=latency_report(cycles, sched, log_cfg))
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
                          f"rtctl sim — {controller}")
     report["figure"] = str(fig)

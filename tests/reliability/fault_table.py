@@ -30,6 +30,7 @@ T_ARMED_S = 0.02        # injection time while ARMED (the loop arms at the first
 START_S = 0.01          # start request of the RUNNING phase
 T_RUNNING_S = 0.08      # injection time while RUNNING (inside the periodic part)
 BASE_SETS = ("reference.duration_s=0.2", "reference.ramp_s=0.03")
+LATENCY_STEP_S = 200e-6     # the latency-step row's step of the sensor latency
 
 
 @dataclass(frozen=True)
@@ -222,6 +223,16 @@ ROWS: tuple[Row, ...] = (
         bound=Bound("2·(max_overrun_streak + 1)·Δt",
                     lambda c: 2 * (c.safety.max_overrun_streak + 1) * _dt(c)),
         reaction=FAULT_REACTION, recovery="clear → IDLE; re-arms at the first cycle on time"),
+    Row("latency step", f"the sensor's latency steps by {LATENCY_STEP_S * 1e6:.0f} µs "
+        "(the emulator's delay line, from 1 ns)", hook="latency_step",
+        sets=("plant_sim.sensor_latency_s=1e-9",),
+        armed=Outcome(), running=Outcome(Fault.LATENCY),
+        bound=Bound("50 ms (the latency estimate's memory, LATENCY_MEMORY_S)",
+                    lambda c: 0.05),
+        reaction=FAULT_REACTION + " (ARMED: no estimate, no feedback to mislead; RUNNING: "
+        "the innovation's latency estimate, less 3σ, leaves design.delay_uncertainty_s + "
+        "latency_fault_margin_s)",
+        recovery="clear → IDLE → ARMED (the design must be corrected: a restart faults again)"),
     Row("recorder lost", "the recorder stops (alive() false)", hook="recorder_dead",
         armed=Outcome(Fault.RECORDER_LOST), running=Outcome(Fault.RECORDER_LOST),
         bound=Bound("1/20 s (alive() polled at 20 Hz)", lambda c: 1 / 20),

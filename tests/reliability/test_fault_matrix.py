@@ -21,6 +21,7 @@ from rtctl.runtime.safety import Fault, Request
 from tests.reliability.fault_table import (
     BASE_SETS,
     DOC,
+    LATENCY_STEP_S,
     ROWS,
     START_S,
     T_ARMED_S,
@@ -76,6 +77,8 @@ def run_case(row: Row, phase: str, sched) -> tuple[Lockstep, float]:
         elif row.hook == "late_cycles":
             for _ in range(streak):
                 ls.step(stall=1)
+        elif row.hook == "latency_step":      # the emulator's sensor delay line, in substeps
+            ls.emu._lat_sub += LATENCY_STEP_S * 1e9 / ls.emu._h_ns
         elif row.hook == "tx_refused":
             refuse_sends(ls.loop.busio.bus, cfg.safety.max_tx_errors_in_row + 1)
         if outcome.fault:

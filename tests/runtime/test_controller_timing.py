@@ -90,3 +90,83 @@ def test_the_controller_estimates_how_much_older_the_samples_are_than_designed(o
     assert ctrl.timing_offset_s == pytest.approx(offset_s, rel=0.05)
     ctrl.reset()
     assert ctrl.timing_offset_s == 0.0
+
+
+def session(tmp_path, sets: list[str], controller: str = "nonlinear-lqg") -> dict:
+    """Lockstep session report with the `latency_us` block `rtctl sim --json` prints."""
+    from rtctl.sim.run import latency_report
+
+    cfg = load_config(None, sets)
+    sched = design_schedule(cfg)
+    d = tmp_path / f"{controller}-{abs(hash(tuple(sets)))}"
+    run_lockstep(cfg, sched, d, controller=controller)
+    rep, _, cycles, _, log_cfg = session_report(d, d / "controller.mcap", d / "truth.mcap")
+    rep["latency_us"] = latency_report(cycles, sched, log_cfg)
+    return rep
+
+
+@pytest.mark.parametrize("sets, error_us", [
+    (["plant_sim.sensor_latency_s=150e-6", "design.sensor_delay_s=100e-6"], 50.0),
+    (["plant_sim.sensor_latency_s=150e-6", "design.sensor_delay_s=200e-6"], -50.0),
+    (["plant_sim.latency_s=500e-6", "design.delay_s=450e-6"], 50.0),
+])
+def test_a_design_latency_50us_off_is_refused_with_the_latency_fault(tmp_path, sets, error_us):
+    """design.delay_uncertainty_s = 0 (the design tolerates no timing error): 50 µs off, in
+    the sensor's or the command's latency, is a LATENCY fault, not a silent 0.9–1.2 µm RMS
+    (the loop ran DONE at those figures before). The replayed estimate reads the error
+    (sensor and command alike: the innovation sees their sum) within 10 µs — the
+    linearization y*(t − δ) ≈ y* − ẏ* δ neglects ÿ* δ²/2, ~10 % of δ at the profile's
+    harmonics."""
+    from rtctl.runtime.safety import Fault
+
+    rep = session(tmp_path, [DESIGN_MODEL, *sets])
+    assert rep["final_state"] == "FAULT"
+    assert [f["code"] & int(Fault.LATENCY) for f in rep["faults"]] == [int(Fault.LATENCY)]
+    lat = rep["latency_us"]
+    assert lat["total_error_estimated"] == pytest.approx(error_us, abs=10.0)
+    assert lat["fault_limit"] == pytest.approx(40.0)
+
+
+def test_a_latency_error_inside_the_designs_uncertainty_runs_and_is_reported(tmp_path):
+    """150 µs truth, designed 100 ± 50 µs: inside the tolerated band (uncertainty + margin =
+    90 µs) the loop runs DONE within 0.3 µm, and the report carries the estimate (≈ +50 µs,
+    attributed to the command path) beside the true latencies the emulator ran with."""
+    rep = session(tmp_path, [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6",
+                             "design.sensor_delay_s=100e-6", "design.delay_uncertainty_s=50e-6"])
+    assert rep["final_state"] == "DONE" and rep["truth_rms_error_m"] <= 0.3e-6
+    lat = rep["latency_us"]
+    assert lat["total_error_estimated"] == pytest.approx(50.0, abs=10.0)
+    assert lat["total_error_sigma"] < 5.0
+    assert (lat["sensor_true"], lat["command_true"]) == pytest.approx((150.0, 0.0))
+    assert lat["sensor_estimated"] + lat["command_estimated"] == pytest.approx(
+        100.0 + lat["total_error_estimated"])
+
+
+def test_a_matched_design_reads_no_latency_error(tmp_path):
+    rep = session(tmp_path, [DESIGN_MODEL, "plant_sim.latency_s=130e-6", "design.delay_s=130e-6"])
+    assert rep["final_state"] == "DONE"
+    assert abs(rep["latency_us"]["total_error_estimated"]) < 5.0
+
+
+@pytest.mark.parametrize("offset_s", [50e-6, -30e-6])
+def test_the_latency_error_estimate_is_exact_without_feedback(offset_s):
+    """The shadow-filter regression on the innovation reads the same δ as the direct one
+    (`timing_offset_s`) when nothing closes the loop (within the same ~5 % curvature)."""
+    import numpy as np
+
+    from rtctl.runtime.controller import LQGController
+
+    cfg = load_config(None, ["design.sensor_delay_s=150e-6"])
+    sched = design_schedule(cfg)
+    ctrl = LQGController(sched, feedback=False)
+    t = np.arange(sched.steps + 1) / sched.rate_hz
+    y = np.interp(t - offset_s, t, np.asarray(sched.y_meas_star_m))
+    for j in range(sched.steps):
+        ctrl.correct(j, float(y[j]))
+        ctrl.predict(j, ctrl.feedback_field(j))
+    est, sigma = ctrl.latency_error_s
+    assert est == pytest.approx(offset_s, rel=0.05)
+    assert ctrl.latency_error_confident_s == pytest.approx(
+        np.copysign(abs(est) - 3 * sigma, est))
+    ctrl.reset()
+    assert ctrl.latency_error_confident_s == 0.0

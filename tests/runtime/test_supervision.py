@@ -166,8 +166,11 @@ def test_amp_tracking_needs_bad_samples_spanning_the_configured_cycles():
     ids=["default", "zero-hold", "current-loop", "slew-limited", "current-limited"])
 def test_no_amp_tracking_trip_when_the_amplifier_follows(sets, sched):
     """The default scenario, its ramps, the limits and the ramp-down after DONE, with a
-    status every cycle (the strictest sampling): no FAULT, limits held."""
-    cfg = load_config(sets=[*SHORT, "plant_sim.status_rate_hz=2000", *sets])
+    status every cycle (the strictest sampling): no FAULT, limits held. The LATENCY fault is
+    off: a zero-hold amplifier or a 2 kHz current loop is a timing error the design does not
+    model (−113 / +82 µs estimated, 4.4 / 1.5 µm RMS if run), which it refuses by default."""
+    cfg = load_config(sets=[*SHORT, "plant_sim.status_rate_hz=2000", *sets,
+                            "safety.latency_fault_margin_s=1.0"])
     ls = Lockstep(cfg, sched)
     try:
         ls.run_until(0.003)

@@ -57,12 +57,14 @@ def test_feedback_beats_the_schedule_alone_where_it_has_authority(tmp_path, name
 
 
 @pytest.mark.parametrize("extra", [["plant_sim.mismatch.chi_m=1.1"],
-                                   ["plant_sim.latency_s=0.0005"]])
+                                   ["plant_sim.latency_s=0.0005",
+                                    "safety.latency_fault_margin_s=1.0"]])
 def test_errors_repeating_at_100_hz_are_only_partly_removed_by_feedback(tmp_path, extra):
     """χ_m 10 % off, or a 0.5 ms timing offset, on the 100 Hz machining profile: the error
     repeats every lobe, where the robust 2 kHz LQG has little loop gain (the transducer
     settles within one sample, so the perturbation state carries almost no memory; a
-    periodic error needs learning across revolutions)."""
+    periodic error needs learning across revolutions). The timing offset runs with the
+    LATENCY fault off (by default the loop refuses it: the next test)."""
     extra = extra + ["plant_sim.sensor_noise_m=2e-7"]
     open_ = run(tmp_path, "nonlinear-open", extra)
     lqg = run(tmp_path, "nonlinear-lqg", extra)
@@ -77,7 +79,12 @@ def test_a_known_delay_is_compensated_exactly(tmp_path):
     unknown = run(tmp_path, "nonlinear-lqg", ["plant_sim.latency_s=0.001"])
     known = run(tmp_path, "nonlinear-lqg", extra)
     assert known["final_state"] == "DONE"
-    assert known["truth_rms_error_m"] < 0.5e-6 < unknown["truth_rms_error_m"]
+    assert known["truth_rms_error_m"] < 0.5e-6
+    assert abs(known["latency_us"]["total_error_estimated"]) < 5.0
+    # Unknown to the design, the millisecond is found and refused (it ran DONE at ~8 µm).
+    assert unknown["final_state"] == "FAULT"
+    assert [f["kind"] for f in unknown["faults"]] == ["latency"]
+    assert unknown["latency_us"]["total_error_estimated"] > 500.0
 
 
 def test_learning_row_converges_under_mismatch(tmp_path):
