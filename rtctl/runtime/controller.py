@@ -86,9 +86,13 @@ class LQGController:
         self._u = np.zeros((1, 1))
         self._lat_forget = float(np.exp(-dt / max(LATENCY_MEMORY_S,
                                                   LATENCY_MEMORY_SAMPLES * dt)))
-        self._F_row = np.asarray(kf.F, dtype=float)           # shadow filter (latency_error_s)
+        F = np.asarray(kf.F, dtype=float)              # shadow filter (latency_error_s)
+        K = np.asarray(kf.K, dtype=float).reshape(-1, 1)
         self._H_row = np.asarray(kf.H, dtype=float).reshape(-1)
-        self._K_col = np.asarray(kf.K, dtype=float).reshape(-1)
+        self._F_shadow = F
+        self._A_shadow = F @ (np.eye(F.shape[0]) - K @ self._H_row.reshape(1, -1))
+        self._FK_shadow = (F @ K).reshape(-1)
+        self._pending = (-1, None)                     # (j, ν) of this cycle's correct()
         self.reset()
 
     def force_gain_row(self, ne: int) -> np.ndarray:
@@ -111,6 +115,7 @@ class LQGController:
         self._s_dy_v = 0.0
         self._s_v_v = 0.0
         self._shadow = np.zeros(self.kf.F.shape[0])
+        self._pending = (-1, None)
         self._phi = 0.0
         self._s_nu_phi = 0.0
         self._s_phi_phi = 0.0
@@ -120,10 +125,11 @@ class LQGController:
     def correct(self, j: int, y_meas_m: float | None) -> float:
         """Measurement update at schedule index j; returns the innovation (m), 0 if no frame.
 
-        Also accumulates the timing-offset sums (`timing_offset_s`) and the latency-error
-        estimate (`observe_latency`)."""
+        Also accumulates the timing-offset sums (`timing_offset_s`); the latency-error
+        estimate takes this cycle's innovation in `predict` (after the send, off the
+        sensor-to-command path)."""
         if y_meas_m is None:
-            self.observe_latency(j, None)
+            self._pending = (j, None)
             return 0.0
         dy = y_meas_m - self.y_nominal[j]
         self._z[0, 0] = dy
@@ -133,7 +139,7 @@ class LQGController:
             self._s_v_v += v * v
         self.kf.update_steadystate(self._z)
         nu = self.kf.y.item()
-        self.observe_latency(j, nu)
+        self._pending = (j, nu)
         return nu
 
     def observe_latency(self, j: int, nu: float | None) -> None:
@@ -144,14 +150,16 @@ class LQGController:
         Update φ = w − H s, s ← s + K φ; predict s ← F s (predict only when no sample was
         fused, ν = None). φ is what a unit latency error adds to the real innovation ν,
         whatever the feedback does: the estimation error does not depend on the input the
-        estimator knows. `rtctl.analysis.metrics.latency_estimate` replays this from a log."""
+        estimator knows. `rtctl.sim.run.latency_report` replays this from a log."""
         s = self._shadow
         if nu is None or not 0 <= j < len(self.v_nominal):
-            self._shadow = self._F_row @ s
+            self._shadow = self._F_shadow @ s
             return
-        phi = -self.v_nominal[j] - float(self._H_row @ s)
-        s += self._K_col * phi
-        self._shadow = self._F_row @ s
+        w = -self.v_nominal[j]
+        phi = w - float(self._H_row @ s)
+        s = self._A_shadow @ s                  # F (I − K H) s + F K w = F (s + K φ)
+        s += self._FK_shadow * w
+        self._shadow = s
         lam = self._lat_forget
         self._s_nu_phi = lam * self._s_nu_phi + nu * phi
         self._s_phi_phi = lam * self._s_phi_phi + phi * phi
@@ -212,9 +220,14 @@ class LQGController:
         return dF / self.g[min(j + 1, self.steps)]
 
     def predict(self, j: int, du_applied: float) -> None:
-        """Time update with the field perturbation really applied at sample j+1."""
+        """Time update with the field perturbation really applied at sample j+1; then the
+        latency-error estimate takes the innovation `correct` left for sample j."""
         self._u[0, 0] = du_applied * self.g[min(j + 1, self.steps)]
         self.kf.predict_steadystate(self._u)
+        jj, nu = self._pending
+        if jj == j:
+            self.observe_latency(j, nu)
+        self._pending = (-1, None)
 
     def scheduled_field(self, j: int) -> float:
         """u*_j (A/m), zero past its end. With a command delay τ_c the schedule was solved
