@@ -34,8 +34,10 @@ from rtctl.design.schedule import Schedule
 #: never fewer than LATENCY_MEMORY_SAMPLES samples at low rates.
 LATENCY_MEMORY_S = 0.05
 LATENCY_MEMORY_SAMPLES = 50.0
-#: Fused samples (forgetting-weighted) before the loop may act on the estimate.
-LATENCY_MIN_SAMPLES = 20.0
+#: Share of a full memory of fused samples (forgetting-weighted) before the loop may act on
+#: the estimate: ~2.3 memories (115 ms at 2 kHz), past the ramp-in, where a gain mismatch
+#: correlates with the slope (χ_m, M0 −10 %, kL, cD +10 %: 1087 ± 301 µs read at 20 samples).
+LATENCY_MIN_MEMORY_SHARE = 0.9
 
 
 class LQGController:
@@ -86,6 +88,7 @@ class LQGController:
         self._u = np.zeros((1, 1))
         self._lat_forget = float(np.exp(-dt / max(LATENCY_MEMORY_S,
                                                   LATENCY_MEMORY_SAMPLES * dt)))
+        self._lat_min_n = LATENCY_MIN_MEMORY_SHARE / (1.0 - self._lat_forget)
         F = np.asarray(kf.F, dtype=float)              # shadow filter (latency_error_s)
         K = np.asarray(kf.K, dtype=float).reshape(-1, 1)
         self._H_row = np.asarray(kf.H, dtype=float).reshape(-1)
@@ -185,10 +188,11 @@ class LQGController:
 
     @property
     def latency_error_confident_s(self) -> float:
-        """δ̂ moved 3σ towards zero (0 when that crosses zero, before LATENCY_MIN_SAMPLES
-        fused samples, or without an estimate): the error the loop may act on."""
+        """δ̂ moved 3σ towards zero (0 when that crosses zero, before
+        LATENCY_MIN_MEMORY_SHARE of a full memory of fused samples, or without an estimate):
+        the error the loop may act on."""
         d, sigma = self.latency_error_s
-        if not self._n_lat >= LATENCY_MIN_SAMPLES or not math.isfinite(d):
+        if not self._n_lat >= self._lat_min_n or not math.isfinite(d):
             return 0.0
         mag = abs(d) - 3.0 * sigma
         return math.copysign(mag, d) if mag > 0.0 else 0.0

@@ -227,7 +227,7 @@ ROWS: tuple[Row, ...] = (
         "(the emulator's delay line, from 1 ns)", hook="latency_step",
         sets=("plant_sim.sensor_latency_s=1e-9",),
         armed=Outcome(), running=Outcome(Fault.LATENCY),
-        bound=Bound("50 ms (the latency estimate's memory, LATENCY_MEMORY_S)",
+        bound=Bound("50 ms (the estimate's memory; it may act from 115 ms after the start)",
                     lambda c: 0.05),
         reaction=FAULT_REACTION + " (ARMED: no estimate, no feedback to mislead; RUNNING: "
         "the innovation's latency estimate, less 3σ, leaves design.delay_uncertainty_s + "
