@@ -275,9 +275,10 @@ class ControlLoop:
         sup, ctrl = self.sup, self.ctrl
         inp = self._read(k, t_ns)
         fresh = inp.position_fresh
-        self.since_sensor = 0 if fresh else self.since_sensor + 1
         stale = fresh and self._age_ns > self.stale_age_ns     # NaN (unknown) is not stale
-        y = inp.position_m if fresh and not stale else None
+        usable = fresh and not stale            # the sensor watchdog counts usable samples
+        self.since_sensor = 0 if usable else self.since_sensor + 1
+        y = inp.position_m if usable else None
         x = self._inputs
         x.t_ns = t_ns
         if self.autostart and sup.state == _ARMED:

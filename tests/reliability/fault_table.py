@@ -147,9 +147,11 @@ ROWS: tuple[Row, ...] = (
         reaction="the late frames arrive together after the gap, in "
         "counter order; the newest is used", recovery=NONE_NEEDED, tracking_tol_m=0.1e-6),
     Row("sensor_delay", "TipPosition frames 4 periods late", "sensor_delay",
-        armed=Outcome(), running=Outcome(Fault.INNOVATION), bound=INNOVATION_BOUND,
-        reaction="ARMED: harmless (a late reading of a resting tip). RUNNING: "
-        + FAULT_REACTION, recovery="clear → IDLE → ARMED"),
+        armed=Outcome(Fault.SENSOR_TIMEOUT), running=Outcome(Fault.SENSOR_TIMEOUT),
+        bound=SENSOR_BOUND,
+        reaction="every sample is older than the design's sensor delay + Δt/2: not fused "
+        "(stale) and not counted by the sensor watchdog, which trips; " + FAULT_REACTION,
+        recovery=SENSOR_RECOVERY),
     Row("noise_burst", "10 µm RMS measurement noise", "noise_burst",
         armed=Outcome(), running=Outcome(Fault.INNOVATION), bound=INNOVATION_BOUND,
         reaction="ARMED: no current; the innovation is checked only while RUNNING and "

@@ -11,7 +11,8 @@ from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import save_schedule
 from rtctl.protocol import AmplifierMode, CurrentCommandFrame
-from rtctl.runtime.controller import LQGController
+from rtctl.recording.record import LoopState
+from rtctl.runtime.loop import ControlLoop
 from tests.logtools.helpers import run_cli
 from tests.reliability.busprobe import LENIENT, SETS, live_bus
 
@@ -24,16 +25,17 @@ def schedule(tmp_path_factory):
 
 
 def test_exception_in_the_loop_disables_the_amplifier(capsys, tmp_path, schedule, monkeypatch):
-    real = LQGController.correct
-    calls = {"n": 0}
+    real = ControlLoop._record            # the loop's own cycle (start-up checks probe the
+    energized = {"n": 0}                  # controller, so the bug is injected past them)
 
-    def failing(self, j, y):
-        calls["n"] += 1
-        if calls["n"] > 20:
-            raise RuntimeError("injected bug")
-        return real(self, j, y)
+    def failing(self, *args, **kwargs):
+        if self.sup.state == LoopState.RUNNING and abs(self.current_A) > 0.05:
+            energized["n"] += 1
+            if energized["n"] > 20:
+                raise RuntimeError("injected bug")
+        return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(LQGController, "correct", failing)
+    monkeypatch.setattr(ControlLoop, "_record", failing)
     with live_bus("rel-bug") as (channel, listener):
         argv = ["run", "--schedule", schedule, "--interface", "virtual", "--channel",
                 channel, "--log", tmp_path / "logs", "--socket", tmp_path / "ctl.sock",
@@ -48,7 +50,7 @@ def test_exception_in_the_loop_disables_the_amplifier(capsys, tmp_path, schedule
     assert str(tmp_path / "logs") in trace_file, trace_file
     assert "injected bug" in open(trace_file).read()
     cmds = [f for f in frames if isinstance(f, CurrentCommandFrame)]
-    assert "ARMED -> RUNNING" in out and "amplifier disabled" in out, out
+    assert "ARMED -> RUNNING" in out and "amplifier disabled" in out, (out, err)
     assert any(f.enable and f.current_A != 0.0 for f in cmds)       # it was energized
     last = cmds[-1]
     assert not last.enable and last.mode == AmplifierMode.OFF and last.current_A == 0.0

@@ -57,14 +57,15 @@ def test_feedback_beats_the_schedule_alone_where_it_has_authority(tmp_path, name
 
 
 @pytest.mark.parametrize("extra", [["plant_sim.mismatch.chi_m=1.1"],
-                                   ["plant_sim.latency_s=0.0005",
-                                    "safety.latency_fault_margin_s=1.0"]])
+                                   ["plant_sim.mismatch.chi_m=0.9"]])
 def test_errors_repeating_at_100_hz_are_only_partly_removed_by_feedback(tmp_path, extra):
-    """χ_m 10 % off, or a 0.5 ms timing offset, on the 100 Hz machining profile: the error
-    repeats every lobe, where the robust 2 kHz LQG has little loop gain (the transducer
-    settles within one sample, so the perturbation state carries almost no memory; a
-    periodic error needs learning across revolutions). The timing offset runs with the
-    LATENCY fault off (by default the loop refuses it: the next test)."""
+    """χ_m 10 % off on the 100 Hz machining profile: the error repeats every lobe, where the
+    robust 2 kHz LQG has little loop gain (the transducer settles within one sample, so the
+    perturbation state carries almost no memory; a periodic error needs learning across
+    revolutions). A timing offset unknown to the design is no longer such a case: the loop
+    refuses it (LATENCY, the next test); with that fault switched off the timing-true LQG is
+    ~10 % worse than the schedule alone there (11.1 against 10.0 µm at 0.5 ms), because its
+    estimator then compares the sample with the nominal at the wrong instant."""
     extra = extra + ["plant_sim.sensor_noise_m=2e-7"]
     open_ = run(tmp_path, "nonlinear-open", extra)
     lqg = run(tmp_path, "nonlinear-lqg", extra)

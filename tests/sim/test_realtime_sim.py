@@ -39,7 +39,9 @@ def check_outcome(r: dict, tmp_path, duration_s: float) -> str:
     """The asserts every realtime session shares, then the outcome's own: the schedule ran
     to its end, or a fault that the machine's timing explains."""
     assert r["mode"] == "realtime" and r["bus"]["kind"] in KINDS
-    assert r["limit_violations"] == 0 and r["truth_rms_error_m"] is not None
+    ran = any(t["to"] == "RUNNING" for t in r["transitions"])
+    assert r["limit_violations"] == 0
+    assert (r["truth_rms_error_m"] is not None) == ran     # tracking judged while RUNNING
     assert r["missing_cycles"] == 0 and r["dropped_records"] == 0
     assert r["overruns"] >= 0                      # counted, never asserted to be zero
     emu = r["emulator"]                            # plant-sim serve's own account
