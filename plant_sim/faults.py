@@ -1,7 +1,7 @@
 """Injected faults: `plant_sim.faults = ["kind@start_s[:duration_s]", ...]`.
 
 `FaultSchedule` is frozen; `active_mask(t_ns)` gives the bitmask of the faults active at t_ns
-(bit i = `rtctl.config.FAULT_KINDS[i]`, see `plant_sim.plant.FAULT_BITS`); a fault is active on
+(bit i = `rtctl.config.FAULT_KINDS[i]`, see `plant_sim.amplifier.FAULT_BITS`); a fault is active on
 start ≤ t < start + duration. What each kind does on the bus (`plant_sim.node`):
 
 - sensor_stop:        no TipPosition frames (the sensor's counter does not advance).

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from plant_sim.amplifier import FAULT_BITS
 from plant_sim.faults import (
     BUS_FLOOD_FRAMES_PER_PERIOD,
     COUNTER_JUMP_STEP,
@@ -53,7 +54,7 @@ from plant_sim.faults import (
     SENSOR_DELAY_PERIODS,
     FaultSchedule,
 )
-from plant_sim.plant import FAULT_BITS, AmpCommand, PlantState, TruthPlant
+from plant_sim.plant import AmpCommand, PlantState, TruthPlant
 from plant_sim.truth_factory import make_truth
 from plant_sim.truth_writer import TruthRingSink
 from plant_sim.truthlog import TruthLog

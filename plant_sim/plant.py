@@ -41,25 +41,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from plant_sim.faults import AMP_GAIN_FAULT_FACTOR
+from plant_sim.amplifier import amplifier_status, output_on, setpoint_A
 from plant_sim.hem_sweep import SweepHEM
 from plant_sim.params import TruthParams, drift_factor, latency_split
 from plant_sim.rod_lift import LiftedRod
-from rtctl.config import FAULT_KINDS
 from rtctl.model.hysteresis import HEMState
 from rtctl.model.rod import rod_model
 from rtctl.protocol import AmplifierState
-
-#: Bit of each fault kind in fault masks (bit i = FAULT_KINDS[i]).
-FAULT_BITS = {kind: 1 << i for i, kind in enumerate(FAULT_KINDS)}
-AMP_FAULT_BIT = FAULT_BITS["amp_fault"]
-AMP_STUCK_BIT = FAULT_BITS["amp_stuck"]
-AMP_GAIN_BIT = FAULT_BITS["amp_gain"]
-
-#: Amplifier fault codes (AmplifierStatus.fault_code; codes are owned by the amplifier).
-FAULT_CODE_NONE = 0
-FAULT_CODE_COMMAND_TIMEOUT = 0x01   # watchdog: an enabled command went stale; output off
-FAULT_CODE_INJECTED = 0x80          # amp_fault injected by plant_sim.faults
 
 
 class AmpCommand(NamedTuple):
@@ -168,21 +156,13 @@ class TruthPlant:
         return float(state.x[self.rod.model.elements - 1])
 
     def output_on(self, state: PlantState, t_ns: int, fault_mask: int) -> bool:
-        """Amplifier output enabled: enabled command, watchdog not expired, no amp_fault."""
-        cmd = state.command
-        return (cmd.enable and t_ns - cmd.t_ns <= self.watchdog_ns
-                and not fault_mask & AMP_FAULT_BIT)
+        """Amplifier output enabled (`plant_sim.amplifier.output_on`)."""
+        return output_on(state.command, t_ns, self.watchdog_ns, fault_mask)
 
     def amplifier_status(self, state: PlantState, t_ns: int,
                          fault_mask: int) -> tuple[AmplifierState, int]:
         """(AmplifierStatus.state, fault_code) the amplifier reports at t_ns."""
-        if fault_mask & AMP_FAULT_BIT:
-            return AmplifierState.FAULT, FAULT_CODE_INJECTED
-        if self.output_on(state, t_ns, fault_mask):
-            return AmplifierState.ENABLED, FAULT_CODE_NONE
-        if state.command.enable:
-            return AmplifierState.DISABLED, FAULT_CODE_COMMAND_TIMEOUT
-        return AmplifierState.DISABLED, FAULT_CODE_NONE
+        return amplifier_status(state.command, t_ns, self.watchdog_ns, fault_mask)
 
     # ----------------------------------------------------------------- step
     def step(self, state: PlantState, command: AmpCommand | None, t_ns: int,
@@ -195,13 +175,9 @@ class TruthPlant:
         if t_ns != state.t_ns:
             raise ValueError(f"step at t_ns = {t_ns} but the state is at {state.t_ns}")
         cmd_in = state.command if command is None else command
-        on = (cmd_in.enable and t_ns - cmd_in.t_ns <= self.watchdog_ns
-              and not fault_mask & AMP_FAULT_BIT)
-        if on:
-            limit = self.params.current_limit_A
-            target = min(max(cmd_in.current_A, -limit), limit)
-            if fault_mask & (AMP_STUCK_BIT | AMP_GAIN_BIT):
-                target = self._faulty_target(state, target, fault_mask)
+        if output_on(cmd_in, t_ns, self.watchdog_ns, fault_mask):
+            target = setpoint_A(cmd_in.current_A, self.params.current_limit_A,
+                                state.ramp_end_A, fault_mask)
             if self._linear:
                 start = state.ramp_end_A
                 cmd = self._ramp * (target - start)        # = start + (target − start)·frac
@@ -264,14 +240,6 @@ class TruthPlant:
         nodes = seq[:, 0] + (1.0 - self.delay_fraction) * (seq[:, 1] - seq[:, 0])
         coil = np.stack((nodes[:m], nodes[1:m + 1]), axis=1).ravel()
         return coil, seq[m:]
-
-    @staticmethod
-    def _faulty_target(state: PlantState, target_A: float, fault_mask: int) -> float:
-        """The setpoint an injected amplifier fault makes of `target_A`: held at the one
-        reached at t_k (amp_stuck, wins), or scaled by AMP_GAIN_FAULT_FACTOR (amp_gain)."""
-        if fault_mask & AMP_STUCK_BIT:
-            return state.ramp_end_A
-        return AMP_GAIN_FAULT_FACTOR * target_A
 
     def _force_drifting(self, H: np.ndarray, sums: np.ndarray,
                         t_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -39,21 +39,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from plant_sim.faults import AMP_GAIN_FAULT_FACTOR
+from plant_sim.amplifier import amplifier_status, output_on, setpoint_A
 from plant_sim.physics.hem import INITIAL_STATES, ExactHEM
 from plant_sim.physics.hem_sampled import SampledHEM
 from plant_sim.physics.initial import random_initial
 from plant_sim.physics.machine import Machine, MachineParams
 from plant_sim.physics.rod import PeriodRod
-from rtctl.config import FAULT_KINDS
 from rtctl.protocol import AmplifierState
 
-AMP_FAULT_BIT = 1 << FAULT_KINDS.index("amp_fault")
-AMP_STUCK_BIT = 1 << FAULT_KINDS.index("amp_stuck")
-AMP_GAIN_BIT = 1 << FAULT_KINDS.index("amp_gain")
-FAULT_CODE_NONE = 0
-FAULT_CODE_COMMAND_TIMEOUT = 0x01
-FAULT_CODE_INJECTED = 0x80
 HEM_METHODS = ("sampled", "exact")
 
 
@@ -155,20 +148,13 @@ class IndependentTruth:
         return float(state.x[self.tip_index])
 
     def output_on(self, state: IndependentState, t_ns: int, fault_mask: int) -> bool:
-        cmd = state.command
-        return bool(cmd.enable and t_ns - cmd.t_ns <= self.watchdog_ns
-                    and not fault_mask & AMP_FAULT_BIT)
+        """Amplifier output enabled (`plant_sim.amplifier.output_on`)."""
+        return output_on(state.command, t_ns, self.watchdog_ns, fault_mask)
 
     def amplifier_status(self, state: IndependentState, t_ns: int,
                          fault_mask: int) -> tuple[AmplifierState, int]:
         """(AmplifierStatus.state, fault_code) the amplifier reports at t_ns."""
-        if fault_mask & AMP_FAULT_BIT:
-            return AmplifierState.FAULT, FAULT_CODE_INJECTED
-        if self.output_on(state, t_ns, fault_mask):
-            return AmplifierState.ENABLED, FAULT_CODE_NONE
-        if state.command.enable:
-            return AmplifierState.DISABLED, FAULT_CODE_COMMAND_TIMEOUT
-        return AmplifierState.DISABLED, FAULT_CODE_NONE
+        return amplifier_status(state.command, t_ns, self.watchdog_ns, fault_mask)
 
     # ----------------------------------------------------------------- step
     def step(self, state: IndependentState, command, t_ns: int,
@@ -177,15 +163,9 @@ class IndependentTruth:
         if t_ns != state.t_ns:
             raise ValueError(f"step at t_ns = {t_ns} but the state is at {state.t_ns}")
         cmd_in = state.command if command is None else command
-        new_cmd = cmd_in is not state.command
-        probe = state._replace(command=cmd_in) if new_cmd else state
-        if self.output_on(probe, t_ns, fault_mask):
-            lim = self.params.current_limit_A
-            target = min(max(float(cmd_in.current_A), -lim), lim)
-            if fault_mask & AMP_STUCK_BIT:
-                target = state.ramp_end_A
-            elif fault_mask & AMP_GAIN_BIT:
-                target *= AMP_GAIN_FAULT_FACTOR
+        if output_on(cmd_in, t_ns, self.watchdog_ns, fault_mask):
+            target = setpoint_A(cmd_in.current_A, self.params.current_limit_A,
+                                state.ramp_end_A, fault_mask)
             if self.params.hold == "linear":
                 cmd = state.ramp_end_A + (target - state.ramp_end_A) * self._frac
             else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from plant_sim.amplifier import FAULT_CODE_INJECTED
 from plant_sim.faults import (
     AMP_GAIN_FAULT_FACTOR,
     BUS_FLOOD_FRAMES_PER_PERIOD,
@@ -16,7 +17,6 @@ from plant_sim.faults import (
     FaultSchedule,
     mask_names,
 )
-from plant_sim.plant import FAULT_CODE_INJECTED
 from rtctl.config import FAULT_KINDS
 from rtctl.protocol import AmplifierState, AmplifierStatusFrame, RejectKind
 from tests.plant_sim.conftest import tip_positions

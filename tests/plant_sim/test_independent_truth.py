@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.special import ndtr
 
+from plant_sim.amplifier import AMP_FAULT_BIT
 from plant_sim.openloop import play_schedule
 from plant_sim.params import truth_parameters
 from plant_sim.physics import independent_truth
@@ -20,7 +21,7 @@ from plant_sim.physics.hem_relay import RelaySampledHEM
 from plant_sim.physics.hem_sampled import SampledHEM
 from plant_sim.physics.initial import random_initial
 from plant_sim.physics.rod import PeriodRod, solve_ivp_reference
-from plant_sim.physics.truth import AMP_FAULT_BIT, AmpCommand
+from plant_sim.physics.truth import AmpCommand
 from plant_sim.plant import PeriodSamples, PlantState, TruthPlant
 from rtctl.config import load_config
 from rtctl.model.hysteresis import HEM

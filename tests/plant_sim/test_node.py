@@ -7,8 +7,9 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from plant_sim.amplifier import FAULT_CODE_COMMAND_TIMEOUT
 from plant_sim.params import truth_parameters
-from plant_sim.plant import FAULT_CODE_COMMAND_TIMEOUT, TruthPlant
+from plant_sim.plant import TruthPlant
 from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_TOPIC, TruthLog, read_truth
 from rtctl.config import config_to_toml, load_config
 from rtctl.protocol import AmplifierState, AmplifierStatusFrame

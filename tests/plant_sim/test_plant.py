@@ -9,9 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from plant_sim.amplifier import AMP_FAULT_BIT
 from plant_sim.openloop import play_schedule, truth_tracking
 from plant_sim.params import truth_parameters
-from plant_sim.plant import AMP_FAULT_BIT, AmpCommand, TruthPlant
+from plant_sim.plant import AmpCommand, TruthPlant
 from plant_sim.truth_factory import make_truth
 from rtctl.config import TABLE1_KEYS, ConfigError
 from rtctl.protocol import AmplifierState

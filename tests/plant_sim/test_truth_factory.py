@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from plant_sim.amplifier import FAULT_BITS
 from plant_sim.params import truth_parameters
 from plant_sim.physics.truth import IndependentTruth
-from plant_sim.plant import FAULT_BITS, AmpCommand, TruthPlant
+from plant_sim.plant import AmpCommand, TruthPlant
 from plant_sim.truth_factory import make_truth
 from plant_sim.truthlog import truth_layout
 from rtctl.config import ConfigError, load_config

@@ -12,7 +12,7 @@ import can
 import numpy as np
 import pytest
 
-from plant_sim.plant import FAULT_BITS
+from plant_sim.amplifier import FAULT_BITS
 from rtctl.config import FAULT_KINDS, load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.protocol import REJECT_KINDS
