@@ -26,10 +26,10 @@ import os
 import shutil
 import subprocess
 import sys
-import threading
 from dataclasses import dataclass
 
 from rtctl.host import netns as guard
+from rtctl.sim.remote_server import first_line
 
 #: What the holder prints once the namespace is ready; anything else is an error text.
 READY = "ready"
@@ -82,7 +82,7 @@ def open_private_netns(timeout_s: float = 10.0) -> PrivateNetns:
             "hold", "--ip", paths["ip"]]
     holder = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)
-    line = _first_line(holder, timeout_s)
+    line = first_line(holder, timeout_s)
     if line.strip() != READY:
         if holder.poll() is None:
             holder.kill()
@@ -93,15 +93,6 @@ def open_private_netns(timeout_s: float = 10.0) -> PrivateNetns:
     enter = (paths["nsenter"], f"--target={holder.pid}", "--net",
              *(() if privileged else ("--user", "--preserve-credentials")), "--")
     return PrivateNetns(holder, enter, privileged)
-
-
-def _first_line(proc: subprocess.Popen, timeout_s: float) -> str:
-    """The child's first stdout line, or '' if it exits or stays silent for `timeout_s`."""
-    got: list[str] = []
-    reader = threading.Thread(target=lambda: got.append(proc.stdout.readline()), daemon=True)
-    reader.start()
-    reader.join(timeout_s)
-    return got[0] if got else ""
 
 
 def hold(ip: str) -> int:

@@ -43,7 +43,7 @@ def start_remote_server(channel: str, stderr_path: Path | None = None,
     finally:
         if stderr_path is not None:
             err.close()
-    line = _first_line(proc, timeout_s)
+    line = first_line(proc, timeout_s)
     if not line.startswith(READY_PREFIX):
         proc.kill()
         proc.wait(10)
@@ -53,7 +53,7 @@ def start_remote_server(channel: str, stderr_path: Path | None = None,
     return proc, line[len(READY_PREFIX):].strip()
 
 
-def _first_line(proc: subprocess.Popen, timeout_s: float) -> str:
+def first_line(proc: subprocess.Popen, timeout_s: float) -> str:
     """The child's first stdout line, or '' if it exits or stays silent for `timeout_s`."""
     got: list[str] = []
     reader = threading.Thread(target=lambda: got.append(proc.stdout.readline()), daemon=True)
