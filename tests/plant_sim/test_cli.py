@@ -82,7 +82,8 @@ def _serve(tmp_path, *extra, new_session: bool = False):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cmd = [sys.executable, "-m", "plant_sim.cli", "serve", "--interface", "virtual",
            "--channel", "cli_test", "--log", str(tmp_path), "--json",
-           "--set", "plant_sim.hysteresis_points=32", *extra]
+           "--set", "plant_sim.hysteresis_points=32",     # a light truth in real time
+           "--set", "plant_sim.truth=design-model", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, start_new_session=new_session)
 

@@ -32,7 +32,8 @@ from rtctl.protocol import (
 )
 from rtctl.sim.remote_server import start_remote_server
 
-RATE = ("loop.rate_hz=500", "plant_sim.hysteresis_points=32")
+RATE = ("loop.rate_hz=500", "plant_sim.truth=design-model",   # a light truth in real time
+        "plant_sim.hysteresis_points=32")
 
 
 @pytest.fixture

@@ -9,8 +9,8 @@ from plant_sim.server import StopFlag, serve
 from rtctl.protocol import AmplifierMode, build_current_command, build_sync, to_can_message
 from tests.plant_sim.conftest import tip_positions
 
-FAST = ("plant_sim.hysteresis_points=32", "can.sync=true", "design.delay_s=0.0005",
-                      "design.sensor_delay_s=0.0005")
+FAST = ("plant_sim.truth=design-model", "plant_sim.hysteresis_points=32", "can.sync=true",
+        "design.delay_s=0.0005", "design.sensor_delay_s=0.0005")
 
 
 def test_serve_sync_is_woken_by_sync_and_flywheels(rig_factory):

@@ -25,11 +25,13 @@ from rtctl.runtime.safety import Fault
 from rtctl.sim import remote_server
 from tests.timing import TimingMiss, within
 
-#: 500 Hz with a light truth plant: the rig keeps its deadlines on a shared 2-core VM.
+#: 500 Hz with a light truth plant (the design-model truth at 32² points: ~1/3 of the
+#: independent truth's CPU a period): the rig keeps its deadlines on a shared 2-core VM.
 #: Tracking over the websocket transport is poor (two free-running processes, ~1 ms of
 #: transport and phase delay), so the envelope and innovation checks are opened here: these
 #: tests are about signals, kills and logs, and must not fault on tracking by chance.
-SETS = ("loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duration_s=1.5",
+SETS = ("loop.rate_hz=500", "plant_sim.truth=design-model", "plant_sim.hysteresis_points=32",
+        "reference.duration_s=1.5",
         "reference.ramp_s=0.2", "reference.rpm=600", "loop.busy_wait_us=300",
         "safety.heartbeat_timeout_s=0.1", "safety.sensor_timeout_cycles=50",
         "plant_sim.watchdog_s=0.05", "safety.innovation_limit_m=1e-3", "design.delay_s=0.002",

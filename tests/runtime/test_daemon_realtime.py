@@ -31,8 +31,9 @@ from tests.reliability.realtime import (
 from tests.timing import timing
 
 pytestmark = pytest.mark.realtime
-SETS = ["loop.rate_hz=500", "plant_sim.hysteresis_points=32", "reference.duration_s=1.5",
-        "reference.ramp_s=0.2", "reference.rpm=600", "loop.busy_wait_us=300",
+SETS = ["loop.rate_hz=500", "plant_sim.truth=design-model", "plant_sim.hysteresis_points=32",
+        "reference.duration_s=1.5", "reference.ramp_s=0.2", "reference.rpm=600",
+        "loop.busy_wait_us=300",
         "safety.heartbeat_timeout_s=0.1", "safety.sensor_timeout_cycles=50",
         "plant_sim.watchdog_s=0.05", "safety.innovation_limit_m=1e-3", "design.delay_s=0.002",
         "safety.envelope_min_m=-1e-3", "safety.envelope_max_m=1e-3"]
