@@ -352,7 +352,8 @@ def main(argv=None) -> int:
                     f"reference.duration_s={max(args.seconds / args.rounds * 3, 1.0)}",
                     "safety.innovation_limit_m=1.0", "safety.max_overrun_streak=100000",
                     "safety.heartbeat_timeout_s=10.0",
-                    "safety.amp_tracking_tolerance_A=100.0"]   # the peer reports 0 A
+                    "safety.amp_tracking_tolerance_A=100.0",   # the peer reports 0 A
+                    "safety.latency_fault_margin_s=1.0"]   # its replies: no rod, no latency
             cfg = load_config(sets=sets)
             sched = design_schedule(cfg)
             blocks = interleaved(cfg, sched, args.seconds, args.rounds, Path(tmp), rt)
