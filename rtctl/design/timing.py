@@ -15,9 +15,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
-from rtctl.model.rod import DiscreteModel, RodModel
+from rtctl.model.rod import DiscreteModel, RodModel, hold_segment
 
 #: Delays within this fraction of a sample of a whole number of samples are whole.
 WHOLE_SAMPLE_TOLERANCE = 1e-9
@@ -74,18 +73,8 @@ def timing(command_delay_s: float, sensor_delay_s: float, dt_s: float) -> Timing
 
 def segment(rod: RodModel, h_s: float, hold: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Φ(h), P(h), Q(h)): x(h) = Φ x(0) + P F(0) + Q F(h), force linear on [0, h] ("foh") or
-    constant F(0) ("zoh", Q = 0). Van Loan: expm of [[A, B, 0], [0, 0, 1], [0, 0, 0]] h."""
-    A, B = rod.A, rod.B_f
-    n = A.shape[0]
-    aug = np.zeros((n + 2, n + 2))
-    aug[:n, :n] = A
-    aug[:n, n] = B
-    aug[n, n + 1] = 1.0
-    E = expm(aug * h_s)
-    Phi, E01, E02 = E[:n, :n], E[:n, n], E[:n, n + 1]
-    if hold == "zoh":
-        return Phi, E01.copy(), np.zeros(n)
-    return Phi, E01 - E02 / h_s, E02 / h_s
+    constant F(0) ("zoh", Q = 0): the rod model's own hold discretization over h."""
+    return hold_segment(rod, h_s, hold)
 
 
 def sample_map(rod: RodModel, dt_s: float, f: float, s_s: float,

@@ -113,17 +113,27 @@ def discretize(model: RodModel, dt_s: float, method: str) -> DiscreteModel:
         return DiscreteModel(W, g, g.copy(), model.C, dt_s, method)
     if method not in ("foh", "zoh"):
         raise ValueError(f"unknown discretization {method!r}; use trapezoid, foh or zoh")
-    # Van Loan: d/dt [x; F; g] = [[A, B, 0], [0, 0, 1], [0, 0, 0]] [x; F; g], g = dF/dt.
+    Phi, G0, G1 = hold_segment(model, dt_s, method)
+    return DiscreteModel(Phi, G0, G1, model.C, dt_s, method)
+
+
+def hold_segment(model: RodModel, h_s: float,
+                 hold: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Φ(h), Γ0(h), Γ1(h)) with x(h) = Φ x(0) + Γ0 F(0) + Γ1 F(h) for a force linear on
+    [0, h] ("foh", the exact first-order hold) or held at F(0) ("zoh", Γ1 = 0). Van Loan:
+    d/dt [x; F; g] = [[A, B, 0], [0, 0, 1], [0, 0, 0]] [x; F; g], g = dF/dt, over h."""
+    A, B = model.A, model.B_f
+    n = A.shape[0]
     aug = np.zeros((n + 2, n + 2))
     aug[:n, :n] = A
     aug[:n, n] = B
     aug[n, n + 1] = 1.0
-    E = expm(aug * dt_s)
+    E = expm(aug * h_s)
     Phi, E01, E02 = E[:n, :n], E[:n, n], E[:n, n + 1]
-    if method == "zoh":
-        return DiscreteModel(Phi, E01.copy(), np.zeros(n), model.C, dt_s, method)
-    G1 = E02 / dt_s
-    return DiscreteModel(Phi, E01 - G1, G1, model.C, dt_s, method)
+    if hold == "zoh":
+        return Phi, E01.copy(), np.zeros(n)
+    G1 = E02 / h_s
+    return Phi, E01 - G1, G1
 
 
 def hold_method(hold: str) -> str:
