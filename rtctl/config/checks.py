@@ -144,6 +144,11 @@ def check_cross(cfg: Config) -> None:
     if s.envelope_min_m >= s.envelope_max_m:
         raise ConfigError(f"safety.envelope_min_m = {s.envelope_min_m!r} must be below "
                           f"safety.envelope_max_m = {s.envelope_max_m!r}")
+    both = sorted(set(cfg.plant_sim.truth_parameters) & set(cfg.plant_sim.mismatch))
+    if both:
+        raise ConfigError(f"plant_sim.truth_parameters and plant_sim.mismatch both set "
+                          f"{', '.join(both)}: give the truth's value or a factor on the "
+                          f"design's, not both")
     _check_reference_band(cfg)
 
 

@@ -259,6 +259,23 @@ def _check_factor_table(allowed: tuple, bounds: tuple[float, float] | None, rule
     return check
 
 
+#: Truth parameters that may be zero (damping); every other one must be > 0.
+_MAY_BE_ZERO = ("cL", "cD")
+
+
+def _check_truth_parameters(key: str, table: dict) -> dict:
+    out = {}
+    for k, v in table.items():
+        if k not in TABLE1_KEYS:
+            raise ConfigError(f"{key}.{k}: unknown key; allowed: {', '.join(TABLE1_KEYS)}")
+        v = _finite_number(f"{key}.{k}", v)
+        if v < 0 or (v == 0 and k not in _MAY_BE_ZERO):
+            raise ConfigError(f"{key}.{k} = {v!r}: the truth's value must be > 0"
+                              + (" (or 0)" if k in _MAY_BE_ZERO else ""))
+        out[k] = v
+    return out
+
+
 def parse_fault(spec: str) -> tuple[str, float, float]:
     """Parse 'kind@start_s[:duration_s]' into (kind, start_s, duration_s); inf if open."""
     m = _FAULT_RE.match(spec.strip()) if isinstance(spec, str) else None
@@ -313,6 +330,7 @@ _SPECIAL = {
         _DRIFT_KEYS, DRIFT_RANGE, f"a drift rate must be within {DRIFT_RANGE[0]:g} … "
         f"{DRIFT_RANGE[1]:g} (relative per second)"),
     "plant_sim.disturbance": _check_factor_table(_DISTURBANCE_KEYS, None, ""),
+    "plant_sim.truth_parameters": _check_truth_parameters,
     "plant_sim.faults": _check_faults,
     "reference.harmonics": _check_harmonics,
 }

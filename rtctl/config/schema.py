@@ -99,8 +99,20 @@ class ActuatorConfig:
 @dataclass(frozen=True)
 class ReferenceConfig:
     """Reference tip profile r(t) (above the rest position)."""
-    kind: str = _f("machining", "profile: machining (rpm, lobes) or paper (ramp-oscillate-ramp)",
-                   "", choices=("machining", "paper"))
+    kind: str = _f("machining", "profile: machining (rpm, lobes), paper (ramp-oscillate-ramp) "
+                   "or polar (radius deviation against spindle angle from "
+                   "reference.profile_file)", "", choices=("machining", "paper", "polar"))
+    profile_file: str = _f("", "polar profile: a TOML or CSV file of radius deviation against "
+                           "angle (periodic; optional axial sections)", "",
+                           allowed="polar: required")
+    feed_m_per_rev: float = _f(0.0, "polar profile: axial feed per revolution, to blend the "
+                               "profile's axial sections (0 = the first section only)", "m",
+                               0, 1e-2)
+    sync: str = _f("time", "what plays the schedule: time = the time from start; angle = the "
+                   "measured spindle angle (extrapolated over the sample's age)", "",
+                   choices=("time", "angle"))
+    rpm_band: float = _f(0.02, "relative band of spindle speed around reference.rpm the angle-"
+                         "synchronous schedule serves without redesign", "", 0, 0.5)
     rpm: float = _f(3000.0, "spindle speed", "rev/min", 0, lo_open=True,
                     allowed="machining: rpm / 60 · lobes · highest harmonic order < "
                     "loop.rate_hz / 2")
@@ -261,6 +273,12 @@ class PlantSimConfig:
     mismatch: dict = _f({}, "factors applied to the design's Table 1 parameters, e.g. "
                         "mismatch.kL = 1.1", "",
                         allowed="Table 1 keys (and rho) = finite factor, 0.1 … 10")
+    truth_parameters: dict = _f({}, "absolute Table 1 values of the truth, e.g. "
+                                "truth_parameters.kL = 1.6e7: the emulator's actuator whatever "
+                                "the design's [plant], [hysteresis] and [actuator] say (a key "
+                                "here cannot also have a mismatch factor)", "SI",
+                                allowed="Table 1 keys (and rho) = finite value > 0 (cL, cD "
+                                "≥ 0)")
     sensor_noise_m: float = _f(0.0, "sensor noise (RMS)", "m", 0)
     latency_s: float = _f(0.0, "timing offset of the transducer behind the commands "
                           "(electronics delay, the paper's δt case)", "s", 0, 1)
@@ -354,6 +372,21 @@ class PlantSimConfig:
     cut_overlap: float = _f(0.0, "regenerative overlap: the depth less this share of the edge "
                             "one revolution earlier (0 = round stock each revolution; 1 = "
                             "full overlap, regenerative chatter's term)", "", 0, 1)
+    # The spindle (issue: spindle-synchronous machining). The part turns with the spindle;
+    # the encoder's angle travels on the bus sampled with the tip.
+    encoder_counts: int = _f(65536, "spindle encoder counts per revolution (with an index "
+                             "pulse once a revolution)", "1/rev", 4, 1 << 24)
+    spindle_speed_error: float = _f(0.0, "relative error of the spindle's true speed against "
+                                    "reference.rpm (e.g. 0.01 = 1 % fast)", "", -0.5, 0.5)
+    spindle_wander: float = _f(0.0, "relative RMS of a slow random walk of the spindle speed "
+                               "(first-order, time constant plant_sim.spindle_wander_time_s)",
+                               "", 0, 0.2)
+    spindle_wander_time_s: float = _f(1.0, "correlation time of the speed wander", "s", 0,
+                                      1e4, lo_open=True)
+    spindle_ramp_per_s: float = _f(0.0, "relative change of the spindle speed per second over "
+                                   "the session", "1/s", -1, 1)
+    spindle_runout_m: float = _f(0.0, "once-per-revolution runout of the part against the "
+                                 "tool (amplitude)", "m", 0, 1e-4)
     delta_e_per_Pa: float = _f(0.0, "Delta-E effect: relative change of Y^M per Pa of "
                                "compressive stress above the rest prestress (0 = off; "
                                "typical 2e-8, i.e. 2 %/MPa over the stroke's ~3 MPa; "
