@@ -60,6 +60,24 @@ def reference_m(ref: ReferenceConfig, t_s: np.ndarray) -> np.ndarray:
     return ref.offset_m + env * shape
 
 
+def reference_at_angle_m(ref: ReferenceConfig, theta_rad: np.ndarray,
+                         t_s: np.ndarray) -> np.ndarray:
+    """r(θ, t): the part's radius deviation at spindle angle θ (rad, from the index) under the
+    ramp envelope at time t (s), in metres above the rest position (machining profile).
+
+    The part is a function of angle; only the ramp-in and ramp-out are functions of time. With
+    an ideal spindle θ = 2π·rpm/60·t and this equals `reference_m(ref, t)`."""
+    if ref.kind == "paper":
+        raise ValueError("the paper's profile is a function of time, not of spindle angle")
+    th = np.asarray(theta_rad, dtype=float) * ref.lobes
+    t = np.asarray(t_s, dtype=float)
+    half = 0.5 * ref.stroke_m
+    shape = half * (1.0 - np.cos(th))
+    for order, rel, phase in ref.harmonics:
+        shape = shape + rel * half * np.cos(order * th + phase)
+    return ref.offset_m + _raised_cosine_envelope(t, ref.ramp_s, ref.duration_s) * shape
+
+
 def time_grid_s(ref: ReferenceConfig, dt_s: float) -> np.ndarray:
     """Sample times t_k = k Δt, k = 0..T with T = round(duration/Δt)."""
     steps = int(round(ref.duration_s / dt_s))
