@@ -36,8 +36,11 @@ from rtctl.config.schema import TABLE1_KEYS, Config
 FAULT_KINDS = (
     "sensor_stop", "sensor_stuck", "sensor_garbage", "bad_crc", "counter_jump",
     "sensor_delay", "noise_burst", "amp_heartbeat_loss", "amp_fault", "bus_flood",
-    "amp_stuck", "amp_gain",
+    "amp_stuck", "amp_gain", "spindle_step",
 )
+#: Faults whose second number is a value, not a duration: 'spindle_step@t_s:relative' steps the
+#: spindle speed by that relative amount at t_s (a cutting-load event; it stays).
+VALUE_FAULTS = {"spindle_step": (-0.5, 0.5)}
 _FAULT_RE = re.compile(r"^([a-z_]+)@([0-9.eE+-]+)(?::([0-9.eE+-]+))?$")
 #: The parameters the emulator can drift while running (plant_sim.drift.<name>_per_s).
 DRIFTABLE = ("M0", "a1", "chi_m", "MR")
@@ -286,6 +289,8 @@ def parse_fault(spec: str) -> tuple[str, float, float]:
     if kind not in FAULT_KINDS:
         raise ConfigError(f"plant_sim.faults: unknown fault kind {kind!r} in {spec!r}; "
                           f"allowed: {', '.join(FAULT_KINDS)}")
+    if kind in VALUE_FAULTS:
+        return _parse_value_fault(spec, kind, start, dur)
     try:
         start_s = float(start)
         duration_s = float(dur) if dur is not None else float("inf")
@@ -303,6 +308,21 @@ def parse_fault(spec: str) -> tuple[str, float, float]:
         raise ConfigError(f"plant_sim.faults: {spec!r}: start must be >= 0 s and "
                           f"duration > 0 s")
     return kind, start_s, duration_s
+
+
+def _parse_value_fault(spec: str, kind: str, start: str, value: str | None):
+    lo, hi = VALUE_FAULTS[kind]
+    try:
+        start_s, v = float(start), float(value) if value is not None else float("nan")
+    except ValueError:
+        start_s, v = float("nan"), float("nan")
+    if not (math.isfinite(start_s) and 0 <= start_s <= FAULT_TIME_MAX_S and math.isfinite(v)
+            and lo <= v <= hi and v != 0):
+        raise ConfigError(f"plant_sim.faults: {spec!r}: expected '{kind}@start_s:relative', "
+                          f"start 0 … {FAULT_TIME_MAX_S:g} s and a relative step within "
+                          f"{lo:g} … {hi:g}, not 0 (e.g. '{kind}@0.3:0.01' = 1 % faster "
+                          f"from 0.3 s)")
+    return kind, start_s, v
 
 
 def _check_faults(key: str, faults: list) -> list:

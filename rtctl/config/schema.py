@@ -295,7 +295,8 @@ class PlantSimConfig:
     status_rate_hz: float = _f(100.0, "AmplifierStatus heartbeat rate (also sent at once on a "
                                "state or fault-code change)", "Hz", 0, 20000, lo_open=True)
     seed: int = _f(1, "random seed of noise and faults", "", 0)
-    faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'", "",
+    faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'; "
+                      "'spindle_step@start_s:relative' steps the spindle speed", "",
                       allowed="finite start 0 … 1e9 s, duration > 0 … 1e9 s (none: never "
                       "ends)")
     drift: dict = _f({}, "slow drifts, e.g. drift.M0_per_s = -0.01 (relative per second)", "",
