@@ -1,10 +1,15 @@
-"""The truth parameters: the design's Table 1 values × `plant_sim.mismatch`, plus drifts.
+"""The truth parameters: the design's Table 1 values × `plant_sim.mismatch` (or absolute
+`plant_sim.truth_parameters`), plus drifts.
 
 `truth_parameters(cfg)` is the one place where the emulator's physical parameters are made
 from a `Config`:
 
 - Table 1 parameters (`plant.*`, `hysteresis.*`, `actuator.a1`, `actuator.M0`) are multiplied
   by `plant_sim.mismatch[name]` (default 1), e.g. mismatch.kL = 1.1 → truth kL = 1.1·plant.kL.
+- `plant_sim.truth_parameters[name]` gives the truth's value outright, whatever the design's
+  section says (e.g. truth_parameters.kL = 1.65e7): one configuration can then hold an
+  identified design (`rtctl identify`) and a fixed truth. A key cannot have both a factor and
+  an absolute value (checked at load); factors of the other keys stay relative to the design.
 - The truth always uses the quadratic coupling F = A a1 (M² − M0_rest²) (Eq. 11 with bias),
   whatever `actuator.force_law` the design assumed; M0_rest is the truth M0 at t = 0 (the
   sensor is zeroed at the biased rest position).
@@ -68,24 +73,35 @@ def period_ns_from_rate(rate_hz: float) -> int:
     return int(round(1e9 / rate_hz))
 
 
-def _scaled(section, keys: tuple, mismatch: dict):
-    changes = {k: getattr(section, k) * mismatch[k] for k in keys if k in mismatch}
+def _truth_value(name: str, design_value: float, mismatch: dict, absolute: dict) -> float:
+    """The truth's value of one Table 1 parameter: the absolute value if given, else the
+    design's value times its mismatch factor (1 when absent)."""
+    if name in absolute:
+        return float(absolute[name])
+    return design_value * mismatch.get(name, 1.0)
+
+
+def _scaled(section, keys: tuple, mismatch: dict, absolute: dict):
+    changes = {k: _truth_value(k, getattr(section, k), mismatch, absolute)
+               for k in keys if k in mismatch or k in absolute}
     return dataclasses.replace(section, **changes) if changes else section
 
 
 def truth_parameters(cfg: Config, rate_hz: float | None = None) -> TruthParams:
-    """Truth parameters from the configuration (optionally at another control rate)."""
+    """Truth parameters from the configuration (optionally at another control rate):
+    `plant_sim.truth_parameters` absolute, else the design's value × `plant_sim.mismatch`."""
     ps = cfg.plant_sim
     mm = ps.mismatch
+    absolute = ps.truth_parameters
     drift = {key[: -len("_per_s")]: float(rate) for key, rate in ps.drift.items()}
     rate = float(rate_hz or cfg.loop.rate_hz)
     period_ns = period_ns_from_rate(rate)
     act: ActuatorConfig = cfg.actuator
     return TruthParams(
-        plant=_scaled(cfg.plant, _PLANT_KEYS, mm),
-        hysteresis=_scaled(cfg.hysteresis, _HYST_KEYS, mm),
-        a1=act.a1 * mm.get("a1", 1.0),
-        M0_A_per_m=act.M0 * mm.get("M0", 1.0),
+        plant=_scaled(cfg.plant, _PLANT_KEYS, mm, absolute),
+        hysteresis=_scaled(cfg.hysteresis, _HYST_KEYS, mm, absolute),
+        a1=_truth_value("a1", act.a1, mm, absolute),
+        M0_A_per_m=_truth_value("M0", act.M0, mm, absolute),
         drift_per_s=drift,
         turns_per_m=act.turns_per_m,
         current_limit_A=act.current_limit_A,
