@@ -14,7 +14,7 @@ from rtctl.host.cli import (
     progress_printer,
     set_crash_dir,
 )
-from rtctl.host.exitcodes import EX_USAGE
+from rtctl.host.exitcodes import EX_CONFIG, EX_USAGE
 from rtctl.recording.live import parse_rerun_spec
 
 COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
@@ -48,12 +48,18 @@ def register(sub) -> None:
                         "network namespace, else python-can-remote on 127.0.0.1")
     p.add_argument("--interface", help="with --realtime: python-can interface to use")
     p.add_argument("--channel", help="with --realtime: python-can channel to use")
+    p.add_argument("--find-latency", action="store_true",
+                   help="do not assume design.delay_s and design.sensor_delay_s: find them "
+                        "first with a short open-loop probe session (the sample ages the "
+                        "loop measures, and the shift of the response against the "
+                        "reference), then design and run the session for what was found")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from rtctl.sim.latency_probe import LatencyProbeError
     from rtctl.sim.realtime import RealtimeError  # here, not at import: the other
     from rtctl.sim.run import simulate, simulate_realtime  # commands never load the emulator
     extra = [] if args.duration is None else [f"reference.duration_s={args.duration}"]
@@ -72,12 +78,19 @@ def run(args: argparse.Namespace) -> int:
             try:
                 reports[name] = simulate_realtime(cfg, name, root, interface=args.interface,
                                                   channel=args.channel,
+                                                  find_latency=args.find_latency,
                                                   progress=lambda text, n=name: show(n, text))
             except RealtimeError as e:
                 raise CommandError(str(e), e.exit_code) from None
+            except LatencyProbeError as e:
+                raise CommandError(str(e), EX_CONFIG) from None
             continue
-        reports[name] = simulate(cfg, name, root, rerun=args.rerun,
-                                 progress=lambda text, n=name: show(n, text))
+        try:
+            reports[name] = simulate(cfg, name, root, rerun=args.rerun,
+                                     find_latency=args.find_latency,
+                                     progress=lambda text, n=name: show(n, text))
+        except LatencyProbeError as e:
+            raise CommandError(str(e), EX_CONFIG) from None
     show.done()
     if args.json:
         print_json(reports if args.compare else reports[names[0]])

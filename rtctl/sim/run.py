@@ -50,7 +50,7 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
     return report, truth, log.cycles, window, cfg
 
 
-def latency_report(cycles, sched: Schedule, cfg: Config | None) -> dict:
+def latency_report(cycles, sched: Schedule, cfg: Config | None, found=None) -> dict:
     """The report's `latency_us` block: the controller's latency estimate and the truth's.
 
     The estimate is `LQGController.latency_error_s` replayed from the log (the innovations
@@ -59,7 +59,11 @@ def latency_report(cycles, sched: Schedule, cfg: Config | None) -> dict:
     the same input-to-measurement delay), so `total_error_estimated` is that sum and it is
     attributed to the command path (`command_estimated`; `sensor_estimated` is the designed
     sensor latency, which the sensor's stamps do not contradict). `*_true`: the latencies the
-    emulator ran with (plant_sim.sensor_latency_s, plant_sim.latency_s, applied exactly)."""
+    emulator ran with (plant_sim.sensor_latency_s, plant_sim.latency_s, applied exactly).
+    With `found` (a `latency_probe.FoundLatency`: the session was designed for what the probe
+    found) `sensor_estimated` and `command_estimated` are the probe's values plus the
+    session's own remaining error (on the command path), and `found` holds the probe's
+    figures."""
     ctrl = LQGController(sched, feedback=False)
     prev = -1
     for j, nu in zip(cycles["schedule_index"].tolist(), cycles["innovation_m"].tolist(),
@@ -84,18 +88,41 @@ def latency_report(cycles, sched: Schedule, cfg: Config | None) -> dict:
         out.update(sensor_true=ps.sensor_latency_s * us, command_true=ps.latency_s * us,
                    fault_limit=(cfg.design.delay_uncertainty_s
                                 + cfg.safety.latency_fault_margin_s) * us)
+    if found is not None:
+        out["found"] = found.as_us()
     return out
+
+
+def _realtime_probe(log_root: Path, interface, channel, say: Callable[[str], None]):
+    from rtctl.sim.realtime import run_realtime
+
+    def run_probe(pcfg: Config):
+        cached_schedule(pcfg, "nonlinear", log_root / ".cache")
+        path = log_root / ".cache" / f"nonlinear-{model_hash(pcfg)[:24]}.schedule"
+        log_dir = new_log_dir(log_root, "latency-probe-realtime")
+        res = run_realtime(pcfg, path, log_dir, controller="nonlinear-open",
+                           interface=interface, channel=channel, say=say)
+        return read_session(res["controller_log"]).cycles, log_dir
+    return run_probe
 
 
 def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                       interface: str | None = None, channel: str | None = None,
-                      progress: Callable[[str], None] | None = None) -> dict:
+                      progress: Callable[[str], None] | None = None,
+                      find_latency: bool = False) -> dict:
     """The realtime variant: `plant-sim serve` and `rtctl run` as two processes on the bus
     `rtctl.sim.realtime.choose_bus` picks; the report's "bus" says which ran and why the
-    faster ones did not. An unreadable log is a RealtimeError (exit 74)."""
+    faster ones did not. An unreadable log is a RealtimeError (exit 74). `find_latency`: as
+    in `simulate`, with the probe run in real time on the same bus."""
     from rtctl.sim.realtime import RealtimeError, run_realtime
 
     say = progress or (lambda text: None)
+    found = None
+    if find_latency:
+        from rtctl.sim import latency_probe
+        found = latency_probe.find_latency(
+            cfg, _realtime_probe(log_root, interface, channel, say), say)
+        cfg = latency_probe.with_found_latency(cfg, found)
     kind = SCHEDULE_KIND[controller]
     sched, _ = cached_schedule(cfg, kind, log_root / ".cache")
     sched_path = log_root / ".cache" / f"{kind}-{model_hash(cfg)[:24]}.schedule"
@@ -114,7 +141,7 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                                                       if said else ""), EX_IOERR) from None
     report.update(wall_s=wall, mode="realtime", bus=res["bus"], emulator=res["emulator"],
                   schedule_hash=sched.content_hash,
-                  latency_us=latency_report(cycles, sched, log_cfg))
+                  latency_us=latency_report(cycles, sched, log_cfg, found))
     report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,
                                           log_cfg, f"rtctl sim --realtime — {controller}"))
     (log_dir / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True))
@@ -125,14 +152,32 @@ def label_of(meta: dict) -> str:
     return meta.get("session", {}).get("controller", "")
 
 
+def _lockstep_probe(log_root: Path, say: Callable[[str], None]):
+    def run_probe(pcfg: Config):
+        sched, _ = cached_schedule(pcfg, "nonlinear", log_root / ".cache")
+        log_dir = new_log_dir(log_root, "latency-probe")
+        result = run_lockstep(pcfg, sched, log_dir, controller="nonlinear-open")
+        return read_session(result.controller_log).cycles, log_dir
+    return run_probe
+
+
 def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
              progress: Callable[[str], None] | None = None, learning=None,
-             schedule: Schedule | None = None, label: str | None = None) -> dict:
+             schedule: Schedule | None = None, label: str | None = None,
+             find_latency: bool = False) -> dict:
     """Design (or reuse) the schedule, run one lockstep session, write report and figure.
 
     `schedule` overrides the designed one (e.g. a baseline's gains); `label` names the run.
+    `find_latency`: first find the latencies with an open-loop probe session
+    (`rtctl.sim.latency_probe`) and design for what it found instead of design.delay_s and
+    design.sensor_delay_s; the report's `latency_found` says what it found.
     """
     say = progress or (lambda text: None)
+    found = None
+    if find_latency:
+        from rtctl.sim import latency_probe
+        found = latency_probe.find_latency(cfg, _lockstep_probe(log_root, say), say)
+        cfg = latency_probe.with_found_latency(cfg, found)
     kind = SCHEDULE_KIND[controller]
     if schedule is None:
         sched, cached = cached_schedule(cfg, kind, log_root / ".cache",
@@ -157,7 +202,7 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
                   stepping_s=result.stepping_s,
                   stepping_realtime_factor=sim_s / result.stepping_s if result.stepping_s else 0.0,
                   schedule_hash=sched.content_hash, dropped_records=result.dropped_records,
-                  latency_us=latency_report(cycles, sched, log_cfg))
+                  latency_us=latency_report(cycles, sched, log_cfg, found))
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
                          f"rtctl sim — {controller}")
     report["figure"] = str(fig)
