@@ -146,6 +146,8 @@ def build_tip_position(
     counter: int,
     sample_time_us: int | None = None,
     sample_tag: int = 0,
+    encoder_count: int | None = None,
+    spindle_revolution: int | None = None,
 ) -> Frame:
     """TipPosition (classic) or TipPosition_FD frame (sensor -> controller).
 
@@ -153,8 +155,17 @@ def build_tip_position(
     sample_time_us: sensor sample time, µs mod 2^32, required iff protocol.fd.
     sample_tag: sync mode, the sync_counter of the SYNC sampled on; free-running, the sample
     time in µs mod 2^16 (0..65535).
+    encoder_count, spindle_revolution: FD only (0 when not given), the spindle encoder at the
+    sample instant (0..2^24 − 1) and its revolutions modulo 256; a classic bus carries them
+    in `build_spindle_angle`'s frame.
     """
     spec = protocol.specs[MessageKind.TIP_POSITION]
+    spindle: tuple[int, ...] = ()
+    if spec.is_fd:
+        spindle = (operator.index(encoder_count or 0), operator.index(spindle_revolution or 0))
+    elif encoder_count is not None or spindle_revolution is not None:
+        raise ValueError("a classic TipPosition carries no spindle angle: send it with "
+                         "build_spindle_angle")
     raws = (
         0,
         operator.index(counter),
@@ -164,7 +175,18 @@ def build_tip_position(
         operator.index(position_nm),
         operator.index(sample_tag),
         *_fd_field(spec, sample_time_us, "sample_time_us"),
+        *spindle,
     )
+    return encode_frame(protocol, spec, raws)
+
+
+def build_spindle_angle(protocol: Protocol, encoder_count: int, *, spindle_revolution: int,
+                        sample_tag: int, counter: int) -> Frame:
+    """SpindleAngle (sensor -> controller, classic buses): the encoder latched with the
+    TipPosition sample of `sample_tag` (its low byte is sent), the revolution modulo 16."""
+    spec = protocol.specs[MessageKind.SPINDLE_ANGLE]
+    raws = (0, operator.index(counter), operator.index(spindle_revolution),
+            operator.index(encoder_count), operator.index(sample_tag) & 0xFF)
     return encode_frame(protocol, spec, raws)
 
 

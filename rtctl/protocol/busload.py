@@ -50,12 +50,18 @@ def frame_time_s(
 
 #: Payload of the Sync frame (bytes): CRC, counter, 16-bit cycle counter.
 SYNC_LENGTH_BYTES = 4
+#: Payload of the classic SpindleAngle frame (bytes): CRC, counter + revolution mod 16,
+#: 24-bit encoder count, the low byte of the tip sample's tag. On an FD bus the angle rides
+#: in TipPosition_FD (16 bytes) and costs no frame of its own.
+SPINDLE_ANGLE_LENGTH_BYTES = 6
 
 
 @dataclass(frozen=True, slots=True)
 class LoadCase:
     """A bus-load scenario: per-cycle data frames at `loop_rate_Hz` (plus a Sync frame a
-    cycle when `sync`, FD like the data frames), heartbeats at their rate."""
+    cycle when `sync`, FD like the data frames, and a classic SpindleAngle frame a cycle
+    when `spindle_angle`, a classic bus's way of carrying the encoder), heartbeats at their
+    rate."""
 
     label: str
     loop_rate_Hz: float
@@ -67,6 +73,7 @@ class LoadCase:
     heartbeat_rate_Hz: float = 100.0  # AmplifierStatus and ControllerHeartbeat, each
     heartbeats: int = 2
     sync: bool = False
+    spindle_angle: bool = False
 
 
 def bus_load(case: LoadCase) -> float:
@@ -78,7 +85,9 @@ def bus_load(case: LoadCase) -> float:
     heartbeat = frame_time_s(8, False, case.nominal_bit_rate_bps, case.nominal_bit_rate_bps)
     sync = frame_time_s(SYNC_LENGTH_BYTES, case.data_frames_fd, case.nominal_bit_rate_bps,
                         case.data_bit_rate_bps) if case.sync else 0.0
-    return (case.loop_rate_Hz * (case.data_frames_per_cycle * data + sync)
+    angle = frame_time_s(SPINDLE_ANGLE_LENGTH_BYTES, False, case.nominal_bit_rate_bps,
+                         case.nominal_bit_rate_bps) if case.spindle_angle else 0.0
+    return (case.loop_rate_Hz * (case.data_frames_per_cycle * data + sync + angle)
             + case.heartbeat_rate_Hz * case.heartbeats * heartbeat)
 
 
@@ -88,9 +97,15 @@ def standard_load_cases() -> tuple[LoadCase, ...]:
     return (
         LoadCase("2 kHz, classic, 1 Mbit/s", 2000.0, False, 8, 1e6, 1e6),
         LoadCase("2 kHz, classic, 1 Mbit/s, sync", 2000.0, False, 8, 1e6, 1e6, sync=True),
+        LoadCase("2 kHz, classic, 1 Mbit/s, + SpindleAngle", 2000.0, False, 8, 1e6, 1e6,
+                 spindle_angle=True),
+        LoadCase("2 kHz, classic, 1 Mbit/s, sync + SpindleAngle", 2000.0, False, 8, 1e6, 1e6,
+                 sync=True, spindle_angle=True),
         LoadCase("3 kHz, classic, 1 Mbit/s", 3000.0, False, 8, 1e6, 1e6),
         LoadCase("3 kHz, classic, 1 Mbit/s, sync", 3000.0, False, 8, 1e6, 1e6, sync=True),
         LoadCase("5 kHz, classic, 1 Mbit/s", 5000.0, False, 8, 1e6, 1e6),
+        LoadCase("5 kHz, classic, 1 Mbit/s, + SpindleAngle", 5000.0, False, 8, 1e6, 1e6,
+                 spindle_angle=True),
         LoadCase("2 kHz, FD 20 B, 1/5 Mbit/s, sync", 2000.0, True, 20, 1e6, 5e6, sync=True),
         LoadCase("5 kHz, FD 20 B, 1/2 Mbit/s", 5000.0, True, 20, 1e6, 2e6),
         LoadCase("5 kHz, FD 20 B, 1/5 Mbit/s", 5000.0, True, 20, 1e6, 5e6),

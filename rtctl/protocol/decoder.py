@@ -5,7 +5,7 @@ the counters of accepted and rejected frames.
 
 Checks, in this order (the first failing check decides the rejection kind):
 
-1. `unknown_id`   -- extended (29-bit) ID, or an 11-bit ID that is not one of the six.
+1. `unknown_id`   -- extended (29-bit) ID, or an 11-bit ID that is not one of the seven.
 2. `wrong_format` -- FD flag differs from the message's (an FD frame where a classic one
    is expected or vice versa), or a remote / error frame.
 3. `bad_length`   -- payload length differs from the DBC length.
@@ -42,6 +42,7 @@ from rtctl.protocol.frames import (
     ControllerState,
     CurrentCommandFrame,
     Decoded,
+    SpindleAngleFrame,
     SyncFrame,
     TipPositionFrame,
 )
@@ -109,7 +110,27 @@ def _tip_position(raws: list[int], counter: int, lost: int, t_s: float) -> TipPo
         lost,
         t_s,
         tag,
+        fd[1] if fd else None,
+        fd[2] if fd else None,
     )
+
+
+def _spindle_angle(raws: list[int], counter: int, lost: int, t_s: float) -> SpindleAngleFrame:
+    _crc, _ctr, revolution, count, tag_lo = raws
+    return SpindleAngleFrame(count, revolution, tag_lo, counter, lost, t_s)
+
+
+def spindle_angle_rad(encoder_count: int, counts_per_rev: int) -> float:
+    """The spindle angle from the index (rad) of an encoder count: 2π·count/counts (the
+    count's lower edge; the true angle lies within one count above it)."""
+    return 6.283185307179586 * encoder_count / counts_per_rev
+
+
+def unwrap_revolution(previous: int, wire: int, modulus: int) -> int:
+    """The revolution number after `previous` whose residue is `wire` (mod `modulus`): the
+    nearest one at or after it, so up to modulus − 1 index pulses between two frames are
+    counted (a spindle turning backwards is not: its revolution stays)."""
+    return previous + ((wire - previous) % modulus)
 
 
 def lookahead_currents_A(current_uA: int, n: int, deltas: list[int]) -> tuple[float, ...]:
@@ -161,7 +182,7 @@ def _sync(raws: list[int], counter: int, lost: int, t_s: float) -> SyncFrame:
 
 # Converters in MESSAGE_KINDS order.
 _CONVERTERS = (_control, _tip_position, _current_command, _amplifier_status,
-               _controller_heartbeat, _sync)
+               _controller_heartbeat, _sync, _spindle_angle)
 
 
 class FrameDecoder:

@@ -97,6 +97,8 @@ class TipPositionFrame(NamedTuple):
     frames_lost: int
     rx_timestamp_s: float
     sample_tag: int = 0     # sync mode: SYNC counter sampled on; free-running: µs mod 2^16
+    encoder_count: int | None = None       # FD: spindle encoder at the sample instant
+    spindle_revolution: int | None = None  # FD: spindle revolutions modulo 256
 
 
 class CurrentCommandFrame(NamedTuple):
@@ -143,6 +145,21 @@ class SyncFrame(NamedTuple):
     rx_timestamp_s: float
 
 
+class SpindleAngleFrame(NamedTuple):
+    """Decoded SpindleAngle (classic CAN): the spindle encoder latched at the instant of the
+    TipPosition sent just before it (`sample_tag_lo` = that sample's sample_tag & 0xFF).
+
+    angle = 2π · encoder_count / counts per revolution (plant_sim.encoder_counts), from the
+    index; spindle_revolution counts index pulses modulo 16."""
+
+    encoder_count: int
+    spindle_revolution: int
+    sample_tag_lo: int
+    counter: int
+    frames_lost: int
+    rx_timestamp_s: float
+
+
 class ControllerHeartbeatFrame(NamedTuple):
     """Decoded ControllerHeartbeat."""
 
@@ -160,4 +177,5 @@ Decoded = (
     | AmplifierStatusFrame
     | ControllerHeartbeatFrame
     | SyncFrame
+    | SpindleAngleFrame
 )

@@ -1,4 +1,4 @@
-"""Loading the DBC into a `Protocol`: the six active messages at configured IDs.
+"""Loading the DBC into a `Protocol`: the seven active messages at configured IDs.
 
 `load_protocol(ids, fd)` reads `rtctl.dbc` (package data), picks the classic or CAN FD
 variant of the two data frames, re-addresses every message to `ids`, checks that the DBC
@@ -31,6 +31,7 @@ MESSAGE_KINDS: tuple[str, ...] = (
     "AmplifierStatus",
     "ControllerHeartbeat",
     "Sync",
+    "SpindleAngle",
 )
 
 
@@ -43,6 +44,7 @@ class MessageKind(IntEnum):
     AMPLIFIER_STATUS = 3
     CONTROLLER_HEARTBEAT = 4
     SYNC = 5
+    SPINDLE_ANGLE = 6
 
 
 # Signal order of the raw value tuples, per DBC message. Must equal the DBC's signal set.
@@ -52,8 +54,9 @@ SIGNAL_ORDER: dict[str, tuple[str, ...]] = {
                     "sample_tag"),
     "TipPosition_FD": (
         "crc", "counter", "valid", "saturated", "sensor_fault", "position_nm", "sample_tag",
-        "sample_time_us",
+        "sample_time_us", "encoder_count", "spindle_revolution",
     ),
+    "SpindleAngle": ("crc", "counter", "spindle_revolution", "encoder_count", "sample_tag_lo"),
     "CurrentCommand": ("crc", "counter", "enable", "mode", "current_uA", "lookahead_n",
                        "lookahead1_64uA"),
     "CurrentCommand_FD": ("crc", "counter", "enable", "mode", "current_uA", "lookahead_n",
@@ -65,6 +68,13 @@ SIGNAL_ORDER: dict[str, tuple[str, ...]] = {
     "Sync": ("crc", "counter", "sync_counter"),
     "Sync_FD": ("crc", "counter", "sync_counter"),
 }
+
+#: Spindle revolutions on the wire are counted modulo this (classic SpindleAngle: 4 bits;
+#: TipPosition_FD: 8 bits), by bus kind (fd).
+SPINDLE_REVOLUTION_MODULUS = {False: 16, True: 256}
+#: Default arbitration ID of the classic SpindleAngle frame (right after TipPosition in
+#: priority); `ids_from_can_config` takes can.spindle_angle_id when the section has one.
+SPINDLE_ANGLE_ID = 0x112
 
 #: Look-ahead setpoints a CurrentCommand carries: one in the classic frame's spare 16 bits,
 #: four in the 20-byte FD frame (docs/protocol.md, "Look-ahead").
@@ -82,8 +92,8 @@ FD_VARIANTS: dict[str, str] = {
 
 @dataclass(frozen=True, slots=True)
 class ProtocolIds:
-    """11-bit arbitration IDs of the six messages (lower ID = higher bus priority; SYNC
-    highest, as in CANopen)."""
+    """11-bit arbitration IDs of the seven messages (lower ID = higher bus priority; SYNC
+    highest, as in CANopen; the spindle's angle right after the tip it was sampled with)."""
 
     control_id: int = 0x100
     tip_position_id: int = 0x110
@@ -91,6 +101,7 @@ class ProtocolIds:
     amplifier_status_id: int = 0x130
     controller_heartbeat_id: int = 0x140
     sync_id: int = 0x080
+    spindle_angle_id: int = SPINDLE_ANGLE_ID
 
     def __post_init__(self) -> None:
         values = [getattr(self, f.name) for f in fields(self)]
@@ -128,7 +139,7 @@ class MessageSpec:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Protocol:
-    """The loaded protocol. `database` holds the six active messages at the configured IDs.
+    """The loaded protocol. `database` holds the seven active messages at the configured IDs.
 
     Compared and hashed by identity (eq=False): two loads are distinct objects.
     """
@@ -156,7 +167,7 @@ def default_dbc_path() -> Path:
 
 
 def load_dbc(path: Path | None = None) -> Database:
-    """The DBC as written (all seven messages at their file IDs), freshly parsed."""
+    """The DBC as written (all ten messages at their file IDs), freshly parsed."""
     return cantools.database.load_file(str(path or default_dbc_path()), strict=True)
 
 
@@ -184,10 +195,12 @@ def _check_e2e_slots(layout: MessageLayout) -> None:
 
 def ids_from_can_config(can_cfg) -> ProtocolIds:
     """ProtocolIds from a `[can]` configuration section (anything with the *_id fields;
-    sync_id defaults to 0x080 when the section has none)."""
+    sync_id defaults to 0x080 and spindle_angle_id to SPINDLE_ANGLE_ID when the section has
+    none)."""
     return ProtocolIds(can_cfg.control_id, can_cfg.tip_position_id, can_cfg.current_command_id,
                        can_cfg.amplifier_status_id, can_cfg.controller_heartbeat_id,
-                       getattr(can_cfg, "sync_id", 0x080))
+                       getattr(can_cfg, "sync_id", 0x080),
+                       getattr(can_cfg, "spindle_angle_id", SPINDLE_ANGLE_ID))
 
 
 def load_protocol(
@@ -195,9 +208,10 @@ def load_protocol(
 ) -> Protocol:
     """Load the DBC and build the active protocol.
 
-    ids: arbitration IDs (default ProtocolIds()).  fd: use TipPosition_FD and
-    CurrentCommand_FD (CAN FD, 12 bytes) for the two per-cycle data frames; the other
-    three messages stay classic frames, which an FD bus carries too.
+    ids: arbitration IDs (default ProtocolIds()).  fd: use TipPosition_FD (16 bytes, with
+    the spindle encoder), CurrentCommand_FD (20 bytes) and Sync_FD for the per-cycle frames;
+    the other messages stay classic frames, which an FD bus carries too (SpindleAngle is
+    loaded but not sent there).
     """
     ids = ProtocolIds() if ids is None else ids
     source = load_dbc(dbc_path)

@@ -21,6 +21,7 @@ from rtctl.protocol import (
     build_control,
     build_controller_heartbeat,
     build_current_command,
+    build_spindle_angle,
     build_sync,
     build_tip_position,
     current_uA_from_A,
@@ -95,9 +96,37 @@ def test_golden_controller_heartbeat(protocol):
 
 
 def test_golden_tip_position_fd(protocol_fd):
-    # -5 nm = 0xFFFFFFFB; sample_time_us 0x12345678 in bytes 6..9; bytes 10..11 zero
+    # -5 nm = 0xFFFFFFFB; sample_time_us 0x12345678 in bytes 6..9; bytes 10..15 zero
+    # (sample_tag, encoder_count, spindle_revolution: the 16-byte frame)
     frame = build_tip_position(protocol_fd, -5, valid=True, counter=5, sample_time_us=0x12345678)
-    _assert_golden(frame, 0x110, 0xEA, "15 FB FF FF FF 78 56 34 12 00 00", is_fd=True)
+    _assert_golden(frame, 0x110, 0xB6, "15 FB FF FF FF 78 56 34 12 00 00 00 00 00 00",
+                   is_fd=True)
+
+
+def test_golden_tip_position_fd_with_the_spindle(protocol_fd):
+    # sample_tag 0x1234 in bytes 10..11, encoder_count 0x123456 in bytes 12..14 (24 bits),
+    # spindle_revolution 7 in byte 15
+    frame = build_tip_position(protocol_fd, -5, valid=True, counter=5, sample_time_us=0x12345678,
+                               sample_tag=0x1234, encoder_count=0x123456, spindle_revolution=7)
+    _assert_golden(frame, 0x110, 0x53, "15 FB FF FF FF 78 56 34 12 34 12 56 34 12 07",
+                   is_fd=True)
+
+
+def test_golden_spindle_angle(protocol):
+    # counter 5 + revolution 9 (bits 12..15) -> 0x95; encoder_count 0x123456 in bytes 2..4;
+    # the low byte of sample_tag 0xABCD in byte 5 (a 6-byte classic frame at 0x112)
+    frame = build_spindle_angle(protocol, 0x123456, spindle_revolution=9, sample_tag=0xABCD,
+                                counter=5)
+    _assert_golden(frame, 0x112, 0xF7, "95 56 34 12 CD")
+
+
+def test_spindle_angle_ranges(protocol):
+    with pytest.raises(ValueError):
+        build_spindle_angle(protocol, 1 << 24, spindle_revolution=0, sample_tag=0, counter=0)
+    with pytest.raises(ValueError):
+        build_spindle_angle(protocol, 0, spindle_revolution=16, sample_tag=0, counter=0)
+    with pytest.raises(ValueError, match="classic TipPosition carries no spindle"):
+        build_tip_position(protocol, 0, valid=True, counter=0, encoder_count=3)
 
 
 def test_golden_current_command_fd(protocol_fd):
@@ -224,4 +253,4 @@ def test_to_can_message(protocol, protocol_fd):
     assert classic.dlc == 8 and classic.timestamp == 1.5
     fd = to_can_message(build_tip_position(protocol_fd, 0, valid=True, counter=0,
                                            sample_time_us=0))
-    assert fd.is_fd and fd.bitrate_switch and fd.dlc == 12
+    assert fd.is_fd and fd.bitrate_switch and fd.dlc == 16

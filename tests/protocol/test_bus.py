@@ -59,7 +59,7 @@ def test_send_on_one_virtual_bus_receive_on_another(request):
     cmd = got[40]
     assert isinstance(cmd, CurrentCommandFrame) and cmd.current_A == -3.25
     assert got[41].state is ControllerState.RUNNING
-    assert not d.counts.any() and list(d.accepted) == [0, 40, 1, 0, 1, 0]
+    assert not d.counts.any() and list(d.accepted) == [0, 40, 1, 0, 1, 0, 0]
 
 
 def _best_us(fn, number: int = 2000, repeat: int = 7) -> float:

@@ -68,7 +68,7 @@ def test_reject_kind_names_and_order():
                             "stale_repeat", "out_of_range", "wrong_format")
     d = FrameDecoder(CLASSIC)
     assert d.counts.dtype == np.int64 and d.counts.shape == (7,)
-    assert d.accepted.shape == (6,)
+    assert d.accepted.shape == (7,)
 
 
 # ----------------------------------------------------------------------------- round trips
@@ -83,7 +83,8 @@ def test_roundtrip_tip_position(position_nm, valid, saturated, fault, counter, t
                                sample_time_us=t_us if fd else None)
     out = FrameDecoder(p).decode(to_can_message(frame, timestamp_s=2.5))
     assert out == TipPositionFrame(position_nm, position_nm / 1e9, valid, saturated, fault,
-                                   t_us if fd else None, counter, 0, 2.5)
+                                   t_us if fd else None, counter, 0, 2.5, 0,
+                                   0 if fd else None, 0 if fd else None)
     assert out.position_m == pytest.approx(position_nm * 1e-9, rel=1e-15)
 
 
@@ -126,7 +127,7 @@ def test_roundtrip_heartbeat_and_control(state, fault_code, command, counter, fd
     ctl = d.decode(to_can_message(build_control(p, command, counter=counter)))
     assert hb == ControllerHeartbeatFrame(state, fault_code, counter, 0, 0.0)
     assert ctl == ControlFrame(command, counter, 0, 0.0)
-    assert list(d.accepted) == [1, 0, 0, 0, 1, 0] and not d.counts.any()
+    assert list(d.accepted) == [1, 0, 0, 0, 1, 0, 0] and not d.counts.any()
 
 
 # -------------------------------------------------------------------- each rejection kind
@@ -273,11 +274,11 @@ def test_counters_are_per_message_and_reset():
     d = FrameDecoder(CLASSIC, max_counter_delta=1)
     hb = to_can_message(build_controller_heartbeat(CLASSIC, 0, fault_code=0, counter=9))
     assert d.decode(tip(0)) is not None and d.decode(hb) is not None
-    assert d.last_counters == (-1, 0, -1, -1, 9, -1)
+    assert d.last_counters == (-1, 0, -1, -1, 9, -1, -1)
     d.reset()
-    assert d.last_counters == (-1,) * 6
+    assert d.last_counters == (-1,) * 7
     assert d.decode(tip(0)) is not None  # no reference after reset: accepted
-    assert list(d.accepted) == [0, 2, 0, 0, 1, 0]
+    assert list(d.accepted) == [0, 2, 0, 0, 1, 0, 0]
 
 
 @pytest.mark.parametrize("bad", [0, 16])

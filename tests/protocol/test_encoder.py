@@ -18,6 +18,7 @@ from rtctl.protocol import (
     build_control,
     build_controller_heartbeat,
     build_current_command,
+    build_spindle_angle,
     build_sync,
     build_tip_position,
     load_protocol,
@@ -36,10 +37,18 @@ def _random_cases(rng, fd: bool, n: int):
         v, s, f = (int(b) for b in rng.integers(0, 2, 3))
         t = int(rng.integers(0, 2**32))
         tag = int(rng.integers(0, 2**16))
-        raws = (c, v, s, f, nm, tag) + ((t,) if fd else ())
-        yield MessageKind.TIP_POSITION, raws, lambda p, c=c, v=v, s=s, f=f, nm=nm, t=t, tag=tag: (
+        count, rev = int(rng.integers(0, 2**24)), int(rng.integers(0, 256 if fd else 16))
+        raws = (c, v, s, f, nm, tag) + ((t, count, rev) if fd else ())
+        yield MessageKind.TIP_POSITION, raws, (
+            lambda p, c=c, v=v, s=s, f=f, nm=nm, t=t, tag=tag, count=count, rev=rev:
             build_tip_position(p, nm, valid=v, saturated=s, sensor_fault=f, counter=c,
-                               sample_time_us=t if fd else None, sample_tag=tag))
+                               sample_time_us=t if fd else None, sample_tag=tag,
+                               encoder_count=count if fd else None,
+                               spindle_revolution=rev if fd else None))
+        rev16 = rev & 0xF
+        yield MessageKind.SPINDLE_ANGLE, (c, rev16, count, tag & 0xFF), (
+            lambda p, c=c, rev16=rev16, count=count, tag=tag: build_spindle_angle(
+                p, count, spindle_revolution=rev16, sample_tag=tag, counter=c))
         ua = int(rng.integers(-20_000_000, 20_000_001))
         en, mode = int(rng.integers(0, 2)), int(rng.integers(0, len(AmplifierMode)))
         cap = 4 if fd else 1
@@ -84,7 +93,7 @@ def test_encoder_bytes_equal_builders(fd):
         assert [getattr(msg, f) for f in fields] == [getattr(ref, f) for f in fields]
         assert bytes(msg.data) == bytes(ref.data)
         n += 1
-    assert n == 1800
+    assert n == 2100
 
 
 @pytest.mark.parametrize("raws, where", [

@@ -66,6 +66,7 @@ def test_checks_only_constraining_fields():
         "ControllerHeartbeat": ["state"],
         "Sync": [],
         "Sync_FD": [],
+        "SpindleAngle": [],
     }
 
 

@@ -24,6 +24,7 @@ DEFAULT_IDS = {
     "AmplifierStatus": 0x130,
     "ControllerHeartbeat": 0x140,
     "Sync": 0x080,
+    "SpindleAngle": 0x112,
 }
 
 
@@ -48,7 +49,8 @@ def test_dbc_file_reports_fd_variants():
     assert flags == {
         "Control": (False, 8),
         "TipPosition": (False, 8),
-        "TipPosition_FD": (True, 12),
+        "TipPosition_FD": (True, 16),
+        "SpindleAngle": (False, 6),
         "CurrentCommand": (False, 8),
         "CurrentCommand_FD": (True, 20),
         "AmplifierStatus": (False, 8),
@@ -69,11 +71,12 @@ def test_fd_protocol_moves_fd_variants_to_data_ids(protocol_fd):
 
 
 def test_custom_ids_readdress_database():
-    ids = ProtocolIds(0x010, 0x011, 0x012, 0x7F0, 0x7F1, 0x001)
+    ids = ProtocolIds(0x010, 0x011, 0x012, 0x7F0, 0x7F1, 0x001, 0x013)
     p = load_protocol(ids)
     assert p.database.get_message_by_name("AmplifierStatus").frame_id == 0x7F0
     assert p.database.get_message_by_name("Sync").frame_id == 0x001
-    assert sorted(p.by_id) == [0x001, 0x010, 0x011, 0x012, 0x7F0, 0x7F1]
+    assert p.database.get_message_by_name("SpindleAngle").frame_id == 0x013
+    assert sorted(p.by_id) == [0x001, 0x010, 0x011, 0x012, 0x013, 0x7F0, 0x7F1]
     assert p.spec("TipPosition").crc_seed != load_protocol().spec("TipPosition").crc_seed
 
 
