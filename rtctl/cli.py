@@ -19,6 +19,7 @@ from rtctl.commands import (
     compare_cmd,
     config_cmd,
     design_cmd,
+    identify_cmd,
     inspect_cmd,
     log_cmd,
     replay_cmd,
@@ -52,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_debug_option(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in (sim_cmd, design_cmd, schedule_cmd, run_cmd, status_cmd, config_cmd,
-                   inspect_cmd, log_cmd, replay_cmd, compare_cmd, can_cmd, sweep_cmd):
+                   inspect_cmd, log_cmd, replay_cmd, compare_cmd, can_cmd, sweep_cmd,
+                   identify_cmd):
         module.register(sub)
     return parser
 

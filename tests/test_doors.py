@@ -29,7 +29,7 @@ LAYERS = (
     ("rtctl.logtools",),
     ("rtctl.sim",),
     ("rtctl.sweep",),
-    ("rtctl.baselines",),
+    ("rtctl.baselines", "rtctl.identify"),
     ("rtctl.commands",),
     ("rtctl.cli",),
 )
