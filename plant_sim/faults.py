@@ -21,6 +21,10 @@ start ≤ t < start + duration. What each kind does on the bus (`plant_sim.node`
                       measured current (physics; `plant_sim.plant`).
 - amp_gain:           the amplifier follows at AMP_GAIN_FAULT_FACTOR times its setpoint
                       (a wrong gain), reporting ENABLED and its measured current (physics).
+- spindle_step:       'spindle_step@t_s:relative' (the second number is a value, not a
+                      duration): the spindle's speed steps by `relative` × its nominal speed
+                      at t_s and stays (a cutting-load event; `plant_sim.spindle`). Not a
+                      window: it never sets a bit of the mask; `spindle_steps` lists them.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from __future__ import annotations
 import math
 
 from rtctl.config import FAULT_KINDS, parse_fault
+from rtctl.config.load import VALUE_FAULTS
 
 COUNTER_JUMP_STEP = 8
 SENSOR_DELAY_PERIODS = 4
@@ -37,15 +42,20 @@ AMP_GAIN_FAULT_FACTOR = 0.5
 
 
 class FaultSchedule:
-    """Parsed fault windows [start_ns, end_ns) with their bits; frozen."""
+    """Parsed fault windows [start_ns, end_ns) with their bits, and the spindle's speed
+    steps (start_ns, relative) in time order; frozen."""
 
     def __init__(self, specs: list[str] | tuple[str, ...]) -> None:
-        windows = []
+        windows, steps = [], []
         for spec in specs:
             kind, start_s, duration_s = parse_fault(spec)
+            if kind in VALUE_FAULTS:                  # spindle_step: (start, relative)
+                steps.append((round(start_s * 1e9), duration_s))
+                continue
             end_ns = math.inf if math.isinf(duration_s) else round((start_s + duration_s) * 1e9)
             windows.append((round(start_s * 1e9), end_ns, 1 << FAULT_KINDS.index(kind)))
         self.windows = tuple(windows)
+        self.spindle_steps: tuple[tuple[int, float], ...] = tuple(sorted(steps))
 
     def active_mask(self, t_ns: int) -> int:
         """Bitmask of the faults active at t_ns."""

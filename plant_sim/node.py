@@ -21,11 +21,21 @@ python-can's generic `recv` wrapper where that is equivalent (`rtctl.protocol.no
 Without injected faults a cycle takes the lean path: no fault-mask evaluation, no `Frame`
 objects.
 
-Sensor (at publish): position = tip(t_k − plant_sim.sensor_latency_s) + noise
-(plant_sim.sensor_noise_m RMS, seeded by plant_sim.seed) quantized to 1 nm; the tip between
-substep nodes is interpolated linearly. The frame is stamped with the sampling instant t_k
-(FD `sample_time_us`; free-running `sample_tag` = t_k in µs mod 2^16). Faults act here (see
-`plant_sim.faults`).
+Sensor (at publish): position = tip(t_k − L) − ρ cos(θ(t_k − L) + φ0) + noise, L =
+plant_sim.sensor_latency_s (plant_sim.sensor_noise_m RMS, seeded by plant_sim.seed) quantized
+to 1 nm; the tip between substep nodes is interpolated linearly. ρ cos(θ + φ0) is the part's
+runout (plant_sim.spindle_runout_m; `plant_sim.spindle`): the sensor measures the tool against
+the spindle's running-out axis, so a learner can see it. The frame is stamped with the
+sampling instant t_k (FD `sample_time_us`; free-running `sample_tag` = t_k in µs mod 2^16).
+Faults act here (see `plant_sim.faults`).
+
+Spindle (`plant_sim.spindle`): its encoder is latched at t_k, the sample's instant. On CAN FD
+the count and the revolution (mod 256) ride in TipPosition_FD; on classic CAN a SpindleAngle
+frame follows each TipPosition (same sample_tag's low byte, revolution mod 16) when
+reference.sync = "angle" (`sends_angle_frame`). `advance` steps the spindle with the plant
+(the wander's draws from a stream of their own) and hands its samples to the truth log. With
+the ideal spindle (no speed error, wander, ramp or step) and no truth log there is nothing to
+step: θ = ω0 (t − t0) is read in closed form.
 
 Sync mode (can.sync = true; docs/protocol.md): the node is event-driven. `consume` reads the
 bus; a Sync frame at t_k latches the command received since the previous SYNC as the one the
@@ -55,6 +65,12 @@ from plant_sim.faults import (
     FaultSchedule,
 )
 from plant_sim.plant import AmpCommand, PlantState, TruthPlant
+from plant_sim.spindle import (
+    Spindle,
+    SpindleReading,
+    spindle_params,
+    spindle_seed_sequence,
+)
 from plant_sim.truth_factory import make_truth
 from plant_sim.truth_writer import TruthRingSink
 from plant_sim.truthlog import TruthLog
@@ -86,6 +102,12 @@ _SYNC = int(MessageKind.SYNC)
 _MODE_OFF = int(AmplifierMode.OFF)
 
 
+def sends_angle_frame(cfg: Config) -> bool:
+    """A classic bus carries the SpindleAngle frame when the controller plays the schedule by
+    the angle (reference.sync = "angle"); FD carries the angle in TipPosition_FD always."""
+    return not cfg.can.fd and getattr(cfg.reference, "sync", "time") == "angle"
+
+
 def protocol_from_config(cfg: Config):
     """The rtctl protocol at the configured IDs, classic or FD (can.fd)."""
     return load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
@@ -96,6 +118,7 @@ class EmulatorStats:
     """Counters of the node (mutable; read them, do not reset them)."""
     cycles: int = 0
     tip_frames_sent: int = 0
+    angle_frames_sent: int = 0
     status_frames_sent: int = 0
     fault_frames_sent: int = 0
     commands: int = 0
@@ -159,6 +182,18 @@ class Emulator:
         self._tip_enc = FrameEncoder(self.protocol, MessageKind.TIP_POSITION)
         self._status_enc = FrameEncoder(self.protocol, MessageKind.AMPLIFIER_STATUS)
         self._has_faults = bool(self.faults.windows)
+        self.spindle = Spindle(spindle_params(cfg, self.faults.spindle_steps), self.period_ns,
+                               self.plant.node_offsets_ns, self.t0_ns)
+        self._spindle_rng = np.random.default_rng(spindle_seed_sequence(ps.seed))
+        self.spindle_state = self.spindle.initial(self._spindle_rng)
+        self._spindle_steps = not self.spindle.ideal or truth_log is not None
+        self._wander_z = np.empty(0)
+        self._wander_i = 0
+        self._runout = self.spindle.runout_m != 0.0
+        self._latency_s = ps.sensor_latency_s
+        self._angle_enc = (FrameEncoder(self.protocol, MessageKind.SPINDLE_ANGLE)
+                           if sends_angle_frame(cfg) else None)
+        self._angle_counter = 0
         self._poll = nonblocking_poll(bus)
         self._bus_send = bus.send
         self.sync = bool(cfg.can.sync)
@@ -194,9 +229,15 @@ class Emulator:
         self._noise_i += 1
         return z
 
+    def spindle_reading(self) -> SpindleReading:
+        """The spindle at the node's time (state.t_ns): what the encoder latches there."""
+        return self.spindle.reading(self.spindle_state, self.state.t_ns)
+
     def measure_nm(self, mask: int) -> tuple[int, bool]:
-        """One sensor reading (nm, saturated) with noise, latency and quantization."""
+        """One sensor reading (nm, saturated) with runout, noise, latency and quantization."""
         y = self._tip_at_latency()
+        if self._runout:
+            y -= self.spindle.runout_at(self.spindle_reading(), self._latency_s)
         sigma = self._noise_m
         if mask & _B["noise_burst"]:
             sigma = float(np.hypot(sigma, NOISE_BURST_RMS_M))
@@ -220,6 +261,8 @@ class Emulator:
             tip = self._tip_enc
             self._bus_send(tip.message(self._tip_payload(t_ns, mask, 1)))
             stats.tip_frames_sent += 1
+        if self._angle_enc is not None and not mask & _B["sensor_stop"]:
+            self._send_angle(t_ns)
         if not mask & _B["amp_heartbeat_loss"]:
             state = self.state
             amp_state, code = self.plant.amplifier_status(state, t_ns, mask)
@@ -253,9 +296,19 @@ class Emulator:
         sample_us = time_us_from_ns(t_ns)            # the sampling instant
         tag = self._sync_tag if self.sync else sample_us & 0xFFFF
         if self._fd:
+            count, revolution = self.spindle.encoder(self.spindle_reading())
             return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag,
-                                          sample_us))
+                                          sample_us, count, revolution))
         return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag))
+
+    def _send_angle(self, t_ns: int) -> None:
+        """The classic SpindleAngle frame of the sample at t_ns (encoder latched at t_ns)."""
+        count, revolution = self.spindle.encoder(self.spindle_reading())
+        tag = self._sync_tag if self.sync else time_us_from_ns(t_ns) & 0xFFFF
+        self._angle_counter = counter = (self._angle_counter + 1) & 0xF
+        enc = self._angle_enc
+        self._bus_send(enc.message(enc.payload((counter, revolution % 16, count, tag & 0xFF))))
+        self.stats.angle_frames_sent += 1
 
     def _tip_frame(self, t_ns: int, mask: int, counter_step: int) -> Frame:
         enc = self._tip_enc
@@ -419,9 +472,24 @@ class Emulator:
             hist[i:i + m] = samples.tip_m
             hist[(i + m) % hist.size] = self.state.x[self._tip_index]
         self._g += m
+        spindle = None
+        if self._spindle_steps:
+            self.spindle_state, spindle = self.spindle.step(self.spindle_state,
+                                                            self._draw_wander())
         if self.truth_log is not None:
-            self.truth_log.append(self._cycle, t_ns, samples, mask)
+            self.truth_log.append(self._cycle, t_ns, samples, mask, spindle)
         self._cycle += 1
+
+    def _draw_wander(self) -> float:
+        """The next standard normal draw of the spindle's wander (its own stream)."""
+        if not self.spindle.params.wander:
+            return 0.0
+        if self._wander_i >= self._wander_z.size:
+            self._wander_z = self._spindle_rng.standard_normal(4096)
+            self._wander_i = 0
+        z = float(self._wander_z[self._wander_i])
+        self._wander_i += 1
+        return z
 
     def _check_time(self, t_ns: int) -> None:
         if t_ns != self.state.t_ns:

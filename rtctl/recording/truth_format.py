@@ -36,12 +36,40 @@ TRUTH_FIELDS = (
     ("cutting_edge_m", "<f8", "true cutting-edge position above rest (the tip less the "
      "tool holder's deflection under the cutting force; the tip when the holder is rigid): "
      "what tracking is judged on, m. Absent from older logs: their readers take tip_m"),
+    ("spindle_angle_rad", "<f8", "true spindle angle within the revolution, from the encoder's "
+     "index, [0, 2π) rad (NaN: not recorded, e.g. a log older than the spindle)"),
+    ("spindle_revolution", "<i8", "true whole spindle revolutions since the emulator's start "
+     "(the angle from the start is 2π·revolution + spindle_angle_rad; −1: not recorded)"),
+    ("spindle_speed_rad_per_s", "<f8", "true spindle speed, rad/s (NaN: not recorded)"),
+    ("runout_m", "<f8", "the part's axis against the tool, ρ cos(θ + φ0): the sensor "
+     "measures the tip less it and the part's surface is the edge less it, m"),
 )
 TRUTH_DTYPE = np.dtype([(name, typ) for name, typ, _ in TRUTH_FIELDS])
 
 #: Fields added after the first format, each with the field an older log's reader takes
-#: instead (the values it stood for then).
-TRUTH_FIELD_FALLBACKS = {"cutting_edge_m": "tip_m"}
+#: instead (the values it stood for then), or the constant it is filled with.
+TRUTH_FIELD_FALLBACKS: dict[str, str | float] = {
+    "cutting_edge_m": "tip_m", "spindle_angle_rad": float("nan"), "spindle_revolution": -1,
+    "spindle_speed_rad_per_s": float("nan"), "runout_m": 0.0}
+
+#: The spindle's fields: a log without them (older, or a writer without a spindle) has NaN
+#: angles; its readers judge tracking against time (`has_spindle`).
+SPINDLE_FIELDS = ("spindle_angle_rad", "spindle_revolution", "spindle_speed_rad_per_s",
+                  "runout_m")
+
+
+def has_spindle(records: np.ndarray) -> bool:
+    """The records carry the true spindle angle (every one of them)."""
+    names = records.dtype.names or ()
+    if "spindle_angle_rad" not in names or records.size == 0:
+        return False
+    return bool(np.all(np.isfinite(records["spindle_angle_rad"])))
+
+
+def spindle_angle_from_start_rad(records: np.ndarray) -> np.ndarray:
+    """The true spindle angle since the emulator's start (rad): 2π·revolution + angle."""
+    return (2.0 * np.pi * records["spindle_revolution"].astype(float)
+            + records["spindle_angle_rad"])
 
 
 def truth_codec() -> RecordCodec:
@@ -54,8 +82,11 @@ def fill_missing_fields(records: np.ndarray, missing: list[str] | tuple[str, ...
     TRUTH_FIELD_FALLBACKS takes its fallback's values (in place; returns `records`)."""
     for name in missing:
         source = TRUTH_FIELD_FALLBACKS.get(name)
-        if source is not None and source not in missing:
-            records[name] = records[source]
+        if isinstance(source, str):
+            if source not in missing:
+                records[name] = records[source]
+        elif source is not None:
+            records[name] = source
     return records
 
 

@@ -197,3 +197,20 @@ def test_amp_gain(rig_factory):
     assert got[last + 1] != pytest.approx(currents(last), abs=1e-3)    # the gain is visible
     assert got[first] == pytest.approx(currents(first - 1), abs=1e-6)
     assert all(rejected(out, k) == 0 for k in range(N))
+
+
+def test_spindle_step(rig_factory):
+    """'spindle_step@t:s' steps the spindle's speed by s × nominal at t and stays: the
+    encoder on the bus follows θ = ω0 (t + s (t − t_step)); the step is no fault window (no
+    mask bit, no bus effect)."""
+    t_step, s = 0.0051, 0.2
+    schedule = FaultSchedule([f"spindle_step@{t_step}:{s}"])
+    assert schedule.windows == () and schedule.spindle_steps == ((5_100_000, s),)
+    assert all(schedule.active_mask(k * 500_000) == 0 for k in range(N))
+    rig, out = play(rig_factory, "can.fd=true", "can.data_bitrate=5000000",
+                    f"plant_sim.faults=['spindle_step@{t_step}:{s}']")
+    counts = [[f.encoder_count for f in tip_positions(got)] for got, _ in out]
+    t = np.arange(N) * 0.0005
+    revs = 50.0 * (t + s * np.maximum(0.0, t - t_step))
+    assert [c[0] for c in counts] == list(np.floor((revs % 1.0) * 65536).astype(int))
+    assert all(rejected(out, k) == 0 for k in range(N))
