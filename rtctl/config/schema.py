@@ -250,6 +250,15 @@ class SafetyConfig:
                                        "innovation, less 3 sigma) may exceed "
                                        "design.delay_uncertainty_s before FAULT (latency; "
                                        "feedback controllers only)", "s", 0, 1.0)
+    latency_error_limit_m: float = _f(0.3e-6, "the tracking error a latency error may cost "
+                                      "before FAULT (latency): the loop faults when the "
+                                      "profile's RMS slope times its latency-error estimate "
+                                      "(less 3 sigma) exceeds this, whatever "
+                                      "design.delay_uncertainty_s allows (only the sum of "
+                                      "sensor and command latency is visible, and on the "
+                                      "command path the error costs slope x error; 0.3 um is "
+                                      "13.5 us on the default profile)", "m", 0,
+                                      lo_open=True)
 
 
 @dataclass(frozen=True)

@@ -121,6 +121,16 @@ def parse_stalls(specs: list, rate_hz: float) -> dict[int, int]:
     return out
 
 
+def latency_harm_limit_s(safety, sched: Schedule) -> float:
+    """The latency error (s) that costs safety.latency_error_limit_m of tracking on this
+    schedule: the limit over the RMS slope of the nominal output (inf for a still one)."""
+    y = np.asarray(sched.y_meas_star_m, dtype=float)
+    if y.size < 2:
+        return math.inf
+    slope = float(np.sqrt(np.mean(np.square(np.diff(y) * sched.rate_hz))))
+    return safety.latency_error_limit_m / slope if slope > 0 else math.inf
+
+
 @dataclass(slots=True)
 class CommandParts:
     """What the cycle's command is made of (refilled every cycle, like `CycleInputs`):
@@ -187,7 +197,8 @@ class ControlLoop:
         self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
         self.ctrl = LQGController(sched, feedback="lqg" in controller)
         self.sup = Supervisor(cfg.safety, fault_on_recorder_loss=fault_on_recorder_loss,
-                              latency_band_s=getattr(cfg.design, "delay_uncertainty_s", 0.0))
+                              latency_band_s=getattr(cfg.design, "delay_uncertainty_s", 0.0),
+                              latency_harm_limit_s=latency_harm_limit_s(cfg.safety, sched))
         self.busio = busio
         self.clock = clock
         self.sink = sink

@@ -32,8 +32,12 @@ Checks beyond the sensor and the timing
 - LATENCY        the loop's latency differs from the designed one (sensor plus command, as the
                  estimator's innovation sees it: `LQGController.latency_error_s`, less 3σ) by
                  more than `latency_band_s` (design.delay_uncertainty_s, what the design
-                 tolerates) + `latency_fault_margin_s`: the feedback would act on a wrong
-                 model, so the loop refuses instead of degrading silently.
+                 tolerates) + `latency_fault_margin_s`, or by more than
+                 `latency_harm_limit_s` (safety.latency_error_limit_m over the profile's RMS
+                 slope: on the command path a latency error δ costs ṙ·δ of tracking, and
+                 the innovation cannot tell it from a sensor error): the feedback or the
+                 schedule would act at the wrong time, so the loop refuses instead of
+                 degrading silently.
 """
 
 from __future__ import annotations
@@ -114,10 +118,12 @@ class Supervisor:
     """The state machine; holds only its state, latched faults, the overrun streak and the
     amplifier's tracking run (cycles since the first of an unbroken run of bad samples, −1
     when the newest sample was good). `latency_band_s`: the latency error the design
-    tolerates (design.delay_uncertainty_s)."""
+    tolerates (design.delay_uncertainty_s); `latency_harm_limit_s`: the latency error that
+    costs safety.latency_error_limit_m of tracking on this schedule (inf: no limit)."""
     cfg: SafetyConfig
     fault_on_recorder_loss: bool = True
     latency_band_s: float = 0.0
+    latency_harm_limit_s: float = math.inf
     state: LoopState = LoopState.IDLE
     faults: int = 0
     overrun_streak: int = 0
@@ -158,8 +164,10 @@ class Supervisor:
 
     @property
     def latency_limit_s(self) -> float:
-        """Largest tolerated latency error: the design's band plus the fault margin (s)."""
-        return self.latency_band_s + self.cfg.latency_fault_margin_s
+        """Largest tolerated latency error (s): the design's band plus the fault margin, and
+        never more than what costs safety.latency_error_limit_m of tracking."""
+        return min(self.latency_band_s + self.cfg.latency_fault_margin_s,
+                   self.latency_harm_limit_s)
 
     def amp_tracking_error(self, x: CycleInputs) -> bool:
         """This cycle's AmplifierStatus sample lies outside the command band ± tolerance."""

@@ -64,10 +64,30 @@ def test_on_the_default_truth_150us_sensor_latency_costs_at_most_half_again(tmp_
 def test_sensor_latency_50us_off_the_design_within_its_uncertainty_stays_within_0_3um(
         tmp_path, designed_s):
     """The truth's 150 µs, designed ±50 µs off with design.delay_uncertainty_s = 50 µs: the
-    filter weighs the timing error ṙ·δτ as measurement noise (without it: ~0.9 µm)."""
+    filter weighs the timing error ṙ·δτ as measurement noise (without it: ~0.9 µm). With a
+    latency-error limit that lets 50 µs through (2 µm of tracking)."""
     sets = [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6",
-            f"design.sensor_delay_s={designed_s!r}", "design.delay_uncertainty_s=50e-6"]
+            f"design.sensor_delay_s={designed_s!r}", "design.delay_uncertainty_s=50e-6",
+            "safety.latency_error_limit_m=2e-6"]
     assert truth_rms_m(tmp_path, sets) <= 0.3e-6
+
+
+@pytest.mark.parametrize("path, designed_s", [("sensor", 100e-6), ("sensor", 200e-6),
+                                              ("command", 450e-6), ("command", 550e-6)])
+def test_a_latency_50us_off_is_refused_even_inside_the_designs_uncertainty(
+        tmp_path, path, designed_s):
+    """Only the sum of sensor and command latency is visible, and on the command path 50 µs
+    costs ṙ·50 µs ≈ 1.2 µm: with the default safety.latency_error_limit_m (0.3 µm, 13.5 µs on
+    this profile) the loop refuses with FAULT latency, whatever design.delay_uncertainty_s
+    tolerates — never the silent 1.2 µm it ran with before."""
+    true_key = "plant_sim.sensor_latency_s" if path == "sensor" else "plant_sim.latency_s"
+    design_key = "design.sensor_delay_s" if path == "sensor" else "design.delay_s"
+    true_s = 150e-6 if path == "sensor" else 500e-6
+    rep = session(tmp_path, [DESIGN_MODEL, f"{true_key}={true_s!r}",
+                             f"{design_key}={designed_s!r}", "design.delay_uncertainty_s=50e-6"])
+    assert rep["final_state"] == "FAULT"
+    assert [f["kind"] for f in rep["faults"]] == ["latency"]
+    assert abs(rep["latency_us"]["total_error_estimated"]) == pytest.approx(50.0, abs=10.0)
 
 
 @pytest.mark.parametrize("offset_s", [50e-6, -30e-6])
@@ -132,7 +152,8 @@ def test_a_latency_error_inside_the_designs_uncertainty_runs_and_is_reported(tmp
     90 µs) the loop runs DONE within 0.3 µm, and the report carries the estimate (≈ +50 µs,
     attributed to the command path) beside the true latencies the emulator ran with."""
     rep = session(tmp_path, [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6",
-                             "design.sensor_delay_s=100e-6", "design.delay_uncertainty_s=50e-6"])
+                             "design.sensor_delay_s=100e-6", "design.delay_uncertainty_s=50e-6",
+                             "safety.latency_error_limit_m=2e-6"])
     assert rep["final_state"] == "DONE" and rep["truth_rms_error_m"] <= 0.3e-6
     lat = rep["latency_us"]
     assert lat["total_error_estimated"] == pytest.approx(50.0, abs=10.0)
