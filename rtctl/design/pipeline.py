@@ -9,6 +9,7 @@ import numpy as np
 
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
+from rtctl.config.profile_file import check_profile
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import (
     delay_feedforward,
@@ -18,9 +19,10 @@ from rtctl.design.lqg import (
     timing_noise_m2_s,
 )
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
+from rtctl.design.periodic import COL, design_orbit
 from rtctl.design.reference import profile_period_s, reference_m, time_grid_s
 from rtctl.design.riccati import RiccatiError
-from rtctl.design.schedule import FORMAT, VERSION, Schedule
+from rtctl.design.schedule import FORMAT, ORBIT_VERSION, VERSION, Schedule
 from rtctl.design.timing import timing_meta, timing_series
 from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
 from rtctl.model.rod import rod_model
@@ -47,7 +49,11 @@ def design_schedule(cfg: Config, kind: str = "nonlinear",
     naming the keys involved, never an internal error."""
     if kind not in KINDS:
         raise DesignError(f"unknown design kind {kind!r}; use one of {', '.join(KINDS)}")
+    if cfg.reference.kind == "polar":
+        check_profile(cfg)
     try:
+        if cfg.reference.sync == "angle":
+            return _design_orbit(cfg, kind, progress)
         return _design(cfg, kind, progress)
     except (np.linalg.LinAlgError, RiccatiError) as e:
         d = cfg.design
@@ -131,6 +137,51 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
     return Schedule(arrays, meta)
 
 
+def _design_orbit(cfg: Config, kind: str, progress) -> Schedule:
+    t0 = time.perf_counter()
+    model = SampledTransducer.from_config(cfg)
+    _check_finite_model(cfg, model)
+    od = design_orbit(cfg, kind, progress)
+    gains = od.gains
+    arrays = dict(od.arrays)
+    arrays.update({
+        "Phi": model.disc.Phi, "Gamma0": model.disc.Gamma0, "Gamma1": model.disc.Gamma1,
+        "C": model.disc.C, "K_fb": gains.K_fb, "kf_F": gains.kf_F, "kf_B": gains.kf_B,
+        "kf_H": gains.kf_H, "kf_Q": gains.kf_Q, "kf_R": gains.kf_R, "kf_K": gains.kf_K,
+        "kf_P": gains.kf_P, "tip_selector": gains.tip_selector,
+    })
+    nominal = od.arrays["orbit_coeffs"][:, :, 0, :]          # (sections, n_theta, nq) at σ = 1
+    e = nominal[..., COL["y_star_m"]] - nominal[..., COL["r_m"]]
+    rep = od.report
+    meta = {
+        "format": FORMAT, "version": ORBIT_VERSION, "layout": "orbit", "kind": kind,
+        "rtctl_version": __version__, "rate_hz": cfg.loop.rate_hz, "hold": cfg.actuator.hold,
+        "steps": 0, "model_hash": model_hash(cfg), "design_revision": DESIGN_REVISION,
+        "g_bar_N_per_A_per_m": od.g_bar,
+        "disturbance_state": bool(cfg.design.disturbance_state),
+        "delay_samples": delay_samples(cfg.design, cfg.dt_s),
+        "timing": timing_meta(gains.timing),
+        "turns_per_m": cfg.actuator.turns_per_m, "elements": cfg.plant.elements,
+        "P": float(_terminal_weight(cfg, model)),
+        "solve": {"iterations": rep.iterations, "residual": rep.residual,
+                  "factorizations": rep.factorizations, "converged": rep.converged,
+                  "solve_s": time.perf_counter() - t0},
+        "design_rms_error_m": float(np.sqrt(np.mean(e * e))),
+        "design_max_error_m": float(np.max(np.abs(e))),
+        "scenario": scenario_summary(cfg),
+        "config_toml": config_to_toml(cfg),
+    }
+    meta.update(od.meta)
+    return Schedule(arrays, meta)
+
+
+def _terminal_weight(cfg: Config, model: SampledTransducer) -> float:
+    if cfg.design.P >= 0:
+        return cfg.design.P
+    g_lin = linear_field_gain_N_per_A_per_m(cfg.actuator, cfg.plant, cfg.hysteresis)
+    return design_linear_lq(model.disc, g_lin, cfg.design.Q, cfg.design.R).terminal_weight
+
+
 def is_current(s: Schedule) -> bool:
     """True if the schedule was designed by this revision of the numerics (DESIGN_REVISION);
     a schedule cached by model hash alone may predate a fix and must then be redesigned."""
@@ -155,8 +206,13 @@ def scenario_summary(cfg: Config) -> dict:
     ref = cfg.reference
     out = {"kind": ref.kind, "stroke_m": ref.stroke_m, "offset_m": ref.offset_m,
            "duration_s": ref.duration_s, "ramp_s": ref.ramp_s}
+    if ref.sync != "time":
+        out.update(sync=ref.sync, rpm_band=ref.rpm_band)
     if ref.kind == "machining":
         out.update(rpm=ref.rpm, lobes=ref.lobes, harmonics=ref.harmonics)
+    elif ref.kind == "polar":
+        out.update(rpm=ref.rpm, profile_file=ref.profile_file,
+                   feed_m_per_rev=ref.feed_m_per_rev)
     else:
         out.update(frequency_hz=ref.frequency_hz)
     return out
@@ -164,8 +220,15 @@ def scenario_summary(cfg: Config) -> dict:
 
 def schedule_summary(s: Schedule) -> dict:
     """The summary `rtctl design` and `rtctl schedule show` print (SI units)."""
-    u = s.u_star_A_per_m
-    return {
+    if s.layout == "orbit":
+        u = s.orbit_coeffs[:, :, 0, COL["u_star_A_per_m"]]
+        o = s.meta["orbit"]
+        extra = {"layout": "orbit", "n_theta": o["n_theta"], "speeds": o["speeds"],
+                 "sections": o["sections"], "orbit_residual": o["residual"],
+                 "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check")}
+    else:
+        u, extra = s.u_star_A_per_m, {}
+    return extra | {
         "kind": s.meta["kind"], "iterations": s.meta["solve"]["iterations"],
         "residual": s.meta["solve"]["residual"], "steps": s.steps, "rate_hz": s.rate_hz,
         "hold": s.meta["hold"], "solve_s": s.meta["solve"]["solve_s"],

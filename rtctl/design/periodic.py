@@ -1,0 +1,559 @@
+"""Schedules for a periodic orbit: one revolution in periodic steady state, plus the ramps.
+
+A part turns for many revolutions; its schedule repeats with the spindle. Instead of a time
+series as long as the part, the design solves short windows with the nonlinear solver of
+`rtctl.design.nonlinear` (Eqs. 37–46) and keeps
+
+- the ramp-in (time-indexed by the loop's cycle j, t_j = j Δt, from the start at the index
+  θ = 0): cycles 0 … J_in − 1, J_in = ⌈t_switch/Δt⌉, t_switch = ramp_s + one revolution at the
+  bottom of the speed band (the orbit has settled by then);
+- the orbit: one revolution indexed by the spindle angle θ (the angle at the cycle's instant),
+  on its own grid of `ORBIT_OVERSAMPLE` points per design sample (it need not be a whole
+  number of cycles);
+- the ramp-out: indexed by the time τ since it began, on a grid of Δt/ORBIT_OVERSAMPLE. It
+  begins at an index crossing (θ a whole number of revolutions), the first at or after
+  duration_s − ramp_s (so the part ends up to one revolution after duration_s);
+  `rtctl.design.reference.reference_at_angle_m(..., ramp_out_start_s=)` judges it.
+
+Periodic steady state. A window is ramp-in, one settling revolution, the kept revolution and
+one more (its repeat), then a tail of `TAIL_SAMPLES` (the terminal cost's reach). The HEM's
+state after a whole revolution at full amplitude depends only on the revolution's extremes and
+the initial state (the ramp's growing extremes are wiped out), and the rod's modes decay within
+~1 ms, so revolution 2 repeats revolution 1; the repeat residual (field, tip, magnetization,
+state between the two revolutions, resampled to the same angles) is reported in the meta
+`orbit.residual` and tested small. Angles between design samples are filled by a cubic spline
+through the design's samples (C², exact at them), then the loop interpolates linearly on the
+fine grid.
+
+Speed band. The loop plays by the measured angle at the measured speed ratio σ = ω/ω0. The
+field for a speed differs (the rod's dynamics are rate-dependent; the hysteresis is not): the
+orbit, ramp-in and ramp-out are designed at σ = 1 − b, 1, 1 + b (b = reference.rpm_band) and
+stored as coefficients of the quadratic in δ = σ − 1 through the three,
+q(θ, σ) = c0(θ) + c1(θ) δ + c2(θ) δ². A fourth check design at σ = 1 + b/√3 (where the
+interpolation error of a cubic term peaks) measures the error: the field's largest difference
+and the design model's tip error when the interpolated field is played (meta
+`speed_check`). The LQG gains are time-invariant (one K_fb, one steady-state Kalman gain,
+designed at the nominal orbit's mean gain): the loop needs only the per-angle nominal values.
+
+Axial sections. One orbit per section (at each speed); the loop blends the orbits' rows with
+the profile's own smooth step along z (`rtctl.config.profile_file.PolarProfile.blend`). The
+model is nonlinear, so blending fields is not the field of the blended part: the meta
+`blend_check` gives the error against a direct design of the half-way section between the two
+most different neighbours (cost: one more solve). Design cost: (sections + 1 ramp-out) × 3
+speeds + 2 checks short solves, independent of reference.duration_s.
+
+Columns of every table row (`COLUMNS`, then the 2N rod states x*): what the time schedule
+holds at index j — u*, y*, y* at the sample's instant, its rate, r, r at the sample's instant,
+the tangent gain g*, δu_ff, M*, F*.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from rtctl.config import Config
+from rtctl.config.profile_file import check_profile
+from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
+from rtctl.design.lqg import delay_feedforward, design_lqg, design_timing, timing_noise_m2_s
+from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
+from rtctl.design.reference import _raised_cosine_envelope, profile_period_s
+from rtctl.design.timing import timing_series
+from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
+from rtctl.model.rod import rod_model
+from rtctl.model.transducer import SampledTransducer
+
+TWO_PI = 2.0 * math.pi
+#: Orbit grid points per design sample (and ramp-out grid Δt / this).
+ORBIT_OVERSAMPLE = 8
+#: Samples after the last kept revolution: beyond the terminal cost's reach (the LQ preview
+#: decays with the closed loop's fast poles, a few samples).
+TAIL_SAMPLES = 40
+COLUMNS = ("u_star_A_per_m", "y_star_m", "y_meas_star_m", "v_meas_star_m_per_s", "r_m",
+           "r_meas_m", "g_star_N_per_A_per_m", "du_ff_A_per_m", "M_star_A_per_m", "F_star_N")
+COL = {name: i for i, name in enumerate(COLUMNS)}
+X0 = len(COLUMNS)            # x* starts at this column
+
+
+@dataclass(frozen=True)
+class Parts:
+    """What every window's solve shares: the model, the linear LQ, the weights, the delays."""
+    model: SampledTransducer
+    lq: object
+    P: float
+    tm: object
+    rod: object
+    n_tip: int
+
+
+def design_parts(cfg: Config) -> Parts:
+    model = SampledTransducer.from_config(cfg)
+    g_lin = linear_field_gain_N_per_A_per_m(cfg.actuator, cfg.plant, cfg.hysteresis)
+    lq = design_linear_lq(model.disc, g_lin, cfg.design.Q, cfg.design.R)
+    P = lq.terminal_weight if cfg.design.P < 0 else cfg.design.P
+    return Parts(model, lq, P, design_timing(cfg.design, cfg.dt_s), rod_model(cfg.plant),
+                 cfg.plant.elements)
+
+
+@dataclass(frozen=True)
+class Solved:
+    u: np.ndarray
+    resp: object
+    report: SolveReport
+    r_true: np.ndarray
+
+
+def solve_window(cfg: Config, parts: Parts, kind: str, t: np.ndarray, r_of_t,
+                 progress=None) -> Solved:
+    """The nonlinear (or linear) schedule over the window t for r(t) = r_of_t(t), solved
+    against r(t + τ_c) (the command delay, `rtctl.design.lqg`)."""
+    r_true = r_of_t(t)
+    tc = parts.tm.command_delay_s
+    r = r_of_t(t + tc) if tc else r_true
+    u_lin, _ = linear_tracking_schedule(parts.lq, r, parts.P)
+    if kind == "linear":
+        return Solved(u_lin, parts.model.respond(u_lin),
+                      SolveReport(1, 0.0, 1, float("nan"), 0.0, True), r_true)
+    tracker = NonlinearTracker(parts.model, Weights(cfg.design.Q, cfg.design.R, parts.P))
+    sol = tracker.solve(r, u_lin, tolerance=cfg.design.tolerance,
+                        max_iterations=cfg.design.max_iterations, progress=progress)
+    return Solved(sol.u_A_per_m, sol.response, sol.report, r_true)
+
+
+def window_series(cfg: Config, parts: Parts, sol: Solved, t: np.ndarray, g_bar: float,
+                  gains, r_of_t) -> dict:
+    """The time schedule's series for a solved window (the pipeline's arrays, by name)."""
+    resp = sol.resp
+    r_shift = r_of_t(t + cfg.design.delay_s)
+    dF_ff = delay_feedforward(parts.model.disc, g_bar, cfg.design, parts.n_tip, sol.r_true,
+                              r_shift)
+    arrays = {
+        "u_star_A_per_m": sol.u, "x_star": resp.x, "y_star_m": resp.y_m,
+        "r_m": r_of_t(t + parts.tm.command_delay_s) if parts.tm.command_delay_s else sol.r_true,
+        "M_star_A_per_m": resp.M_A_per_m, "F_star_N": resp.force_N,
+        "g_star_N_per_A_per_m": resp.gain_N_per_A_per_m,
+        "du_ff_A_per_m": dF_ff / resp.gain_N_per_A_per_m,
+    }
+    arrays.update(timing_series(gains.timing, parts.rod, parts.model.disc, t, arrays,
+                                sol.r_true))
+    return arrays
+
+
+def series_rows(arrays: dict, dt_s: float) -> np.ndarray:
+    """(T+1, nq) rows of `COLUMNS` then x*."""
+    cols = [np.asarray(arrays[c], dtype=float) for c in COLUMNS if c != "v_meas_star_m_per_s"]
+    y_meas = np.asarray(arrays["y_meas_star_m"], dtype=float)
+    v = np.gradient(y_meas, dt_s) if y_meas.size > 1 else np.zeros(1)
+    cols.insert(COL["v_meas_star_m_per_s"], v)
+    return np.column_stack(cols + [np.asarray(arrays["x_star"], dtype=float)])
+
+
+# ------------------------------------------------------------------------------- geometry
+
+@dataclass(frozen=True)
+class Plan:
+    """The windows' geometry in angle, common to all speeds (module docstring)."""
+    dt_s: float
+    omega0_rad_per_s: float
+    band: float
+    speeds: tuple
+    phi_switch_rad: float         # ramp-in → orbit, angle since the start
+    n_theta: int
+    ramp_s: float
+    dphi_rad: float               # ramp tables' angle step
+    ramp_in_points: int
+    ramp_out_points: int
+
+    def revolution_s(self, sigma: float) -> float:
+        return TWO_PI / (self.omega0_rad_per_s * sigma)
+
+    def ramp_out_start_rad(self) -> float:
+        """The design windows' ramp-out starts at the first whole revolution after the kept
+        revolution and its repeat."""
+        return TWO_PI * math.ceil((self.phi_switch_rad + 2 * TWO_PI) / TWO_PI - 1e-9)
+
+
+def plan(cfg: Config) -> Plan:
+    ref, dt = cfg.reference, cfg.dt_s
+    b = float(ref.rpm_band)
+    speeds = (1.0 - b, 1.0, 1.0 + b) if b > 0 else (1.0,)
+    w0 = TWO_PI * ref.rpm / 60.0
+    phi_switch = max(speeds) * w0 * ref.ramp_s + TWO_PI     # every speed: ramp + 1 revolution
+    samples_per_rev = TWO_PI / (w0 * dt)
+    n_theta = max(64, int(math.ceil(ORBIT_OVERSAMPLE * samples_per_rev)))
+    dphi = w0 * dt / ORBIT_OVERSAMPLE
+    n_in = int(math.ceil(phi_switch / dphi)) + 1
+    n_out = int(math.ceil(max(speeds) * w0 * ref.ramp_s / dphi)) + 1
+    return Plan(dt, w0, b, speeds, phi_switch, n_theta, ref.ramp_s, dphi, n_in, n_out)
+
+
+def _r_fn(cfg: Config, shape, sigma: float, t_out_s: float | None):
+    """r(t) of a window: offset + e(t)·d(σ ω0 t), the ramp-out (if any) from t_out_s."""
+    ref = cfg.reference
+    w = TWO_PI * ref.rpm / 60.0 * sigma
+    end = math.inf if t_out_s is None else t_out_s + ref.ramp_s
+
+    def r_of_t(t):
+        t = np.asarray(t, dtype=float)
+        env = _raised_cosine_envelope(t, ref.ramp_s, end)
+        return ref.offset_m + env * shape(w * t)
+    return r_of_t
+
+
+def _window_t(pl: Plan, sigma: float, ramp_out: bool) -> np.ndarray:
+    w = pl.omega0_rad_per_s * sigma
+    end = (pl.ramp_out_start_rad() / w + pl.ramp_s if ramp_out
+           else (pl.phi_switch_rad + 2 * TWO_PI) / w)
+    return np.arange(int(math.ceil(end / pl.dt_s)) + TAIL_SAMPLES + 1) * pl.dt_s
+
+
+def resample_angle(rows: np.ndarray, phi: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Rows at the angles `grid` from samples at increasing angles phi (cubic spline through
+    the samples near the grid)."""
+    dphi = phi[1] - phi[0]
+    sel = (phi >= grid[0] - 4 * dphi) & (phi <= grid[-1] + 4 * dphi)
+    return CubicSpline(phi[sel], rows[sel], axis=0)(grid)
+
+
+def resample_orbit(rows: np.ndarray, t: np.ndarray, omega: float, theta_start: float,
+                   n_theta: int) -> np.ndarray:
+    """Rows on the angle grid θ_i = 2π i/n of the revolution [θ_start, θ_start + 2π) of a
+    window whose sample k is at angle ω t_k (cubic spline through the samples)."""
+    grid = TWO_PI * np.arange(n_theta) / n_theta
+    unwrapped = theta_start + np.mod(grid - theta_start, TWO_PI)
+    order = np.argsort(unwrapped)
+    out = np.empty((n_theta, rows.shape[1]))
+    out[order] = resample_angle(rows, omega * t, unwrapped[order])
+    return out
+
+
+# ---------------------------------------------------------------------------------- design
+
+@dataclass(frozen=True)
+class OrbitDesign:
+    """Per speed: ramp-in rows (J_in, nq), orbits (sections, n_theta, nq), ramp-out rows
+    (n_out, nq); coefficients of the speed quadratic; and what was measured."""
+    arrays: dict
+    meta: dict
+    g_bar: float
+    gains: object
+    report: SolveReport
+
+
+def _speed_coeffs(tables: list[np.ndarray], band: float) -> np.ndarray:
+    """(..., 3, nq) coefficients c0, c1, c2 of q(δ) through the tables at δ = −b, 0, +b."""
+    if len(tables) == 1:
+        z = np.zeros_like(tables[0])
+        return np.stack([tables[0], z, z], axis=-2)
+    lo, mid, hi = tables
+    c1 = (hi - lo) / (2 * band)
+    c2 = (hi - 2 * mid + lo) / (2 * band * band)
+    return np.stack([mid, c1, c2], axis=-2)
+
+
+def _eval_coeffs(c: np.ndarray, sigma: float) -> np.ndarray:
+    d = sigma - 1.0
+    return c[..., 0, :] + d * c[..., 1, :] + d * d * c[..., 2, :]
+
+
+def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
+    """The orbit schedule's arrays and measurements (module docstring). Raises DesignError,
+    ProfileError (a bad profile file, before any solve)."""
+    ref = cfg.reference
+    if ref.kind == "paper":
+        raise DesignError("reference.sync = \"angle\" needs a part in the angle domain: "
+                          "reference.kind = \"machining\" or \"polar\" (the paper's profile "
+                          "is a function of time; use reference.sync = \"time\")")
+    prof = check_profile(cfg)
+    pl = plan(cfg)
+    parts = design_parts(cfg)
+    dt = pl.dt_s
+    n_sec = len(prof.sections)
+    z_end = ref.feed_m_per_rev * ref.rpm / 60.0 * ref.duration_s
+    single = n_sec == 1
+    solves, residuals, longest = [], [], 0
+    gains, g_bar = None, None
+    ramp_in, orbits, ramp_out = {}, {}, {}
+    phi_in = np.arange(pl.ramp_in_points) * pl.dphi_rad
+    psi_out = np.arange(pl.ramp_out_points) * pl.dphi_rad
+    theta_out = pl.ramp_out_start_rad()
+
+    def solve(sigma, shape, ramp_out):
+        nonlocal gains, g_bar, longest
+        t = _window_t(pl, sigma, ramp_out)
+        t_out = theta_out / (pl.omega0_rad_per_s * sigma) if ramp_out else None
+        r_fn = _r_fn(cfg, shape, sigma, t_out)
+        sol = solve_window(cfg, parts, kind, t, r_fn, progress)
+        solves.append(sol.report)
+        _check_limits(cfg, sol.u)
+        if gains is None:             # nominal speed, first section: the time-invariant gains
+            g_bar = float(np.mean(sol.resp.gain_N_per_A_per_m[1:]))
+            gains = design_lqg(parts.model.disc, g_bar, cfg.design, parts.n_tip, parts.rod,
+                               timing_noise_m2_s(cfg.design, sol.r_true, dt,
+                                                 profile_period_s(ref)))
+        longest = max(longest, t.size - 1)
+        return t, sol, series_rows(window_series(cfg, parts, sol, t, g_bar, gains, r_fn), dt)
+
+    for sigma in sorted(pl.speeds, key=lambda x: abs(x - 1.0)):     # nominal first
+        omega = pl.omega0_rad_per_s * sigma
+        for sec in range(n_sec):
+            t, sol, rows = solve(sigma, prof.sections[sec].radius_m, single)
+            kept = resample_orbit(rows, t, omega, pl.phi_switch_rad, pl.n_theta)
+            again = resample_orbit(rows, t, omega, pl.phi_switch_rad + TWO_PI, pl.n_theta)
+            residuals.append(_residual(kept, again, sigma, sec))
+            orbits[(sigma, sec)] = kept
+            if sec == 0:
+                ramp_in[sigma] = resample_angle(rows, omega * t, phi_in)
+            if single:
+                ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
+        if not single:
+            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True)
+            ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
+    sp = list(pl.speeds)
+    orbit_c = np.stack([_speed_coeffs([orbits[(x, k)] for x in sp], pl.band)
+                        for k in range(n_sec)])
+    ramp_in_c = _speed_coeffs([ramp_in[x] for x in sp], pl.band)
+    ramp_out_c = _speed_coeffs([ramp_out[x] for x in sp], pl.band)
+    arrays = {"orbit_coeffs": orbit_c, "ramp_in_coeffs": ramp_in_c,
+              "ramp_out_coeffs": ramp_out_c, "section_z_m": prof.z_m}
+    meta = {
+        "n_theta": pl.n_theta, "speeds": sp, "rpm_band": pl.band, "rpm": ref.rpm,
+        "revolution_s": TWO_PI / pl.omega0_rad_per_s, "ramp_s": ref.ramp_s,
+        "ramp_step_rad": pl.dphi_rad, "ramp_in_points": pl.ramp_in_points,
+        "ramp_out_points": pl.ramp_out_points, "phi_switch_rad": pl.phi_switch_rad,
+        "ramp_in": "by the angle since the start (the index at t = 0), up to phi_switch_rad; "
+                   "then the orbit by the angle",
+        "ramp_out": "by the angle since it began: at the first index crossing (whole "
+                    "revolution) at or after reference.duration_s - reference.ramp_s; it "
+                    "lasts reference.ramp_s",
+        "sections": n_sec, "feed_m_per_rev": ref.feed_m_per_rev, "z_end_m": z_end,
+        "columns": list(COLUMNS), "state_columns": int(orbit_c.shape[-1] - X0),
+        "profile": prof.source, "profile_hash": prof.content_hash(),
+        "residual": _worst_residual(residuals),
+        "solves": len(solves), "longest_window_steps": int(longest),
+    }
+    if pl.band > 0:
+        meta["speed_check"] = _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c,
+                                           g_bar, gains)
+    if n_sec > 1:
+        meta["blend_check"] = _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains)
+    report = SolveReport(max(x.iterations for x in solves), max(x.residual for x in solves),
+                         sum(x.factorizations for x in solves), sum(x.cost for x in solves),
+                         sum(x.solve_s for x in solves), all(x.converged for x in solves))
+    return OrbitDesign(arrays, {"orbit": meta}, g_bar, gains, report)
+
+
+def _residual(kept: np.ndarray, again: np.ndarray, sigma: float, section: int) -> dict:
+    d = np.abs(again - kept)
+    u_scale = max(float(np.max(np.abs(kept[:, COL["u_star_A_per_m"]]))), 1.0)
+    x_scale = np.maximum(np.max(np.abs(kept[:, X0:]), axis=0), 1e-30)
+    return {"speed_ratio": sigma, "section": section,
+            "field_rel": float(np.max(d[:, COL["u_star_A_per_m"]]) / u_scale),
+            "field_A_per_m": float(np.max(d[:, COL["u_star_A_per_m"]])),
+            "tip_m": float(np.max(d[:, COL["y_star_m"]])),
+            "magnetization_A_per_m": float(np.max(d[:, COL["M_star_A_per_m"]])),
+            "state_rel": float(np.max(np.max(d[:, X0:], axis=0) / x_scale))}
+
+
+def _worst_residual(res: list[dict]) -> dict:
+    keys = ("field_rel", "field_A_per_m", "tip_m", "magnetization_A_per_m", "state_rel")
+    return {k: max(r[k] for r in res) for k in keys}
+
+
+def _check_limits(cfg: Config, u: np.ndarray) -> None:
+    turns = cfg.actuator.turns_per_m
+    peak_A = float(np.max(np.abs(u))) / turns
+    if peak_A > cfg.actuator.current_limit_A:
+        raise DesignError(f"the schedule needs {peak_A:.3f} A peak, above actuator."
+                          f"current_limit_A = {cfg.actuator.current_limit_A} A: reduce "
+                          f"reference.stroke_m or raise the limit")
+    slew = float(np.max(np.abs(np.diff(u)))) / turns * cfg.loop.rate_hz
+    if slew > cfg.actuator.slew_limit_A_per_s:
+        raise DesignError(f"the schedule needs a slew of {slew:.0f} A/s, above actuator."
+                          f"slew_limit_A_per_s = {cfg.actuator.slew_limit_A_per_s} A/s")
+
+
+def play(orbit_c: np.ndarray, ramp_in_c: np.ndarray, pl: Plan, t: np.ndarray,
+         sigma: float, column: int = 0) -> np.ndarray:
+    """What the loop plays at cycles t (from the start at θ = 0, constant speed ratio σ),
+    one column: the ramp-in by the angle since the start, then the orbit by the angle."""
+    phi = pl.omega0_rad_per_s * sigma * t
+    ramp = RampTable(ramp_in_c, pl.dphi_rad)
+    tab = OrbitTable(orbit_c, np.zeros(orbit_c.shape[0]), pl.band)
+    out = np.empty(t.size)
+    for j in range(t.size):
+        row = ramp.at(phi[j], sigma) if phi[j] < pl.phi_switch_rad else tab.at(phi[j], sigma)
+        out[j] = row[column]
+    return out
+
+
+def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, g_bar, gains) -> dict:
+    """The fourth design at σ = 1 + b/√3 against the quadratic interpolation (section 0):
+    the field's largest difference and the design model's tip error when the interpolated
+    field is played, over the ramp-in and over two revolutions of the orbit."""
+    sigma = 1.0 + pl.band / math.sqrt(3.0)
+    omega = pl.omega0_rad_per_s * sigma
+    t = _window_t(pl, sigma, False)
+    r_fn = _r_fn(cfg, prof.sections[0].radius_m, sigma, None)
+    sol = solve_window(cfg, parts, kind, t, r_fn)
+    u_play = play(orbit_c[:1], ramp_in_c, pl, t, sigma)
+    phi = omega * t
+    ramp = phi < pl.phi_switch_rad
+    orbit = (phi >= pl.phi_switch_rad) & (phi < pl.phi_switch_rad + 2 * TWO_PI)
+    e_play = parts.model.respond(u_play).y_m - sol.r_true
+    e_own = sol.resp.y_m - sol.r_true
+    du = np.abs(u_play - sol.u)
+    return {
+        "speed_ratio": sigma,
+        "orbit_field_max_A_per_m": float(np.max(du[orbit])),
+        "ramp_in_field_max_A_per_m": float(np.max(du[ramp])),
+        "played_tip_rms_m": float(np.sqrt(np.mean(e_play[orbit] ** 2))),
+        "played_tip_max_m": float(np.max(np.abs(e_play[orbit]))),
+        "ramp_in_played_tip_max_m": float(np.max(np.abs(e_play[ramp]))),
+        "design_tip_rms_m": float(np.sqrt(np.mean(e_own[orbit] ** 2))),
+        "design_tip_max_m": float(np.max(np.abs(e_own[orbit]))),
+    }
+
+
+def _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains) -> dict:
+    """A direct design of the half-way section between the two most different neighbours
+    against the blended orbit fields (nominal speed): field difference and the tip error the
+    blended field leaves when played after the direct design's own ramp-in."""
+    th = np.linspace(0.0, TWO_PI, 720, endpoint=False)
+    diffs = [float(np.max(np.abs(prof.sections[k + 1].radius_m(th)
+                                 - prof.sections[k].radius_m(th))))
+             for k in range(len(prof.sections) - 1)]
+    k = int(np.argmax(diffs))
+    a, b = prof.sections[k], prof.sections[k + 1]
+    t = _window_t(pl, 1.0, False)
+    r_fn = _r_fn(cfg, lambda x: 0.5 * (a.radius_m(x) + b.radius_m(x)), 1.0, None)
+    sol = solve_window(cfg, parts, kind, t, r_fn)
+    mid = 0.5 * (orbit_c[k] + orbit_c[k + 1])
+    tab = OrbitTable(mid[None], np.zeros(1), pl.band)
+    phi = pl.omega0_rad_per_s * t
+    u_play = sol.u.copy()
+    after = np.nonzero(phi >= pl.phi_switch_rad)[0]
+    for j in after:
+        u_play[j] = tab.at(phi[j], 1.0)[COL["u_star_A_per_m"]]
+    orbit = (phi >= pl.phi_switch_rad) & (phi < pl.phi_switch_rad + 2 * TWO_PI)
+    e_play = parts.model.respond(u_play).y_m - sol.r_true
+    e_own = sol.resp.y_m - sol.r_true
+    return {"sections": [k, k + 1], "profile_difference_max_m": diffs[k],
+            "field_max_A_per_m": float(np.max(np.abs(u_play - sol.u)[orbit])),
+            "played_tip_rms_m": float(np.sqrt(np.mean(e_play[orbit] ** 2))),
+            "played_tip_max_m": float(np.max(np.abs(e_play[orbit]))),
+            "design_tip_rms_m": float(np.sqrt(np.mean(e_own[orbit] ** 2)))}
+
+
+# ------------------------------------------------------------------------------- playback
+
+class OrbitTable:
+    """The per-cycle lookup of an orbit schedule (precomputed; no array allocation per call).
+
+    `at(θ, σ, z)` returns a row (a reused numpy array; copy it to keep it) of `COLUMNS` then
+    x*: quadratic (three-point Lagrange, centred on the nearest grid point) in angle on the
+    orbit grid, quadratic in the speed ratio σ, blended along the axis z (m) with the
+    profile's smooth step. Valid while `in_band(σ)`. The angle interpolation's error is
+    ≈ h³|q‴|/(9√3), h the grid step (rad): < 1e-3 of the linear interpolation's h²|q″|/8 at
+    the default grid (8 points per design sample)."""
+
+    def __init__(self, coeffs: np.ndarray, section_z_m: np.ndarray, band: float) -> None:
+        c = np.asarray(coeffs, dtype=float)            # (sections, n_theta, 3, nq)
+        n_sec, n_th, _, nq = c.shape
+        prev, nxt = np.roll(c, 1, axis=1), np.roll(c, -1, axis=1)
+        trip = np.concatenate([prev, c, nxt], axis=2)   # rows i−1, i, i+1: (.., 9, nq)
+        if n_sec == 1:
+            trip = np.concatenate([trip, trip], axis=0)
+        self._trip = np.ascontiguousarray(trip)
+        self._n = n_th
+        self._per_rad = n_th / TWO_PI
+        self._z = [float(z) for z in np.asarray(section_z_m).reshape(-1)] or [0.0]
+        self._n_sec = n_sec
+        self.band = float(band)
+        self._w = np.zeros(9)
+        self._out = np.zeros(nq)
+        self._tmp = np.zeros(nq)
+
+    def in_band(self, speed_ratio: float) -> bool:
+        """True if the speed ratio lies in the designed band 1 ± reference.rpm_band."""
+        return abs(speed_ratio - 1.0) <= self.band * (1.0 + 1e-9) + 1e-12
+
+    def at(self, theta_rad: float, speed_ratio: float, axial_m: float = 0.0) -> np.ndarray:
+        x = (theta_rad % TWO_PI) * self._per_rad + 0.5
+        i = int(x)
+        f = x - i - 0.5                      # −½ ≤ f < ½ from grid point i
+        if i >= self._n:
+            i -= self._n
+        _weights(self._w, f, speed_ratio - 1.0)
+        if self._n_sec == 1:
+            np.dot(self._w, self._trip[0, i], out=self._out)
+            return self._out
+        k, b = self._blend(axial_m)
+        np.dot(self._w, self._trip[k, i], out=self._out)
+        if b > 0.0:
+            np.dot(self._w, self._trip[k + 1, i], out=self._tmp)
+            self._tmp -= self._out
+            self._tmp *= b
+            self._out += self._tmp
+        return self._out
+
+    def _blend(self, z: float) -> tuple[int, float]:
+        zs = self._z
+        if z <= zs[0]:
+            return 0, 0.0
+        if z >= zs[-1]:
+            return len(zs) - 2, 1.0
+        k = 0
+        while zs[k + 1] <= z:
+            k += 1
+        s = (z - zs[k]) / (zs[k + 1] - zs[k])
+        return k, s * s * (3.0 - 2.0 * s)
+
+
+def _weights(w: np.ndarray, f: float, d: float) -> None:
+    """The nine weights of rows (i−1, i, i+1) × (1, δ, δ²): three-point Lagrange at offset f
+    (grid steps from row i) times the speed powers."""
+    a = 0.5 * f * (f - 1.0)
+    b = 1.0 - f * f
+    c = 0.5 * f * (f + 1.0)
+    dd = d * d
+    w[0] = a
+    w[1] = a * d
+    w[2] = a * dd
+    w[3] = b
+    w[4] = b * d
+    w[5] = b * dd
+    w[6] = c
+    w[7] = c * d
+    w[8] = c * dd
+
+
+class RampTable:
+    """The ramp-in or ramp-out rows on their angle grid (angle since the ramp began, step
+    `step_rad`), quadratic in σ and in angle (as `OrbitTable`), held at the ends."""
+
+    def __init__(self, coeffs: np.ndarray, step_rad: float) -> None:
+        c = np.asarray(coeffs, dtype=float)            # (n, 3, nq)
+        self.n = c.shape[0]
+        prev = np.concatenate([c[:1], c[:-1]])
+        nxt = np.concatenate([c[1:], c[-1:]])
+        self._trip = np.ascontiguousarray(np.concatenate([prev, c, nxt], axis=1))
+        self.step_rad = float(step_rad)
+        self._out = np.zeros(c.shape[-1])
+        self._w = np.zeros(9)
+
+    def at(self, phi_rad: float, speed_ratio: float) -> np.ndarray:
+        """The row at the angle since the ramp began (rad; held beyond the table's ends)."""
+        x = max(phi_rad, 0.0) / self.step_rad + 0.5
+        i = int(x)
+        f = x - i - 0.5
+        if i >= self.n - 1:
+            i, f = self.n - 1, 0.0
+        elif i == 0 and f < 0.0:
+            f = 0.0
+        _weights(self._w, f, speed_ratio - 1.0)
+        np.dot(self._w, self._trip[i], out=self._out)
+        return self._out
