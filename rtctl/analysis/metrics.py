@@ -1,9 +1,23 @@
 """Session metrics from the logs alone (the controller's MCAP and the emulator's truth).
 
-Tracking is judged on the truth: the true cutting edge (the tip less the tool holder's
-deflection; the tip itself when the holder is rigid) at every substep node while the
-schedule plays (RUNNING, from its first sample to its last), against r(t − t_start)
-recomputed from the configuration in the log's metadata. The measured error (sensor −
+Tracking is judged on the truth: the error of the *part's surface*. The true cutting edge
+(the tip less the tool holder's deflection; the tip itself when the holder is rigid), less the
+part's runout against the tool (the truth's `runout_m`, ρ cos(θ + φ0)), at every substep node
+while the schedule plays (RUNNING, from its first sample to its last), against the part
+r(θ, t) = `rtctl.design.reference.reference_at_angle_m(ref, θ, t − t_start)` at the TRUE
+spindle angle θ of that node (the truth's `spindle_angle_rad` and `spindle_revolution`),
+recomputed from the configuration in the log's metadata:
+
+    e = edge − ρ cos(θ + φ0) − r(θ − θ_origin, t − t_start).
+
+θ_origin, where the part's angle 0 is: the encoder's index (0) when the controller plays the
+schedule by the angle (reference.sync = "angle"); the spindle's angle at the schedule's start
+when it plays it by time (reference.sync = "time": such a controller has no encoder, its part
+starts where it starts). Under an ideal spindle θ − θ_origin = ω0 (t − t_start) and the
+error is the time-indexed one, r(t − t_start). Logs without the spindle's fields (older
+logs, writers without a spindle) and the paper's profile (a function of time) are judged
+against r(t − t_start). `revolution_rms_error_m`: one entry per complete encoder revolution
+(index to index) inside the profile's periodic window. The measured error (sensor −
 reference at the samples) is reported beside it. Timing statistics come from the per-cycle
 records.
 """
@@ -16,8 +30,9 @@ import numpy as np
 
 from rtctl.config import config_from_dict
 from rtctl.config.schema import Config
-from rtctl.design.reference import periodic_window_s, reference_m
+from rtctl.design.reference import periodic_window_s, reference_at_angle_m, reference_m
 from rtctl.recording.record import LoopState
+from rtctl.recording.truth_format import has_spindle, spindle_angle_from_start_rad
 
 _RUNNING = int(LoopState.RUNNING)
 _FAULT = int(LoopState.FAULT)
@@ -101,31 +116,112 @@ def _limit_violations(cycles: np.ndarray, cfg: Config | None) -> int:
     return int(np.sum(np.abs(cur) > lim) + np.sum(steps > slew))
 
 
+def by_angle(truth: np.ndarray, cfg: Config) -> bool:
+    """The part is judged at the true spindle angle: the log has the spindle's fields and
+    the profile is a function of angle (not the paper's)."""
+    return cfg.reference.kind != "paper" and has_spindle(truth)
+
+
+def part_angle_rad(truth: np.ndarray, t0_ns: int, cfg: Config) -> np.ndarray:
+    """θ − θ_origin of each record (module docstring): the part's angle, from the index
+    (reference.sync = "angle") or from the spindle's angle at t0_ns (sync = "time")."""
+    theta = spindle_angle_from_start_rad(truth)
+    if getattr(cfg.reference, "sync", "time") == "angle":
+        return theta
+    t = truth["t_ns"].astype(float)
+    origin = float(np.interp(float(t0_ns), t, theta)) if t.size > 1 else float(theta[0])
+    return theta - origin
+
+
+def part_error_m(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(e, r): the part's surface error (m) of each record and the part's r there (module
+    docstring); against r(t − t_start) when the log cannot tell the angle."""
+    tt = (truth["t_ns"] - t0_ns) * 1e-9
+    if by_angle(truth, cfg):
+        r = reference_at_angle_m(cfg.reference, part_angle_rad(truth, t0_ns, cfg), tt)
+        return truth["cutting_edge_m"] - truth["runout_m"] - r, r
+    r = reference_m(cfg.reference, tt)
+    return truth["cutting_edge_m"] - truth["runout_m"] - r, r
+
+
+def spindle_rpm(truth: np.ndarray, window_ns: tuple[int, int] | None = None) -> dict | None:
+    """{min, max, mean} of the true spindle speed (rev/min) over the window (the whole log
+    without one): min and max of the speed at the substep nodes, mean = the angle turned over
+    the time it took. None when the log has no spindle."""
+    if window_ns is not None:
+        truth = truth[(truth["t_ns"] >= window_ns[0]) & (truth["t_ns"] <= window_ns[1])]
+    if truth.size < 2 or not has_spindle(truth):
+        return None
+    to_rpm = 60.0 / (2.0 * np.pi)
+    w = truth["spindle_speed_rad_per_s"]
+    theta = spindle_angle_from_start_rad(truth)
+    span_s = (int(truth["t_ns"][-1]) - int(truth["t_ns"][0])) * 1e-9
+    return {"min": float(w.min() * to_rpm), "max": float(w.max() * to_rpm),
+            "mean": float((theta[-1] - theta[0]) / span_s * to_rpm)}
+
+
 def truth_metrics(truth: np.ndarray, window_ns: tuple[int, int] | None,
                   cfg: Config | None) -> dict:
-    """Truth intersample error over the schedule window and per complete revolution."""
+    """The part's surface error over the schedule window and per complete encoder
+    revolution, and the spindle's speed (module docstring)."""
     out: dict = {"truth_rms_error_m": None, "truth_max_error_m": None,
                  "revolution_rms_error_m": []}
     if window_ns is None or cfg is None or truth.size == 0:
         return out
     t0, t1 = window_ns
-    sel = (truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)
-    tt = (truth["t_ns"][sel] - t0) * 1e-9
-    r = reference_m(cfg.reference, tt)
-    e = truth["cutting_edge_m"][sel] - r          # the edge cuts the part, not the tip
-    if e.size == 0:
+    sel = truth[(truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)]
+    if sel.size == 0:
         return out
+    e, r = part_error_m(sel, t0, cfg)              # the edge cuts the part, not the tip
     out["truth_rms_error_m"] = float(np.sqrt(np.mean(e * e)))
     out["truth_max_error_m"] = float(np.max(np.abs(e)))
-    e_tip = truth["tip_m"][sel] - r                # where the sensor looks
+    e_tip = sel["tip_m"] - sel["runout_m"] - r     # where the sensor looks
     out["truth_tip_rms_error_m"] = float(np.sqrt(np.mean(e_tip * e_tip)))
     out["truth_peak_current_A"] = float(np.max(np.abs(truth["current_A"])))
-    out["revolution_rms_error_m"] = revolution_rms(tt, e, cfg)
+    tt = (sel["t_ns"] - t0) * 1e-9
+    if by_angle(sel, cfg):
+        out["revolution_rms_error_m"] = angle_revolution_rms(
+            tt, revolution_phase_rad(sel, tt, cfg), e, cfg)
+    else:
+        out["revolution_rms_error_m"] = revolution_rms(tt, e, cfg)
+    out["spindle_rpm"] = spindle_rpm(sel)
+    return out
+
+
+def revolution_phase_rad(truth: np.ndarray, t_s: np.ndarray, cfg: Config) -> np.ndarray:
+    """The angle whose multiples of 2π bound the reported revolutions: the true angle from the
+    encoder's index (reference.sync = "angle": index to index), or the true angle turned since
+    the periodic window's start (sync = "time", whose controller has no index: under an ideal
+    spindle these are the nominal revolutions from the window's start, as in a log without
+    the spindle)."""
+    theta = spindle_angle_from_start_rad(truth)
+    if getattr(cfg.reference, "sync", "time") == "angle":
+        return theta
+    lo, _ = periodic_window_s(cfg.reference)
+    return theta - float(np.interp(lo, t_s, theta))
+
+
+def angle_revolution_rms(t_s: np.ndarray, phase_rad: np.ndarray, e_m: np.ndarray,
+                         cfg: Config) -> list[float]:
+    """RMS error of each complete revolution of `phase_rad` (records from one multiple of 2π
+    to the next; a record on a boundary, within 1e-9 of a revolution, opens the next one)
+    that starts inside the profile's periodic window and ends by its end, in order."""
+    if t_s.size < 2:
+        return []
+    lo, hi = periodic_window_s(cfg.reference)
+    end = min(hi, float(t_s[-1])) + 1e-12
+    revolution = np.floor(phase_rad / (2.0 * np.pi) + 1e-9)
+    starts = np.flatnonzero(np.diff(revolution)) + 1      # first record of each revolution
+    out = []
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        if t_s[a] >= lo - 1e-12 and t_s[b] <= end:
+            out.append(float(np.sqrt(np.mean(e_m[a:b] ** 2))))
     return out
 
 
 def revolution_rms(t_s: np.ndarray, e_m: np.ndarray, cfg: Config) -> list[float]:
-    """RMS error of each complete revolution inside the periodic part, in order."""
+    """RMS error of each complete revolution inside the periodic part, in order (a log
+    without the spindle's angle: revolutions of the nominal speed from the window's start)."""
     if cfg.reference.kind != "machining":
         return []
     rev = 60.0 / cfg.reference.rpm

@@ -368,6 +368,7 @@ def test_truth_metrics_judge_the_cutting_edge_not_the_tip():
     n = 4000
     recs = np.zeros(n, dtype=TRUTH_DTYPE)
     recs["t_ns"] = np.arange(n) * 62_500
+    recs["spindle_angle_rad"] = np.nan          # no spindle recorded: judged against r(t)
     r = reference_m(cfg.reference, recs["t_ns"] * 1e-9)
     recs["tip_m"] = r
     recs["cutting_edge_m"] = r - 1e-6

@@ -1,0 +1,119 @@
+"""The part's surface error (`rtctl.analysis.metrics`): judged at the true spindle angle, less
+the runout; one entry per revolution; the spindle's rpm; the old figure under an ideal
+spindle. Synthetic truth records, every expected value from its closed form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtctl.analysis.metrics import spindle_rpm, truth_metrics
+from rtctl.config import load_config
+from rtctl.design.reference import periodic_window_s, reference_at_angle_m, reference_m
+from rtctl.recording.truth_format import TRUTH_DTYPE
+
+H_NS = 62_500                     # 2 kHz, 8 substeps
+
+
+def records(cfg, n, theta_of_t, speed_of_t, edge_of, runout_m=0.0, t_first_ns=0):
+    """Truth rows at n substep nodes: θ(t) from the start, ω(t), edge = edge_of(t_s, θ)."""
+    rec = np.zeros(n, dtype=TRUTH_DTYPE)
+    t_ns = t_first_ns + np.arange(n, dtype=np.int64) * H_NS
+    t = t_ns * 1e-9
+    theta = theta_of_t(t)
+    rec["t_ns"] = t_ns
+    rec["cycle"] = np.arange(n) // 8
+    rec["substep"] = np.arange(n) % 8
+    rec["spindle_revolution"] = np.floor(theta / (2 * np.pi)).astype(np.int64)
+    rec["spindle_angle_rad"] = theta - 2 * np.pi * rec["spindle_revolution"]
+    rec["spindle_speed_rad_per_s"] = speed_of_t(t)
+    rec["runout_m"] = runout_m * np.cos(theta)
+    rec["cutting_edge_m"] = edge_of(t, theta) + rec["runout_m"]
+    rec["tip_m"] = rec["cutting_edge_m"]
+    return rec
+
+
+def cfg_of(*sets):
+    return load_config(None, ["reference.duration_s=0.2", "reference.ramp_s=0.02", *sets])
+
+
+@pytest.mark.parametrize("rpm, lobes", [(3000.0, 2), (2400.0, 3)])
+def test_ideal_spindle_gives_the_time_indexed_figure(rpm, lobes):
+    """θ = ω0 t: the error and every revolution's RMS equal those against r(t − t_start)."""
+    cfg = cfg_of(f"reference.rpm={rpm}", f"reference.lobes={lobes}",
+                 "reference.harmonics=[[2, 0.1, 0.3]]")
+    w0 = 2 * np.pi * rpm / 60
+    t_start = 7 * 500_000                                       # a control instant
+    n = int(0.2e9 / H_NS) + 8 * 7 + 1
+    wobble = lambda t: 1e-7 * np.sin(2 * np.pi * 330 * t)   # noqa: E731 - some error to see
+    rec = records(cfg, n, lambda t: w0 * t, lambda t: np.full(t.size, w0),
+                  lambda t, th: reference_m(cfg.reference, t - t_start * 1e-9) + wobble(t))
+    window = (t_start, int(rec["t_ns"][-1]))
+    out = truth_metrics(rec, window, cfg)
+    sel = rec[rec["t_ns"] >= t_start]
+    e = sel["cutting_edge_m"] - sel["runout_m"] - reference_m(cfg.reference,
+                                                              (sel["t_ns"] - t_start) * 1e-9)
+    assert out["truth_rms_error_m"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-9)
+    lo, hi = periodic_window_s(cfg.reference)
+    n_revs = int(np.floor((hi - lo) / (60 / rpm) + 1e-9))
+    assert len(out["revolution_rms_error_m"]) == n_revs
+    tt = (sel["t_ns"] - t_start) * 1e-9
+    for k, got in enumerate(out["revolution_rms_error_m"]):
+        m = (tt >= lo + k * 60 / rpm - 1e-12) & (tt < lo + (k + 1) * 60 / rpm - 1e-12)
+        assert got == pytest.approx(np.sqrt(np.mean(e[m] ** 2)), rel=1e-9)
+
+
+@pytest.mark.parametrize("sync", ["time", "angle"])
+def test_a_part_cut_at_the_true_angle_has_no_error(sync):
+    """Speed 1.3 % off and ramping, 1 µm runout: an edge that follows r(θ) at the TRUE angle
+    (plus the runout) is a perfect part; the same edge judged against time is far off."""
+    cfg = cfg_of(f"reference.sync={sync}")
+    w0, e, k = 2 * np.pi * 50.0, 0.013, 0.05
+    theta = lambda t: w0 * (t + e * t + 0.5 * k * t**2) + 0.4       # noqa: E731
+    speed = lambda t: w0 * (1 + e + k * t)                           # noqa: E731
+    t_start = 3 * 500_000
+    th_start = theta(t_start * 1e-9)
+    origin = 0.0 if sync == "angle" else th_start
+    rec = records(cfg, 3300, theta, speed,
+                  lambda t, th: reference_at_angle_m(cfg.reference, th - origin,
+                                                     t - t_start * 1e-9), runout_m=1e-6)
+    out = truth_metrics(rec, (t_start, int(rec["t_ns"][-1])), cfg)
+    assert out["truth_rms_error_m"] < 1e-15 and out["truth_max_error_m"] < 1e-15
+    assert out["revolution_rms_error_m"] and max(out["revolution_rms_error_m"]) < 1e-15
+    # an old log (no angle) of the same motion is judged by time: microns off
+    old = rec.copy()
+    old["spindle_angle_rad"] = np.nan
+    assert truth_metrics(old, (t_start, int(rec["t_ns"][-1])), cfg)["truth_rms_error_m"] > 1e-6
+
+
+def test_revolutions_are_index_to_index_with_angle_sync():
+    """A constant error per revolution number: each entry is that revolution's value."""
+    cfg = cfg_of("reference.sync=angle")
+    w0 = 2 * np.pi * 50.0 * 1.02
+    theta = lambda t: w0 * t + 1.0                                  # noqa: E731
+    errors = 1e-7 * (1 + np.arange(40))
+    rec = records(cfg, 3300, theta, lambda t: np.full(t.size, w0),
+                  lambda t, th: reference_at_angle_m(cfg.reference, th, t)
+                  + errors[np.floor(th / (2 * np.pi)).astype(int)])
+    out = truth_metrics(rec, (0, int(rec["t_ns"][-1])), cfg)
+    lo, hi = periodic_window_s(cfg.reference)
+    # revolutions n whose index lies at or after lo and whose next index lies by hi
+    first = int(np.ceil((theta(lo) - 1e-9) / (2 * np.pi)))
+    last = int(np.floor(theta(min(hi, rec["t_ns"][-1] * 1e-9)) / (2 * np.pi))) - 1
+    assert out["revolution_rms_error_m"] == pytest.approx(list(errors[first:last + 1]),
+                                                          rel=1e-9)
+
+
+def test_spindle_rpm_of_a_ramp():
+    cfg = cfg_of()
+    w0, k = 2 * np.pi * 50.0, 0.02
+    rec = records(cfg, 3201, lambda t: w0 * (t + 0.5 * k * t**2), lambda t: w0 * (1 + k * t),
+                  lambda t, th: np.zeros(t.size))
+    got = spindle_rpm(rec)
+    t_end = 3200 * H_NS * 1e-9
+    assert got["min"] == pytest.approx(3000.0, rel=1e-12)
+    assert got["max"] == pytest.approx(3000.0 * (1 + k * t_end), rel=1e-12)
+    assert got["mean"] == pytest.approx(3000.0 * (1 + 0.5 * k * t_end), rel=1e-12)
+    old = rec.copy()
+    old["spindle_angle_rad"] = np.nan
+    assert spindle_rpm(old) is None
