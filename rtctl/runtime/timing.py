@@ -31,8 +31,7 @@ ages below half the wrap, 32.8 ms classic, are representable).
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from collections import deque
 
 #: Samples in the lower-envelope window of the offset filter.
 WINDOW = 64
@@ -46,19 +45,24 @@ _QUANTUM_NS = 1000.0
 class OffsetFilter:
     """Free-running clock-offset estimate from one-way sample stamps (module docstring).
 
-    State: the last WINDOW apparent delays (ns, modulo `wrap_ns`), λ̂ = −θ̂, the EWMA of the
-    squared residual and the sample count."""
+    State: the apparent delays unwrapped (each one the previous plus the wrapped step, so
+    differences inside the window are exact integers), a monotonic deque of the window's
+    candidates for its minimum (O(1) a sample, no array work on the loop's path), λ̂
+    unwrapped, the EWMA of the squared residual and the sample count."""
 
-    __slots__ = ("wrap_ns", "floor_ns", "conversion_ns", "_d", "_n", "_lam", "_var")
+    __slots__ = ("wrap_ns", "floor_ns", "conversion_ns", "_n", "_lam", "_var", "_prev",
+                 "_du", "_mins")
 
     def __init__(self, wrap_us: int, floor_ns: int, conversion_ns: int) -> None:
         self.wrap_ns = int(wrap_us) * 1000
         self.floor_ns = int(floor_ns)
         self.conversion_ns = int(conversion_ns)
-        self._d = np.zeros(WINDOW, dtype=np.int64)
         self._n = 0
         self._lam = 0
         self._var = 0.0
+        self._prev = 0
+        self._du = 0
+        self._mins: deque = deque()
 
     def _wrap(self, x: int) -> int:
         """x modulo the stamp wrap, as the representative in [−wrap/2, wrap/2)."""
@@ -67,22 +71,32 @@ class OffsetFilter:
 
     def update(self, t_read_ns: int, stamp_us: int) -> int:
         """One fresh sample read at t_read_ns with its stamp; returns its age (ns)."""
-        d = (t_read_ns - int(stamp_us) * 1000) % self.wrap_ns
+        w = self.wrap_ns
+        half = w // 2
+        d = (t_read_ns - int(stamp_us) * 1000) % w
         n = self._n
         if n == 0:
+            du = d
             self._lam = d - self.floor_ns
-        self._d[n % WINDOW] = d
-        self._n = n + 1
-        valid = self._d[:min(self._n, WINDOW)]
-        rel = (valid - self._lam + self.wrap_ns // 2) % self.wrap_ns - self.wrap_ns // 2
-        target = self._wrap(self._lam + int(rel.min()) - self.floor_ns)
-        residual = self._wrap(target - self._lam)
-        if self._n < WINDOW:
-            self._lam = target
         else:
-            self._lam = self._wrap(self._lam + int(round(GAIN * residual)))
+            du = self._du + (d - self._prev + half) % w - half
+        self._prev, self._du = d, du
+        mins = self._mins
+        while mins and mins[-1][1] >= du:
+            mins.pop()
+        mins.append((n, du))
+        if mins[0][0] <= n - WINDOW:
+            mins.popleft()
+        self._n = n + 1
+        lam = self._lam
+        residual = mins[0][1] - self.floor_ns - lam
+        if n + 1 < WINDOW:
+            lam += residual
+        else:
+            lam += int(round(GAIN * residual))
+        self._lam = lam
         self._var += GAIN * (residual * residual - self._var)
-        return self._wrap(d - self._lam) + self.conversion_ns
+        return (du - lam + half) % w - half + self.conversion_ns
 
     @property
     def offset_ns(self) -> int:

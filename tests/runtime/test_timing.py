@@ -65,3 +65,52 @@ def test_sync_latencies_for_the_design():
     real = load_config(None, ["can.sync=true", "can.interface=socketcan", "can.channel=vcan0",
                               *design])
     assert sync_latencies(real)[1] == pytest.approx(0.0005 - 95e-6)   # the 4-byte SYNC
+
+
+class _ArrayOffsetFilter:
+    """The filter as first written (numpy window, modular arithmetic throughout): the
+    reference the O(1) loop-path version must match sample for sample."""
+
+    def __init__(self, wrap_us, floor_ns, conversion_ns):
+        self.wrap_ns, self.floor_ns, self.conversion_ns = wrap_us * 1000, floor_ns, conversion_ns
+        self._d = np.zeros(WINDOW, dtype=np.int64)
+        self._n, self._lam, self._var = 0, 0, 0.0
+
+    def _wrap(self, x):
+        w = self.wrap_ns
+        return (x + w // 2) % w - w // 2
+
+    def update(self, t_read_ns, stamp_us):
+        d = (t_read_ns - int(stamp_us) * 1000) % self.wrap_ns
+        if self._n == 0:
+            self._lam = d - self.floor_ns
+        self._d[self._n % WINDOW] = d
+        self._n += 1
+        valid = self._d[:min(self._n, WINDOW)]
+        rel = (valid - self._lam + self.wrap_ns // 2) % self.wrap_ns - self.wrap_ns // 2
+        target = self._wrap(self._lam + int(rel.min()) - self.floor_ns)
+        residual = self._wrap(target - self._lam)
+        if self._n < WINDOW:
+            self._lam = target
+        else:
+            self._lam = self._wrap(self._lam + int(round(residual / 16.0)))
+        self._var += (residual * residual - self._var) / 16.0
+        return self._wrap(d - self._lam) + self.conversion_ns
+
+
+@pytest.mark.parametrize("seed, wrap_us", [(1, 1 << 16), (2, 1 << 16), (3, 1 << 32)])
+def test_the_loop_path_filter_matches_the_array_reference(seed, wrap_us):
+    """Offset steps (a sensor rebooting), drift, heavy-tailed transport and the stamp wrap."""
+    rng = np.random.default_rng(seed)
+    n, period = 12 * WINDOW, 500_000
+    t_sample = np.arange(n, dtype=np.int64) * period + int(rng.integers(0, 10**12))
+    offset = np.where(np.arange(n) < n // 2, 7_000_000_123, -2_500_000_000)
+    offset = offset + (t_sample * 3e-5).astype(np.int64)
+    transport = 90_000 + (rng.pareto(1.5, n) * 15_000).astype(np.int64)
+    stamps = ((t_sample + offset) // 1000) % wrap_us
+    fast, ref = OffsetFilter(wrap_us, 90_000, 30_000), _ArrayOffsetFilter(wrap_us, 90_000,
+                                                                          30_000)
+    for t, s in zip((t_sample + transport).tolist(), stamps.tolist(), strict=True):
+        assert fast.update(t, s) == ref.update(t, s)
+        assert fast.offset_ns == ref._wrap(-ref._lam)
+        assert fast.sigma_ns == pytest.approx(np.sqrt(1000**2 / 12 + ref._var), rel=1e-12)
