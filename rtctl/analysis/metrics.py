@@ -235,3 +235,35 @@ def revolution_rms(t_s: np.ndarray, e_m: np.ndarray, cfg: Config) -> list[float]
             out.append(float(np.sqrt(np.mean(e_m[m] ** 2))))
         k += 1
     return out
+
+
+#: Angle bins of the revolution × angle map (5° each, a piston lathe's polar table step).
+ANGLE_BINS = 72
+
+
+def revolution_angle_map(truth: np.ndarray, window_ns: tuple[int, int], cfg: Config,
+                         bins: int = ANGLE_BINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(revolutions, angle bin centres (rad), mean part error (m) per revolution and bin):
+    what a machinist reads, one row per revolution of `revolution_phase_rad` (index to index
+    under angle sync), one column per angle bin of the part's angle; NaN where a bin has no
+    sample. Empty arrays when the log cannot tell the angle."""
+    t0, t1 = window_ns
+    sel = truth[(truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)]
+    if sel.size < 2 or not by_angle(sel, cfg):
+        return np.zeros(0), np.zeros(0), np.zeros((0, 0))
+    e, _ = part_error_m(sel, t0, cfg)
+    tt = (sel["t_ns"] - t0) * 1e-9
+    phase = revolution_phase_rad(sel, tt, cfg)
+    rev = np.floor(phase / (2.0 * np.pi) + 1e-9).astype(np.int64)
+    angle = np.mod(part_angle_rad(sel, t0, cfg), 2.0 * np.pi)
+    col = np.minimum((angle * (bins / (2.0 * np.pi))).astype(np.int64), bins - 1)
+    revs = np.arange(rev.min(), rev.max() + 1)
+    row = rev - revs[0]
+    total = np.zeros((revs.size, bins))
+    count = np.zeros((revs.size, bins))
+    np.add.at(total, (row, col), e)
+    np.add.at(count, (row, col), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, total / count, np.nan)
+    centres = (np.arange(bins) + 0.5) * (2.0 * np.pi / bins)
+    return revs, centres, mean

@@ -33,7 +33,9 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (key names as rtctl sim --json)")
     p.add_argument("--plot", metavar="PNG",
-                   help="write a figure (the rtctl sim figure for a session folder)")
+                   help="write a figure (the rtctl sim figure for a session folder: with the "
+                        "spindle's angle in the truth, also the part's error against the "
+                        "angle and a heat map of revolution x angle)")
     p.add_argument("--csv", metavar="OUT",
                    help="write the records as CSV, header = field names (units in the names); "
                         "for a session folder the cycles go to OUT and the truth to "
@@ -117,6 +119,10 @@ def print_inspect(r: dict) -> None:
     print(f"tracking     truth RMS {um(r['truth_rms_error_m'])} um, max "
           f"{um(r['truth_max_error_m'])} um (intersample); measured RMS "
           f"{um(r['measured_rms_error_m'])} um")
+    rpm = r.get("spindle_rpm")
+    if rpm:
+        print(f"spindle      {rpm['mean']:.2f} rpm mean (true), min {rpm['min']:.2f}, max "
+              f"{rpm['max']:.2f}; {len(r['revolution_rms_error_m'])} revolutions judged")
     peak = "-" if r["peak_current_A"] is None else f"{r['peak_current_A']:.3f} A"
     print(f"current      peak command {peak}, limit violations "
           f"{_or_dash(r['limit_violations'])}")

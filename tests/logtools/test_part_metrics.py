@@ -117,3 +117,30 @@ def test_spindle_rpm_of_a_ramp():
     old = rec.copy()
     old["spindle_angle_rad"] = np.nan
     assert spindle_rpm(old) is None
+
+
+def test_revolution_angle_map_rows_and_bins(tmp_path):
+    """A constant error per revolution fills its row; the bins are the part's angle; the
+    session figure draws the two angle panels from it."""
+    from rtctl.analysis.figure import session_figure
+    from rtctl.analysis.metrics import ANGLE_BINS, revolution_angle_map
+
+    cfg = cfg_of("reference.sync=angle")
+    w0 = 2 * np.pi * 50.0 * 0.99
+    errors = 1e-7 * (1 + np.arange(40))
+    theta = lambda t: w0 * t                                     # noqa: E731
+    rec = records(cfg, 3300, theta, lambda t: np.full(t.size, w0),
+                  lambda t, th: reference_at_angle_m(cfg.reference, th, t)
+                  + errors[np.floor(th / (2 * np.pi)).astype(int)]
+                  + 1e-8 * np.cos(th))
+    revs, centres, grid = revolution_angle_map(rec, (0, int(rec["t_ns"][-1])), cfg)
+    assert grid.shape == (revs.size, ANGLE_BINS) and revs[0] == 0
+    assert centres == pytest.approx((np.arange(ANGLE_BINS) + 0.5) * 2 * np.pi / ANGLE_BINS)
+    for i, n in enumerate(revs[:-1]):                      # complete rows: every bin sampled
+        assert np.all(np.isfinite(grid[i]))
+        # bin mean of errors[n] + 1e-8 cos θ: within the cosine's spread over a 5° bin
+        want = errors[n] + 1e-8 * np.cos(centres)
+        assert np.max(np.abs(grid[i] - want)) < 1e-8 * (2 * np.pi / ANGLE_BINS)
+    png = session_figure(tmp_path / "f.png", rec, np.zeros(0), (0, int(rec["t_ns"][-1])), cfg,
+                         "t")
+    assert png.stat().st_size > 10_000
