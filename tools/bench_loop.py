@@ -65,8 +65,9 @@ class SyntheticBus(can.BusABC):
 
     Every frame is built before the clock starts (the peer's work is not the loop's): a
     command frame releases the next cycle's frames. The position follows the schedule's y*,
-    so the loop runs its full RUNNING path with small innovations. FD sample times count up
-    by one period."""
+    so the loop runs its full RUNNING path with small innovations. The sample stamps (FD
+    sample_time_us, classic sample_tag) count up by one period: a frame whose stamp does not
+    move is not a new sample to the loop."""
 
     @classmethod
     def for_config(cls, cfg, sched, cycles: int) -> SyntheticBus:
@@ -83,8 +84,10 @@ class SyntheticBus(can.BusABC):
         tip_c = amp_c = 0
         for k in range(cycles + 2):
             nm, _ = quantize_position_nm(float(y_star[min(k, y_star.size - 1)]))
-            st = (k * period_ns // 1000) & 0xFFFFFFFF if fd else None
-            tip = build_tip_position(protocol, nm, valid=True, counter=tip_c, sample_time_us=st)
+            t_us = k * period_ns // 1000
+            st = t_us & 0xFFFFFFFF if fd else None
+            tip = build_tip_position(protocol, nm, valid=True, counter=tip_c, sample_time_us=st,
+                                     sample_tag=0 if fd else t_us & 0xFFFF)
             amp = build_amplifier_status(protocol, 0.0, state=AmplifierState.ENABLED,
                                          fault_code=0, counter=amp_c)
             tip_c = next_counter(tip_c)
@@ -353,7 +356,8 @@ def main(argv=None) -> int:
                     "safety.innovation_limit_m=1.0", "safety.max_overrun_streak=100000",
                     "safety.heartbeat_timeout_s=10.0",
                     "safety.amp_tracking_tolerance_A=100.0",   # the peer reports 0 A
-                    "safety.latency_fault_margin_s=1.0"]   # its replies: no rod, no latency
+                    "safety.latency_fault_margin_s=1.0",   # its replies: no rod, no latency
+                    "safety.latency_error_limit_m=1.0"]
             cfg = load_config(sets=sets)
             sched = design_schedule(cfg)
             blocks = interleaved(cfg, sched, args.seconds, args.rounds, Path(tmp), rt)

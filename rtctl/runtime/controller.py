@@ -93,8 +93,16 @@ class LQGController:
         K = np.asarray(kf.K, dtype=float).reshape(-1, 1)
         self._H_row = np.asarray(kf.H, dtype=float).reshape(-1)
         self._F_shadow = F
-        self._A_shadow = F @ (np.eye(F.shape[0]) - K @ self._H_row.reshape(1, -1))
-        self._FK_shadow = (F @ K).reshape(-1)
+        ne = F.shape[0]
+        # one product a cycle: [s'; φ] = M [s; w], M = [[F (I − K H), F K], [−H, 1]]
+        M = np.zeros((ne + 1, ne + 1))
+        M[:ne, :ne] = F @ (np.eye(ne) - K @ self._H_row.reshape(1, -1))
+        M[:ne, ne] = (F @ K).reshape(-1)
+        M[ne, :ne] = -self._H_row
+        M[ne, ne] = 1.0
+        self._M_shadow = M
+        self._z_shadow = np.zeros(ne + 1)
+        self._out_shadow = np.zeros(ne + 1)
         self._pending = (-1, None)                     # (j, ν) of this cycle's correct()
         self.reset()
 
@@ -158,11 +166,12 @@ class LQGController:
         if nu is None or not 0 <= j < len(self.v_nominal):
             self._shadow = self._F_shadow @ s
             return
-        w = -self.v_nominal[j]
-        phi = w - float(self._H_row @ s)
-        s = self._A_shadow @ s                  # F (I − K H) s + F K w = F (s + K φ)
-        s += self._FK_shadow * w
-        self._shadow = s
+        z, out = self._z_shadow, self._out_shadow
+        z[:-1] = s
+        z[-1] = -self.v_nominal[j]              # w
+        np.dot(self._M_shadow, z, out=out)      # F (I − K H) s + F K w = F (s + K φ); φ
+        phi = float(out[-1])
+        self._shadow = out[:-1].copy()
         lam = self._lat_forget
         self._s_nu_phi = lam * self._s_nu_phi + nu * phi
         self._s_phi_phi = lam * self._s_phi_phi + phi * phi
