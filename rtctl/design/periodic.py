@@ -104,23 +104,35 @@ class Solved:
     resp: object
     report: SolveReport
     r_true: np.ndarray
+    u_lin: np.ndarray
 
 
 def solve_window(cfg: Config, parts: Parts, kind: str, t: np.ndarray, r_of_t,
-                 progress=None) -> Solved:
+                 progress=None, warm=None) -> Solved:
     """The nonlinear (or linear) schedule over the window t for r(t) = r_of_t(t), solved
-    against r(t + τ_c) (the command delay, `rtctl.design.lqg`)."""
+    against r(t + τ_c) (the command delay, `rtctl.design.lqg`).
+
+    `warm`: a solved window of a neighbouring problem to start from instead of the linear
+    schedule: its u mapped by angle (`(solved, its t, speed ratio over ours)`), plus the
+    linear schedule's difference between the two references (same grid only)."""
     r_true = r_of_t(t)
     tc = parts.tm.command_delay_s
     r = r_of_t(t + tc) if tc else r_true
     u_lin, _ = linear_tracking_schedule(parts.lq, r, parts.P)
     if kind == "linear":
         return Solved(u_lin, parts.model.respond(u_lin),
-                      SolveReport(1, 0.0, 1, float("nan"), 0.0, True), r_true)
+                      SolveReport(1, 0.0, 1, float("nan"), 0.0, True), r_true, u_lin)
+    u0 = u_lin
+    if warm is not None:
+        prev, t_prev, ratio = warm
+        if ratio == 1.0 and t_prev.size == t.size:
+            u0 = prev.u + (u_lin - prev.u_lin)
+        else:
+            u0 = np.interp(t * ratio, t_prev, prev.u)
     tracker = NonlinearTracker(parts.model, Weights(cfg.design.Q, cfg.design.R, parts.P))
-    sol = tracker.solve(r, u_lin, tolerance=cfg.design.tolerance,
+    sol = tracker.solve(r, u0, tolerance=cfg.design.tolerance,
                         max_iterations=cfg.design.max_iterations, progress=progress)
-    return Solved(sol.u_A_per_m, sol.response, sol.report, r_true)
+    return Solved(sol.u_A_per_m, sol.response, sol.report, r_true, u_lin)
 
 
 def window_series(cfg: Config, parts: Parts, sol: Solved, t: np.ndarray, g_bar: float,
@@ -281,12 +293,20 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
     psi_out = np.arange(pl.ramp_out_points) * pl.dphi_rad
     theta_out = pl.ramp_out_start_rad()
 
-    def solve(sigma, shape, ramp_out):
+    warm: dict = {}                    # (section or "out") → the last solved window
+
+    def solve(sigma, shape, ramp_out, key):
         nonlocal gains, g_bar, longest
         t = _window_t(pl, sigma, ramp_out)
         t_out = theta_out / (pl.omega0_rad_per_s * sigma) if ramp_out else None
         r_fn = _r_fn(cfg, shape, sigma, t_out)
-        sol = solve_window(cfg, parts, kind, t, r_fn, progress)
+        start = None
+        if key in warm:                 # the same part at the previous speed: by angle
+            start = (warm[key][0], warm[key][1], sigma / warm[key][2])
+        elif isinstance(key, int) and key - 1 in warm:     # the previous section: + linear
+            start = (warm[key - 1][0], warm[key - 1][1], 1.0)
+        sol = solve_window(cfg, parts, kind, t, r_fn, progress, start)
+        warm[key] = (sol, t, sigma)
         solves.append(sol.report)
         _check_limits(cfg, sol.u)
         if gains is None:             # nominal speed, first section: the time-invariant gains
@@ -300,7 +320,7 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
     for sigma in sorted(pl.speeds, key=lambda x: abs(x - 1.0)):     # nominal first
         omega = pl.omega0_rad_per_s * sigma
         for sec in range(n_sec):
-            t, sol, rows = solve(sigma, prof.sections[sec].radius_m, single)
+            t, sol, rows = solve(sigma, prof.sections[sec].radius_m, single, sec)
             kept = resample_orbit(rows, t, omega, pl.phi_switch_rad, pl.n_theta)
             again = resample_orbit(rows, t, omega, pl.phi_switch_rad + TWO_PI, pl.n_theta)
             residuals.append(_residual(kept, again, sigma, sec))
@@ -310,7 +330,7 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
             if single:
                 ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
         if not single:
-            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True)
+            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True, "out")
             ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
     sp = list(pl.speeds)
     orbit_c = np.stack([_speed_coeffs([orbits[(x, k)] for x in sp], pl.band)
@@ -450,54 +470,79 @@ def _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains) -> dict:
 
 # ------------------------------------------------------------------------------- playback
 
+#: The in-memory playback tables refine the stored grid this many times (periodic cubic
+#: spline through the stored points) so that the loop interpolates linearly: the linear
+#: interpolation's h²|q″|/8 is then < 1 nm of tip for a 100 µm, 2-lobe part.
+PLAYBACK_REFINE = 4
+
+
+def _refine(c: np.ndarray, axis: int, periodic: bool) -> np.ndarray:
+    n = c.shape[axis]
+    x = np.arange(n + 1 if periodic else n, dtype=float)
+    if periodic:
+        c = np.concatenate([c, np.take(c, [0], axis=axis)], axis=axis)
+    sp = CubicSpline(x, c, axis=axis, bc_type="periodic" if periodic else "not-a-knot")
+    m = n * PLAYBACK_REFINE if periodic else (n - 1) * PLAYBACK_REFINE + 1
+    return sp(np.arange(m) / PLAYBACK_REFINE)
+
+
 class OrbitTable:
     """The per-cycle lookup of an orbit schedule (precomputed; no array allocation per call).
 
     `at(θ, σ, z)` returns a row (a reused numpy array; copy it to keep it) of `COLUMNS` then
-    x*: quadratic (three-point Lagrange, centred on the nearest grid point) in angle on the
-    orbit grid, quadratic in the speed ratio σ, blended along the axis z (m) with the
-    profile's smooth step. Valid while `in_band(σ)`. The angle interpolation's error is
-    ≈ h³|q‴|/(9√3), h the grid step (rad): < 1e-3 of the linear interpolation's h²|q″|/8 at
-    the default grid (8 points per design sample)."""
+    x*: linear in angle on the stored grid refined `PLAYBACK_REFINE` times (periodic cubic
+    spline), quadratic in the speed ratio σ, blended along the axis z (m) with the profile's
+    smooth step. One numpy product per call (two between sections). Valid while
+    `in_band(σ)`."""
 
     def __init__(self, coeffs: np.ndarray, section_z_m: np.ndarray, band: float) -> None:
-        c = np.asarray(coeffs, dtype=float)            # (sections, n_theta, 3, nq)
+        c = _refine(np.asarray(coeffs, dtype=float), 1, True)   # (sections, n, 3, nq)
         n_sec, n_th, _, nq = c.shape
-        prev, nxt = np.roll(c, 1, axis=1), np.roll(c, -1, axis=1)
-        trip = np.concatenate([prev, c, nxt], axis=2)   # rows i−1, i, i+1: (.., 9, nq)
+        pair = np.concatenate([c, np.roll(c, -1, axis=1)], axis=2)   # rows i, i+1: (.., 6, nq)
         if n_sec == 1:
-            trip = np.concatenate([trip, trip], axis=0)
-        self._trip = np.ascontiguousarray(trip)
+            pair = np.concatenate([pair, pair], axis=0)
+        # (n_theta, sections', 6, nq): sections k, k+1 at angle row i are one contiguous block
+        self._pair = np.ascontiguousarray(pair.transpose(1, 0, 2, 3))
         self._n = n_th
         self._per_rad = n_th / TWO_PI
         self._z = [float(z) for z in np.asarray(section_z_m).reshape(-1)] or [0.0]
         self._n_sec = n_sec
         self.band = float(band)
-        self._w = np.zeros(9)
+        self._w = np.zeros(6)
+        self._bw = np.zeros((2, 1))
+        self._w12 = np.zeros((2, 6))
+        self._w12_flat = self._w12.reshape(12)
+        self._nq = nq
         self._out = np.zeros(nq)
-        self._tmp = np.zeros(nq)
 
     def in_band(self, speed_ratio: float) -> bool:
         """True if the speed ratio lies in the designed band 1 ± reference.rpm_band."""
         return abs(speed_ratio - 1.0) <= self.band * (1.0 + 1e-9) + 1e-12
 
     def at(self, theta_rad: float, speed_ratio: float, axial_m: float = 0.0) -> np.ndarray:
-        x = (theta_rad % TWO_PI) * self._per_rad + 0.5
+        x = (theta_rad % TWO_PI) * self._per_rad
         i = int(x)
-        f = x - i - 0.5                      # −½ ≤ f < ½ from grid point i
+        f = x - i
         if i >= self._n:
-            i -= self._n
-        _weights(self._w, f, speed_ratio - 1.0)
+            i, f = 0, 0.0
+        g = 1.0 - f
+        d = speed_ratio - 1.0
+        dd = d * d
+        w = self._w
+        w[0] = g
+        w[1] = g * d
+        w[2] = g * dd
+        w[3] = f
+        w[4] = f * d
+        w[5] = f * dd
         if self._n_sec == 1:
-            np.dot(self._w, self._trip[0, i], out=self._out)
+            np.dot(w, self._pair[i, 0], out=self._out)
             return self._out
         k, b = self._blend(axial_m)
-        np.dot(self._w, self._trip[k, i], out=self._out)
-        if b > 0.0:
-            np.dot(self._w, self._trip[k + 1, i], out=self._tmp)
-            self._tmp -= self._out
-            self._tmp *= b
-            self._out += self._tmp
+        self._bw[0, 0] = 1.0 - b
+        self._bw[1, 0] = b
+        np.multiply(self._bw, w, out=self._w12)
+        np.dot(self._w12_flat, self._pair[i, k:k + 2].reshape(12, self._nq), out=self._out)
         return self._out
 
     def _blend(self, z: float) -> tuple[int, float]:
@@ -513,47 +558,35 @@ class OrbitTable:
         return k, s * s * (3.0 - 2.0 * s)
 
 
-def _weights(w: np.ndarray, f: float, d: float) -> None:
-    """The nine weights of rows (i−1, i, i+1) × (1, δ, δ²): three-point Lagrange at offset f
-    (grid steps from row i) times the speed powers."""
-    a = 0.5 * f * (f - 1.0)
-    b = 1.0 - f * f
-    c = 0.5 * f * (f + 1.0)
-    dd = d * d
-    w[0] = a
-    w[1] = a * d
-    w[2] = a * dd
-    w[3] = b
-    w[4] = b * d
-    w[5] = b * dd
-    w[6] = c
-    w[7] = c * d
-    w[8] = c * dd
-
-
 class RampTable:
-    """The ramp-in or ramp-out rows on their angle grid (angle since the ramp began, step
-    `step_rad`), quadratic in σ and in angle (as `OrbitTable`), held at the ends."""
+    """The ramp-in or ramp-out rows on their angle grid (angle since the ramp began, stored
+    step `step_rad`), refined and interpolated as `OrbitTable`; held at the ends."""
 
     def __init__(self, coeffs: np.ndarray, step_rad: float) -> None:
-        c = np.asarray(coeffs, dtype=float)            # (n, 3, nq)
+        c = _refine(np.asarray(coeffs, dtype=float), 0, False)      # (n, 3, nq)
         self.n = c.shape[0]
-        prev = np.concatenate([c[:1], c[:-1]])
         nxt = np.concatenate([c[1:], c[-1:]])
-        self._trip = np.ascontiguousarray(np.concatenate([prev, c, nxt], axis=1))
-        self.step_rad = float(step_rad)
+        self._pair = np.ascontiguousarray(np.concatenate([c, nxt], axis=1))
+        self.step_rad = float(step_rad) / PLAYBACK_REFINE
         self._out = np.zeros(c.shape[-1])
-        self._w = np.zeros(9)
+        self._w = np.zeros(6)
 
     def at(self, phi_rad: float, speed_ratio: float) -> np.ndarray:
         """The row at the angle since the ramp began (rad; held beyond the table's ends)."""
-        x = max(phi_rad, 0.0) / self.step_rad + 0.5
+        x = max(phi_rad, 0.0) / self.step_rad
         i = int(x)
-        f = x - i - 0.5
+        f = x - i
         if i >= self.n - 1:
             i, f = self.n - 1, 0.0
-        elif i == 0 and f < 0.0:
-            f = 0.0
-        _weights(self._w, f, speed_ratio - 1.0)
-        np.dot(self._w, self._trip[i], out=self._out)
+        g = 1.0 - f
+        d = speed_ratio - 1.0
+        dd = d * d
+        w = self._w
+        w[0] = g
+        w[1] = g * d
+        w[2] = g * dd
+        w[3] = f
+        w[4] = f * d
+        w[5] = f * dd
+        np.dot(w, self._pair[i], out=self._out)
         return self._out
