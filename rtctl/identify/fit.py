@@ -48,6 +48,9 @@ AT_BOUND = 1e-3
 #: Bootstrap blocks: training samples per block (0.1 s at 2 kHz).
 BLOCK_SAMPLES = 200
 Z95 = 1.959963984540054
+#: Stopping tolerances. The loop's shape leaves two valleys (M_R with b, H_c with c, |ρ| ≈
+#: 0.97): looser ones (1e-8 / 1e-10) stopped early along them, by 6 % in b (12 noise seeds).
+XTOL, FTOL = 1e-10, 1e-12
 
 
 class FitError(ValueError):
@@ -121,7 +124,7 @@ class Residual:
 def _solve(prob: Problem, x0: np.ndarray, weights=None, max_nfev: int | None = None):
     fun = Residual(prob, weights)
     return least_squares(fun, x0, bounds=(-BOUND, BOUND), x_scale=0.1, diff_step=1e-4,
-                         xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+                         xtol=XTOL, ftol=FTOL, gtol=FTOL, max_nfev=max_nfev)
 
 
 def run_start(task: tuple) -> StartResult:

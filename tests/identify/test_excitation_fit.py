@@ -60,12 +60,16 @@ def _synthetic(offsets, noise_m=2e-7, seed=5):
 def test_the_fit_finds_the_identifiable_combinations_of_a_known_truth():
     """Synthetic data from a finer model (256 H_c nodes, 8 substeps) with 0.2 µm noise: the
     combinations of the truth lie in their 95 % intervals, the validation residual is the
-    noise (≤ 1 % of the stroke by far)."""
+    noise (≤ 1 % of the stroke by far). Each combination within 4 of its standard deviations
+    (a 95 % interval misses 1 in 20 by design; 4 σ fails for a wrong σ or a real bias, by
+    chance ~1e-4 per combination)."""
     cfg, exc, truth, y, val = _synthetic(OFFSETS)
     res = fit(make_problem(cfg, exc.u_A_per_m, y, ~val), starts=2, workers=1)
     true_c = combinations(cfg, truth)
     for name, v in res.combos.items():
-        assert v["lo"] <= true_c[name] <= v["hi"], (name, v, true_c[name])
+        assert abs(v["value"] - true_c[name]) <= 4.0 * v["std"], (name, v, true_c[name])
+    for name in ("chi_m/M0", "stroke_gain_m", "rod_corner_per_s"):    # the sharp ones
+        assert res.combos[name]["std"] < 0.01 * abs(true_c[name])
     y_fit = ResponseModel(cfg, exc.u_A_per_m).tip_m(res.params)
     r = (y_fit - y)[val]
     assert np.sqrt(np.mean(r * r)) < 0.3e-6                 # noise 0.2 µm
