@@ -73,7 +73,14 @@ ORBIT_OVERSAMPLE = 8
 #: decays with the closed loop's fast poles, a few samples).
 TAIL_SAMPLES = 40
 COLUMNS = ("u_star_A_per_m", "y_star_m", "y_meas_star_m", "v_meas_star_m_per_s", "r_m",
-           "r_meas_m", "g_star_N_per_A_per_m", "du_ff_A_per_m", "M_star_A_per_m", "F_star_N")
+           "r_meas_m", "g_star_N_per_A_per_m", "du_ff_A_per_m", "M_star_A_per_m", "F_star_N",
+           "u_next_A_per_m", "u_next2_A_per_m", "g_next_N_per_A_per_m", "du_ff_next_A_per_m")
+#: Columns of the next cycles (j+1, j+2) at cycle j's angle, exact per design speed: what the
+#: loop sends (u*_{j+1}, its look-ahead u*_{j+2}) and divides the feedback by (g_{j+1}), from
+#: one lookup at the cycle's angle.
+NEXT = {"u_next_A_per_m": ("u_star_A_per_m", 1), "u_next2_A_per_m": ("u_star_A_per_m", 2),
+        "g_next_N_per_A_per_m": ("g_star_N_per_A_per_m", 1),
+        "du_ff_next_A_per_m": ("du_ff_A_per_m", 1)}
 COL = {name: i for i, name in enumerate(COLUMNS)}
 X0 = len(COLUMNS)            # x* starts at this column
 
@@ -156,10 +163,17 @@ def window_series(cfg: Config, parts: Parts, sol: Solved, t: np.ndarray, g_bar: 
 
 def series_rows(arrays: dict, dt_s: float) -> np.ndarray:
     """(T+1, nq) rows of `COLUMNS` then x*."""
-    cols = [np.asarray(arrays[c], dtype=float) for c in COLUMNS if c != "v_meas_star_m_per_s"]
-    y_meas = np.asarray(arrays["y_meas_star_m"], dtype=float)
-    v = np.gradient(y_meas, dt_s) if y_meas.size > 1 else np.zeros(1)
-    cols.insert(COL["v_meas_star_m_per_s"], v)
+    cols = []
+    for c in COLUMNS:
+        if c == "v_meas_star_m_per_s":
+            y_meas = np.asarray(arrays["y_meas_star_m"], dtype=float)
+            cols.append(np.gradient(y_meas, dt_s) if y_meas.size > 1 else np.zeros(1))
+        elif c in NEXT:
+            src, k = NEXT[c]
+            a = np.asarray(arrays[src], dtype=float)
+            cols.append(np.concatenate([a[k:], np.full(min(k, a.size), a[-1])]))
+        else:
+            cols.append(np.asarray(arrays[c], dtype=float))
     return np.column_stack(cols + [np.asarray(arrays["x_star"], dtype=float)])
 
 
@@ -590,3 +604,43 @@ class RampTable:
         w[5] = f * dd
         np.dot(w, self._pair[i], out=self._out)
         return self._out
+
+
+@dataclass(frozen=True)
+class Playback:
+    """What the angle-synchronous loop reads of an orbit schedule (`playback(sched)`).
+
+    Per cycle j at the measured angle since the start φ (rad, unwrapped; 0 at the index at
+    the start) and speed ratio σ = ω/ω0 (refuse to start / fault when not `in_band(σ)`):
+    - φ < phi_switch_rad: `ramp_in.at(φ, σ)`;
+    - then until the ramp-out: `orbit.at(φ, σ, z)`, z = feed_m_per_rev·φ/2π;
+    - the ramp-out begins at the first index crossing φ_o = 2πk at or after
+      t = duration_s − ramp_s and lasts ramp_s: `ramp_out.at(φ − φ_o, σ)`
+      (judge it with `reference_at_angle_m(..., ramp_out_start_s=<its start time>)`).
+    Each returns a reused row: `COL[name]` for `COLUMNS`, the 2N rod states x* from `X0`
+    (tip position at X0 + N − 1, velocity at X0 + 2N − 1); the K_fb and Kalman gains are the
+    schedule's arrays, one set for the whole part."""
+    orbit: OrbitTable
+    ramp_in: RampTable
+    ramp_out: RampTable
+    phi_switch_rad: float
+    feed_m_per_rev: float
+    ramp_s: float
+    band: float
+
+    def in_band(self, speed_ratio: float) -> bool:
+        return self.orbit.in_band(speed_ratio)
+
+
+def playback(sched) -> Playback:
+    """The playback tables of an orbit schedule (`rtctl.design.schedule.Schedule`, layout
+    "orbit"); raises ValueError for a time schedule."""
+    if getattr(sched, "layout", "time") != "orbit":
+        raise ValueError("a time schedule has no orbit: design it with reference.sync = "
+                         "\"angle\"")
+    o = sched.meta["orbit"]
+    step = float(o["ramp_step_rad"])
+    return Playback(OrbitTable(sched.orbit_coeffs, sched.section_z_m, o["rpm_band"]),
+                    RampTable(sched.ramp_in_coeffs, step), RampTable(sched.ramp_out_coeffs, step),
+                    float(o["phi_switch_rad"]), float(o["feed_m_per_rev"]), float(o["ramp_s"]),
+                    float(o["rpm_band"]))

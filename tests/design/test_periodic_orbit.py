@@ -19,6 +19,7 @@ from rtctl.design.periodic import (
     design_parts,
     plan,
     play,
+    playback,
     solve_window,
 )
 from rtctl.design.pipeline import design_schedule
@@ -60,6 +61,15 @@ def test_the_orbit_reproduces_the_time_schedule_over_the_periodic_window(pair):
     du = np.max(np.abs(rows[:, COL["u_star_A_per_m"]] - u)) / np.max(np.abs(u))
     on_grid = ref.rpm == 3000.0
     assert du <= (1e-5 if on_grid else 1e-3)
+    idx = np.nonzero(win)[0]
+    # the tangent gain jumps where the hysteresis turns: between samples it is interpolated
+    # across the jump (it only scales the feedback force into field)
+    for name, src, k, off in (("u_next_A_per_m", "u_star_A_per_m", 1, 1e-3),
+                              ("u_next2_A_per_m", "u_star_A_per_m", 2, 1e-3),
+                              ("g_next_N_per_A_per_m", "g_star_N_per_A_per_m", 1, 0.05)):
+        want = ts.arrays[src][idx + k]
+        assert np.max(np.abs(rows[:, COL[name]] - want)) <= (
+            1e-5 if on_grid else off) * np.max(np.abs(want))
     for name in ("y_star_m", "y_meas_star_m", "r_m"):
         assert np.max(np.abs(rows[:, COL[name]] - ts.arrays[name][win])) <= (
             1e-9 if on_grid else TIP_TOLERANCE_M / 2)
@@ -147,6 +157,13 @@ def test_the_design_does_not_grow_with_the_part(tmp_path):
     assert abs(na - nb) < 2000
     loaded = load_schedule(tmp_path / "600.0.schedule")
     assert loaded.content_hash == b.content_hash and loaded.layout == "orbit"
+    pb = playback(loaded)
+    assert pb.in_band(1.0) and not pb.in_band(1.001)          # band 0: the nominal speed only
+    c = loaded.orbit_coeffs
+    np.testing.assert_allclose(pb.orbit.at(0.0, 1.0), c[0, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(pb.ramp_in.at(0.0, 1.0), loaded.ramp_in_coeffs[0, 0], atol=1e-9)
+    with pytest.raises(ValueError, match="time schedule has no orbit"):
+        playback(design_schedule(_cfg(duration_s=0.2)))
     with pytest.raises(LayoutError, match=r"orbit\) schedule: it has no time series"):
         _ = loaded.u_star_A_per_m
     assert not hasattr(loaded, "y_star_m")
