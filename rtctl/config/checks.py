@@ -82,6 +82,20 @@ def check_wire(cfg: Config) -> None:
     check_sync_design(cfg)
 
 
+#: python-can interfaces that carry frames without a CAN wire (in-process, UDP, a websocket):
+#: a frame's arrival does not wait for its bits, so its wire time is 0 for ages and latencies.
+NO_WIRE_INTERFACES = ("virtual", "udp_multicast", "remote")
+
+
+def wire_time_s(c, length_bytes: int, is_fd: bool) -> float:
+    """Worst-case wire time (s) of a frame on the configured bus; 0 where frames travel
+    without a CAN wire (NO_WIRE_INTERFACES)."""
+    if c.interface in NO_WIRE_INTERFACES:
+        return 0.0
+    data = c.data_bitrate if is_fd else c.bitrate
+    return frame_time_s(length_bytes, is_fd, float(c.bitrate), float(data))
+
+
 def check_sync_design(cfg: Config) -> None:
     """Sync mode fixes the latencies (docs/protocol.md, Sync mode): the command lands one
     period later and the sample is one period old (less the Sync frame's wire time, plus
@@ -91,8 +105,7 @@ def check_sync_design(cfg: Config) -> None:
     if not c.sync:
         return
     period_s = 1.0 / cfg.loop.rate_hz
-    wire_s = 0.0 if c.interface == "virtual" else frame_time_s(
-        SYNC_LENGTH_BYTES, c.fd, float(c.bitrate), float(c.data_bitrate if c.fd else c.bitrate))
+    wire_s = wire_time_s(c, SYNC_LENGTH_BYTES, c.fd)
     want = {"design.delay_s": period_s,
             "design.sensor_delay_s": period_s - wire_s + c.sensor_conversion_s}
     for key, value in want.items():

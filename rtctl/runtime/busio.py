@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
+from rtctl.config.checks import wire_time_s
 from rtctl.config.schema import CanConfig
 from rtctl.protocol import (
     LOOKAHEAD_CAPACITY,
@@ -38,7 +39,6 @@ from rtctl.protocol import (
     nonblocking_poll,
     time_us_from_ns,
 )
-from rtctl.protocol.busload import frame_time_s
 from rtctl.runtime.safety import Request
 from rtctl.runtime.timing import OffsetFilter, SyncAges
 
@@ -69,11 +69,9 @@ class BusInputs:
 
 def wire_time_ns(can_cfg: CanConfig, length_bytes: int, is_fd: bool) -> int:
     """Worst-case wire time (ns) of a frame on the configured bus; 0 on python-can's
-    in-process `virtual` bus, where a frame arrives the instant it is sent."""
-    if can_cfg.interface == "virtual":
-        return 0
-    data = can_cfg.data_bitrate if is_fd else can_cfg.bitrate
-    return round(frame_time_s(length_bytes, is_fd, can_cfg.bitrate, data) * 1e9)
+    in-process `virtual` bus and the other transports without a CAN wire
+    (`rtctl.config.checks.NO_WIRE_INTERFACES`), where a frame does not wait for its bits."""
+    return round(wire_time_s(can_cfg, length_bytes, is_fd) * 1e9)
 
 
 class BusIO:
