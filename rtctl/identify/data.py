@@ -81,10 +81,15 @@ def controller_log_path(path: str | Path) -> Path:
 
 
 def _segment_of(segments, j: int) -> str:
+    """Where sample j lies: "segment X", "the join after X" or "the lead-in before X"."""
+    prev = None
     for s in segments:
         if s.start <= j < s.stop:
-            return s.name
-    return "between segments"
+            return f"segment {s.name}"
+        if j < s.start:
+            return f"the join after {prev.name}" if prev else f"the lead-in before {s.name}"
+        prev = s
+    return f"the tail after {prev.name}" if prev else "the session"
 
 
 def _segments(log_path: Path, schedule_hash: str, steps: int) -> tuple[Segment, ...]:
@@ -136,6 +141,12 @@ def load_fit_data(path: str | Path) -> FitData:
 
 def _check_records(log_path, c, run, j, segments, cfg, events) -> None:
     where = str(log_path)
+    faulted = np.flatnonzero((run["state"] == LoopState.FAULT) | (run["fault_flags"] != 0))
+    if faulted.size or np.any(c["state"] == LoopState.FAULT):
+        k = int(j[faulted[0]]) if faulted.size else int(j.max())
+        cause = next((e.cause for e in events if e.to_state == LoopState.FAULT), "fault")
+        raise DataError(f"{where}: the session faulted in {_segment_of(segments, k)} "
+                        f"({cause}): the data after it are not the excitation's")
     dropped = int(c["dropped_records"].max()) if c.size else 0
     if dropped:
         raise DataError(f"{where}: the recorder dropped {dropped} records: samples are "
@@ -143,19 +154,13 @@ def _check_records(log_path, c, run, j, segments, cfg, events) -> None:
     gaps = np.flatnonzero(np.diff(j) != 1)
     if j[0] != 0 or gaps.size:
         at = int(j[gaps[0]]) + 1 if gaps.size else 0
-        raise DataError(f"{where}: dropped samples in segment {_segment_of(segments, at)} "
+        raise DataError(f"{where}: dropped samples in {_segment_of(segments, at)} "
                         f"(schedule index {at}: skipped cycles); record the excitation "
                         f"again on a quieter machine")
-    faulted = np.flatnonzero((run["state"] == LoopState.FAULT) | (run["fault_flags"] != 0))
-    if faulted.size or np.any(c["state"] == LoopState.FAULT):
-        k = int(j[faulted[0]]) if faulted.size else int(j.max())
-        cause = next((e.cause for e in events if e.to_state == LoopState.FAULT), "fault")
-        raise DataError(f"{where}: the session faulted in segment {_segment_of(segments, k)} "
-                        f"({cause}): the data after it are not the excitation's")
     stale = np.flatnonzero((run["flags"] & FLAG_SENSOR_FRESH) == 0)
     if stale.size:
         k = int(j[stale[0]])
-        raise DataError(f"{where}: dropped samples in segment {_segment_of(segments, k)}: "
+        raise DataError(f"{where}: dropped samples in {_segment_of(segments, k)}: "
                         f"{stale.size} cycles had no fresh sensor frame (first at schedule "
                         f"index {k})")
     live = j < j.max()
@@ -164,7 +169,7 @@ def _check_records(log_path, c, run, j, segments, cfg, events) -> None:
                                                                               1.0))
     if clamp.size:
         k = int(j[live][clamp[0]])
-        raise DataError(f"{where}: saturated in segment {_segment_of(segments, k)}: the "
+        raise DataError(f"{where}: saturated in {_segment_of(segments, k)}: the "
                         f"current or slew limit clamped {clamp.size} commands; lower the "
                         f"excitation or raise actuator.current_limit_A / slew_limit_A_per_s")
     s = cfg.safety
@@ -172,7 +177,7 @@ def _check_records(log_path, c, run, j, segments, cfg, events) -> None:
     out = np.flatnonzero((y < s.envelope_min_m) | (y > s.envelope_max_m))
     if out.size:
         k = int(j[out[0]])
-        raise DataError(f"{where}: saturated in segment {_segment_of(segments, k)}: the tip "
+        raise DataError(f"{where}: saturated in {_segment_of(segments, k)}: the tip "
                         f"left the safety envelope")
 
 

@@ -57,6 +57,7 @@ def _check(cfg, c, events, segments):
 
 @pytest.mark.parametrize("damage, reason", [
     ("dropped", "dropped 3 records"), ("gap", "dropped samples in segment minor-1"),
+    ("gap-join", "dropped samples in the join after minor-0"),
     ("fault", "faulted in segment band"), ("stale", "dropped samples in segment major"),
     ("clamp", "saturated in segment minor-2"), ("envelope", "saturated in segment validation"),
 ])
@@ -71,6 +72,8 @@ def test_bad_data_is_refused_naming_segment_and_reason(session, damage, reason):
         c["dropped_records"][-1] = 3
     elif damage == "gap":
         c = c[j != seg["minor-1"].start + 5]
+    elif damage == "gap-join":
+        c = c[j != seg["minor-1"].start - 2]
     elif damage == "fault":
         c["fault_flags"][j == seg["band"].start + 2] = 1
     elif damage == "stale":
