@@ -186,7 +186,10 @@ class Emulator:
                                self.plant.node_offsets_ns, self.t0_ns)
         self._spindle_rng = np.random.default_rng(spindle_seed_sequence(ps.seed))
         self.spindle_state = self.spindle.initial(self._spindle_rng)
-        self._spindle_steps = not self.spindle.ideal or truth_log is not None
+        # the ideal spindle is a closed form of time: no state to step (its truth log gets
+        # `ideal_period`); any other is stepped every period
+        self._spindle_steps = not self.spindle.ideal
+        self._ideal_log = self.spindle.ideal and truth_log is not None
         self._wander_z = np.empty(0)
         self._wander_i = 0
         self._runout = self.spindle.runout_m != 0.0
@@ -237,7 +240,7 @@ class Emulator:
         """One sensor reading (nm, saturated) with runout, noise, latency and quantization."""
         y = self._tip_at_latency()
         if self._runout:
-            y -= self.spindle.runout_at(self.spindle_reading(), self._latency_s)
+            y -= self.spindle.runout_at(self.spindle_state, self.state.t_ns, self._latency_s)
         sigma = self._noise_m
         if mask & _B["noise_burst"]:
             sigma = float(np.hypot(sigma, NOISE_BURST_RMS_M))
@@ -296,14 +299,14 @@ class Emulator:
         sample_us = time_us_from_ns(t_ns)            # the sampling instant
         tag = self._sync_tag if self.sync else sample_us & 0xFFFF
         if self._fd:
-            count, revolution = self.spindle.encoder(self.spindle_reading())
+            count, revolution = self.spindle.encoder_at(self.spindle_state, self.state.t_ns)
             return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag,
                                           sample_us, count, revolution))
         return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag))
 
     def _send_angle(self, t_ns: int) -> None:
         """The classic SpindleAngle frame of the sample at t_ns (encoder latched at t_ns)."""
-        count, revolution = self.spindle.encoder(self.spindle_reading())
+        count, revolution = self.spindle.encoder_at(self.spindle_state, self.state.t_ns)
         tag = self._sync_tag if self.sync else time_us_from_ns(t_ns) & 0xFFFF
         self._angle_counter = counter = (self._angle_counter + 1) & 0xF
         enc = self._angle_enc
@@ -473,9 +476,11 @@ class Emulator:
             hist[(i + m) % hist.size] = self.state.x[self._tip_index]
         self._g += m
         spindle = None
-        if self._spindle_steps:
-            self.spindle_state, spindle = self.spindle.step(self.spindle_state,
-                                                            self._draw_wander())
+        if self._ideal_log:
+            spindle = self.spindle.ideal_period(t_ns)
+        elif self._spindle_steps:
+            self.spindle_state, spindle = self.spindle.period(self.spindle_state,
+                                                              self._draw_wander())
         if self.truth_log is not None:
             self.truth_log.append(self._cycle, t_ns, samples, mask, spindle)
         self._cycle += 1

@@ -25,6 +25,15 @@ from period to period as whole revolutions plus a fraction, so no rounding accum
 with the ideal spindle θ = ω0 τ exactly (to the last bits of one product). The state holds the
 revolution count as an integer and the angle within the revolution as a fraction.
 
+Per control period the emulator computes only scalars (`Spindle.period`: a few flops): the
+revolution at the period start as whole + fraction, the speed there, its rate of change over
+the period and the kink of a speed step inside it (`SpindlePeriod`), from which
+`expand_periods` gives the angle, revolution, speed and runout at every substep node of a
+whole batch of periods at once (the truth log's encoder calls it; the angle is exactly the
+integral above: over a period ω is linear in time, plus the step's kink, so θ is quadratic
+plus a ramp after the kink; two steps inside one control period are merged at the first's
+instant there, and exact again from the next period on).
+
 Encoder: plant_sim.encoder_counts = N counts per revolution, count = floor(N θ/2π) mod N, and
 an index once per revolution (the revolution number, which the bus carries modulo 256).
 
@@ -104,6 +113,25 @@ class SpindleSamples(NamedTuple):
     runout_m: np.ndarray           # ρ cos(θ + φ0)
 
 
+class SpindlePeriod(NamedTuple):
+    """One control period of the spindle in scalars (what the truth log stores per period;
+    `Spindle.period` gives a plain tuple in this field order, a NamedTuple costs ~1 µs):
+    the revolution at the period start t_k (whole, fraction in [0, 1)), ω(t_k) (rad/s), dω/dt
+    over the period (rad/s²), a speed step's instant after t_k (s; inf: none) and size (rad/s),
+    and ρ (m). ω(t_k + o) = speed + accel·o + kink_speed·[o ≥ kink_s]."""
+    whole: float
+    fraction: float
+    speed_rad_per_s: float
+    accel_rad_per_s2: float
+    kink_s: float
+    kink_speed_rad_per_s: float
+    runout_m: float
+
+
+#: A period without a spindle (a writer with none): NaN, read as "not recorded".
+NO_SPINDLE_PERIOD = SpindlePeriod(math.nan, math.nan, math.nan, 0.0, math.inf, 0.0, 0.0)
+
+
 class SpindleReading(NamedTuple):
     """The spindle at one instant: revolution number, fraction of the revolution [0, 1),
     speed (rad/s)."""
@@ -112,35 +140,53 @@ class SpindleReading(NamedTuple):
     speed_rad_per_s: float
 
 
+def expand_periods(periods: np.ndarray, offsets_s: np.ndarray) -> SpindleSamples:
+    """The node values of k periods at once: `periods` (k, 7) rows of `SpindlePeriod`,
+    `offsets_s` the m node offsets from each period's start (s); arrays of k·m, period by
+    period. A row of NO_SPINDLE_PERIOD gives NaN angle and speed, revolution −1, runout 0."""
+    p = np.asarray(periods, dtype=float).reshape(-1, len(SpindlePeriod._fields))
+    o = np.asarray(offsets_s, dtype=float)[None, :]
+    whole, frac, w, acc, kink, dw, rho = (p[:, i:i + 1] for i in range(7))
+    after = np.maximum(0.0, o - kink)                       # inf kink: 0
+    turned = w * o + 0.5 * acc * o * o + dw * after         # rad since the period start
+    revs = frac + turned / TWO_PI
+    extra = np.floor(revs)
+    angle = (revs - extra) * TWO_PI
+    revolution = whole + extra
+    speed = w + acc * o + np.where(o >= kink, dw, 0.0)
+    runout = rho * np.cos(angle + RUNOUT_PHASE_RAD)
+    missing = np.isnan(whole)
+    if missing.any():
+        rows = np.broadcast_to(missing, angle.shape)
+        revolution = np.where(rows, -1.0, revolution)
+        runout = np.where(rows, 0.0, runout)
+    return SpindleSamples(angle.ravel(), revolution.ravel(), speed.ravel(), runout.ravel())
+
+
 class Spindle:
-    """Frozen structure for one control period; pure `step(state, z)`."""
+    """Frozen structure for one control period; pure `period(state, z)` (scalars) and
+    `step(state, z)` (the period's node values, `expand_periods` of one period)."""
 
     def __init__(self, params: SpindleParams, period_ns: int, node_offsets_ns,
                  t0_ns: int = 0) -> None:
         p = self.params = params
         self.period_ns = int(period_ns)
         self.t0_ns = int(t0_ns)
-        self._offsets_ns = np.asarray(node_offsets_ns, dtype=np.int64)
-        self._offsets_s = self._offsets_ns * 1e-9
+        self.offsets_s = np.asarray(node_offsets_ns, dtype=np.int64) * 1e-9
+        self.offsets_s.flags.writeable = False
         self._period_s = self.period_ns * 1e-9
         self._nu = p.rev_per_s
         self._omega0 = TWO_PI * p.rev_per_s
-        self._steps = tuple((int(t), float(s)) for t, s in p.steps)
+        self._steps = tuple(sorted((int(t), float(s)) for t, s in p.steps))
         self._wanders = p.wander > 0.0
         a = math.exp(-self._period_s / p.wander_time_s) if self._wanders else 0.0
         self._a = a
         self._b = p.wander * math.sqrt(max(0.0, 1.0 - a * a))
-        # ∫ w over [t_k, t_k + o] for w linear from w_k to w_{k+1}: w_k o + (w_{k+1} − w_k) o²/2Δ
-        self._half_sq = self._offsets_s ** 2 / (2.0 * self._period_s)
         self.ideal = p.ideal
         self._ideal_rate = self._nu * 1e-9            # rev per ns of the ideal spindle
-        n = self._offsets_ns.size
-        self._ideal_speed = np.full(n, self._omega0)
-        self._ideal_speed.flags.writeable = False
-        self._zeros = np.zeros(n)
-        self._zeros.flags.writeable = False
         self.runout_m = p.runout_m
         self.encoder_counts = p.encoder_counts
+        self._ideal_tail = (self._omega0, 0.0, math.inf, 0.0, self.runout_m)
 
     def initial(self, rng: np.random.Generator | None = None) -> SpindleState:
         """At t0: θ = 0 (the index), w drawn from its stationary law N(0, σ²)."""
@@ -148,36 +194,43 @@ class Spindle:
         return SpindleState(self.t0_ns, w0, 0, 0.0)
 
     # ------------------------------------------------------------- closed forms
-    def deterministic_rev(self, t_ns: np.ndarray | int) -> np.ndarray | float:
-        """R_det(t) (revolutions since t0) at integer times t_ns (module docstring)."""
+    def deterministic_rev(self, t_ns: int) -> float:
+        """R_det(t) (revolutions since t0) at the integer time t_ns (module docstring)."""
         p = self.params
-        tau = (np.asarray(t_ns, dtype=np.int64) - self.t0_ns) * 1e-9
+        tau = (t_ns - self.t0_ns) * 1e-9
         rel = (1.0 + p.speed_error) * tau
         if p.ramp_per_s:
-            rel = rel + 0.5 * p.ramp_per_s * tau * tau
+            rel += 0.5 * p.ramp_per_s * tau * tau
         for t_i, s_i in self._steps:
-            rel = rel + s_i * np.maximum(0.0, (np.asarray(t_ns, dtype=np.int64) - t_i) * 1e-9)
+            if t_ns > t_i:
+                rel += s_i * ((t_ns - t_i) * 1e-9)
         return self._nu * rel
 
-    def relative_speed(self, t_ns: np.ndarray | int, wander: np.ndarray | float) -> np.ndarray:
-        """ω/ω0 at t_ns for the wander values there."""
+    def relative_speed(self, t_ns: int, wander: float) -> float:
+        """ω/ω0 at t_ns for the wander there (a step counts from its instant on)."""
         p = self.params
-        t = np.asarray(t_ns, dtype=np.int64)
-        rel = 1.0 + p.speed_error + wander + p.ramp_per_s * (t - self.t0_ns) * 1e-9
+        rel = 1.0 + p.speed_error + wander + p.ramp_per_s * ((t_ns - self.t0_ns) * 1e-9)
         for t_i, s_i in self._steps:
-            rel = rel + s_i * (t >= t_i)
+            if t_ns >= t_i:
+                rel += s_i
         return rel
 
-    def reading(self, state: SpindleState, t_ns: int | None = None) -> SpindleReading:
-        """The spindle at state.t_ns (what the encoder latches there); the ideal spindle, a
-        closed form of time alone, at any t_ns given (its state need not be stepped)."""
-        t = state.t_ns if t_ns is None or not self.ideal else int(t_ns)
+    def _revs(self, state: SpindleState, t_ns: int | None) -> tuple[int, float, float]:
+        """(whole revolutions, fraction, ω) at state.t_ns (the ideal spindle: at t_ns when
+        given, a closed form of time alone whose state need not be stepped)."""
         if self.ideal:
+            t = state.t_ns if t_ns is None else t_ns
             whole, frac = divmod((t - self.t0_ns) * self._ideal_rate, 1.0)
-            return SpindleReading(int(whole), frac, self._omega0)
-        whole, frac = divmod(float(self.deterministic_rev(t)) + state.wander_frac, 1.0)
-        speed = self._omega0 * float(self.relative_speed(t, state.wander))
-        return SpindleReading(int(whole) + state.wander_whole, frac, speed)
+            return int(whole), frac, self._omega0
+        t = state.t_ns
+        whole, frac = divmod(self.deterministic_rev(t) + state.wander_frac, 1.0)
+        return (int(whole) + state.wander_whole, frac,
+                self._omega0 * self.relative_speed(t, state.wander))
+
+    def reading(self, state: SpindleState, t_ns: int | None = None) -> SpindleReading:
+        """The spindle at state.t_ns (what the encoder latches there); the ideal spindle at
+        any t_ns given (`_revs`)."""
+        return SpindleReading(*self._revs(state, t_ns))
 
     def encoder(self, reading: SpindleReading) -> tuple[int, int]:
         """(count, revolution mod REVOLUTION_MODULUS) of a reading: count = floor(N·fraction)
@@ -186,44 +239,59 @@ class Spindle:
         count = min(int(reading.fraction * n), n - 1)
         return count, reading.revolution % REVOLUTION_MODULUS
 
+    def encoder_at(self, state: SpindleState, t_ns: int | None = None) -> tuple[int, int]:
+        """`encoder(reading(state, t_ns))` without the reading's object (the hot path)."""
+        if self.ideal and t_ns is not None:
+            whole, frac = divmod((t_ns - self.t0_ns) * self._ideal_rate, 1.0)
+            whole = int(whole)
+        else:
+            whole, frac, _ = self._revs(state, t_ns)
+        n = self.encoder_counts
+        return min(int(frac * n), n - 1), whole % REVOLUTION_MODULUS
+
+    def ideal_period(self, t_ns: int) -> tuple:
+        """The ideal spindle's period from t_ns in scalars (`period` without a state: the
+        ideal spindle has none but time; the hot path of a truth log's emulator)."""
+        whole, frac = divmod((t_ns - self.t0_ns) * self._ideal_rate, 1.0)
+        return (whole, frac) + self._ideal_tail
+
     # ------------------------------------------------------------- the period
-    def step(self, state: SpindleState, z: float = 0.0) -> tuple[SpindleState, SpindleSamples]:
+    def period(self, state: SpindleState, z: float = 0.0) -> tuple[SpindleState, tuple]:
         """Advance one control period from state.t_ns with the wander's draw z (standard
-        normal; unused without wander). Pure."""
+        normal; unused without wander): the new state and the period's scalars (a plain
+        tuple in `SpindlePeriod`'s order). Pure."""
         t_ns = state.t_ns
         t_next = t_ns + self.period_ns
-        if self.ideal:
-            revs = ((t_ns - self.t0_ns) + self._offsets_ns) * self._ideal_rate
-            whole = np.floor(revs)
-            angle = (revs - whole) * TWO_PI
+        whole, frac, speed = self._revs(state, None)
+        if self.ideal:                   # nothing changes but time
             return (SpindleState(t_next, 0.0, 0, 0.0),
-                    SpindleSamples(angle, whole, self._ideal_speed, self._runout(angle)))
+                    (float(whole), frac, speed, 0.0, math.inf, 0.0, self.runout_m))
         w0 = state.wander
         w1 = self._a * w0 + self._b * z if self._wanders else 0.0
-        nodes = t_ns + self._offsets_ns
-        revs = self.deterministic_rev(nodes) + state.wander_frac
-        if self._wanders:
-            revs = revs + self._nu * (w0 * self._offsets_s + (w1 - w0) * self._half_sq)
-        whole = np.floor(revs)
-        angle = (revs - whole) * TWO_PI
-        whole += state.wander_whole
-        wander_nodes = w0 + (w1 - w0) * (self._offsets_s / self._period_s)
-        speed = self._omega0 * self.relative_speed(nodes, wander_nodes)
-        # the wander's revolutions over the whole period, carried as whole + fraction
+        p = self.params
+        accel = self._omega0 * (p.ramp_per_s + (w1 - w0) / self._period_s)
+        kink, dw = math.inf, 0.0
+        for t_i, s_i in self._steps:
+            if t_ns < t_i < t_next:
+                if kink == math.inf:
+                    kink = (t_i - t_ns) * 1e-9
+                dw += self._omega0 * s_i
+        # the wander's revolutions over the period (∫ of the linear w), carried whole + fraction
         carry_whole, carry_frac = divmod(state.wander_frac
                                          + self._nu * 0.5 * (w0 + w1) * self._period_s, 1.0)
         new = SpindleState(t_next, w1, state.wander_whole + int(carry_whole), carry_frac)
-        return new, SpindleSamples(angle, whole, speed, self._runout(angle))
+        return new, (float(whole), frac, speed, accel, kink, dw, self.runout_m)
 
-    def _runout(self, angle_rad: np.ndarray) -> np.ndarray:
-        if self.runout_m == 0.0:
-            return self._zeros
-        return self.runout_m * np.cos(angle_rad + RUNOUT_PHASE_RAD)
+    def step(self, state: SpindleState, z: float = 0.0) -> tuple[SpindleState, SpindleSamples]:
+        """`period` and its node values (`expand_periods`). Pure."""
+        new, per = self.period(state, z)
+        return new, expand_periods(np.array([per]), self.offsets_s)
 
-    def runout_at(self, reading: SpindleReading, lag_s: float = 0.0) -> float:
-        """ρ cos(θ(t − lag) + φ0) for the reading at t, θ(t − lag) ≈ θ(t) − ω(t)·lag (the
-        sensor's latency: its error is ω̇ lag²/2, nothing at a steady speed)."""
+    def runout_at(self, state: SpindleState, t_ns: int | None = None,
+                  lag_s: float = 0.0) -> float:
+        """ρ cos(θ(t − lag) + φ0) at t = state.t_ns (ideal: t_ns), θ(t − lag) ≈ θ(t) − ω(t)·lag
+        (the sensor's latency: its error is ω̇ lag²/2, nothing at a steady speed)."""
         if self.runout_m == 0.0:
             return 0.0
-        theta = TWO_PI * reading.fraction - reading.speed_rad_per_s * lag_s
-        return self.runout_m * math.cos(theta + RUNOUT_PHASE_RAD)
+        _, frac, speed = self._revs(state, t_ns)
+        return self.runout_m * math.cos(TWO_PI * frac - speed * lag_s + RUNOUT_PHASE_RAD)

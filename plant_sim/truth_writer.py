@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from plant_sim.plant import PeriodSamples
-from plant_sim.spindle import SpindleSamples
-from plant_sim.truthlog import TruthLayout, TruthLog, no_spindle, period_dtype
+from plant_sim.spindle import NO_SPINDLE_PERIOD, SpindlePeriod
+from plant_sim.truthlog import TruthLayout, TruthLog, period_dtype
 from rtctl.recording.ring import Ring
 from rtctl.recording.status import RecorderPhase, SharedStatus
 from rtctl.recording.writer_process import (
@@ -123,30 +123,20 @@ class TruthRingSink:
         self._void = self._one[0]                    # a view of the buffer: push copies it
         self._ints = self._one.view(np.int64)        # cycle, t_ns, fault_mask, floats …
         self._floats = self._one["samples"][0]       # (fields, substeps) view
-        n = len(PeriodSamples._fields)
-        self._plant_rows = self._floats[:n]
-        self._spindle_rows = self._floats[n:]
-        self._none = no_spindle(substeps)
-        self._spindle_rows[...] = self._none
-        self._spindle_set = False
+        self._spindle = self._one["spindle"][0]      # (7,) view
         if self._ring.dtype != self._one.dtype:
             raise ValueError("ring dtype is not the truth period record")
 
     def append(self, cycle: int, t_ns: int, samples: PeriodSamples, fault_mask: int,
-               spindle: SpindleSamples | None = None) -> bool:
-        """Copy one period (and the spindle's samples; None: not recorded) into the ring;
-        False (and counted) if the ring was full."""
+               spindle: SpindlePeriod | None = None) -> bool:
+        """Copy one period (and the spindle's; None: not recorded) into the ring; False (and
+        counted) if the ring was full."""
         ints = self._ints
         ints[0] = cycle
         ints[1] = t_ns
         ints[2] = fault_mask
-        self._plant_rows[...] = samples
-        if spindle is not None:
-            self._spindle_rows[...] = spindle
-            self._spindle_set = True
-        elif self._spindle_set:
-            self._spindle_rows[...] = self._none
-            self._spindle_set = False
+        self._floats[...] = samples
+        self._spindle[...] = NO_SPINDLE_PERIOD if spindle is None else spindle
         return self._ring.push(self._void)
 
     def close(self) -> None:

@@ -20,10 +20,12 @@ process of `plant-sim serve`, `plant_sim.truth_writer`, fed through a shared-mem
 Both encode the same records; `TruthLayout` is what the log needs of the plant, picklable so
 that the writer process does not rebuild the plant.
 
-The spindle (`plant_sim.spindle.SpindleSamples`: true angle, revolution, speed, runout at the
-same substep nodes) comes beside the plant's samples; a period appended without it (a writer
-with no spindle, e.g. `plant-sim open-loop`) records NaN angles, revolution −1 and no runout,
-and its readers judge tracking against time.
+The spindle comes beside the plant's samples as one `plant_sim.spindle.SpindlePeriod` per
+period (seven scalars); the encoder expands a whole batch into the angle, revolution, speed
+and runout at every substep node at once (`expand_periods`), so the emulator's loop pays a
+few scalar operations a period for them. A period appended without it (a writer with no
+spindle, e.g. `plant-sim open-loop`) records NaN angles, revolution −1 and no runout, and its
+readers judge tracking against time.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from plant_sim.mcap_bulk import BulkMcapWriter, fill_message_header, message_dtype
 from plant_sim.plant import PeriodSamples, TruthPlant
-from plant_sim.spindle import SpindleSamples
+from plant_sim.spindle import NO_SPINDLE_PERIOD, SpindlePeriod, SpindleSamples, expand_periods
 from plant_sim.truth_factory import initial_state_of, truth_kind
 from rtctl.recording.codec import RecordCodec
 from rtctl.recording.truth_format import (  # noqa: F401 - re-exported: the format's old home
@@ -52,28 +54,16 @@ _FLOAT_FIELDS = PeriodSamples._fields
 #: The truth record's field of each SpindleSamples field, in order.
 SPINDLE_TRUTH_FIELDS = ("spindle_angle_rad", "spindle_revolution", "spindle_speed_rad_per_s",
                         "runout_m")
-#: Every (fields, substeps) row of a period: the plant's samples, then the spindle's.
-SAMPLE_FIELDS = _FLOAT_FIELDS + SPINDLE_TRUTH_FIELDS
-_N_PLANT = len(_FLOAT_FIELDS)
 assert len(SPINDLE_TRUTH_FIELDS) == len(SpindleSamples._fields)
-
-
-def no_spindle(substeps: int) -> SpindleSamples:
-    """What a period without a spindle records: NaN angle and speed, revolution −1, no
-    runout (read-only arrays)."""
-    m = int(substeps)
-    out = SpindleSamples(np.full(m, np.nan), np.full(m, -1.0), np.full(m, np.nan), np.zeros(m))
-    for a in out:
-        a.flags.writeable = False
-    return out
 
 
 def period_dtype(substeps: int) -> np.dtype:
     """One control period of truth as a fixed-size record (the serve ring's slot): cycle k,
-    t_k [ns], fault mask, and the PeriodSamples then the SpindleSamples fields in order
-    (`SAMPLE_FIELDS`), (fields, substeps) float64 (the revolution is integer-valued)."""
+    t_k [ns], fault mask, the PeriodSamples fields in order, (fields, substeps) float64, and
+    the period's `SpindlePeriod` (7,) float64 (NO_SPINDLE_PERIOD: none)."""
     return np.dtype([("cycle", "<i8"), ("t_ns", "<i8"), ("fault_mask", "<i8"),
-                     ("samples", "<f8", (len(SAMPLE_FIELDS), int(substeps)))])
+                     ("samples", "<f8", (len(_FLOAT_FIELDS), int(substeps))),
+                     ("spindle", "<f8", (len(SpindlePeriod._fields),))])
 
 
 class TruthLayout(NamedTuple):
@@ -120,8 +110,8 @@ class TruthLog:
         self._m = layout.substeps
         self._substep = np.arange(self._m, dtype=np.uint32)
         self._batch_periods = int(batch_periods)
-        self._pending: list[tuple[int, int, PeriodSamples, int, SpindleSamples]] = []
-        self._no_spindle = no_spindle(self._m)
+        self._pending: list[tuple[int, int, PeriodSamples, int, SpindlePeriod]] = []
+        self._offsets_s = self._offsets * 1e-9
         self.records_written = 0
         self._w = BulkMcapWriter(self.path, library="plant_sim truth log")
         schema_id = self._w.register_schema(self._codec.full_name, SchemaEncoding.Protobuf,
@@ -135,10 +125,10 @@ class TruthLog:
         self._w.add_metadata("plant_sim", meta)
 
     def append(self, cycle: int, t_ns: int, samples: PeriodSamples, fault_mask: int,
-               spindle: SpindleSamples | None = None) -> None:
+               spindle: SpindlePeriod | None = None) -> None:
         """Queue one period's samples and the spindle's (written when a batch is full)."""
         self._pending.append((cycle, t_ns, samples, fault_mask,
-                              self._no_spindle if spindle is None else spindle))
+                              NO_SPINDLE_PERIOD if spindle is None else spindle))
         if len(self._pending) >= self._batch_periods:
             self.write_pending()
 
@@ -167,8 +157,7 @@ class TruthLog:
                                  np.array([e[3] for e in pending], dtype=np.uint32))
         for i, name in enumerate(_FLOAT_FIELDS):
             np.concatenate([e[2][i] for e in pending], out=wire[name])
-        for i, name in enumerate(SPINDLE_TRUTH_FIELDS):
-            np.concatenate([e[4][i] for e in pending], out=wire[name], casting="unsafe")
+        self._spindle_fields(wire, np.array([e[4] for e in pending], dtype=float))
         self._encoded = k * self._m
 
     def write_periods(self, periods: np.ndarray) -> None:
@@ -184,10 +173,17 @@ class TruthLog:
         wire = self._encode_head(periods["cycle"], periods["t_ns"],
                                  periods["fault_mask"].astype(np.uint32))
         samples = periods["samples"]
-        for i, name in enumerate(SAMPLE_FIELDS):
+        for i, name in enumerate(_FLOAT_FIELDS):
             self._per_period(wire[name], k)[...] = samples[:, i, :]
+        self._spindle_fields(wire, periods["spindle"])
         self._encoded = k * self._m
         self.write_encoded()
+
+    def _spindle_fields(self, wire: np.ndarray, periods: np.ndarray) -> None:
+        """The spindle's node values of k periods (k, 7) into the wire records."""
+        for name, values in zip(SPINDLE_TRUTH_FIELDS, expand_periods(periods, self._offsets_s),
+                                strict=True):
+            wire[name] = values
 
     def _per_period(self, a: np.ndarray, k: int) -> np.ndarray:
         """(k, m) view of an (k·m,) field."""

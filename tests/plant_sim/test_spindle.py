@@ -206,3 +206,34 @@ def test_classic_bus_sends_the_angle_frame_with_angle_sync(rig_factory):
     frames = [f for _ in range(5) for f in quiet.cycle(None)]
     assert not any(isinstance(f, SpindleAngleFrame) for f in frames)
     assert quiet.emu.stats.angle_frames_sent == 0 and rig.emu.stats.angle_frames_sent == 40
+
+
+def test_truth_log_records_the_true_angle(tmp_path):
+    """The truth log's spindle fields (expanded from one SpindlePeriod a period) are the
+    closed form θ = ω0 (τ + e τ + k τ²/2) at every substep node, with ρ cos θ and ω."""
+    from plant_sim.truth_factory import make_truth
+    from plant_sim.truthlog import TruthLog
+    from rtctl.config import config_to_toml
+    from rtctl.recording.truth_format import read_truth, spindle_angle_from_start_rad
+    from tests.plant_sim.conftest import Rig
+
+    e, k, rho = 0.007, 0.3, 1e-6
+    cfg = load_config(None, ["plant_sim.hysteresis_points=32", f"plant_sim.spindle_speed_error={e}",
+                             f"plant_sim.spindle_ramp_per_s={k}",
+                             f"plant_sim.spindle_runout_m={rho}",
+                             "plant_sim.faults=['spindle_step@0.0123:0.05']"])
+    plant = make_truth(cfg)
+    log = TruthLog(tmp_path / "t.mcap", plant, config_toml=config_to_toml(cfg), batch_periods=16)
+    rig = Rig(cfg, plant=plant, truth_log=log)
+    for _ in range(100):
+        rig.cycle(None)
+    rig.close()
+    got = read_truth(tmp_path / "t.mcap")
+    tau = got["t_ns"] * 1e-9
+    w0 = TWO_PI * 50.0
+    theta = w0 * (tau + e * tau + 0.5 * k * tau**2 + 0.05 * np.maximum(0.0, tau - 0.0123))
+    assert np.max(np.abs(spindle_angle_from_start_rad(got) - theta)) < 1e-9
+    assert np.all((got["spindle_angle_rad"] >= 0) & (got["spindle_angle_rad"] < TWO_PI))
+    omega = w0 * (1 + e + k * tau + 0.05 * (tau >= 0.0123))
+    assert np.max(np.abs(got["spindle_speed_rad_per_s"] - omega)) < 1e-9 * w0
+    assert np.max(np.abs(got["runout_m"] - rho * np.cos(theta))) < 1e-15

@@ -18,14 +18,14 @@ from plant_sim.node import Emulator
 from plant_sim.params import truth_parameters
 from plant_sim.plant import PeriodSamples, TruthPlant
 from plant_sim.server import StopFlag, serve
-from plant_sim.spindle import SpindleSamples
+from plant_sim.spindle import NO_SPINDLE_PERIOD, SpindlePeriod
 from plant_sim.truth_writer import (
     TruthRingSink,
     TruthWriter,
     TruthWriterConfig,
     TruthWriterError,
 )
-from plant_sim.truthlog import TruthLog, no_spindle, period_dtype, read_truth, truth_layout
+from plant_sim.truthlog import TruthLog, period_dtype, read_truth, truth_layout
 from rtctl.config import config_to_toml, load_config
 from rtctl.recording.ring import Ring
 
@@ -47,10 +47,11 @@ def _samples(rng: np.random.Generator, m: int) -> PeriodSamples:
     return PeriodSamples(*(rng.standard_normal(m) for _ in PeriodSamples._fields))
 
 
-def _spindle(rng: np.random.Generator, m: int) -> SpindleSamples:
-    """Spindle samples (the revolution integer-valued, as the spindle gives it)."""
-    return SpindleSamples(rng.uniform(0, 2 * np.pi, m), np.floor(rng.uniform(0, 1e6, m)),
-                          rng.standard_normal(m), rng.standard_normal(m))
+def _spindle(rng: np.random.Generator) -> SpindlePeriod:
+    """A spindle period (whole revolutions, fraction, speed, accel, a kink, runout)."""
+    return SpindlePeriod(float(rng.integers(0, 10**6)), rng.uniform(), rng.uniform(100, 600),
+                         rng.standard_normal(), rng.uniform(0, 5e-4), rng.standard_normal(),
+                         rng.uniform(0, 1e-6))
 
 
 class _Tee:
@@ -77,7 +78,7 @@ def test_write_periods_gives_the_bytes_of_append(tmp_path):
     m, k = plant.substeps, 5
     rng = np.random.default_rng(7)
     periods = [(c, 1_000_000 + c * plant.period_ns, _samples(rng, m), c % 3,
-                _spindle(rng, m) if c % 2 else None) for c in range(3 * k)]
+                _spindle(rng) if c % 2 else None) for c in range(3 * k)]
     a = TruthLog(tmp_path / "a.mcap", plant, config_toml="x", batch_periods=k)
     for p in periods:
         a.append(*p)
@@ -85,8 +86,7 @@ def test_write_periods_gives_the_bytes_of_append(tmp_path):
     b = TruthLog(tmp_path / "b.mcap", truth_layout(plant), config_toml="x")
     rec = np.zeros(len(periods), dtype=period_dtype(m))
     for i, (c, t, s, f, sp) in enumerate(periods):
-        rec[i] = (c, t, f, np.vstack((np.stack(s), np.stack(no_spindle(m) if sp is None
-                                                             else sp))))
+        rec[i] = (c, t, f, np.stack(s), NO_SPINDLE_PERIOD if sp is None else sp)
     for j in range(0, len(periods), k):
         b.write_periods(rec[j:j + k])
     b.close()
@@ -98,16 +98,15 @@ def test_ring_sink_never_blocks_and_counts_drops():
     try:
         sink = TruthRingSink(ring, 4)
         s = _samples(np.random.default_rng(1), 4)
-        sp = _spindle(np.random.default_rng(2), 4)
+        sp = _spindle(np.random.default_rng(2))
         ok = [sink.append(c, c * 10, s, 0, sp if c == 4 else None) for c in range(70)]
         assert ok == [True] * 64 + [False] * 6 and ring.dropped == 6
         out = ring.pop_batch(100)
         assert out["cycle"].tolist() == list(range(64))
-        n = len(PeriodSamples._fields)
-        assert np.array_equal(out["samples"][3][:n], np.stack(s))
-        assert np.array_equal(out["samples"][3][n:], np.stack(no_spindle(4)), equal_nan=True)
-        assert np.array_equal(out["samples"][4][n:], np.stack(sp))
-        assert np.array_equal(out["samples"][5][n:], np.stack(no_spindle(4)), equal_nan=True)
+        assert np.array_equal(out["samples"][3], np.stack(s))
+        assert np.array_equal(out["spindle"][3], NO_SPINDLE_PERIOD, equal_nan=True)
+        assert np.array_equal(out["spindle"][4], sp)
+        assert np.array_equal(out["spindle"][5], NO_SPINDLE_PERIOD, equal_nan=True)
     finally:
         ring.close()
         ring.unlink()
