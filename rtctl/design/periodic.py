@@ -61,6 +61,7 @@ from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import delay_feedforward, design_lqg, design_timing, timing_noise_m2_s
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
 from rtctl.design.reference import _raised_cosine_envelope, profile_period_s
+from rtctl.design.schedule import ScheduleError
 from rtctl.design.timing import timing_series
 from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
 from rtctl.model.rod import rod_model
@@ -121,7 +122,8 @@ def solve_window(cfg: Config, parts: Parts, kind: str, t: np.ndarray, r_of_t,
 
     `warm`: a solved window of a neighbouring problem to start from instead of the linear
     schedule: its u mapped by angle (`(solved, its t, speed ratio over ours)`), plus the
-    linear schedule's difference between the two references (same grid only)."""
+    linear schedule's difference between the two references (same grid only); if that
+    stalls, the solve starts again from the linear schedule."""
     r_true = r_of_t(t)
     tc = parts.tm.command_delay_s
     r = r_of_t(t + tc) if tc else r_true
@@ -137,8 +139,15 @@ def solve_window(cfg: Config, parts: Parts, kind: str, t: np.ndarray, r_of_t,
         else:
             u0 = np.interp(t * ratio, t_prev, prev.u)
     tracker = NonlinearTracker(parts.model, Weights(cfg.design.Q, cfg.design.R, parts.P))
-    sol = tracker.solve(r, u0, tolerance=cfg.design.tolerance,
-                        max_iterations=cfg.design.max_iterations, progress=progress)
+    try:
+        sol = tracker.solve(r, u0, tolerance=cfg.design.tolerance,
+                            max_iterations=cfg.design.max_iterations, progress=progress)
+    except DesignError:
+        if u0 is u_lin:
+            raise
+        # a warm start can stall where the linear one converges (measured: 6000 rpm, 8 lobes)
+        sol = tracker.solve(r, u_lin, tolerance=cfg.design.tolerance,
+                            max_iterations=cfg.design.max_iterations, progress=progress)
     return Solved(sol.u_A_per_m, sol.response, sol.report, r_true, u_lin)
 
 
@@ -295,6 +304,13 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
                           "is a function of time; use reference.sync = \"time\")")
     prof = check_profile(cfg)
     pl = plan(cfg)
+    t_orbit = pl.phi_switch_rad / (pl.omega0_rad_per_s * min(pl.speeds))
+    if ref.duration_s - ref.ramp_s < t_orbit:
+        raise DesignError(f"reference.duration_s = {ref.duration_s!r} s is too short for an "
+                          f"angle-synchronous schedule: its ramp-out (at duration_s - ramp_s) "
+                          f"would begin before the orbit does ({t_orbit:.4g} s: the ramp-in and "
+                          f"one revolution at the bottom of reference.rpm_band); lengthen the "
+                          f"part or use reference.sync = \"time\"")
     parts = design_parts(cfg)
     dt = pl.dt_s
     n_sec = len(prof.sections)
@@ -634,10 +650,11 @@ class Playback:
 
 def playback(sched) -> Playback:
     """The playback tables of an orbit schedule (`rtctl.design.schedule.Schedule`, layout
-    "orbit"); raises ValueError for a time schedule."""
+    "orbit"); a time schedule is a ScheduleError (exit 65) saying to redesign it."""
     if getattr(sched, "layout", "time") != "orbit":
-        raise ValueError("a time schedule has no orbit: design it with reference.sync = "
-                         "\"angle\"")
+        raise ScheduleError("this schedule is time-indexed (version 2): it has no orbit to "
+                            "play by angle; redesign it with reference.sync = \"angle\" "
+                            "(`rtctl design`) or play it with reference.sync = \"time\"")
     o = sched.meta["orbit"]
     step = float(o["ramp_step_rad"])
     return Playback(OrbitTable(sched.orbit_coeffs, sched.section_z_m, o["rpm_band"]),

@@ -162,7 +162,7 @@ def test_the_design_does_not_grow_with_the_part(tmp_path):
     c = loaded.orbit_coeffs
     np.testing.assert_allclose(pb.orbit.at(0.0, 1.0), c[0, 0, 0], atol=1e-9)
     np.testing.assert_allclose(pb.ramp_in.at(0.0, 1.0), loaded.ramp_in_coeffs[0, 0], atol=1e-9)
-    with pytest.raises(ValueError, match="time schedule has no orbit"):
+    with pytest.raises(ScheduleError, match=r"time-indexed \(version 2\): it has no orbit"):
         playback(design_schedule(_cfg(duration_s=0.2)))
     with pytest.raises(LayoutError, match=r"orbit\) schedule: it has no time series"):
         _ = loaded.u_star_A_per_m
