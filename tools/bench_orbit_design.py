@@ -8,7 +8,9 @@ once-per-revolution term), then designs `reference.sync = "angle"` schedules
 (`rtctl.design.pipeline.design_schedule`) for parts of 1, 10, 60 and 600 s (`--quick`: 1 and
 600 s) at 3000 rpm, 2 kHz, with the feed set so that the 60 s part crosses every section.
 Reports per length: design wall time, schedule file size, the orbit's repeat residual, the
-speed-band check (σ = 1 + b/√3) and the blending check.
+speed-band check (σ = 1 + b/√3) and the blending check; and the per-cycle cost of the
+playback lookup (`rtctl.design.periodic.playback`: orbit one section / five sections, ramp)
+against an empty Python call measured in the same run (best of 7 × 20000 calls).
 
 Goals (issue 15): the 60 s, 5-section part designed in ≤ 10 s on a 2-core machine, its file
 ≤ 10 MB, design time independent of the part's length (600 s over 1 s within 1.3×).
@@ -27,6 +29,7 @@ import time
 from pathlib import Path
 
 from rtctl.config import load_config
+from rtctl.design.periodic import OrbitTable, playback
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import save_schedule
 
@@ -71,7 +74,22 @@ def run(lengths, sections: int, folder: Path) -> list[dict]:
         rows.append({"length_s": length, "design_s": design_s, "bytes": out.stat().st_size,
                      "solves": o["solves"], "residual": o["residual"],
                      "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check")})
-    return rows
+        last = sched
+    return rows, last
+
+
+def lookup_cost_us(sched) -> dict:
+    """Per-call cost (µs) of the playback lookups, best of 7 × 20000, and an empty call."""
+    import timeit
+    pb = playback(sched)
+    one = OrbitTable(sched.orbit_coeffs[:1], sched.section_z_m[:1], pb.band)
+    z_mid = float(sched.section_z_m[:2].mean())
+    calls = {"empty_call": lambda: None,
+             "orbit_one_section": lambda: one.at(1.234, 1.005),
+             "orbit_sections_blended": lambda: pb.orbit.at(1.234, 1.005, z_mid),
+             "ramp": lambda: pb.ramp_in.at(3.21, 1.005)}
+    return {k: min(timeit.repeat(f, number=20000, repeat=7)) / 20000 * 1e6
+            for k, f in calls.items()}
 
 
 def main(argv=None) -> int:
@@ -81,7 +99,8 @@ def main(argv=None) -> int:
     p.add_argument("--sections", type=int, default=5)
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        rows = run(QUICK_LENGTHS_S if a.quick else LENGTHS_S, a.sections, Path(tmp))
+        rows, sched = run(QUICK_LENGTHS_S if a.quick else LENGTHS_S, a.sections, Path(tmp))
+    cost = lookup_cost_us(sched)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {sys.version.split()[0]}")
     print("| length s | design s | file MB | solves | repeat residual field A/m, tip nm | "
@@ -95,6 +114,7 @@ def main(argv=None) -> int:
               f"{sc.get('played_tip_max_m', float('nan')) * 1e9:.1f} | "
               f"{bc.get('played_tip_rms_m', float('nan')) * 1e9:.1f}/"
               f"{bc.get('played_tip_max_m', float('nan')) * 1e9:.1f} |")
+    print("lookup per call (us): " + ", ".join(f"{k} {v:.2f}" for k, v in cost.items()))
     by = {r["length_s"]: r for r in rows}
     ratio = by[max(by)]["design_s"] / by[min(by)]["design_s"]
     goal = {"design_s_60": by.get(60.0, by[max(by)])["design_s"],
@@ -105,7 +125,8 @@ def main(argv=None) -> int:
           f"{goal['bytes_60'] / 1e6:.2f} MB (<= {GOAL_BYTES / 1e6:g}), longest/shortest "
           f"{ratio:.2f} (<= {GOAL_RATIO}): {'met' if ok else 'NOT met'}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"rows": rows, "goal": goal, "met": ok}, indent=1))
+        Path(a.json).write_text(json.dumps({"rows": rows, "goal": goal, "met": ok,
+                                            "lookup_us": cost}, indent=1))
     return 0
 
 

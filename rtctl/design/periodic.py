@@ -387,7 +387,7 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
     }
     if pl.band > 0:
         meta["speed_check"] = _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c,
-                                           g_bar, gains)
+                                           ramp_out_c)
     if n_sec > 1:
         meta["blend_check"] = _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains)
     report = SolveReport(max(x.iterations for x in solves), max(x.residual for x in solves),
@@ -427,36 +427,48 @@ def _check_limits(cfg: Config, u: np.ndarray) -> None:
 
 
 def play(orbit_c: np.ndarray, ramp_in_c: np.ndarray, pl: Plan, t: np.ndarray,
-         sigma: float, column: int = 0) -> np.ndarray:
+         sigma: float, column: int = 0, ramp_out_c: np.ndarray | None = None) -> np.ndarray:
     """What the loop plays at cycles t (from the start at θ = 0, constant speed ratio σ),
-    one column: the ramp-in by the angle since the start, then the orbit by the angle."""
+    one column: the ramp-in by the angle since the start, then the orbit by the angle, then
+    (with `ramp_out_c`) the ramp-out by the angle since the design's ramp-out start."""
     phi = pl.omega0_rad_per_s * sigma * t
     ramp = RampTable(ramp_in_c, pl.dphi_rad)
     tab = OrbitTable(orbit_c, np.zeros(orbit_c.shape[0]), pl.band)
+    out_tab = RampTable(ramp_out_c, pl.dphi_rad) if ramp_out_c is not None else None
+    phi_out = pl.ramp_out_start_rad() if out_tab is not None else math.inf
     out = np.empty(t.size)
     for j in range(t.size):
-        row = ramp.at(phi[j], sigma) if phi[j] < pl.phi_switch_rad else tab.at(phi[j], sigma)
+        if phi[j] < pl.phi_switch_rad:
+            row = ramp.at(phi[j], sigma)
+        elif phi[j] < phi_out:
+            row = tab.at(phi[j], sigma)
+        else:
+            row = out_tab.at(phi[j] - phi_out, sigma)
         out[j] = row[column]
     return out
 
 
-def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, g_bar, gains) -> dict:
-    """The fourth design at σ = 1 + b/√3 against the quadratic interpolation (section 0):
-    the field's largest difference and the design model's tip error when the interpolated
-    field is played, over the ramp-in and over two revolutions of the orbit."""
+def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, ramp_out_c) -> dict:
+    """The fourth design at σ = 1 + b/√3 against the quadratic interpolation (section 0; a
+    part of one section also through its ramp-out): the field's largest difference and the
+    design model's tip error when the interpolated field is played, over the ramp-in, two
+    revolutions of the orbit and the ramp-out."""
     sigma = 1.0 + pl.band / math.sqrt(3.0)
     omega = pl.omega0_rad_per_s * sigma
-    t = _window_t(pl, sigma, False)
-    r_fn = _r_fn(cfg, prof.sections[0].radius_m, sigma, None)
+    single = len(prof.sections) == 1
+    t = _window_t(pl, sigma, single)
+    t_out = pl.ramp_out_start_rad() / omega if single else None
+    r_fn = _r_fn(cfg, prof.sections[0].radius_m, sigma, t_out)
     sol = solve_window(cfg, parts, kind, t, r_fn)
-    u_play = play(orbit_c[:1], ramp_in_c, pl, t, sigma)
+    u_play = play(orbit_c[:1], ramp_in_c, pl, t, sigma,
+                  ramp_out_c=ramp_out_c if single else None)
     phi = omega * t
     ramp = phi < pl.phi_switch_rad
     orbit = (phi >= pl.phi_switch_rad) & (phi < pl.phi_switch_rad + 2 * TWO_PI)
     e_play = parts.model.respond(u_play).y_m - sol.r_true
     e_own = sol.resp.y_m - sol.r_true
     du = np.abs(u_play - sol.u)
-    return {
+    out = {
         "speed_ratio": sigma,
         "orbit_field_max_A_per_m": float(np.max(du[orbit])),
         "ramp_in_field_max_A_per_m": float(np.max(du[ramp])),
@@ -466,6 +478,11 @@ def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, g_bar, gains) -
         "design_tip_rms_m": float(np.sqrt(np.mean(e_own[orbit] ** 2))),
         "design_tip_max_m": float(np.max(np.abs(e_own[orbit]))),
     }
+    if single:
+        down = (t >= t_out) & (t <= t_out + pl.ramp_s)
+        out["ramp_out_field_max_A_per_m"] = float(np.max(du[down]))
+        out["ramp_out_played_tip_max_m"] = float(np.max(np.abs(e_play[down])))
+    return out
 
 
 def _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains) -> dict:

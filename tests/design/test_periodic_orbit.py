@@ -89,6 +89,7 @@ def test_the_orbit_repeats_and_the_speed_band_is_served_within_its_bound(pair):
     assert sc["played_tip_rms_m"] <= TIP_TOLERANCE_M
     assert sc["played_tip_max_m"] <= 3 * TIP_TOLERANCE_M
     assert sc["ramp_in_played_tip_max_m"] <= 3 * TIP_TOLERANCE_M
+    assert sc["ramp_out_played_tip_max_m"] <= 3 * TIP_TOLERANCE_M
     assert orb.layout == "orbit" and orb.meta["version"] == 3
 
 
