@@ -64,8 +64,10 @@ from plant_sim.faults import (
     SENSOR_DELAY_PERIODS,
     FaultSchedule,
 )
+from plant_sim.physics.cutting import SpindleAtPeriod
 from plant_sim.plant import AmpCommand, PlantState, TruthPlant
 from plant_sim.spindle import (
+    RUNOUT_PHASE_RAD,
     Spindle,
     SpindleReading,
     spindle_params,
@@ -197,6 +199,12 @@ class Emulator:
         self._angle_enc = (FrameEncoder(self.protocol, MessageKind.SPINDLE_ANGLE)
                            if sends_angle_frame(cfg) else None)
         self._angle_counter = 0
+        # the cut's "one revolution earlier" and depth follow the true spindle (independent
+        # truth with a cut, the spindle not ideal or running out; plant_sim.physics.cutting)
+        machine = getattr(self.plant, "machine", None)
+        self._cut_follows_spindle = bool(
+            machine is not None and machine.cutting is not None
+            and (not self.spindle.ideal or self.spindle.runout_m != 0.0))
         self._poll = nonblocking_poll(bus)
         self._bus_send = bus.send
         self.sync = bool(cfg.can.sync)
@@ -465,6 +473,8 @@ class Emulator:
             raise ValueError(f"advance by {period_ns} ns: this emulator steps exactly one "
                              f"control period of {self.period_ns} ns")
         mask = self.faults.active_mask(t_ns) if self._has_faults else 0
+        if self._cut_follows_spindle:
+            self._spindle_to_cut()
         self.state, samples = self.plant.step(self.state, self._period_command(), t_ns, mask)
         m = self.plant.substeps
         if self._no_lag:
@@ -484,6 +494,14 @@ class Emulator:
         if self.truth_log is not None:
             self.truth_log.append(self._cycle, t_ns, samples, mask, spindle)
         self._cycle += 1
+
+    def _spindle_to_cut(self) -> None:
+        """Hand the spindle at the period start to the cut (the plant's machine state)."""
+        _, frac, speed = self.spindle.revolutions_at(self.spindle_state, self.state.t_ns)
+        ms = self.state.machine
+        spindle = SpindleAtPeriod(2.0 * np.pi * frac, speed, self.spindle.runout_m,
+                                  RUNOUT_PHASE_RAD)
+        self.state = self.state._replace(machine=ms._replace(spindle=spindle))
 
     def _draw_wander(self) -> float:
         """The next standard normal draw of the spindle's wander (its own stream)."""

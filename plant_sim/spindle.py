@@ -215,7 +215,7 @@ class Spindle:
                 rel += s_i
         return rel
 
-    def _revs(self, state: SpindleState, t_ns: int | None) -> tuple[int, float, float]:
+    def revolutions_at(self, state: SpindleState, t_ns: int | None) -> tuple[int, float, float]:
         """(whole revolutions, fraction, ω) at state.t_ns (the ideal spindle: at t_ns when
         given, a closed form of time alone whose state need not be stepped)."""
         if self.ideal:
@@ -229,8 +229,8 @@ class Spindle:
 
     def reading(self, state: SpindleState, t_ns: int | None = None) -> SpindleReading:
         """The spindle at state.t_ns (what the encoder latches there); the ideal spindle at
-        any t_ns given (`_revs`)."""
-        return SpindleReading(*self._revs(state, t_ns))
+        any t_ns given (`revolutions_at`)."""
+        return SpindleReading(*self.revolutions_at(state, t_ns))
 
     def encoder(self, reading: SpindleReading) -> tuple[int, int]:
         """(count, revolution mod REVOLUTION_MODULUS) of a reading: count = floor(N·fraction)
@@ -245,7 +245,7 @@ class Spindle:
             whole, frac = divmod((t_ns - self.t0_ns) * self._ideal_rate, 1.0)
             whole = int(whole)
         else:
-            whole, frac, _ = self._revs(state, t_ns)
+            whole, frac, _ = self.revolutions_at(state, t_ns)
         n = self.encoder_counts
         return min(int(frac * n), n - 1), whole % REVOLUTION_MODULUS
 
@@ -262,7 +262,7 @@ class Spindle:
         tuple in `SpindlePeriod`'s order). Pure."""
         t_ns = state.t_ns
         t_next = t_ns + self.period_ns
-        whole, frac, speed = self._revs(state, None)
+        whole, frac, speed = self.revolutions_at(state, None)
         if self.ideal:                   # nothing changes but time
             return (SpindleState(t_next, 0.0, 0, 0.0),
                     (float(whole), frac, speed, 0.0, math.inf, 0.0, self.runout_m))
@@ -293,5 +293,5 @@ class Spindle:
         (the sensor's latency: its error is ω̇ lag²/2, nothing at a steady speed)."""
         if self.runout_m == 0.0:
             return 0.0
-        _, frac, speed = self._revs(state, t_ns)
+        _, frac, speed = self.revolutions_at(state, t_ns)
         return self.runout_m * math.cos(TWO_PI * frac - speed * lag_s + RUNOUT_PHASE_RAD)

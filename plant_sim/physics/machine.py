@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from plant_sim.physics.coil import CoilParams, VoltageLimitedCoil
-from plant_sim.physics.cutting import Cutting, CuttingParams, EdgeHistory
+from plant_sim.physics.cutting import Cutting, CuttingParams, EdgeHistory, SpindleAtPeriod
 from plant_sim.physics.delta_e import DeltaE
 from plant_sim.physics.eddy import EddyLag, eddy_time_constant_s
 from plant_sim.physics.thermal import Thermal, ThermalParams
@@ -83,11 +83,15 @@ MACHINE_OFF = MachineParams(CoilParams(0.0, 0.0, 0.0), 0.0, 5.0,
 class MachineState(NamedTuple):
     """What the machine adds to the truth's state, at the period start: the rod's (lagged)
     field (A/m), the temperature rise (K), the cutting edge's history and the tip force of the
-    cut and the ΔE effect at the period start (N; the prediction's starting guess)."""
+    cut and the ΔE effect at the period start (N; the prediction's starting guess), and the
+    spindle at the period start for the cut (`cutting.SpindleAtPeriod`; set by the node for
+    each period when the spindle is not ideal or the part runs out, None otherwise: the cut's
+    fixed delay of reference.rpm)."""
     rod_field_A_per_m: float
     rise_K: float
     edges: EdgeHistory | None
     extra_N: float = 0.0
+    spindle: SpindleAtPeriod | None = None
 
 
 class TipForces(NamedTuple):
@@ -166,7 +170,7 @@ class Machine:
         F_cut = None
         extra = 0.0
         if self.cutting is not None:
-            F_cut = self.cutting.force_N(tip3, ms.edges)
+            F_cut = self.cutting.force_N(tip3, ms.edges, ms.spindle)
             external = -F_cut if F_dist is None else F_dist - F_cut
             extra = -F_cut
         if self.delta_e is not None:

@@ -375,3 +375,68 @@ def test_truth_metrics_judge_the_cutting_edge_not_the_tip():
     out = truth_metrics(recs, (0, int(recs["t_ns"][-1])), cfg)
     assert out["truth_rms_error_m"] == pytest.approx(1e-6, rel=1e-9)
     assert out["truth_tip_rms_error_m"] == pytest.approx(0.0, abs=1e-15)
+
+
+# ------------------------------------------------------------- cutting with the true spindle
+def test_regenerative_term_follows_the_spindles_speed():
+    """With the spindle at the period start, "one revolution back" is 2π/ω: the delayed edge of
+    a line recorded in time is that line at t − 2π/ω (the nominal speed: the fixed delay's
+    values to rounding)."""
+    from plant_sim.physics.cutting import SpindleAtPeriod
+
+    cut = _cutting(3000.0)
+    hist = cut.initial()
+    rate = 1e-3
+    w0 = 2 * np.pi * 50.0
+    periods = int(2.2 * cut.params.revolution_s / (M * H_S))
+    for k in range(periods):
+        t = k * M * H_S + _instant_times(1)
+        if k * M * H_S > 1.1 * cut.params.revolution_s:
+            np.testing.assert_allclose(cut.previous_edge_at_m(hist, 2 * np.pi / w0),
+                                       cut.previous_edge_m(hist), rtol=1e-12, atol=1e-18)
+            for rel in (0.98, 1.013, 1.5):          # slower, faster (ring: ≥ half speed)
+                T = 2 * np.pi / (w0 * rel)
+                np.testing.assert_allclose(cut.previous_edge_at_m(hist, T), rate * (t - T),
+                                           rtol=1e-12, atol=1e-18)
+            tip = np.zeros(3 * M)
+            spindle = SpindleAtPeriod(0.3, w0 * 1.013, 0.0)
+            want = cut._solve * np.maximum(2e-4 - cut.params.overlap * rate
+                                           * (t - 2 * np.pi / (w0 * 1.013)), 0.0)
+            np.testing.assert_allclose(cut.force_N(tip, hist, spindle), want, rtol=1e-12)
+        hist = cut.record(hist, rate * t[0::3])
+
+
+@pytest.mark.parametrize("overlap", [0.0, 0.4])
+def test_runout_changes_the_depth_of_cut_by_one_minus_overlap(overlap):
+    """d = d0 + tip − μ e_prev − (1 − μ) ρ cos(θ + ω τ + φ0) at the 3m instants."""
+    from plant_sim.physics.cutting import SpindleAtPeriod
+
+    cut = _cutting(3000.0, overlap)
+    hist = cut.initial()                    # nothing cut yet: e_prev = 0
+    rho, theta0, w = 1e-5, 1.1, 2 * np.pi * 49.0
+    tip = 1e-6 * np.linspace(-1, 1, 3 * M)
+    got = cut.force_N(tip, hist, SpindleAtPeriod(theta0, w, rho))
+    theta = theta0 + w * _instant_times(1)
+    want = cut._solve * np.maximum(2e-4 + tip - (1 - overlap) * rho * np.cos(theta), 0.0)
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_emulator_hands_the_true_spindle_to_the_cut(rig_factory):
+    """Independent truth with a cut: the ideal spindle keeps the fixed-delay path (no spindle
+    in the machine state, bit for bit); a runout makes the cutting force once per revolution."""
+    sets = ("plant_sim.truth=independent", "plant_sim.cut_specific_force_N_per_m2=5e8",
+            "plant_sim.holder_stiffness_N_per_m=2e7", "reference.rpm=6000")
+    ideal = rig_factory(*sets)
+    assert not ideal.emu._cut_follows_spindle
+    rig = rig_factory(*sets, "plant_sim.spindle_runout_m=2e-6")
+    assert rig.emu._cut_follows_spindle
+    forces = []
+    for _ in range(40):                      # 20 ms = 2 revolutions at 6000 rpm
+        rig.cycle(None)
+        ideal.cycle(None)
+        assert ideal.emu.state.machine.spindle is None
+        forces.append(rig.emu.state.machine.extra_N)
+    F = -np.array(forces[20:])
+    K, g = 5e8 * 2e-4, rig.emu.plant.rod.static_tip_gain_m_per_N()
+    # the depth swings by ±ρ: F by ±K ρ / (1 + K g + K/k_h) (quasi-static, 100 Hz ≪ 1.3 kHz)
+    assert np.ptp(F) == pytest.approx(2 * 2e-6 * K / (1 + K * g + K / 2e7), rel=0.03)
