@@ -13,7 +13,7 @@ from rtctl.host.cli import (
     progress_printer,
     set_crash_dir,
 )
-from rtctl.host.exitcodes import EX_USAGE
+from rtctl.host.exitcodes import EX_UNAVAILABLE, EX_USAGE
 
 
 def register(sub) -> None:
@@ -35,6 +35,9 @@ def register(sub) -> None:
     p.add_argument("--output", metavar="FILE", help="also write the overlay here")
     p.add_argument("--starts", type=int, default=4, help="starting points (default 4)")
     p.add_argument("--workers", type=int, default=2, help="fit processes (default 2)")
+    p.add_argument("--engine", choices=("local", "dask"), default="local",
+                   help="where the starts run: local process pool (default) or a dask "
+                        "LocalCluster on 127.0.0.1 (optional dependency)")
     p.add_argument("--bootstrap", type=int, default=16,
                    help="bootstrap refits over segments (default 16; 0: none)")
     p.add_argument("--seed", type=int, default=1, help="seed of starting points and bootstrap")
@@ -54,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from rtctl.identify.excitation import ExcitationError
     from rtctl.identify.fit import FitError
     from rtctl.identify.run import identify
+    from rtctl.sweep.engine import EngineUnavailable
     for name in ("starts", "workers"):
         if getattr(args, name) < 1:
             raise CommandError(f"--{name} = {getattr(args, name)}: must be at least 1",
@@ -71,7 +75,10 @@ def run(args: argparse.Namespace) -> int:
                           bootstrap=args.bootstrap, seed=args.seed,
                           output=Path(args.output) if args.output else None,
                           realtime=args.realtime, interface=args.interface,
-                          channel=args.channel, progress=show)
+                          channel=args.channel, engine=args.engine, progress=show)
+    except EngineUnavailable as e:
+        show.done()
+        raise CommandError(f"identify: {e}", EX_UNAVAILABLE) from None
     except (DataError, FitError, ExcitationError) as e:
         show.done()
         raise CommandError(f"identify: {e}", e.exit_code) from None

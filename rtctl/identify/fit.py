@@ -152,16 +152,17 @@ def starting_points(n: int, seed: int) -> list[np.ndarray]:
     return pts
 
 
-def _map(fn, tasks, workers: int, progress, label: str):
-    """Results of fn over tasks, in task order; in this process for one worker."""
+def _map(fn, tasks, workers: int, progress, label: str, engine: str = "local"):
+    """Results of fn over tasks, in task order: in this process for one local worker, else
+    on the sweep's engine (`local` process pool, or `dask` bound to 127.0.0.1)."""
     out: list = [None] * len(tasks)
-    if workers <= 1 or len(tasks) <= 1:
+    if engine == "local" and (workers <= 1 or len(tasks) <= 1):
         for i, t in enumerate(tasks):
             out[i] = fn(t)
             progress(f"{label} {i + 1}/{len(tasks)}")
         return out
-    from rtctl.sweep.engine import LocalEngine
-    with LocalEngine(min(workers, len(tasks))) as eng:
+    from rtctl.sweep.engine import make_engine
+    with make_engine(engine, min(workers, len(tasks))) as eng:
         for n, (i, res) in enumerate(eng.map_unordered(fn, tasks), start=1):
             if isinstance(res, BaseException):
                 raise res
@@ -171,11 +172,12 @@ def _map(fn, tasks, workers: int, progress, label: str):
 
 
 def fit(prob: Problem, *, starts: int = 4, workers: int = 2, seed: int = 1,
-        bootstrap: int = 0, progress: Callable[[str], None] | None = None) -> FitResult:
+        bootstrap: int = 0, engine: str = "local",
+        progress: Callable[[str], None] | None = None) -> FitResult:
     """Multi-start fit, Jacobian covariance and (optionally) the segment bootstrap."""
     say = progress or (lambda text: None)
     tasks = [(prob, i, x0) for i, x0 in enumerate(starting_points(starts, seed))]
-    results = _map(run_start, tasks, workers, say, "fit start")
+    results = _map(run_start, tasks, workers, say, "fit start", engine)
     ok = [r for r in results if r.status > 0 and np.all(np.isfinite(r.theta))]
     if not ok:
         worst = results[0]
@@ -199,11 +201,12 @@ def fit(prob: Problem, *, starts: int = 4, workers: int = 2, seed: int = 1,
                     n)
     res.combos = combination_intervals(cfg, p0, best.theta, cov)
     if bootstrap > 0:
-        res.bootstrap = _bootstrap(prob, best.theta, bootstrap, workers, seed, say, cfg, p0)
+        res.bootstrap = _bootstrap(prob, best.theta, bootstrap, workers, seed, say, cfg, p0,
+                                   engine)
     return res
 
 
-def _bootstrap(prob, theta, count, workers, seed, say, cfg, p0) -> dict:
+def _bootstrap(prob, theta, count, workers, seed, say, cfg, p0, engine) -> dict:
     idx = np.flatnonzero(prob.train)
     n_blocks = max(2, idx.size // BLOCK_SAMPLES)
     block_of = np.minimum(np.arange(idx.size) * n_blocks // idx.size, n_blocks - 1)
@@ -212,7 +215,7 @@ def _bootstrap(prob, theta, count, workers, seed, say, cfg, p0) -> dict:
     for _ in range(count):
         pick = np.bincount(rng.integers(0, n_blocks, n_blocks), minlength=n_blocks)
         tasks.append((prob, theta, pick[block_of].astype(float)))
-    thetas = np.array(_map(run_bootstrap, tasks, workers, say, "bootstrap"))
+    thetas = np.array(_map(run_bootstrap, tasks, workers, say, "bootstrap", engine))
     values = {name: [] for name in combination_names()}
     for th in thetas:
         for name, v in combinations(cfg, params_of(p0, th)).items():

@@ -38,8 +38,11 @@ from scipy.special import ndtr, ndtri
 from rtctl.config import Config
 from rtctl.model.rod import hold_segment, rod_model
 
-#: Default quadrature nodes over H_c (the H_I integral is exact): 48 nodes put the major loop
-#: within ~0.1 % of 512 (measured in tests/identify/test_model.py).
+#: Default quadrature nodes over H_c (the H_I integral is exact). With the truth's parameters
+#: the model reproduces an independent-truth excitation log (0.2 µm noise) at 0.19994 /
+#: 0.19993 / 0.19990 µm RMS with 24 / 48 / 96 nodes (4 substeps; 1 substep: 0.221, the force
+#: linear within a sample; 2: 0.202); but the weakly determined width c came out 5.2 σ off
+#: at 24 nodes and 2.7 / 3.0 σ at 48 / 96 on a synthetic 256-node truth.
 HC_POINTS = 48
 
 

@@ -110,7 +110,7 @@ def identify(cfg: Config, log_root: Path, *, log: str | Path | None = None,
              starts: int = 4, workers: int = 2, bootstrap: int = 16, seed: int = 1,
              output: Path | None = None, realtime: bool = False,
              interface: str | None = None, channel: str | None = None,
-             substeps: int = 4, duration_scale: float = 1.0,
+             substeps: int = 4, duration_scale: float = 1.0, engine: str = "local",
              progress: Callable[[str], None] | None = None) -> dict:
     """Record (unless `log`) and fit; write overlay, figure and report; return the report.
     Raises DataError / FitError (exit 65) with nothing written by the fit."""
@@ -127,7 +127,7 @@ def identify(cfg: Config, log_root: Path, *, log: str | Path | None = None,
                         substeps=substeps)
     t1 = time.perf_counter()
     res = fit(prob, starts=starts, workers=workers, seed=seed, bootstrap=bootstrap,
-              progress=say)
+              engine=engine, progress=say)
     t_fit = time.perf_counter() - t1
     resid = Residual(prob)
     y_fit = resid.model.tip_m(res.params)
