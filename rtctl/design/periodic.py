@@ -1,50 +1,60 @@
 """Schedules for a periodic orbit: one revolution in periodic steady state, plus the ramps.
 
-A part turns for many revolutions; its schedule repeats with the spindle. Instead of a time
+A part turns for many revolutions and its schedule repeats with the spindle. Instead of a time
 series as long as the part, the design solves short windows with the nonlinear solver of
-`rtctl.design.nonlinear` (Eqs. 37–46) and keeps
+`rtctl.design.nonlinear` (the two-point boundary value problem of Eqs. 37–46, discretized) and
+keeps, by spindle angle (what the angle-synchronous loop plays, `playback`):
 
-- the ramp-in (time-indexed by the loop's cycle j, t_j = j Δt, from the start at the index
-  θ = 0): cycles 0 … J_in − 1, J_in = ⌈t_switch/Δt⌉, t_switch = ramp_s + one revolution at the
-  bottom of the speed band (the orbit has settled by then);
-- the orbit: one revolution indexed by the spindle angle θ (the angle at the cycle's instant),
-  on its own grid of `ORBIT_OVERSAMPLE` points per design sample (it need not be a whole
-  number of cycles);
-- the ramp-out: indexed by the time τ since it began, on a grid of Δt/ORBIT_OVERSAMPLE. It
-  begins at an index crossing (θ a whole number of revolutions), the first at or after
-  duration_s − ramp_s (so the part ends up to one revolution after duration_s);
-  `rtctl.design.reference.reference_at_angle_m(..., ramp_out_start_s=)` judges it.
+- the ramp-in, by the angle since the start φ (the spindle at its index at t = 0), up to
+  φ_switch = (1 + b)·ω0·ramp_s + 2π: the ramp-in and one settling revolution at every speed
+  of the band;
+- the orbit: one revolution indexed by the angle θ at the cycle's instant, on its own grid of
+  `ORBIT_OVERSAMPLE` points per design sample (a revolution need not be a whole number of
+  cycles);
+- the ramp-out, by the angle since it began. It begins at an index crossing (a whole
+  revolution), the first at or after duration_s − ramp_s, and lasts ramp_s (the part ends up
+  to one revolution after duration_s); `rtctl.design.reference.reference_at_angle_m(...,
+  ramp_out_start_s=)` judges it.
 
-Periodic steady state. A window is ramp-in, one settling revolution, the kept revolution and
-one more (its repeat), then a tail of `TAIL_SAMPLES` (the terminal cost's reach). The HEM's
-state after a whole revolution at full amplitude depends only on the revolution's extremes and
-the initial state (the ramp's growing extremes are wiped out), and the rod's modes decay within
-~1 ms, so revolution 2 repeats revolution 1; the repeat residual (field, tip, magnetization,
-state between the two revolutions, resampled to the same angles) is reported in the meta
-`orbit.residual` and tested small. Angles between design samples are filled by a cubic spline
-through the design's samples (C², exact at them), then the loop interpolates linearly on the
-fine grid.
+The ramps are indexed by angle, not time, because their field at a fixed time moves with the
+speed by ω·t (over a 50 ms ramp, 0.9 rad between the ends of a ±2 % band: a quadratic in the
+speed then misses by 2 µm), while at a fixed angle only the slow envelope moves.
+
+Periodic steady state. A window is the ramp-in, the settling revolution, the kept revolution
+and its repeat, and a tail of `TAIL_SAMPLES` (the terminal cost's reach). The HEM's state
+after a whole revolution at full amplitude depends only on its extremes and on the history
+outside them, and the rod's modes decay within ~1 ms, so the kept revolution repeats (measured
+sample by sample at 3000 rpm, 40 samples a revolution: 1e-10 A/m). The meta `orbit.residual`
+(worst over speeds and sections; `residual_by_speed` for section 0) compares the kept and the
+repeat revolutions resampled to the same angles: where a revolution is not a whole number of
+samples it includes the interpolation between the design's samples (~5e-4 of the field, a few
+nm of tip). Between design samples the grid is filled by a cubic spline through them (exact
+at them); the loop's tables refine it `PLAYBACK_REFINE` times and interpolate linearly.
 
 Speed band. The loop plays by the measured angle at the measured speed ratio σ = ω/ω0. The
 field for a speed differs (the rod's dynamics are rate-dependent; the hysteresis is not): the
-orbit, ramp-in and ramp-out are designed at σ = 1 − b, 1, 1 + b (b = reference.rpm_band) and
-stored as coefficients of the quadratic in δ = σ − 1 through the three,
-q(θ, σ) = c0(θ) + c1(θ) δ + c2(θ) δ². A fourth check design at σ = 1 + b/√3 (where the
-interpolation error of a cubic term peaks) measures the error: the field's largest difference
-and the design model's tip error when the interpolated field is played (meta
-`speed_check`). The LQG gains are time-invariant (one K_fb, one steady-state Kalman gain,
-designed at the nominal orbit's mean gain): the loop needs only the per-angle nominal values.
+orbit and the ramps are designed at σ = 1 − b, 1, 1 + b (b = reference.rpm_band) and stored as
+coefficients of the quadratic in δ = σ − 1 through the three, q(θ, σ) = c0 + c1 δ + c2 δ².
+Its error is that of the cubic term, |q‴| |δ (δ² − b²)|/6, largest at δ = ±b/√3: a fourth
+design there (meta `speed_check`) gives the field's largest difference and the design model's
+tip error when the interpolated field is played from the start through the ramp-out (default
+part: 10 nm RMS, 26 nm max over the orbit; 32 / 25 nm max in the ramp-in / ramp-out). The LQG
+gains are time-invariant (one K_fb, one steady-state Kalman gain, designed at the nominal
+orbit's mean gain), so the loop needs only per-angle nominal values, and each row also holds
+the next cycles' values (`NEXT`: u*_{j+1}, u*_{j+2}, g_{j+1}, δu_ff,{j+1}) at cycle j's angle,
+exact per design speed: one lookup per cycle.
 
-Axial sections. One orbit per section (at each speed); the loop blends the orbits' rows with
-the profile's own smooth step along z (`rtctl.config.profile_file.PolarProfile.blend`). The
-model is nonlinear, so blending fields is not the field of the blended part: the meta
-`blend_check` gives the error against a direct design of the half-way section between the two
-most different neighbours (cost: one more solve). Design cost: (sections + 1 ramp-out) × 3
-speeds + 2 checks short solves, independent of reference.duration_s.
+Axial sections. One orbit per section, at each speed; the loop blends the orbits' rows with
+the profile's own smooth step along z = feed·φ/2π (`rtctl.config.profile_file`). The model is
+nonlinear, so blending fields is not the field of the blended part: meta `blend_check`
+measures it against a direct design of the half-way section between the two most different
+neighbours (one more solve). The ramp-out is designed for the part at z_end = feed·rpm/60·
+duration_s. Cost: (sections + 1 ramp-out window) × 3 speeds + 2 check windows of a few
+hundred samples each, independent of reference.duration_s.
 
-Columns of every table row (`COLUMNS`, then the 2N rod states x*): what the time schedule
-holds at index j — u*, y*, y* at the sample's instant, its rate, r, r at the sample's instant,
-the tangent gain g*, δu_ff, M*, F*.
+Rows (`COLUMNS`, then the 2N rod states x*): what the time schedule holds at index j — u*,
+y*, y* at the sample's instant, its rate, r, r at the sample's instant, the tangent gain g*,
+δu_ff, M*, F* — and `NEXT`.
 """
 
 from __future__ import annotations
@@ -71,8 +81,9 @@ TWO_PI = 2.0 * math.pi
 #: Orbit grid points per design sample (and ramp-out grid Δt / this).
 ORBIT_OVERSAMPLE = 8
 #: Samples after the last kept revolution: beyond the terminal cost's reach (the LQ preview
-#: decays with the closed loop's fast poles, a few samples).
-TAIL_SAMPLES = 40
+#: decays with the closed loop's fast poles, a few samples; 20 and 40 give the same orbit to
+#: the last digit printed, default part at 3000 and 2950 rpm).
+TAIL_SAMPLES = 20
 COLUMNS = ("u_star_A_per_m", "y_star_m", "y_meas_star_m", "v_meas_star_m_per_s", "r_m",
            "r_meas_m", "g_star_N_per_A_per_m", "du_ff_A_per_m", "M_star_A_per_m", "F_star_N",
            "u_next_A_per_m", "u_next2_A_per_m", "g_next_N_per_A_per_m", "du_ff_next_A_per_m")
@@ -205,10 +216,12 @@ class Plan:
     def revolution_s(self, sigma: float) -> float:
         return TWO_PI / (self.omega0_rad_per_s * sigma)
 
-    def ramp_out_start_rad(self) -> float:
+    def ramp_out_start_rad(self, early: bool = False) -> float:
         """The design windows' ramp-out starts at the first whole revolution after the kept
-        revolution and its repeat."""
-        return TWO_PI * math.ceil((self.phi_switch_rad + 2 * TWO_PI) / TWO_PI - 1e-9)
+        revolution and its repeat (`early`: after the ramp-in and its settling revolution, for
+        a window that designs the ramp-out only)."""
+        after = self.phi_switch_rad + (0.0 if early else 2 * TWO_PI)
+        return TWO_PI * math.ceil(after / TWO_PI - 1e-9)
 
 
 def plan(cfg: Config) -> Plan:
@@ -238,9 +251,9 @@ def _r_fn(cfg: Config, shape, sigma: float, t_out_s: float | None):
     return r_of_t
 
 
-def _window_t(pl: Plan, sigma: float, ramp_out: bool) -> np.ndarray:
+def _window_t(pl: Plan, sigma: float, ramp_out: bool, early: bool = False) -> np.ndarray:
     w = pl.omega0_rad_per_s * sigma
-    end = (pl.ramp_out_start_rad() / w + pl.ramp_s if ramp_out
+    end = (pl.ramp_out_start_rad(early) / w + pl.ramp_s if ramp_out
            else (pl.phi_switch_rad + 2 * TWO_PI) / w)
     return np.arange(int(math.ceil(end / pl.dt_s)) + TAIL_SAMPLES + 1) * pl.dt_s
 
@@ -325,10 +338,11 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
 
     warm: dict = {}                    # (section or "out") → the last solved window
 
-    def solve(sigma, shape, ramp_out, key):
+    def solve(sigma, shape, ramp_out, key, early=False):
         nonlocal gains, g_bar, longest
-        t = _window_t(pl, sigma, ramp_out)
-        t_out = theta_out / (pl.omega0_rad_per_s * sigma) if ramp_out else None
+        t = _window_t(pl, sigma, ramp_out, early)
+        t_out = (pl.ramp_out_start_rad(early) / (pl.omega0_rad_per_s * sigma) if ramp_out
+                 else None)
         r_fn = _r_fn(cfg, shape, sigma, t_out)
         start = None
         if key in warm:                 # the same part at the previous speed: by angle
@@ -360,8 +374,10 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
             if single:
                 ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
         if not single:
-            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True, "out")
-            ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
+            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True, "out",
+                                 early=True)
+            ramp_out[sigma] = resample_angle(rows, omega * t - pl.ramp_out_start_rad(True),
+                                             psi_out)
     sp = list(pl.speeds)
     orbit_c = np.stack([_speed_coeffs([orbits[(x, k)] for x in sp], pl.band)
                         for k in range(n_sec)])
@@ -383,6 +399,7 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
         "columns": list(COLUMNS), "state_columns": int(orbit_c.shape[-1] - X0),
         "profile": prof.source, "profile_hash": prof.content_hash(),
         "residual": _worst_residual(residuals),
+        "residual_by_speed": [r for r in residuals if r["section"] == 0],
         "solves": len(solves), "longest_window_steps": int(longest),
     }
     if pl.band > 0:
