@@ -13,7 +13,9 @@ playback lookup (`rtctl.design.periodic.playback`: orbit one section / five sect
 against an empty Python call measured in the same run (best of 7 × 20000 calls).
 
 Goals (issue 15): the 60 s, 5-section part designed in ≤ 10 s on a 2-core machine, its file
-≤ 10 MB, design time independent of the part's length (600 s over 1 s within 1.3×).
+≤ 10 MB, design time independent of the part's length (600 s over 1 s within 1.3×). The
+machines are shared: the process CPU time and the 1-minute load are printed beside the wall
+time, and the length ratio is judged on CPU time (the same work whatever the neighbours do).
 """
 
 from __future__ import annotations
@@ -65,13 +67,14 @@ def run(lengths, sections: int, folder: Path) -> list[dict]:
             'reference.kind="polar"', f'reference.profile_file="{prof}"',
             'reference.sync="angle"', f"reference.rpm={RPM}",
             f"reference.duration_s={length}", f"reference.feed_m_per_rev={feed!r}"])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sched = design_schedule(cfg)
-        design_s = time.perf_counter() - t0
+        design_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
         out = folder / f"part-{length:g}s.schedule"
         save_schedule(sched, out)
         o = sched.meta["orbit"]
-        rows.append({"length_s": length, "design_s": design_s, "bytes": out.stat().st_size,
+        rows.append({"length_s": length, "design_s": design_s, "cpu_s": cpu_s,
+                     "load_1min": os.getloadavg()[0], "bytes": out.stat().st_size,
                      "solves": o["solves"], "residual": o["residual"],
                      "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check")})
         last = sched
@@ -103,12 +106,13 @@ def main(argv=None) -> int:
     cost = lookup_cost_us(sched)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {sys.version.split()[0]}")
-    print("| length s | design s | file MB | solves | repeat residual field A/m, tip nm | "
-          "speed check played tip rms/max nm | blend check played tip rms/max nm |")
+    print("| length s | design s (CPU s, load) | file MB | solves | repeat residual field A/m, "
+          "tip nm | speed check played tip rms/max nm | blend check played tip rms/max nm |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         sc, bc, res = r["speed_check"] or {}, r["blend_check"] or {}, r["residual"]
-        print(f"| {r['length_s']:g} | {r['design_s']:.2f} | {r['bytes'] / 1e6:.2f} | "
+        print(f"| {r['length_s']:g} | {r['design_s']:.2f} ({r['cpu_s']:.2f}, "
+              f"{r['load_1min']:.1f}) | {r['bytes'] / 1e6:.2f} | "
               f"{r['solves']} | {res['field_A_per_m']:.2f}, {res['tip_m'] * 1e9:.2f} | "
               f"{sc.get('played_tip_rms_m', float('nan')) * 1e9:.1f}/"
               f"{sc.get('played_tip_max_m', float('nan')) * 1e9:.1f} | "
@@ -116,13 +120,13 @@ def main(argv=None) -> int:
               f"{bc.get('played_tip_max_m', float('nan')) * 1e9:.1f} |")
     print("lookup per call (us): " + ", ".join(f"{k} {v:.2f}" for k, v in cost.items()))
     by = {r["length_s"]: r for r in rows}
-    ratio = by[max(by)]["design_s"] / by[min(by)]["design_s"]
+    ratio = by[max(by)]["cpu_s"] / by[min(by)]["cpu_s"]
     goal = {"design_s_60": by.get(60.0, by[max(by)])["design_s"],
             "bytes_60": by.get(60.0, by[max(by)])["bytes"], "ratio_longest_shortest": ratio}
     ok = (goal["design_s_60"] <= GOAL_S and goal["bytes_60"] <= GOAL_BYTES
           and ratio <= GOAL_RATIO)
     print(f"goal: design {goal['design_s_60']:.2f} s (<= {GOAL_S}), file "
-          f"{goal['bytes_60'] / 1e6:.2f} MB (<= {GOAL_BYTES / 1e6:g}), longest/shortest "
+          f"{goal['bytes_60'] / 1e6:.2f} MB (<= {GOAL_BYTES / 1e6:g}), longest/shortest CPU "
           f"{ratio:.2f} (<= {GOAL_RATIO}): {'met' if ok else 'NOT met'}")
     if a.json:
         Path(a.json).write_text(json.dumps({"rows": rows, "goal": goal, "met": ok,

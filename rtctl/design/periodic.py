@@ -556,17 +556,19 @@ class OrbitTable:
     `at(θ, σ, z)` returns a row (a reused numpy array; copy it to keep it) of `COLUMNS` then
     x*: linear in angle on the stored grid refined `PLAYBACK_REFINE` times (periodic cubic
     spline), quadratic in the speed ratio σ, blended along the axis z (m) with the profile's
-    smooth step. One numpy product per call (two between sections). Valid while
-    `in_band(σ)`."""
+    smooth step. One numpy product per call. Valid while `in_band(σ)`."""
 
     def __init__(self, coeffs: np.ndarray, section_z_m: np.ndarray, band: float) -> None:
         c = _refine(np.asarray(coeffs, dtype=float), 1, True)   # (sections, n, 3, nq)
         n_sec, n_th, _, nq = c.shape
         pair = np.concatenate([c, np.roll(c, -1, axis=1)], axis=2)   # rows i, i+1: (.., 6, nq)
+        # (n_theta, sections − 1, 12, nq): angle rows i, i+1 of sections k and k+1 in one
+        # block, so that a blended lookup is one product (sections − 1 = 1 for one section)
         if n_sec == 1:
-            pair = np.concatenate([pair, pair], axis=0)
-        # (n_theta, sections', 6, nq): sections k, k+1 at angle row i are one contiguous block
-        self._pair = np.ascontiguousarray(pair.transpose(1, 0, 2, 3))
+            quad = pair.transpose(1, 0, 2, 3)
+        else:
+            quad = np.concatenate([pair[:-1], pair[1:]], axis=2).transpose(1, 0, 2, 3)
+        self._tab = np.ascontiguousarray(quad)
         self._n = n_th
         self._per_rad = n_th / TWO_PI
         self._z = [float(z) for z in np.asarray(section_z_m).reshape(-1)] or [0.0]
@@ -576,7 +578,6 @@ class OrbitTable:
         self._bw = np.zeros((2, 1))
         self._w12 = np.zeros((2, 6))
         self._w12_flat = self._w12.reshape(12)
-        self._nq = nq
         self._out = np.zeros(nq)
 
     def in_band(self, speed_ratio: float) -> bool:
@@ -600,13 +601,13 @@ class OrbitTable:
         w[4] = f * d
         w[5] = f * dd
         if self._n_sec == 1:
-            np.dot(w, self._pair[i, 0], out=self._out)
+            np.dot(w, self._tab[i, 0], out=self._out)
             return self._out
         k, b = self._blend(axial_m)
         self._bw[0, 0] = 1.0 - b
         self._bw[1, 0] = b
         np.multiply(self._bw, w, out=self._w12)
-        np.dot(self._w12_flat, self._pair[i, k:k + 2].reshape(12, self._nq), out=self._out)
+        np.dot(self._w12_flat, self._tab[i, k], out=self._out)
         return self._out
 
     def _blend(self, z: float) -> tuple[int, float]:
