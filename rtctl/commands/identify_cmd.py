@@ -99,6 +99,9 @@ def print_report(r: dict) -> None:
     for name, v in r["parameters"].items():
         print(f"  {name:<10} {v['value']:<12.6g} {v['lo']:.6g} … {v['hi']:.6g}")
     print("fixed        " + ", ".join(f"{k} = {v:.6g}" for k, v in r["fixed_values"].items()))
+    strong = r["correlation"]["strongest"]
+    if strong:
+        print("correlated   " + ", ".join(f"{a}-{b} {rho:+.2f}" for a, b, rho in strong))
     print("identifiable combinations (95 %)")
     for name, v in r["combinations"].items():
         print(f"  {name:<18} {v['value']:<12.6g} {v['lo']:.6g} … {v['hi']:.6g}")

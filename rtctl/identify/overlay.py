@@ -50,6 +50,10 @@ def overlay_toml(cfg: Config, params, summary: dict) -> str:
         b = boot.get(name)
         extra = f" [{b['lo']:.6g} … {b['hi']:.6g}]" if b else ""
         lines.append(f"#   {name:<6} {v['value']:.6g}  ({v['lo']:.6g} … {v['hi']:.6g}){extra}")
+    strong = summary.get("correlation", {}).get("strongest", [])
+    if strong:
+        lines.append("# strongest correlations: " + ", ".join(f"{a}-{b} {r:+.2f}"
+                                                         for a, b, r in strong))
     lines.append("# identifiable combinations, 95 % interval:")
     for name, v in summary["combinations"].items():
         lines.append(f"#   {name:<17} {v['value']:.6g}  ({v['lo']:.6g} … {v['hi']:.6g})")

@@ -80,6 +80,13 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
 
 
+def strongest_correlations(rho: np.ndarray, threshold: float = 0.8) -> list:
+    """Pairs of free parameters with |correlation| ≥ threshold, strongest first."""
+    pairs = [(FREE[i], FREE[j], float(rho[i, j])) for i in range(len(FREE))
+             for j in range(i + 1, len(FREE)) if abs(rho[i, j]) >= threshold]
+    return [list(p) for p in sorted(pairs, key=lambda p: -abs(p[2]))]
+
+
 def summarize(data: FitData, res: FitResult, y_fit: np.ndarray, wall: dict) -> dict:
     """The report: residuals, estimates with intervals, combinations, correlation, cost."""
     train, val = data.mask(False), data.mask(True)
@@ -99,7 +106,8 @@ def summarize(data: FitData, res: FitResult, y_fit: np.ndarray, wall: dict) -> d
         "parameters": parameter_intervals(res), "combinations": res.combos,
         "bootstrap": res.bootstrap,
         "correlation": {"names": list(FREE),
-                        "matrix": np.round(correlation(res), 4).tolist()},
+                        "matrix": np.round(correlation(res), 4).tolist(),
+                        "strongest": strongest_correlations(correlation(res))},
         "starts": [{"index": s.index, "cost": s.cost, "nfev": s.nfev, "status": s.status,
                     "wall_s": s.wall_s} for s in res.starts],
         "wall_s": wall,
