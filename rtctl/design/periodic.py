@@ -253,7 +253,10 @@ def _r_fn(cfg: Config, shape, sigma: float, t_out_s: float | None):
 
 def _window_t(pl: Plan, sigma: float, ramp_out: bool, early: bool = False) -> np.ndarray:
     w = pl.omega0_rad_per_s * sigma
-    end = (pl.ramp_out_start_rad(early) / w + pl.ramp_s if ramp_out
+    # a ramp-out window covers the ramp-out table's whole angle, (1 + b) ω0 ramp_s: past its
+    # ramp_s at the slower speeds (the part has ended there: r = offset)
+    out_s = max(pl.ramp_s, (pl.ramp_out_points - 1) * pl.dphi_rad / w) + 4 * pl.dt_s
+    end = (pl.ramp_out_start_rad(early) / w + out_s if ramp_out
            else (pl.phi_switch_rad + 2 * TWO_PI) / w)
     return np.arange(int(math.ceil(end / pl.dt_s)) + TAIL_SAMPLES + 1) * pl.dt_s
 
