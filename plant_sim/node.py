@@ -51,6 +51,7 @@ row, then holds the last. AmplifierStatus reports it (`lookahead_active`, `looka
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 
 import can
@@ -191,7 +192,11 @@ class Emulator:
         # the ideal spindle is a closed form of time: no state to step (its truth log gets
         # `ideal_period`); any other is stepped every period
         self._spindle_steps = not self.spindle.ideal
-        self._ideal_log = self.spindle.ideal and truth_log is not None
+        # a truth sink takes the spindle's period if its append has a `spindle` parameter
+        # (TruthLog, TruthRingSink; a test's stand-in with the older four need not)
+        self._log_spindle = (truth_log is not None
+                             and "spindle" in inspect.signature(truth_log.append).parameters)
+        self._ideal_log = self.spindle.ideal and self._log_spindle
         self._wander_z = np.empty(0)
         self._wander_i = 0
         self._runout = self.spindle.runout_m != 0.0
@@ -491,8 +496,10 @@ class Emulator:
         elif self._spindle_steps:
             self.spindle_state, spindle = self.spindle.period(self.spindle_state,
                                                               self._draw_wander())
-        if self.truth_log is not None:
+        if self._log_spindle:
             self.truth_log.append(self._cycle, t_ns, samples, mask, spindle)
+        elif self.truth_log is not None:
+            self.truth_log.append(self._cycle, t_ns, samples, mask)
         self._cycle += 1
 
     def _spindle_to_cut(self) -> None:
