@@ -94,6 +94,31 @@ def test_the_orbit_repeats_and_the_speed_band_is_served_within_its_bound(pair):
 
 
 @pytest.mark.slow
+def test_the_ramps_follow_the_reference_the_truth_is_judged_by(pair):
+    """The ramps' r column, by angle, is `reference_at_angle_m` at the angle and the time the
+    spindle reaches it at each speed of the band: the ramp-in from the start at the index,
+    the ramp-out from an index crossing (`ramp_out_start_s`)."""
+    from rtctl.design.reference import reference_at_angle_m
+    cfg, _, orb = pair
+    ref = cfg.reference
+    pb = playback(orb)
+    w0 = 2 * np.pi * ref.rpm / 60
+    for sigma in (1 - ref.rpm_band, 1.0, 1 + ref.rpm_band / 3):
+        w = w0 * sigma
+        phi = np.linspace(0.0, pb.phi_switch_rad * 0.999, 301)
+        got = [pb.ramp_in.at(p, sigma)[COL["r_m"]] for p in phi]
+        np.testing.assert_allclose(got, reference_at_angle_m(ref, phi, phi / w), rtol=0,
+                                   atol=TIP_TOLERANCE_M / 4)
+        t_out = 0.4                                   # any index crossing: θ = 2π k there
+        k = 37
+        psi = np.linspace(0.0, w * ref.ramp_s, 301)
+        got = [pb.ramp_out.at(p, sigma)[COL["r_m"]] for p in psi]
+        want = reference_at_angle_m(ref, 2 * np.pi * k + psi, t_out + psi / w,
+                                    ramp_out_start_s=t_out)
+        np.testing.assert_allclose(got, want, rtol=0, atol=TIP_TOLERANCE_M / 4)
+
+
+@pytest.mark.slow
 def test_an_independent_speed_inside_the_band_stays_within_the_reported_bound():
     """A fifth design at σ = 1 − b/2 (not the check's speed): the interpolated field played
     through the design model leaves at most twice the bound the schedule reports."""
