@@ -2,7 +2,8 @@
 
 Session folders get ``rtctl.analysis.figure.session_figure`` (the same PNG ``rtctl sim`` writes).
 A lone controller log: positions, measured error, current command, loop timing. A lone truth
-log: true tip, H-M loop, current, coil field. Time axes are ms from the first record.
+log: true tip, H-M loop, current, and the true spindle speed (the coil field when the log has
+no spindle). Time axes are ms from the first record.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from rtctl.analysis.figure import session_figure
 from rtctl.analysis.metrics import log_config, running_window_ns
 from rtctl.logtools.source import CONTROLLER, SESSION, LoadedLog
+from rtctl.recording.truth_format import has_spindle
 
 __all__ = ["log_figure"]
 
@@ -42,11 +44,15 @@ def _truth_panels(ax, truth: np.ndarray) -> None:
     ax[1, 0].plot(t_ms, truth["current_cmd_A"], lw=0.6, label="command")
     ax[1, 0].plot(t_ms, truth["current_A"], lw=0.8, label="amplifier output")
     ax[1, 0].legend(loc="upper right", fontsize=8)
-    ax[1, 1].plot(t_ms, truth["field_A_per_m"] / 1e3, lw=0.8)
     ax[0, 0].set(xlabel="t (ms)", ylabel="tip (µm)", title="true tip")
     ax[0, 1].set(xlabel="H (kA/m)", ylabel="M (kA/m)", title="H–M loop (truth)")
     ax[1, 0].set(xlabel="t (ms)", ylabel="current (A)", title="current")
-    ax[1, 1].set(xlabel="t (ms)", ylabel="H (kA/m)", title="coil field")
+    if has_spindle(truth):
+        ax[1, 1].plot(t_ms, truth["spindle_speed_rad_per_s"] * (60.0 / (2.0 * np.pi)), lw=0.8)
+        ax[1, 1].set(xlabel="t (ms)", ylabel="rev/min", title="spindle speed (true)")
+    else:
+        ax[1, 1].plot(t_ms, truth["field_A_per_m"] / 1e3, lw=0.8)
+        ax[1, 1].set(xlabel="t (ms)", ylabel="H (kA/m)", title="coil field")
 
 
 def log_figure(path: str | Path, log: LoadedLog, title: str) -> Path:
