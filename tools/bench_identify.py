@@ -65,13 +65,13 @@ def main() -> int:
     folder = record_excitation(cfg, tmp)
     t_rec = time.perf_counter() - t0
     t0 = time.perf_counter()
-    rep = identify(cfg, tmp, log=folder, starts=4, workers=2, bootstrap=16,
+    rep = identify(cfg, tmp, log=folder, starts=4, workers=2, bootstrap=8,
                    output=tmp / "identified.toml")
     t_id = time.perf_counter() - t0
     print("| step | wall s |\n|---|---|")
     print(f"| excitation session ({rep['segments'][-1]['stop']} samples, lockstep) | "
           f"{t_rec:.1f} |")
-    print(f"| fit, 4 starts, 2 workers, bootstrap 16, overlay + figure | {t_id:.1f} |")
+    print(f"| fit, 4 starts, 2 workers, bootstrap 8, overlay + figure | {t_id:.1f} |")
     print(f"| total | {t_rec + t_id:.1f} |\n")
     print(f"validation residual RMS {rep['validation_rms_m'] * 1e6:.3f} um = "
           f"{rep['validation_rms_percent_of_stroke']:.3f} % of the stroke\n")

@@ -38,8 +38,8 @@ def register(sub) -> None:
     p.add_argument("--engine", choices=("local", "dask"), default="local",
                    help="where the starts run: local process pool (default) or a dask "
                         "LocalCluster on 127.0.0.1 (optional dependency)")
-    p.add_argument("--bootstrap", type=int, default=16,
-                   help="bootstrap refits over segments (default 16; 0: none)")
+    p.add_argument("--bootstrap", type=int, default=8,
+                   help="bootstrap refits over segments (default 8; 0: none)")
     p.add_argument("--seed", type=int, default=1, help="seed of starting points and bootstrap")
     p.add_argument("--log-dir", dest="log_dir", metavar="DIR",
                    help="where the session folder goes (default log.dir)")
