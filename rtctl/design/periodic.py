@@ -357,9 +357,15 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
         solves.append(sol.report)
         _check_limits(cfg, sol.u)
         if gains is None:             # nominal speed, first section: the time-invariant gains
-            g_bar = float(np.mean(sol.resp.gain_N_per_A_per_m[1:]))
+            # from the kept revolution (the part is mostly orbit; a time schedule averages
+            # over its ramps too: 0.5 s default, ḡ 0.946 there against 0.980 here, which
+            # changes neither K_fb (5e-14) nor δu_ff; with design.delay_uncertainty_s the
+            # timing noise's ṙ_rms moves the Kalman gain by ~7 %)
+            phi = pl.omega0_rad_per_s * sigma * t
+            rev = (phi >= pl.phi_switch_rad) & (phi < pl.phi_switch_rad + TWO_PI)
+            g_bar = float(np.mean(sol.resp.gain_N_per_A_per_m[rev]))
             gains = design_lqg(parts.model.disc, g_bar, cfg.design, parts.n_tip, parts.rod,
-                               timing_noise_m2_s(cfg.design, sol.r_true, dt,
+                               timing_noise_m2_s(cfg.design, sol.r_true[rev], dt,
                                                  profile_period_s(ref)))
         longest = max(longest, t.size - 1)
         return t, sol, series_rows(window_series(cfg, parts, sol, t, g_bar, gains, r_fn), dt)
