@@ -337,6 +337,9 @@ def test_old_truth_logs_without_the_cutting_edge_read_it_as_the_tip(tmp_path):
     for got in (read_truth(path), read_truth_log(path).records):
         np.testing.assert_array_equal(got["tip_m"], recs["tip_m"])
         np.testing.assert_array_equal(got["cutting_edge_m"], recs["tip_m"])
+        # older than the spindle too: no angle (judged against time), no runout
+        assert np.all(np.isnan(got["spindle_angle_rad"]))
+        assert np.all(got["spindle_revolution"] == -1) and np.all(got["runout_m"] == 0.0)
 
 
 def test_truth_log_records_the_cutting_edge(tmp_path):

@@ -119,16 +119,26 @@ def test_angle_integrates_the_reported_speed():
 
 
 def test_wander_rms_and_correlation():
-    """Stationary RMS σ and autocorrelation e^{−lag/τ_w}, seeded, over 2000 τ_w."""
+    """Stationary RMS σ and autocorrelation e^{−lag/τ_w} of w at the control instants, seeded,
+    over 10⁴ τ_w (2·10⁵ periods of a = e^{−Δt/τ_w} = e^{−1/20}). For that AR(1) series the
+    sample variance has relative SD √(2(1 + a²)/(N(1 − a²))) = 1.4 % (the RMS 0.7 %) and the
+    lag-20 autocorrelation SD ≈ √(11.9/N) = 0.008 (Bartlett): tolerances 3 % and 0.03, ~4 SD."""
     sigma, tau_w = 0.005, 0.01
     sp = make(3000.0, wander=sigma, tau=tau_w)
-    _, w, _, _ = run(sp, 40_000, np.random.default_rng(20261223))
-    rel = w[::M] / (TWO_PI * 50.0) - 1.0             # w at the control instants
-    # RMS of an OU sample mean over T: σ √(2τ/T)·… ; the RMS itself within ±6 % (≈ 4 σ)
-    assert np.sqrt(np.mean(rel**2)) == pytest.approx(sigma, rel=0.06)
+    rng = np.random.default_rng(20261223)
+    state = sp.initial(rng)
+    z = rng.standard_normal(200_000)
+    w = np.empty(z.size)
+    for i, zi in enumerate(z):
+        w[i] = state.wander
+        state, _ = sp.period(state, float(zi))
+    assert np.sqrt(np.mean(w**2)) == pytest.approx(sigma, rel=0.03)
     lag = int(round(tau_w / (PERIOD_NS * 1e-9)))      # 20 periods = τ_w
-    r = np.mean(rel[lag:] * rel[:-lag]) / np.mean(rel**2)
-    assert r == pytest.approx(math.exp(-1.0), abs=0.05)
+    r = np.mean(w[lag:] * w[:-lag]) / np.mean(w**2)
+    assert r == pytest.approx(math.exp(-1.0), abs=0.03)
+    # the speed the nodes report carries that wander: ω/ω0 − 1 = w at each period start
+    _, s = sp.step(state, 0.0)
+    assert s.speed_rad_per_s[0] == pytest.approx(TWO_PI * 50.0 * (1 + state.wander), rel=1e-15)
 
 
 def test_seed_stream_is_its_own():
