@@ -308,10 +308,15 @@ def _old_format_log(path, n: int = 40):
     from mcap.writer import Writer
 
     from rtctl.recording.codec import RecordCodec
-    from rtctl.recording.truth_format import TRUTH_DTYPE, TRUTH_MESSAGE, TRUTH_TOPIC
+    from rtctl.recording.truth_format import (
+        SPINDLE_FIELDS,
+        TRUTH_DTYPE,
+        TRUTH_MESSAGE,
+        TRUTH_TOPIC,
+    )
 
     old = np.dtype([(name, TRUTH_DTYPE.fields[name][0]) for name in TRUTH_DTYPE.names
-                    if name != "cutting_edge_m"])
+                    if name != "cutting_edge_m" and name not in SPINDLE_FIELDS])
     rng = np.random.default_rng(7)
     recs = np.zeros(n, dtype=old)
     recs["t_ns"] = np.arange(n) * 62_500
