@@ -474,6 +474,13 @@ def play(orbit_c: np.ndarray, ramp_in_c: np.ndarray, pl: Plan, t: np.ndarray,
     return out
 
 
+def _design_target(parts: Parts, r_fn, t: np.ndarray, sol: Solved) -> np.ndarray:
+    """What the design model's undelayed response should be: r(t + τ_c) (the plant delays
+    the command by τ_c, `rtctl.design.lqg`)."""
+    tc = parts.tm.command_delay_s
+    return r_fn(t + tc) if tc else sol.r_true
+
+
 def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, ramp_out_c) -> dict:
     """The fourth design at σ = 1 + b/√3 against the quadratic interpolation (section 0; a
     part of one section also through its ramp-out): the field's largest difference and the
@@ -491,8 +498,9 @@ def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, ramp_out_c) -> 
     phi = omega * t
     ramp = phi < pl.phi_switch_rad
     orbit = (phi >= pl.phi_switch_rad) & (phi < pl.phi_switch_rad + 2 * TWO_PI)
-    e_play = parts.model.respond(u_play).y_m - sol.r_true
-    e_own = sol.resp.y_m - sol.r_true
+    target = _design_target(parts, r_fn, t, sol)
+    e_play = parts.model.respond(u_play).y_m - target
+    e_own = sol.resp.y_m - target
     du = np.abs(u_play - sol.u)
     out = {
         "speed_ratio": sigma,
@@ -532,8 +540,9 @@ def _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains) -> dict:
     for j in after:
         u_play[j] = tab.at(phi[j], 1.0)[COL["u_star_A_per_m"]]
     orbit = (phi >= pl.phi_switch_rad) & (phi < pl.phi_switch_rad + 2 * TWO_PI)
-    e_play = parts.model.respond(u_play).y_m - sol.r_true
-    e_own = sol.resp.y_m - sol.r_true
+    target = _design_target(parts, r_fn, t, sol)
+    e_play = parts.model.respond(u_play).y_m - target
+    e_own = sol.resp.y_m - target
     return {"sections": [k, k + 1], "profile_difference_max_m": diffs[k],
             "field_max_A_per_m": float(np.max(np.abs(u_play - sol.u)[orbit])),
             "played_tip_rms_m": float(np.sqrt(np.mean(e_play[orbit] ** 2))),

@@ -35,12 +35,16 @@ def _cfg(**ref):
     return dataclasses.replace(cfg, reference=dataclasses.replace(cfg.reference, **ref))
 
 
-@pytest.fixture(scope="module", params=[(3000.0, []), (2950.0, [[2, 0.05, 0.3]])],
-                ids=["3000rpm-on-grid", "2950rpm-off-grid"])
+@pytest.fixture(scope="module", params=[(3000.0, [], {}), (2950.0, [[2, 0.05, 0.3]], {}),
+                                        (3000.0, [], {"delay_s": 5e-4,
+                                                      "sensor_delay_s": 2.6e-4})],
+                ids=["3000rpm-on-grid", "2950rpm-off-grid", "3000rpm-delays"])
 def pair(request):
-    """(cfg, time schedule, orbit schedule) of one machining part."""
-    rpm, harm = request.param
+    """(cfg, time schedule, orbit schedule) of one machining part (with design delays: the
+    schedule solved against r(t + τ_c), the nominal at the sample's instant)."""
+    rpm, harm, delays = request.param
     cfg = _cfg(rpm=rpm, harmonics=harm)
+    cfg = dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, **delays))
     return (cfg, design_schedule(cfg),
             design_schedule(dataclasses.replace(cfg, reference=dataclasses.replace(
                 cfg.reference, sync="angle"))))
