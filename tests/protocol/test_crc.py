@@ -115,3 +115,23 @@ def test_all_one_two_three_bit_errors_detected(n_bytes):
         third = syn[a] ^ syn[b]
         # a third bit c (c != a, b) with syn[c] == syn[a] ^ syn[b] would be undetected
         assert third not in syn_set or syn.index(third) in (a, b)
+
+
+def test_sixteen_byte_tip_frame_keeps_distance_four_on_every_used_bit():
+    """TipPosition_FD grew to 16 bytes (the spindle encoder): 120 payload bits + 8 CRC bits is
+    one bit beyond 0x2F's HD-4 reach (a codeword of 127 bits). The one undetected error of
+    up to three bits is the pair (CRC bit 0, frame bit 15), 127 bits apart, and bit 15 is
+    unused in TipPosition_FD: no used bit can change undetected by 1, 2 or 3 bit errors."""
+    from rtctl.protocol import load_protocol
+
+    syn = _error_syndromes(16)
+    pairs = [(a, b) for a, b in itertools.combinations(range(len(syn)), 2) if syn[a] == syn[b]]
+    assert pairs == [(0, 15)]                       # syndrome index 15 = frame bit 15
+    index = {v: i for i, v in enumerate(syn)}
+    assert len(index) == len(syn) - 1
+    for a, b in itertools.combinations(range(len(syn)), 2):
+        c = index.get(syn[a] ^ syn[b])
+        assert c is None or c in (a, b) or {a, b, c} >= {0, 15}
+    layout = load_protocol(fd=True).spec("TipPosition").layout
+    used = {f.start_bit + i for f in layout.fields for i in range(f.length_bits)}
+    assert layout.length_bytes == 16 and 15 not in used and len(used) == 127
