@@ -95,7 +95,7 @@ def summarize(data: FitData, res: FitResult, y_fit: np.ndarray, wall: dict) -> d
     val_rms = _rms(r[val])
     per_seg = {s.name: _rms(r[s.start:s.stop]) for s in data.segments}
     return {
-        "log": str(data.log_path), "log_sha256": data.log_sha256,
+        "log": str(data.log_path.resolve()), "log_sha256": data.log_sha256,
         "schedule_hash": data.schedule_hash,
         "segments": [s.as_dict() for s in data.segments],
         "stroke_m": stroke, "validation_rms_m": val_rms,
