@@ -586,7 +586,9 @@ class OrbitTable:
             quad = pair.transpose(1, 0, 2, 3)
         else:
             quad = np.concatenate([pair[:-1], pair[1:]], axis=2).transpose(1, 0, 2, 3)
-        self._tab = np.ascontiguousarray(quad)
+        # one more angle row (a copy of row 0): θ mod 2π rounded up to 2π indexes it
+        self._tab = np.ascontiguousarray(np.concatenate([quad, quad[:1]], axis=0))
+        self._tab0 = self._tab[:, 0]                 # one section: (n_theta + 1, 6, nq)
         self._n = n_th
         self._per_rad = n_th / TWO_PI
         self._z = [float(z) for z in np.asarray(section_z_m).reshape(-1)] or [0.0]
@@ -606,27 +608,25 @@ class OrbitTable:
         x = (theta_rad % TWO_PI) * self._per_rad
         i = int(x)
         f = x - i
-        if i >= self._n:
-            i, f = 0, 0.0
         g = 1.0 - f
         d = speed_ratio - 1.0
-        dd = d * d
+        gd = g * d
+        fd = f * d
         w = self._w
         w[0] = g
-        w[1] = g * d
-        w[2] = g * dd
+        w[1] = gd
+        w[2] = gd * d
         w[3] = f
-        w[4] = f * d
-        w[5] = f * dd
+        w[4] = fd
+        w[5] = fd * d
         if self._n_sec == 1:
-            np.dot(w, self._tab[i, 0], out=self._out)
-            return self._out
+            return np.dot(w, self._tab0[i], out=self._out)
         k, b = self._blend(axial_m)
-        self._bw[0, 0] = 1.0 - b
-        self._bw[1, 0] = b
-        np.multiply(self._bw, w, out=self._w12)
-        np.dot(self._w12_flat, self._tab[i, k], out=self._out)
-        return self._out
+        bw = self._bw
+        bw[0, 0] = 1.0 - b
+        bw[1, 0] = b
+        np.multiply(bw, w, out=self._w12)
+        return np.dot(self._w12_flat, self._tab[i, k], out=self._out)
 
     def _blend(self, z: float) -> tuple[int, float]:
         zs = self._z
