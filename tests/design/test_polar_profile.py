@@ -193,3 +193,43 @@ def test_a_bad_profile_is_refused_before_anything_is_designed(tmp_path, monkeypa
         design_schedule(dataclasses.replace(cfg, reference=dataclasses.replace(
             cfg.reference, kind="polar")))
     assert math.isfinite(tip_speed_limit_m_per_s(cfg))
+
+
+def test_csv_sections_are_read_by_their_z_column(tmp_path):
+    degs = np.arange(0, 360, 15)
+    f = tmp_path / "s.csv"
+    rows = ["z_m,angle_rad,radius_mm"]
+    for z, scale in ((0.0, 1.0), (0.02, 1.2)):
+        rows += [f"{z},{float(np.radians(d))!r},{float(scale * _oval_um(d) * 1e-3)!r}"
+                 for d in degs]
+    f.write_text("\n".join(rows) + "\n")
+    prof, lines = read_profile(f)
+    assert [s.z_m for s in prof.sections] == [0.0, 0.02]
+    assert lines[(1, 0)] == 2 + degs.size
+    np.testing.assert_allclose(prof.sections[1].radius_m(np.radians(degs)),
+                               1.2 * _oval_um(degs) * UM, atol=1e-15)
+    f.write_text("z_m,angle_deg,radius_um\n" + "".join(
+        f"{z},{d},1\n" for z in (0.0, 0.01, 0.0) for d in (0, 90, 180, 270)))
+    with pytest.raises(ProfileError, match=r"s\.csv:10: z_m = 0\.0 again"):
+        read_profile(f)
+
+
+def test_a_polar_part_under_time_sync_is_today_s_time_design(tmp_path):
+    """The machining part written as a polar file, designed by time: the same schedule."""
+    from rtctl.design.pipeline import design_schedule
+    base = dataclasses.replace(default_config().reference, duration_s=0.2, ramp_s=0.04,
+                               harmonics=[[2, 0.05, 0.3]])
+    half = 0.5 * base.stroke_m
+    f = tmp_path / "m.toml"
+    f.write_text(f"[[section]]\nmean = {half!r}\nharmonics = "
+                 f"{[[2, -half, 0.0], [4, 0.05 * half, 0.3]]!r}\n")
+    cfg = default_config()
+    a = design_schedule(dataclasses.replace(cfg, reference=base))
+    # a file's peak to peak must fit reference.stroke_m (the harmonic adds 0.045 µm here;
+    # the polar part does not use the stroke otherwise)
+    b = design_schedule(dataclasses.replace(cfg, reference=dataclasses.replace(
+        base, kind="polar", profile_file=str(f), stroke_m=1.001 * base.stroke_m)))
+    assert b.layout == "time" and b.steps == a.steps
+    np.testing.assert_allclose(b.r_m, a.r_m, rtol=0, atol=1e-9 * base.stroke_m)
+    np.testing.assert_allclose(b.u_star_A_per_m, a.u_star_A_per_m, rtol=0,
+                               atol=1e-6 * np.max(np.abs(a.u_star_A_per_m)))
