@@ -111,6 +111,9 @@ class ReferenceConfig:
     sync: str = _f("time", "what plays the schedule: time = the time from start; angle = the "
                    "measured spindle angle (extrapolated over the sample's age)", "",
                    choices=("time", "angle"))
+    encoder_counts: int = _f(65536, "the spindle encoder's counts per revolution, as the "
+                             "controller reads them (the emulator's encoder: "
+                             "plant_sim.encoder_counts)", "1/rev", 4, 1 << 24)
     rpm_band: float = _f(0.02, "relative band of spindle speed around reference.rpm the angle-"
                          "synchronous schedule serves without redesign", "", 0, 0.5)
     rpm: float = _f(3000.0, "spindle speed", "rev/min", 0, lo_open=True,

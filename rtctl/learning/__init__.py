@@ -15,6 +15,7 @@ from rtctl.config.schema import Config
 from rtctl.design.schedule import Schedule
 from rtctl.learning.design import (
     MATRIX_MAX_SAMPLES,
+    design_angle_learning,
     design_learning,
     learning_window,
     period_samples,
@@ -38,6 +39,7 @@ from rtctl.learning.table_file import (
     table_path,
 )
 from rtctl.runtime.learner import (
+    AngleLearner,
     LearningDesign,
     LearningTableError,
     RepetitiveLearner,
@@ -45,7 +47,8 @@ from rtctl.runtime.learner import (
 )
 
 __all__ = [
-    "MATRIX_MAX_SAMPLES", "TABLE_FORMAT", "TABLE_VERSION", "LearningDesign", "LearningError",
+    "MATRIX_MAX_SAMPLES", "TABLE_FORMAT", "TABLE_VERSION", "AngleLearner", "LearningDesign",
+    "LearningError", "design_angle_learning",
     "LearningTableError", "MarginError", "RepetitiveLearner", "StabilityReport",
     "check_margins", "check_stability",
     "controller_state_space", "design_learning", "learner_for", "learner_from_config",
@@ -58,6 +61,10 @@ def learner_from_config(cfg: Config, sched: Schedule, *, feedback: bool = True,
                         table_A_per_m: np.ndarray | None = None,
                         period_s: float | None = None) -> RepetitiveLearner:
     """Design, check (raises LearningError) and build the learner, optionally pre-learned."""
+    if getattr(sched, "layout", "time") == "orbit":
+        design = design_angle_learning(cfg, sched, feedback=feedback)
+        check_stability(design, sched)
+        return AngleLearner(design, table_A_per_m)
     design = design_learning(cfg, sched, feedback=feedback, period_s=period_s)
     check_stability(design, sched)
     return RepetitiveLearner(design, table_A_per_m)

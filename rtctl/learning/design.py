@@ -168,3 +168,46 @@ def design_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
         learn_first=first, learn_last=last, fade_in=fade(cfg, np.arange(first) / rate),
         fade_out=fade(cfg, np.arange(sched.steps - last) / rate), steps=sched.steps,
         schedule_hash=sched.content_hash)
+
+
+def design_angle_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
+                          filter_order: int = 4, regularization: float = 0.1) -> LearningDesign:
+    """(1) for an angle-synchronous (orbit) schedule: the table spans one whole revolution
+    of the part, in N = round(rate · 60 / rpm) bins (one a cycle at the nominal speed; the
+    revolution need not be a whole number of cycles), so once-per-revolution errors (runout,
+    eccentricity) are learned with the lobes. Bin i is the setpoint reached at angle 2π i/N,
+    the error of a cycle is stored at the cycle's angle (`rtctl.runtime.learner.AngleLearner`),
+    so at the nominal speed a bin is a sample and T_k, q_k and ℓ mean what they mean for the
+    time learner; inside the speed band a bin spans 1/σ samples (its phase error is the
+    band's: ω_k (σ − 1)/σ over one sample, 2 % of a sample at the band's edge).
+    g_i: the orbit's tangent gain at bin i at the nominal speed."""
+    from rtctl.design.periodic import COL, playback
+
+    lc = cfg.learning
+    rate = sched.rate_hz
+    n = int(round(rate * 60.0 / cfg.reference.rpm))
+    if n < 8:
+        raise LearningError(f"learning per revolution needs at least 8 cycles a revolution: "
+                            f"loop.rate_hz = {rate!r} at reference.rpm = "
+                            f"{cfg.reference.rpm!r} gives {rate * 60.0 / cfg.reference.rpm:.3g}; "
+                            f"raise loop.rate_hz")
+    pb = playback(sched)
+    col = COL["g_star_N_per_A_per_m"]
+    g = np.array([pb.orbit.at(2.0 * math.pi * i / n, 1.0)[col] for i in range(n)])
+    if not np.all(np.isfinite(g)) or np.any(g <= 0):
+        raise LearningError("the orbit's tangent gain is not positive over the revolution; "
+                            "learning cannot invert it")
+    g = np.maximum(g, 0.1 * float(np.max(g)))
+    w = 2 * np.pi * np.arange(n // 2 + 1) / n
+    T = loop_response(sched, np.exp(1j * w), 1.0, feedback=feedback, j=0)
+    beta = regularization * rod_dc_gain_m_per_N(sched)
+    H = np.conj(T) / (np.abs(T) ** 2 + beta * beta)
+    q = zero_phase_lowpass(n, rate, lc.filter_hz, filter_order)
+    learn = q * lc.gain * np.exp(1j * w * (lc.lead_cycles - 1)) * H
+    return LearningDesign(
+        period_samples=n, rate_hz=rate, gain=lc.gain, lead_cycles=lc.lead_cycles,
+        filter_hz=lc.filter_hz, max_field_A_per_m=lc.max_field_A_per_m, feedback=feedback,
+        q=q, learn=learn, loop_response_m_per_N=T, g_N_per_A_per_m=g, g_inv=1.0 / g,
+        update_matrix=_update_matrix(q, learn, n), learn_first=0, learn_last=0,
+        fade_in=np.zeros(0), fade_out=np.zeros(0), steps=0,
+        schedule_hash=sched.content_hash)

@@ -39,7 +39,7 @@ import numpy as np
 
 from rtctl.design.schedule import Schedule
 from rtctl.learning.errors import LearningError
-from rtctl.runtime.controller import LQGController
+from rtctl.runtime.controller import AngleLQGController, LQGController
 from rtctl.runtime.learner import LearningDesign
 
 #: A loop whose slowest mode decays by less than this per sample is not asymptotically stable
@@ -48,6 +48,13 @@ STABILITY_MARGIN_PER_SAMPLE = 1e-6
 
 
 # ---------------------------------------------------------------------------- loop model
+def _flat_row(ctrl: AngleLQGController, g_bar: float) -> list[float]:
+    """An orbit row with the nominal at zero and the tangent gain at ḡ (the probe's)."""
+    row = [0.0] * len(ctrl.row)
+    row[ctrl._cols[2]] = g_bar
+    return row
+
+
 def controller_state_space(sched: Schedule, *, feedback: bool = True, j: int = 0):
     """(A_c, B_c, C_c, D_c) of the perturbation controller as the loop runs it.
 
@@ -59,12 +66,17 @@ def controller_state_space(sched: Schedule, *, feedback: bool = True, j: int = 0
     ê_{j+1|j} = A_c ê_{j|j−1} + B_c δy_j,   δF = C_c ê_{j|j−1} + D_c δy_j.
     """
     g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
-    flat = Schedule(dict(sched.arrays, g_star_N_per_A_per_m=np.full(sched.steps + 1, g_bar)),
-                    sched.meta)
-    ctrl = LQGController(flat, feedback=feedback)
+    if getattr(sched, "layout", "time") == "orbit":      # one set of gains: any row will do
+        ctrl = AngleLQGController(sched, feedback=feedback)
+        ctrl.set_row(_flat_row(ctrl, g_bar))
+        j, y_star = 0, 0.0
+    else:
+        flat = Schedule(dict(sched.arrays,
+                             g_star_N_per_A_per_m=np.full(sched.steps + 1, g_bar)), sched.meta)
+        ctrl = LQGController(flat, feedback=feedback)
+        j = min(max(j, 0), sched.steps - 1)
+        y_star = float(np.asarray(sched.y_meas_star_m)[j])
     ne = ctrl.kf.F.shape[0]
-    j = min(max(j, 0), sched.steps - 1)
-    y_star = float(np.asarray(sched.y_meas_star_m)[j])
 
     def step(x: np.ndarray, dy: float) -> tuple[np.ndarray, float]:
         ctrl.kf.x = x.reshape(-1, 1).copy()

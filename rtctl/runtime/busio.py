@@ -47,6 +47,7 @@ _REQUESTS = {int(ControlCommand.ARM): Request.ARM, int(ControlCommand.START): Re
              int(ControlCommand.CLEAR_FAULT): Request.CLEAR}
 _TIP, _AMP, _CONTROL = (int(MessageKind.TIP_POSITION), int(MessageKind.AMPLIFIER_STATUS),
                         int(MessageKind.CONTROL))
+_ANGLE = int(MessageKind.SPINDLE_ANGLE)
 
 
 @dataclass(slots=True)
@@ -65,6 +66,9 @@ class BusInputs:
     sample_age_ns: float = math.nan      # age of the newest sample when read (ns)
     clock_offset_ns: float = math.nan    # free-running: sensor clock − loop clock (ns)
     clock_offset_sigma_ns: float = math.nan
+    encoder_count: int = -1              # spindle encoder latched with the newest sample
+    spindle_revolution: int = 0          # its revolution counter (modulo the wire's wrap)
+    angle_fresh: bool = False            # the newest sample's angle arrived in this read
 
 
 def wire_time_ns(can_cfg: CanConfig, length_bytes: int, is_fd: bool) -> int:
@@ -95,6 +99,14 @@ class BusIO:
         self._amp_la_i = (amp.index("lookahead_active"), amp.index("lookahead_played"))
         self._ctl_i = specs[_CONTROL].layout.index("command")
         self._tag_i = tip.index("sample_tag")
+        # the spindle encoder: in TipPosition_FD, or (classic) in the SpindleAngle frame sent
+        # right after the TipPosition it was latched with (matched by the tag's low byte)
+        self._enc_i = ((tip.index("encoder_count"), tip.index("spindle_revolution"))
+                       if can_cfg.fd else None)
+        ang = specs[MessageKind.SPINDLE_ANGLE].layout
+        self._ang_i = (ang.index("encoder_count"), ang.index("spindle_revolution"),
+                       ang.index("sample_tag_lo"))
+        self._last_tag_lo = -1
         self._stamp_i = tip.index("sample_time_us") if can_cfg.fd else self._tag_i
         self._cmd_counter = 0
         self._hb_counter = 0
@@ -107,6 +119,9 @@ class BusIO:
         self.sync_ages = SyncAges(wire_time_ns(can_cfg, sync_spec.length_bytes, sync_spec.is_fd),
                                   conversion_ns)
         tip_wire = wire_time_ns(can_cfg, tip.length_bytes, tip.is_fd)
+        #: free-running: the least age the stamps can show (the frame's wire time plus the
+        #: sensor's conversion time); what a sample shows beyond it is transport jitter
+        self.age_floor_ns = float(tip_wire + conversion_ns)
         self.offset = OffsetFilter(1 << 32 if can_cfg.fd else 1 << 16, tip_wire, conversion_ns)
         self.tx_errors = 0           # sends the bus refused, ever
         self.tx_errors_in_row = 0    # ... since the last send it accepted (the supervisor's)
@@ -116,6 +131,7 @@ class BusIO:
         inp = self.inputs
         inp.position_fresh = False
         inp.amp_fresh = False
+        inp.angle_fresh = False
         poll, check = self._poll, self.decoder.check
         for _ in range(self.max_frames):
             msg = poll()
@@ -132,6 +148,19 @@ class BusIO:
                     inp.position_fresh = True
                     inp.last_position_t_ns = t_ns
                     self._age(inp, t_ns, raws)
+                    if self._enc_i is not None:
+                        inp.encoder_count = raws[self._enc_i[0]]
+                        inp.spindle_revolution = raws[self._enc_i[1]]
+                        inp.angle_fresh = True
+                    else:
+                        self._last_tag_lo = raws[self._tag_i] & 0xFF
+                        inp.angle_fresh = False
+            elif kind == _ANGLE:
+                count, rev, tag_lo = self._ang_i
+                if raws[tag_lo] == self._last_tag_lo:
+                    inp.encoder_count = raws[count]
+                    inp.spindle_revolution = raws[rev]
+                    inp.angle_fresh = True
             elif kind == _AMP:
                 state, current, code = self._amp_i
                 inp.amp_t_ns = t_ns

@@ -48,16 +48,8 @@ class LQGController:
     position and velocity come from one product `G ê` with G = [k_F; tip selector]."""
 
     def __init__(self, sched: Schedule, feedback: bool = True) -> None:
-        self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float).tolist()
-        self.y_nominal = np.asarray(sched.y_meas_star_m, dtype=float).tolist()
+        self._series(sched)
         dt = 1.0 / sched.rate_hz
-        self.v_nominal = (np.gradient(np.asarray(sched.y_meas_star_m, dtype=float), dt).tolist()
-                          if sched.steps > 0 else [0.0])
-        self.r = np.asarray(sched.r_m, dtype=float).tolist()
-        self.r_meas = np.asarray(sched.r_meas_m, dtype=float).tolist()
-        self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
-        self.g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float).tolist()
-        self.steps = sched.steps
         self.feedback = bool(feedback)
         self.g_bar = float(sched.meta["g_bar_N_per_A_per_m"])
         self.K_fb = np.asarray(sched.K_fb, dtype=float)
@@ -65,11 +57,6 @@ class LQGController:
         self.command_slots = int(sched.meta["timing"]["command_slots"])
         self.disturbance = bool(sched.meta["disturbance_state"])
         self.tip_sel = np.asarray(sched.tip_selector, dtype=float)
-        x_star = np.asarray(sched.x_star, dtype=float)
-        n = sched.Phi.shape[0]
-        tip = n // 2 - 1
-        self.tip_pos_star = x_star[:, tip].tolist()
-        self.tip_vel_star = x_star[:, n - 1].tolist()
         ne = sched.kf_F.shape[0]
         kf = KalmanFilter(dim_x=ne, dim_z=1, dim_u=1)
         kf.F = np.array(sched.kf_F, dtype=float)
@@ -105,6 +92,39 @@ class LQGController:
         self._out_shadow = np.zeros(ne + 1)
         self._pending = (-1, None)                     # (j, ν) of this cycle's correct()
         self.reset()
+
+    def _series(self, sched: Schedule) -> None:
+        """The time schedule's per-index nominal values (lists: cheap to index per cycle)."""
+        self.u_star = np.asarray(sched.u_star_A_per_m, dtype=float).tolist()
+        self.y_nominal = np.asarray(sched.y_meas_star_m, dtype=float).tolist()
+        dt = 1.0 / sched.rate_hz
+        self.v_nominal = (np.gradient(np.asarray(sched.y_meas_star_m, dtype=float), dt).tolist()
+                          if sched.steps > 0 else [0.0])
+        self.r = np.asarray(sched.r_m, dtype=float).tolist()
+        self.r_meas = np.asarray(sched.r_meas_m, dtype=float).tolist()
+        self.du_ff = np.asarray(sched.du_ff_A_per_m, dtype=float)
+        self.g = np.asarray(sched.g_star_N_per_A_per_m, dtype=float).tolist()
+        self.steps = sched.steps
+        x_star = np.asarray(sched.x_star, dtype=float)
+        n = sched.Phi.shape[0]
+        self.tip_pos_star = x_star[:, n // 2 - 1].tolist()
+        self.tip_vel_star = x_star[:, n - 1].tolist()
+
+    # The nominal at schedule index j (time schedule); `AngleLQGController` serves the same
+    # from the row of the cycle's spindle angle.
+    def _y_nom(self, j: int) -> float:
+        return self.y_nominal[j]
+
+    def _v_nom(self, j: int) -> float | None:
+        """ẏ* at j, None outside the schedule (no latency information there)."""
+        return self.v_nominal[j] if 0 <= j < len(self.v_nominal) else None
+
+    def _g_next(self, j: int) -> float:
+        return self.g[min(j + 1, self.steps)]
+
+    def _tip_star(self, j: int) -> tuple[float, float]:
+        jj = min(max(j, 0), self.steps)
+        return self.tip_pos_star[jj], self.tip_vel_star[jj]
 
     def force_gain_row(self, ne: int) -> np.ndarray:
         """k_F with δF_{j+1} = k_F ê_j|j (Eq. 50 in force coordinates, module docstring).
@@ -142,10 +162,10 @@ class LQGController:
         if y_meas_m is None:
             self._pending = (j, None)
             return 0.0
-        dy = y_meas_m - self.y_nominal[j]
+        dy = y_meas_m - self._y_nom(j)
         self._z[0, 0] = dy
-        if 0 <= j < len(self.v_nominal):
-            v = self.v_nominal[j]
+        v = self._v_nom(j)
+        if v is not None:
             self._s_dy_v += dy * v
             self._s_v_v += v * v
         self.kf.update_steadystate(self._z)
@@ -163,12 +183,13 @@ class LQGController:
         whatever the feedback does: the estimation error does not depend on the input the
         estimator knows. `rtctl.sim.run.latency_report` replays this from a log."""
         s = self._shadow
-        if nu is None or not 0 <= j < len(self.v_nominal):
+        v = self._v_nom(j)
+        if nu is None or v is None:
             self._shadow = self._F_shadow @ s
             return
         z, out = self._z_shadow, self._out_shadow
         z[:-1] = s
-        z[-1] = -self.v_nominal[j]              # w
+        z[-1] = -v                              # w
         np.dot(self._M_shadow, z, out=out)      # F (I − K H) s + F K w = F (s + K φ); φ
         phi = float(out[-1])
         self._shadow = out[:-1].copy()
@@ -226,16 +247,16 @@ class LQGController:
         `tip_estimate` (the same product; call it after `correct`, before `predict`)."""
         np.dot(self.G, self.kf.x, out=self._Gx)
         dF, dp, dv = self._Gx_flat.tolist()
-        jj = min(max(j, 0), self.steps)
-        self.tip_estimate = (self.tip_pos_star[jj] + dp, self.tip_vel_star[jj] + dv)
+        pos, vel = self._tip_star(j)
+        self.tip_estimate = (pos + dp, vel + dv)
         if not self.feedback:
             return 0.0
-        return dF / self.g[min(j + 1, self.steps)]
+        return dF / self._g_next(j)
 
     def predict(self, j: int, du_applied: float) -> None:
         """Time update with the field perturbation really applied at sample j+1; then the
         latency-error estimate takes the innovation `correct` left for sample j."""
-        self._u[0, 0] = du_applied * self.g[min(j + 1, self.steps)]
+        self._u[0, 0] = du_applied * self._g_next(j)
         self.kf.predict_steadystate(self._u)
         jj, nu = self._pending
         if jj == j:
@@ -256,6 +277,44 @@ class LQGController:
     def estimate(self, j: int) -> tuple[float, float]:
         """Estimated tip position (m) and velocity (m/s) at schedule index j, from the
         current estimate (not for the hot path: `feedback_field` leaves it for free)."""
-        jj = min(max(j, 0), self.steps)
+        pos, vel = self._tip_star(j)
         d = self.tip_sel @ self.kf.x[:, 0]
-        return self.tip_pos_star[jj] + float(d[0]), self.tip_vel_star[jj] + float(d[1])
+        return pos + float(d[0]), vel + float(d[1])
+
+
+class AngleLQGController(LQGController):
+    """`LQGController` on the rows of an orbit schedule: `set_row(row)` each RUNNING cycle
+    before `correct`; index arguments are the cycles since the start (for the latency
+    estimate's bookkeeping) and do not select the nominal."""
+
+    def _series(self, sched: Schedule) -> None:
+        from rtctl.design.periodic import COL, X0
+        self._cols = (COL["y_meas_star_m"], COL["v_meas_star_m_per_s"],
+                      COL["g_next_N_per_A_per_m"], COL["u_next_A_per_m"], COL["r_meas_m"])
+        n = sched.Phi.shape[0]
+        self._tip_i, self._vel_i = X0 + n // 2 - 1, X0 + n - 1
+        self.steps = 1 << 62                 # the playback says when it is done
+        self.row: list[float] = [0.0] * (X0 + n)
+
+    def set_row(self, row: list[float]) -> None:
+        self.row = row
+
+    def _y_nom(self, j: int) -> float:
+        return self.row[self._cols[0]]
+
+    def _v_nom(self, j: int) -> float | None:
+        return self.row[self._cols[1]] if j >= 0 else None
+
+    def _g_next(self, j: int) -> float:
+        return self.row[self._cols[2]]
+
+    def _tip_star(self, j: int) -> tuple[float, float]:
+        row = self.row
+        return row[self._tip_i], row[self._vel_i]
+
+    def scheduled_field(self, j: int) -> float:
+        """u*_{j+1} of the row: the loop asks for j + 1 at cycle j."""
+        return self.row[self._cols[3]]
+
+    def reference(self, j: int) -> float:
+        return self.row[self._cols[4]]

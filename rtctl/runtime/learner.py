@@ -161,3 +161,90 @@ class RepetitiveLearner:
         """Stop learning for good (FAULT): the table keeps its last value."""
         self.frozen = True
         self.run = 0
+
+
+class AngleLearner(RepetitiveLearner):
+    """The learner of an angle-synchronous session: one table over a revolution of the part
+    (`rtctl.learning.design.design_angle_learning`), read and written by angle.
+
+    Per RUNNING cycle in the orbit the loop calls `correction_at(φ_set, w)` (the table at the
+    angle of the setpoint it is about to send, linear between bins, times the fade w) and
+    `observe_at(φ_j, r_j, y_j)` (the error of the cycle at the cycle's angle φ_j). A cycle's
+    error goes to its two neighbouring bins with linear weights; when φ passes a multiple
+    of 2π after a whole revolution observed without a gap, each bin's error is its weighted
+    mean (a bin no sample reached — the spindle faster than nominal — takes its neighbours'),
+    and (1) updates the table once. A gap (no fresh sample, a jump of φ by more than two
+    bins) restarts the revolution."""
+
+    def __init__(self, design: LearningDesign, table_A_per_m: np.ndarray | None = None) -> None:
+        super().__init__(design, table_A_per_m)
+        n = design.period_samples
+        self._per_rad = n / (2.0 * math.pi)
+        self._acc = np.zeros(n)
+        self._wsum = np.zeros(n)
+        self._rev = None              # revolution being observed (floor(φ / 2π))
+        self._whole = False           # it began at its start (not part-way)
+        self._last_x = math.nan
+
+    def correction_at(self, phi_rad: float, weight: float = 1.0) -> float:
+        """w · c(φ) (A/m): the table at angle φ, linear between bins (periodic)."""
+        if weight <= 0.0:
+            return 0.0
+        n = self._n
+        x = (phi_rad * self._per_rad) % n
+        i = int(x)
+        f = x - i
+        t = self.table
+        return weight * float(t[i] * (1.0 - f) + t[(i + 1) % n] * f)
+
+    def observe_at(self, phi_rad: float, r_m: float, y_m: float | None) -> None:
+        if self.frozen:
+            return
+        x_abs = phi_rad * self._per_rad
+        if y_m is None or not math.isfinite(y_m) or not math.isfinite(x_abs):
+            self._restart(None)
+            return
+        n = self._n
+        rev = int(x_abs // n)
+        if self._rev is None or abs(x_abs - self._last_x) > 2.0:
+            self._restart(rev)
+            self._whole = x_abs - rev * n < 1.0 and self._rev is not None
+        elif rev != self._rev:
+            if self._whole and np.all(self._wsum > 0) or self._whole and self._fill():
+                self.error[:] = self._acc / self._wsum
+                self._update()
+                self.updates += 1
+            self._restart(rev)
+            self._whole = True
+        self._last_x = x_abs
+        x = x_abs - rev * n
+        i = int(x)
+        f = x - i
+        e = r_m - y_m
+        j = (i + 1) % n
+        self._acc[i % n] += (1.0 - f) * e
+        self._wsum[i % n] += 1.0 - f
+        self._acc[j] += f * e
+        self._wsum[j] += f
+
+    def _restart(self, rev) -> None:
+        self._acc[:] = 0.0
+        self._wsum[:] = 0.0
+        self._rev = rev
+        self._whole = False
+        self._last_x = math.nan if rev is None else self._last_x
+
+    def _fill(self) -> bool:
+        """Bins no sample reached take the mean of their nearest reached neighbours (weights
+        become 1); False if too few bins were reached (under half)."""
+        got = self._wsum > 0
+        if got.sum() < self._n // 2:
+            return False
+        idx = np.nonzero(got)[0]
+        mean = self._acc[got] / self._wsum[got]
+        for i in np.nonzero(~got)[0]:
+            k = np.searchsorted(idx, i)
+            a, b = idx[(k - 1) % idx.size], idx[k % idx.size]
+            v = 0.5 * (mean[np.searchsorted(idx, a)] + mean[np.searchsorted(idx, b)])
+            self._acc[i], self._wsum[i] = v, 1.0
+        return True

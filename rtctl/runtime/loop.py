@@ -51,6 +51,7 @@ from rtctl.config import CONTROLLERS
 from rtctl.config.schema import Config
 from rtctl.design.schedule import Schedule
 from rtctl.protocol import REJECT_KINDS, AmplifierMode, AmplifierState
+from rtctl.protocol.spec import SPINDLE_REVOLUTION_MODULUS
 from rtctl.recording.record import (
     CYCLE_DTYPE,
     FLAG_AMP_LOOKAHEAD,
@@ -63,9 +64,12 @@ from rtctl.recording.record import (
     make_event,
     record_packer,
 )
+from rtctl.runtime.angle_playback import DONE as _DONE
+from rtctl.runtime.angle_playback import ORBIT as _ORBIT
+from rtctl.runtime.angle_playback import AnglePlayback
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import wait_for_cycle
-from rtctl.runtime.controller import LQGController
+from rtctl.runtime.controller import AngleLQGController, LQGController
 from rtctl.runtime.limits import (
     CurrentLimits,
     clamp_current,
@@ -123,7 +127,13 @@ def parse_stalls(specs: list, rate_hz: float) -> dict[int, int]:
 
 def latency_harm_limit_s(safety, sched: Schedule) -> float:
     """The latency error (s) that costs safety.latency_error_limit_m of tracking on this
-    schedule: the limit over the RMS slope of the nominal output (inf for a still one)."""
+    schedule: the limit over the RMS slope of the nominal output (inf for a still one; an
+    orbit schedule: its revolution's slope at the nominal speed)."""
+    if getattr(sched, "layout", "time") == "orbit":
+        from rtctl.design.periodic import COL
+        v = np.asarray(sched.orbit_coeffs, dtype=float)[..., 0, COL["v_meas_star_m_per_s"]]
+        slope = float(np.sqrt(np.mean(np.square(v))))
+        return safety.latency_error_limit_m / slope if slope > 0 else math.inf
     y = np.asarray(sched.y_meas_star_m, dtype=float)
     if y.size < 2:
         return math.inf
@@ -195,7 +205,15 @@ class ControlLoop:
                              f"{', '.join(CONTROLLERS)}")
         self.cfg = cfg
         self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
-        self.ctrl = LQGController(sched, feedback="lqg" in controller)
+        self.angle = None                   # angle-synchronous playback (orbit schedules)
+        if getattr(sched, "layout", "time") == "orbit":
+            self.angle = AnglePlayback(
+                sched, encoder_counts=cfg.reference.encoder_counts,
+                revolution_wrap=SPINDLE_REVOLUTION_MODULUS[bool(cfg.can.fd)],
+                rpm=cfg.reference.rpm, duration_s=cfg.reference.duration_s)
+            self.ctrl = AngleLQGController(sched, feedback="lqg" in controller)
+        else:
+            self.ctrl = LQGController(sched, feedback="lqg" in controller)
         self.sup = Supervisor(cfg.safety, fault_on_recorder_loss=fault_on_recorder_loss,
                               latency_band_s=getattr(cfg.design, "delay_uncertainty_s", 0.0),
                               latency_harm_limit_s=latency_harm_limit_s(cfg.safety, sched))
@@ -248,6 +266,7 @@ class ControlLoop:
         # taken before a stall in sync mode) is not fused: the estimator predicts over it.
         self.stale_age_ns = (getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
                              + 0.5 * self.period_ns)
+        self._sensor_delay_ns = getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
 
     # ------------------------------------------------------------------ time
     def run(self, stop: Callable[[], bool], max_cycles: int | None = None) -> None:
@@ -286,6 +305,10 @@ class ControlLoop:
         sup, ctrl = self.sup, self.ctrl
         inp = self._read(k, t_ns)
         fresh = inp.position_fresh
+        angle = self.angle
+        if angle is not None and inp.angle_fresh:
+            angle.sample(inp.encoder_count, inp.spindle_revolution,
+                         self._age_t_ns - int(self._angle_age_ns()))
         stale = fresh and self._age_ns > self.stale_age_ns     # NaN (unknown) is not stale
         usable = fresh and not stale            # the sensor watchdog counts usable samples
         self.since_sensor = 0 if usable else self.since_sensor + 1
@@ -299,8 +322,16 @@ class ControlLoop:
             self._enter(tr, k)
         running = sup.state == _RUNNING
         j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
-        innovation = ctrl.correct(j, y) if running else 0.0
-        field = self._field(j) if running and j < ctrl.steps else 0.0
+        spindle_ok = True
+        if angle is not None and running:
+            spindle_ok = angle.known and angle.in_band()
+            if spindle_ok:
+                ctrl.set_row(angle.at_cycle(t_ns))
+            done = angle.phase == _DONE or not spindle_ok
+        else:
+            done = j >= ctrl.steps
+        innovation = ctrl.correct(j, y) if running and spindle_ok else 0.0
+        field = self._field(j) if running and not done else 0.0
         x.cycles_since_sensor = self.since_sensor
         x.position_m = inp.position_m
         x.amp_age_ns = t_ns - inp.amp_t_ns
@@ -313,7 +344,8 @@ class ControlLoop:
         x.latency_error_s = ctrl.latency_error_confident_s if running and ctrl.feedback else 0.0
         x.nonfinite = not math.isfinite(field)
         x.recorder_ok = self._recorder_poll(k)
-        x.schedule_done = running and j >= ctrl.steps
+        x.schedule_done = running and done and spindle_ok
+        x.spindle_ok = spindle_ok
         x.tx_errors_in_row = self.busio.tx_errors_in_row
         if inp.amp_fresh:                # the sample reflects commands already sent
             self._amp_band(x, inp.amp_current_A, k)
@@ -322,14 +354,17 @@ class ControlLoop:
         for tr in sup.supervise(x):
             self._enter(tr, k)
         cmd, enable, mode = self._command(j, field)
-        self._la_sent = la = (self._lookahead(j, cmd) if self.n_lookahead
+        self._la_sent = la = (self._lookahead(j, cmd, t_ns) if self.n_lookahead
                               and sup.state == _RUNNING else ())
         self.busio.send_command(cmd, enable, mode, t_ns, la)
         parts = self._parts
-        if sup.state == _RUNNING:       # after the send: not on the sensor-to-command path
+        if sup.state == _RUNNING and spindle_ok:   # after the send: off the sensor-to-command path
             ctrl.predict(j, parts.du_A_per_m)
             if self.learning is not None:
-                self.learning.observe(j, ctrl.reference(j), y)
+                if angle is None:
+                    self.learning.observe(j, ctrl.reference(j), y)
+                elif angle.phase == _ORBIT:
+                    self.learning.observe_at(angle.phi, ctrl.reference(j), y)
         if k % self.hb_every == 0:
             self.busio.send_heartbeat(sup.state, fault_code(sup.faults))
         self._cmd_prev2_A = self._cmd_prev_A
@@ -382,18 +417,22 @@ class ControlLoop:
         self._la_band = (min(self._la_sent), max(self._la_sent))
         self._la_band_until = k + (4 if self.sync else 3)
 
-    def _lookahead(self, j: int, cmd_A: float) -> tuple[float, ...]:
+    def _lookahead(self, j: int, cmd_A: float, t_ns: int) -> tuple[float, ...]:
         """RUNNING: the setpoints for t_{j+2} … t_{j+1+n} (A): u* + learning correction +
         this cycle's feedback δu (held), clamped to the current limit; past the schedule's end
-        the last setpoint repeats."""
-        ctrl, parts = self.ctrl, self._parts
+        the last setpoint repeats. Angle-synchronous: u* of the rows the spindle reaches at
+        the estimated speed."""
+        ctrl, parts, angle = self.ctrl, self._parts, self.angle
         du, turns, lim = parts.du_A_per_m, self.turns, self.limits.current_limit_A
         out, last = [], cmd_A
         for i in range(2, self.n_lookahead + 2):
             if j + i <= ctrl.steps:
-                u = ctrl.scheduled_field(j + i) + du
+                u = (ctrl.scheduled_field(j + i) if angle is None
+                     else angle.u_ahead(t_ns, i)) + du
                 if self.learning is not None:
-                    u += self.learning.correction(j + i)
+                    u += (self.learning.correction(j + i) if angle is None else
+                          self.learning.correction_at(angle.phi_ahead(i),
+                                                      angle.learning_weight()))
                 last = min(max(u / turns, -lim), lim)
             out.append(last)
         return tuple(out)
@@ -423,9 +462,14 @@ class ControlLoop:
         """RUNNING, j < steps: the field for t_{j+1} before the limits (A/m), u*_{j+1} + the
         learning correction + δu = −K δx̂ (Eq. 50); leaves its parts and the estimate in
         `_parts`. May be non-finite: the supervisor decides what that means."""
-        ctrl, parts = self.ctrl, self._parts
+        ctrl, parts, angle = self.ctrl, self._parts, self.angle
         u_star = ctrl.scheduled_field(j + 1)
-        corr = self.learning.correction(j + 1) if self.learning is not None else 0.0
+        if self.learning is None:
+            corr = 0.0
+        elif angle is None:
+            corr = self.learning.correction(j + 1)
+        else:
+            corr = self.learning.correction_at(angle.phi_next(), angle.learning_weight())
         du = ctrl.feedback_field(j)
         parts.u_star_A_per_m = u_star
         parts.correction_A_per_m = corr
@@ -459,10 +503,24 @@ class ControlLoop:
         parts.field_A_per_m = cmd * turns
         return cmd, cmd != 0.0, AmplifierMode.RAMP_DOWN if cmd != 0.0 else AmplifierMode.OFF
 
+    def _angle_age_ns(self) -> float:
+        """The newest sample's age for its angle (ns): measured in sync mode; free-running
+        the design's sensor latency plus what the stamps show beyond their floor (the
+        offset filter absorbs a constant latency, `rtctl.runtime.timing`)."""
+        age = self._age_ns
+        if self.sync:
+            return age if math.isfinite(age) else self._sensor_delay_ns
+        extra = age - self.busio.age_floor_ns if math.isfinite(age) else 0.0
+        return self._sensor_delay_ns + max(extra, 0.0)
+
     def _enter(self, tr: Transition, k: int) -> None:
         if tr.to_state == LoopState.RUNNING:
             self.k_start = k
             self.ctrl.reset()
+            if self.angle is not None:
+                self.angle.reset()
+                if self.angle.known:
+                    self.angle.start(tr.t_ns)
         if tr.to_state in (LoopState.DONE, LoopState.FAULT, LoopState.IDLE):
             self.ramp_rate_A_per_s = ramp_rate_for(self.current_A, self.cfg.safety.ramp_down_s,
                                                    self.limits)

@@ -38,6 +38,10 @@ Checks beyond the sensor and the timing
                  the innovation cannot tell it from a sensor error): the feedback or the
                  schedule would act at the wrong time, so the loop refuses instead of
                  degrading silently.
+- SPINDLE        angle-synchronous playback (an orbit schedule) without a spindle angle, or
+                 with the spindle's speed outside 1 ± reference.rpm_band of reference.rpm
+                 (`rtctl.runtime.angle_playback`; RUNNING only: a spindle that is not turning
+                 yet may be ARMED, and START with it refuses at once).
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ class Fault(enum.IntFlag):
     TX_FAILED = 1 << 8
     AMP_TRACKING = 1 << 9
     LATENCY = 1 << 10
+    SPINDLE = 1 << 11
 
 
 class Request(enum.IntEnum):
@@ -102,6 +107,7 @@ class CycleInputs:
     cmd_lo_A: float = 0.0        # band of the commands it can be following (see the module)
     cmd_hi_A: float = 0.0
     latency_error_s: float = 0.0  # confident latency-error estimate (0: none or unsure)
+    spindle_ok: bool = True      # angle-synchronous: angle known and speed inside the band
 
 
 @dataclass(frozen=True)
@@ -160,6 +166,8 @@ class Supervisor:
             bits |= Fault.AMP_TRACKING
         if abs(x.latency_error_s) > self.latency_limit_s:
             bits |= Fault.LATENCY
+        if not x.spindle_ok:
+            bits |= Fault.SPINDLE
         return bits
 
     @property

@@ -63,18 +63,21 @@ def latency_report(cycles, sched: Schedule, cfg: Config | None, found=None) -> d
     With `found` (a `latency_probe.FoundLatency`: the session was designed for what the probe
     found) `sensor_estimated` and `command_estimated` are the probe's values plus the
     session's own remaining error (on the command path), and `found` holds the probe's
-    figures."""
-    ctrl = LQGController(sched, feedback=False)
-    prev = -1
-    for j, nu in zip(cycles["schedule_index"].tolist(), cycles["innovation_m"].tolist(),
-                     strict=True):
-        if j < 0:
-            continue
-        if j < prev:                 # re-armed and started again: the loop resets too
-            ctrl.reset()
-        ctrl.observe_latency(j, nu if nu != 0.0 else None)
-        prev = j
-    err_s, sigma_s = ctrl.latency_error_s
+    figures. An angle-synchronous session's nominal follows the spindle, which the log does
+    not replay: its estimate is NaN (the loop ran it, and faults on it, all the same)."""
+    err_s, sigma_s = float("nan"), float("nan")
+    if getattr(sched, "layout", "time") == "time":
+        ctrl = LQGController(sched, feedback=False)
+        prev = -1
+        for j, nu in zip(cycles["schedule_index"].tolist(), cycles["innovation_m"].tolist(),
+                         strict=True):
+            if j < 0:
+                continue
+            if j < prev:                 # re-armed and started again: the loop resets too
+                ctrl.reset()
+            ctrl.observe_latency(j, nu if nu != 0.0 else None)
+            prev = j
+        err_s, sigma_s = ctrl.latency_error_s
     timing = sched.meta.get("timing", {})
     sens_d = float(timing.get("sensor_delay_s", 0.0))
     cmd_d = float(timing.get("command_delay_s", 0.0))

@@ -23,6 +23,7 @@ instead of drops, since nothing here is realtime); the emulator writes its truth
 
 from __future__ import annotations
 
+import math
 import time
 import uuid
 from collections.abc import Callable
@@ -63,9 +64,17 @@ class SessionResult:
 
 
 def session_cycles(cfg: Config, sched: Schedule) -> int:
-    """Cycles to run: arm + schedule + ramp-down + a short tail."""
+    """Cycles to run: arm + schedule + ramp-down + a short tail. An angle-synchronous
+    (orbit) schedule ends when the spindle has turned the part: up to a revolution to its
+    first index, the part, up to a revolution to the ramp-out's index and the ramp-out, at
+    the slowest speed of its band (the session ends earlier, when the loop is done)."""
     rate = cfg.loop.rate_hz
     tail = int(round((cfg.safety.ramp_down_s + 0.01) * rate))
+    if getattr(sched, "layout", "time") == "orbit":
+        ref = cfg.reference
+        slowest_rev_s = 60.0 / (ref.rpm * (1.0 - ref.rpm_band))
+        steps = int(math.ceil((ref.duration_s + 2.0 * slowest_rev_s + ref.ramp_s) * rate))
+        return steps + 4 + tail
     return sched.steps + 4 + tail
 
 

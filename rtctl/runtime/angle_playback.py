@@ -1,0 +1,139 @@
+"""Angle-synchronous playback: the schedule played by the measured spindle angle.
+
+An orbit schedule (`rtctl.design.periodic`, `reference.sync = "angle"`) holds the ramp-in,
+one revolution in periodic steady state and the ramp-out, each as rows of the nominal values
+against the part's angle φ, quadratic in the speed ratio σ = ω/ω0. Every RUNNING cycle at
+loop time t_j the loop asks `AnglePlayback.at_cycle(t_j)` for
+
+    φ̂_j = θ̂(t_j) − θ_0,  σ̂ = ω̂ / ω0         (`rtctl.runtime.spindle.SpindleTracker`)
+
+and the row there (`rtctl.design.periodic.Playback`): ramp-in for φ̂ < φ_switch, then the
+orbit (blended along the axis at z = feed · φ̂/2π), then, from the first index crossing at or
+after duration_s − ramp_s of the part's time, the ramp-out; `done` after it. The angle of
+each sample is its encoder reading at its sampling instant, extrapolated over the sample's
+age and to the cycle's instant at the estimated speed, so the schedule follows the spindle
+whatever its speed does inside the band; the field is corrected for the actual speed by the
+orbit's quadratic in σ (its interpolation error is the schedule's meta `speed_check`). A
+speed outside 1 ± reference.rpm_band is not served: `in_band` is false and the supervisor
+faults (`spindle`), as it does when no angle arrives.
+
+`rtctl.runtime.controller.AngleLQGController` is the same perturbation LQG (one set of gains
+for the whole part) fed with the row's nominal values instead of the time schedule's lists.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rtctl.design.periodic import COL, TWO_PI, playback
+from rtctl.design.schedule import Schedule
+from rtctl.runtime.spindle import SpindleTracker, first_index_at_or_after
+
+_U_NEXT, _U_NEXT2 = COL["u_next_A_per_m"], COL["u_next2_A_per_m"]
+#: Where a cycle's row comes from.
+RAMP_IN, ORBIT, RAMP_OUT, DONE = 0, 1, 2, 3
+
+
+class AnglePlayback:
+    """The part's angle, the playback phase and the row of each RUNNING cycle."""
+
+    def __init__(self, sched: Schedule, *, encoder_counts: int, revolution_wrap: int,
+                 rpm: float, duration_s: float) -> None:
+        self.pb = playback(sched)
+        self.tracker = SpindleTracker(encoder_counts, revolution_wrap)
+        self.omega0 = TWO_PI * rpm / 60.0
+        self.dt_s = 1.0 / sched.rate_hz
+        self.ramp_out_after_s = duration_s - self.pb.ramp_s
+        out = self.pb.ramp_out
+        self.ramp_out_rad = (out.n - 1) * out.step_rad
+        self.reset()
+
+    def reset(self) -> None:
+        """Before a run: no start angle yet (the tracker keeps its samples)."""
+        self.theta0 = math.nan
+        self.t_start_ns = 0
+        self.wait_s = 0.0
+        self.phi_out = math.inf
+        self.phase = RAMP_IN
+        self.phi = math.nan
+        self.sigma = math.nan
+        self.row: list[float] = []
+
+    def sample(self, count: int, revolution: int, t_sample_ns: int) -> None:
+        """An encoder sample latched at t_sample_ns (loop clock)."""
+        self.tracker.sample(count, revolution, t_sample_ns)
+
+    @property
+    def known(self) -> bool:
+        return self.tracker.known
+
+    def speed_ratio(self) -> float:
+        return self.tracker.omega / self.omega0
+
+    def in_band(self) -> bool:
+        s = self.speed_ratio()
+        return math.isfinite(s) and self.pb.in_band(s)
+
+    def start(self, t_ns: int) -> None:
+        """The schedule starts: φ counts from the first index at or after now."""
+        theta = self.tracker.angle_at(t_ns)
+        self.theta0 = first_index_at_or_after(theta)
+        self.t_start_ns = t_ns
+        self.wait_s = (self.theta0 - theta) / self.tracker.omega
+        self.phase = RAMP_IN
+        self.phi_out = math.inf
+
+    def at_cycle(self, t_ns: int) -> list[float]:
+        """The row of the cycle at t_ns (COLUMNS then x*, as Python floats); sets `phi`,
+        `sigma`, `phase`."""
+        pb = self.pb
+        sigma = self.tracker.omega / self.omega0
+        phi = self.tracker.angle_at(t_ns) - self.theta0
+        self.phi, self.sigma = phi, sigma
+        if self.phase == ORBIT and math.isinf(self.phi_out):
+            # the part's time: since the index that started it
+            t_part = (t_ns - self.t_start_ns) * 1e-9 - self.wait_s
+            if t_part >= self.ramp_out_after_s:
+                self.phi_out = first_index_at_or_after(phi)
+        if phi >= self.phi_out:
+            if phi - self.phi_out >= self.ramp_out_rad:
+                self.phase = DONE
+            else:
+                self.phase = RAMP_OUT
+            row = pb.ramp_out.at(phi - self.phi_out, sigma)
+        elif phi < pb.phi_switch_rad:
+            self.phase = RAMP_IN
+            row = pb.ramp_in.at(phi, sigma)
+        else:
+            self.phase = ORBIT
+            row = pb.orbit.at(phi, sigma, pb.feed_m_per_rev * phi / TWO_PI)
+        self.row = row.tolist()
+        return self.row
+
+    def phi_next(self) -> float:
+        """The part's angle at the next cycle's instant (where this cycle's setpoint is
+        reached), at the estimated speed (rad)."""
+        return self.phi_ahead(1)
+
+    def phi_ahead(self, i: int) -> float:
+        """The part's angle i cycles after this one's instant (rad)."""
+        return self.phi + i * self.tracker.omega * self.dt_s
+
+    def learning_weight(self) -> float:
+        """The learned table's weight this cycle: 0 in the ramp-in, rising over the first
+        revolution of the orbit, 1 in the orbit, falling to 0 over the ramp-out."""
+        if self.phase == ORBIT:
+            return min(1.0, max(0.0, (self.phi - self.pb.phi_switch_rad) / TWO_PI))
+        if self.phase == RAMP_OUT:
+            return max(0.0, 1.0 - (self.phi - self.phi_out) / self.ramp_out_rad)
+        return 0.0
+
+    def u_ahead(self, t_ns: int, i: int) -> float:
+        """u*_{j+i} for the look-ahead (i ≥ 2): the row i − 1 cycles on, at the estimated
+        speed (exact per design for i = 2: the row's own u*_{j+2})."""
+        if i == 2:
+            return self.row[_U_NEXT2]
+        saved = (self.phi, self.sigma, self.phase, self.row)
+        row = self.at_cycle(t_ns + int(round((i - 1) * self.dt_s * 1e9)))
+        self.phi, self.sigma, self.phase, self.row = saved
+        return row[_U_NEXT]

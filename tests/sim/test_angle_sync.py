@@ -1,0 +1,62 @@
+"""Spindle-synchronous machining in lockstep against the emulator's spindle: the schedule
+played by the measured angle, learning per revolution, the speed band."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtctl.config import load_config
+from rtctl.sim.run import simulate
+
+ANGLE = 'reference.sync="angle"'
+#: The issue's spindle: 0.7 % fast, 0.5 % wander, 1 µm of once-per-revolution runout.
+SHOP_SPINDLE = ["plant_sim.spindle_speed_error=0.007", "plant_sim.spindle_wander=0.005",
+                "plant_sim.spindle_runout_m=1e-6", "plant_sim.sensor_noise_m=2e-7"]
+
+
+def _settled(report: dict, first: int = 10) -> float:
+    revs = np.asarray(report["revolution_rms_error_m"])
+    assert revs.size > first, revs
+    return float(np.median(revs[first - 1:]))
+
+
+@pytest.mark.slow
+def test_angle_sync_with_learning_meets_the_goal_and_time_sync_does_not(tmp_path):
+    """Median revolution RMS from revolution 10 ≤ 0.3 µm by angle with learning; the same
+    truth played by time (today's behaviour) ≥ 10× worse."""
+    cfg = load_config(sets=[ANGLE, "reference.duration_s=0.8", *SHOP_SPINDLE])
+    by_angle = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
+    assert by_angle["final_state"] == "DONE"
+    assert _settled(by_angle) <= 0.3e-6
+    rpm = by_angle["spindle_rpm"]
+    assert rpm["mean"] == pytest.approx(3000.0 * 1.007, rel=0.01)
+    timed = load_config(sets=["reference.duration_s=0.8", *SHOP_SPINDLE])
+    by_time = simulate(timed, "nonlinear-lqg", tmp_path)
+    assert _settled(by_time) >= 10 * _settled(by_angle)
+
+
+@pytest.mark.parametrize("rpm, lobes, rate", [(2950.0, 2, 2000.0), (1234.0, 3, 2000.0),
+                                              (4100.0, 1, 2500.0)])
+def test_any_rpm_plays_by_angle_and_learns(tmp_path, rpm, lobes, rate):
+    """rpm whose lobe or revolution is no whole number of cycles (2950 rpm at 2 kHz was
+    refused with learning before): runs, learns (the table updates once a revolution) and
+    tracks the spindle that runs 0.3 % slow."""
+    cfg = load_config(sets=[ANGLE, f"reference.rpm={rpm}", f"reference.lobes={lobes}",
+                            f"loop.rate_hz={rate}", "reference.duration_s=0.45",
+                            "plant_sim.spindle_speed_error=-0.003"])
+    r = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
+    assert r["final_state"] == "DONE"
+    revs = np.asarray(r["revolution_rms_error_m"])
+    assert revs.size >= (0.45 - 2 * cfg.reference.ramp_s) * rpm / 60.0 * 0.997 - 2
+    assert np.median(revs[1:]) <= 0.3e-6
+    table = np.load(r["learning_table"])["table_A_per_m"]
+    assert table.size == round(rate * 60.0 / rpm) and np.any(table != 0.0)
+
+
+def test_a_spindle_outside_the_band_is_a_fault(tmp_path):
+    cfg = load_config(sets=[ANGLE, "reference.rpm_band=0.02", "reference.duration_s=0.2",
+                            "plant_sim.spindle_speed_error=0.03"])
+    r = simulate(cfg, "nonlinear-lqg", tmp_path)
+    assert r["final_state"] == "FAULT"
+    assert [f["kind"] for f in r["faults"]] == ["spindle"]
