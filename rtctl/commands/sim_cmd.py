@@ -18,6 +18,10 @@ from rtctl.host.exitcodes import EX_CONFIG, EX_USAGE
 from rtctl.recording.live import parse_rerun_spec
 
 COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
+#: With reference.sync = "angle" the comparison also plays the schedule by time.
+COMPARE_ANGLE = (*COMPARE, "nonlinear-lqg-time")
+#: What --controller takes: the loop's controllers and the time-played variant.
+SIM_CONTROLLERS = (*CONTROLLERS, "nonlinear-lqg-time")
 #: The compare table's settled column: the worst revolution RMS from this revolution on (the
 #: learning has had its passes by then; 1-based, as users count revolutions).
 SETTLED_REVOLUTION = 20
@@ -33,12 +37,15 @@ def register(sub) -> None:
     add_config_options(p)
     p.add_argument("--duration", type=float, metavar="S",
                    help="profile duration in seconds (sets reference.duration_s)")
-    p.add_argument("--controller", choices=CONTROLLERS, default="nonlinear-lqg",
+    p.add_argument("--controller", choices=SIM_CONTROLLERS, default="nonlinear-lqg",
                    help="nonlinear-lqg (default), nonlinear-open (schedule alone), "
                         "linear-lq (the paper's linear design, Eqs. 31-36), "
-                        "nonlinear-lqg-learning (plus repetitive control across revolutions)")
+                        "nonlinear-lqg-learning (plus repetitive control across revolutions), "
+                        "nonlinear-lqg-time (the schedule played by time even with "
+                        "reference.sync = \"angle\": what synchronisation buys)")
     p.add_argument("--compare", action="store_true",
-                   help=f"run {', '.join(COMPARE)} on this configuration, print one table")
+                   help=f"run {', '.join(COMPARE)} on this configuration (with "
+                        f"reference.sync = \"angle\" also nonlinear-lqg-time), print one table")
     p.add_argument("--log", metavar="DIR", help="log folder (default log.dir)")
     p.add_argument("--rerun", default="", metavar="SPEC",
                    help="live view: spawn | save:PATH | connect:URL")
@@ -71,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--rerun: {e}", EX_USAGE) from None
     set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
-    names = COMPARE if args.compare else (args.controller,)
+    compare = COMPARE_ANGLE if cfg.reference.sync == "angle" else COMPARE
+    names = compare if args.compare else (args.controller,)
     reports = {}
     for name in names:
         if args.realtime:

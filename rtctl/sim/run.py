@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -21,6 +22,20 @@ from rtctl.sim.session import run_lockstep
 SCHEDULE_KIND = {"nonlinear-lqg": "nonlinear", "nonlinear-open": "nonlinear",
                  "linear-lq": "linear", "linear-lqg": "linear",
                  "nonlinear-lqg-learning": "nonlinear"}
+#: `rtctl sim` only: the nonlinear LQG on a schedule played by time whatever reference.sync
+#: says (what angle-synchronous playback is compared with: a spindle that is no clock).
+TIME_VARIANT = "nonlinear-lqg-time"
+SIM_CONTROLLERS = (*SCHEDULE_KIND, TIME_VARIANT)
+
+
+def played_by_time(cfg: Config, controller: str) -> tuple[Config, str]:
+    """(cfg, controller) to run for a `rtctl sim` controller name: TIME_VARIANT is
+    nonlinear-lqg with reference.sync = "time"."""
+    if controller != TIME_VARIANT:
+        return cfg, controller
+    return (dataclasses.replace(cfg, reference=dataclasses.replace(cfg.reference,
+                                                                   sync="time")),
+            "nonlinear-lqg")
 
 
 
@@ -120,6 +135,8 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
     from rtctl.sim.realtime import RealtimeError, run_realtime
 
     say = progress or (lambda text: None)
+    name = controller
+    cfg, controller = played_by_time(cfg, controller)
     found = None
     if find_latency:
         from rtctl.sim import latency_probe
@@ -129,7 +146,7 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
     kind = SCHEDULE_KIND[controller]
     sched, _ = cached_schedule(cfg, kind, log_root / ".cache")
     sched_path = log_root / ".cache" / f"{kind}-{model_hash(cfg)[:24]}.schedule"
-    log_dir = new_log_dir(log_root, f"sim-realtime-{controller}")
+    log_dir = new_log_dir(log_root, f"sim-realtime-{name}")
     t0 = time.perf_counter()
     res = run_realtime(cfg, sched_path, log_dir, controller=controller, interface=interface,
                        channel=channel, say=say)
@@ -176,6 +193,9 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
     design.sensor_delay_s; the report's `latency_found` says what it found.
     """
     say = progress or (lambda text: None)
+    name = controller
+    cfg, controller = played_by_time(cfg, controller)
+    label = label or (name if name != controller else None)
     found = None
     if find_latency:
         from rtctl.sim import latency_probe
@@ -206,8 +226,9 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
                   stepping_realtime_factor=sim_s / result.stepping_s if result.stepping_s else 0.0,
                   schedule_hash=sched.content_hash, dropped_records=result.dropped_records,
                   latency_us=latency_report(cycles, sched, log_cfg, found))
+    report["controller"] = name if name != controller else report["controller"]
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
-                         f"rtctl sim — {controller}")
+                         f"rtctl sim — {name}")
     report["figure"] = str(fig)
     if learning is not None:
         save_table(learning, log_dir / "learning.npz")

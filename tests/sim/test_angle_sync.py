@@ -60,3 +60,14 @@ def test_a_spindle_outside_the_band_is_a_fault(tmp_path):
     r = simulate(cfg, "nonlinear-lqg", tmp_path)
     assert r["final_state"] == "FAULT"
     assert [f["kind"] for f in r["faults"]] == ["spindle"]
+
+
+def test_the_time_variant_plays_by_time_whatever_the_configuration_says(tmp_path):
+    from rtctl.commands.sim_cmd import COMPARE_ANGLE
+    from rtctl.sim.run import played_by_time
+
+    cfg = load_config(sets=[ANGLE])
+    timed, controller = played_by_time(cfg, "nonlinear-lqg-time")
+    assert (timed.reference.sync, controller) == ("time", "nonlinear-lqg")
+    assert played_by_time(cfg, "nonlinear-lqg") == (cfg, "nonlinear-lqg")
+    assert "nonlinear-lqg-time" in COMPARE_ANGLE
