@@ -10,16 +10,18 @@ recomputed from the configuration in the log's metadata:
 
     e = edge − ρ cos(θ + φ0) − r(θ − θ_origin, t − t_start).
 
-θ_origin, where the part's angle 0 is: the encoder's index (0) when the controller plays the
-schedule by the angle (reference.sync = "angle"); the spindle's angle at the schedule's start
-when it plays it by time (reference.sync = "time": such a controller has no encoder, its part
-starts where it starts). Under an ideal spindle θ − θ_origin = ω0 (t − t_start) and the
-error is the time-indexed one, r(t − t_start). Logs without the spindle's fields (older
-logs, writers without a spindle) and the paper's profile (a function of time) are judged
-against r(t − t_start). `revolution_rms_error_m`: one entry per complete encoder revolution
-(index to index) inside the profile's periodic window. The measured error (sensor −
-reference at the samples) is reported beside it. Timing statistics come from the per-cycle
-records.
+θ_origin, where the part's angle 0 is: the encoder's index (the last index crossing at or
+before the schedule's start) when the controller plays the schedule by the angle
+(reference.sync = "angle"; its ramp-out then begins at the first index crossing at or after
+duration_s − ramp_s, as `rtctl.design.periodic` plays it); the spindle's angle at the
+schedule's start when it plays it by time (reference.sync = "time": such a controller has no
+encoder, its part starts where it starts). Under an ideal spindle and time sync θ − θ_origin
+= ω0 (t − t_start) and the error is the time-indexed one, r(t − t_start). Logs without the
+spindle's fields (older logs, writers without a spindle) and the paper's profile (a function
+of time) are judged against r(t − t_start). `revolution_rms_error_m`: one entry per complete
+revolution inside the profile's periodic window (`revolution_phase_rad`: index to index
+under angle sync). The measured error (sensor − reference at the samples) is reported beside
+it. Timing statistics come from the per-cycle records.
 """
 
 from __future__ import annotations
@@ -122,15 +124,38 @@ def by_angle(truth: np.ndarray, cfg: Config) -> bool:
     return cfg.reference.kind != "paper" and has_spindle(truth)
 
 
+def angle_sync(cfg: Config) -> bool:
+    """The controller plays the schedule by the spindle's angle (reference.sync = "angle")."""
+    return getattr(cfg.reference, "sync", "time") == "angle"
+
+
 def part_angle_rad(truth: np.ndarray, t0_ns: int, cfg: Config) -> np.ndarray:
-    """θ − θ_origin of each record (module docstring): the part's angle, from the index
-    (reference.sync = "angle") or from the spindle's angle at t0_ns (sync = "time")."""
+    """φ = θ − θ_origin of each record (module docstring), the part's angle since the start:
+    sync = "time": θ_origin = the spindle's angle at t0_ns; sync = "angle": the last index
+    crossing at or before t0_ns (the part is fixed to the index; φ counts the revolutions since
+    the schedule's start, which a sectioned polar part's feed z = feed·φ/2π needs)."""
     theta = spindle_angle_from_start_rad(truth)
-    if getattr(cfg.reference, "sync", "time") == "angle":
-        return theta
     t = truth["t_ns"].astype(float)
-    origin = float(np.interp(float(t0_ns), t, theta)) if t.size > 1 else float(theta[0])
-    return theta - origin
+    at_start = float(np.interp(float(t0_ns), t, theta)) if t.size > 1 else float(theta[0])
+    if angle_sync(cfg):
+        return theta - 2.0 * np.pi * np.floor(at_start / (2.0 * np.pi) + 1e-9)
+    return theta - at_start
+
+
+def ramp_out_start_s(phi_rad: np.ndarray, t_s: np.ndarray, cfg: Config) -> float | None:
+    """When an angle-synchronous schedule's ramp-out began (s since the start): the first
+    index crossing φ = 2πk at or after duration_s − ramp_s (`rtctl.design.periodic`); None
+    (the time schedule's duration_s − ramp_s) under time sync or when the log ends before."""
+    ref = cfg.reference
+    if not angle_sync(cfg) or t_s.size < 2:
+        return None
+    t_star = ref.duration_s - ref.ramp_s
+    if t_star > t_s[-1]:
+        return None
+    phi_o = 2.0 * np.pi * np.ceil(float(np.interp(t_star, t_s, phi_rad)) / (2.0 * np.pi) - 1e-9)
+    if phi_o > phi_rad[-1] or np.any(np.diff(phi_rad) <= 0.0):
+        return None                      # not reached, or the angle not increasing
+    return float(np.interp(phi_o, phi_rad, t_s))
 
 
 def part_error_m(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -138,7 +163,9 @@ def part_error_m(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray
     docstring); against r(t − t_start) when the log cannot tell the angle."""
     tt = (truth["t_ns"] - t0_ns) * 1e-9
     if by_angle(truth, cfg):
-        r = reference_at_angle_m(cfg.reference, part_angle_rad(truth, t0_ns, cfg), tt)
+        phi = part_angle_rad(truth, t0_ns, cfg)
+        r = reference_at_angle_m(cfg.reference, phi, tt,
+                                 ramp_out_start_s=ramp_out_start_s(phi, tt, cfg))
         return truth["cutting_edge_m"] - truth["runout_m"] - r, r
     r = reference_m(cfg.reference, tt)
     return truth["cutting_edge_m"] - truth["runout_m"] - r, r

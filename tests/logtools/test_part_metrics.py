@@ -33,6 +33,19 @@ def records(cfg, n, theta_of_t, speed_of_t, edge_of, runout_m=0.0, t_first_ns=0)
     return rec
 
 
+def angle_ramp_out_s(theta, t_start_s, origin, cfg) -> float:
+    """The angle-synchronous ramp-out's start (s since t_start): where θ − origin first reaches
+    a whole revolution at or after duration_s − ramp_s (bisection on the increasing θ)."""
+    ref = cfg.reference
+    t_star = ref.duration_s - ref.ramp_s
+    phi_o = 2 * np.pi * np.ceil((theta(t_start_s + t_star) - origin) / (2 * np.pi))
+    lo, hi = t_star, t_star + 1.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if theta(t_start_s + mid) - origin < phi_o else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def cfg_of(*sets):
     return load_config(None, ["reference.duration_s=0.2", "reference.ramp_s=0.02", *sets])
 
@@ -73,12 +86,20 @@ def test_a_part_cut_at_the_true_angle_has_no_error(sync):
     speed = lambda t: w0 * (1 + e + k * t)                           # noqa: E731
     t_start = 3 * 500_000
     th_start = theta(t_start * 1e-9)
-    origin = 0.0 if sync == "angle" else th_start
+    # angle sync: the part from the last index before the start, its ramp-out from an index
+    origin = 2 * np.pi * np.floor(th_start / (2 * np.pi)) if sync == "angle" else th_start
+    out_s = angle_ramp_out_s(theta, t_start * 1e-9, origin, cfg) if sync == "angle" else None
     rec = records(cfg, 3300, theta, speed,
                   lambda t, th: reference_at_angle_m(cfg.reference, th - origin,
-                                                     t - t_start * 1e-9), runout_m=1e-6)
+                                                     t - t_start * 1e-9,
+                                                     ramp_out_start_s=out_s), runout_m=1e-6)
     out = truth_metrics(rec, (t_start, int(rec["t_ns"][-1])), cfg)
-    assert out["truth_rms_error_m"] < 1e-15 and out["truth_max_error_m"] < 1e-15
+    # the metric finds the ramp-out's index crossing by linear interpolation of θ between
+    # nodes h apart: time off by θ'' h²/8 / ω at most, the envelope's slope π/2 · stroke /
+    # ramp_s times that (angle sync; time sync: rounding only)
+    slope = np.pi / 2 * cfg.reference.stroke_m / cfg.reference.ramp_s
+    bound = slope * w0 * k * (H_NS * 1e-9) ** 2 / 8 / w0 + 1e-15
+    assert out["truth_rms_error_m"] < bound and out["truth_max_error_m"] < bound
     assert out["revolution_rms_error_m"] and max(out["revolution_rms_error_m"]) < 1e-15
     # an old log (no angle) of the same motion is judged by time: microns off
     old = rec.copy()
@@ -129,8 +150,10 @@ def test_revolution_angle_map_rows_and_bins(tmp_path):
     w0 = 2 * np.pi * 50.0 * 0.99
     errors = 1e-7 * (1 + np.arange(40))
     theta = lambda t: w0 * t                                     # noqa: E731
+    out_s = angle_ramp_out_s(theta, 0.0, 0.0, cfg)
     rec = records(cfg, 3300, theta, lambda t: np.full(t.size, w0),
-                  lambda t, th: reference_at_angle_m(cfg.reference, th, t)
+                  lambda t, th: reference_at_angle_m(cfg.reference, th, t,
+                                                     ramp_out_start_s=out_s)
                   + errors[np.floor(th / (2 * np.pi)).astype(int)]
                   + 1e-8 * np.cos(th))
     revs, centres, grid = revolution_angle_map(rec, (0, int(rec["t_ns"][-1])), cfg)
