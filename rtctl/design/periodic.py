@@ -21,15 +21,16 @@ speed by ω·t (over a 50 ms ramp, 0.9 rad between the ends of a ±2 % band: a q
 speed then misses by 2 µm), while at a fixed angle only the slow envelope moves.
 
 Periodic steady state. A window is the ramp-in, the settling revolution, the kept revolution
-and its repeat, and a tail of `TAIL_SAMPLES` (the terminal cost's reach). The HEM's state
+and (at the nominal speed) its repeat, and a tail of `TAIL_SAMPLES` (the terminal cost's
+reach). The HEM's state
 after a whole revolution at full amplitude depends only on its extremes and on the history
 outside them, and the rod's modes decay within ~1 ms, so the kept revolution repeats (measured
 sample by sample at 3000 rpm, 40 samples a revolution: 1e-10 A/m). The meta `orbit.residual`
-(worst over speeds and sections; `residual_by_speed` for section 0) compares the kept and the
-repeat revolutions resampled to the same angles: where a revolution is not a whole number of
-samples it includes the interpolation between the design's samples (~5e-4 of the field, a few
-nm of tip). Between design samples the grid is filled by a cubic spline through them (exact
-at them); the loop's tables refine it `PLAYBACK_REFINE` times and interpolate linearly.
+(worst over the sections, nominal speed) compares the kept and the repeat revolutions
+resampled to the same angles: where a revolution is not a whole number of samples it includes
+the interpolation between the design's samples (~5e-4 of the field, a few nm of tip).
+Between design samples the grid is filled by a cubic spline through them (exact at them); the
+loop's tables refine it `PLAYBACK_REFINE` times and interpolate linearly.
 
 Speed band. The loop plays by the measured angle at the measured speed ratio σ = ω/ω0. The
 field for a speed differs (the rod's dynamics are rate-dependent; the hysteresis is not): the
@@ -216,11 +217,11 @@ class Plan:
     def revolution_s(self, sigma: float) -> float:
         return TWO_PI / (self.omega0_rad_per_s * sigma)
 
-    def ramp_out_start_rad(self, early: bool = False) -> float:
-        """The design windows' ramp-out starts at the first whole revolution after the kept
-        revolution and its repeat (`early`: after the ramp-in and its settling revolution, for
-        a window that designs the ramp-out only)."""
-        after = self.phi_switch_rad + (0.0 if early else 2 * TWO_PI)
+    def ramp_out_start_rad(self, revs: int = 2) -> float:
+        """The design windows' ramp-out starts at the first whole revolution after the ramp-in,
+        its settling revolution and `revs` more (the kept revolution and its repeat: 2; the
+        kept only: 1; a window that designs the ramp-out only: 0)."""
+        after = self.phi_switch_rad + revs * TWO_PI
         return TWO_PI * math.ceil(after / TWO_PI - 1e-9)
 
 
@@ -251,13 +252,15 @@ def _r_fn(cfg: Config, shape, sigma: float, t_out_s: float | None):
     return r_of_t
 
 
-def _window_t(pl: Plan, sigma: float, ramp_out: bool, early: bool = False) -> np.ndarray:
+def _window_t(pl: Plan, sigma: float, ramp_out: bool, revs: int = 2) -> np.ndarray:
+    """The window's sample times: the ramp-in and settling revolution, `revs` revolutions
+    (kept, repeat), then the ramp-out (if any) and the tail."""
     w = pl.omega0_rad_per_s * sigma
     # a ramp-out window covers the ramp-out table's whole angle, (1 + b) ω0 ramp_s: past its
     # ramp_s at the slower speeds (the part has ended there: r = offset)
     out_s = max(pl.ramp_s, (pl.ramp_out_points - 1) * pl.dphi_rad / w) + 4 * pl.dt_s
-    end = (pl.ramp_out_start_rad(early) / w + out_s if ramp_out
-           else (pl.phi_switch_rad + 2 * TWO_PI) / w)
+    end = (pl.ramp_out_start_rad(revs) / w + out_s if ramp_out
+           else (pl.phi_switch_rad + revs * TWO_PI) / w)
     return np.arange(int(math.ceil(end / pl.dt_s)) + TAIL_SAMPLES + 1) * pl.dt_s
 
 
@@ -337,14 +340,13 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
     ramp_in, orbits, ramp_out = {}, {}, {}
     phi_in = np.arange(pl.ramp_in_points) * pl.dphi_rad
     psi_out = np.arange(pl.ramp_out_points) * pl.dphi_rad
-    theta_out = pl.ramp_out_start_rad()
 
     warm: dict = {}                    # (section or "out") → the last solved window
 
-    def solve(sigma, shape, ramp_out, key, early=False):
+    def solve(sigma, shape, ramp_out, key, revs):
         nonlocal gains, g_bar, longest
-        t = _window_t(pl, sigma, ramp_out, early)
-        t_out = (pl.ramp_out_start_rad(early) / (pl.omega0_rad_per_s * sigma) if ramp_out
+        t = _window_t(pl, sigma, ramp_out, revs)
+        t_out = (pl.ramp_out_start_rad(revs) / (pl.omega0_rad_per_s * sigma) if ramp_out
                  else None)
         r_fn = _r_fn(cfg, shape, sigma, t_out)
         start = None
@@ -372,20 +374,22 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
 
     for sigma in sorted(pl.speeds, key=lambda x: abs(x - 1.0)):     # nominal first
         omega = pl.omega0_rad_per_s * sigma
+        revs = 2 if sigma == 1.0 else 1          # the repeat revolution at the nominal speed
         for sec in range(n_sec):
-            t, sol, rows = solve(sigma, prof.sections[sec].radius_m, single, sec)
+            t, sol, rows = solve(sigma, prof.sections[sec].radius_m, single, sec, revs)
             kept = resample_orbit(rows, t, omega, pl.phi_switch_rad, pl.n_theta)
-            again = resample_orbit(rows, t, omega, pl.phi_switch_rad + TWO_PI, pl.n_theta)
-            residuals.append(_residual(kept, again, sigma, sec))
+            if revs == 2:
+                again = resample_orbit(rows, t, omega, pl.phi_switch_rad + TWO_PI, pl.n_theta)
+                residuals.append(_residual(kept, again, sigma, sec))
             orbits[(sigma, sec)] = kept
             if sec == 0:
                 ramp_in[sigma] = resample_angle(rows, omega * t, phi_in)
             if single:
-                ramp_out[sigma] = resample_angle(rows, omega * t - theta_out, psi_out)
+                ramp_out[sigma] = resample_angle(rows, omega * t - pl.ramp_out_start_rad(revs),
+                                                 psi_out)
         if not single:
-            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True, "out",
-                                 early=True)
-            ramp_out[sigma] = resample_angle(rows, omega * t - pl.ramp_out_start_rad(True),
+            t, sol, rows = solve(sigma, lambda th: prof.radius_m(th, z_end), True, "out", 0)
+            ramp_out[sigma] = resample_angle(rows, omega * t - pl.ramp_out_start_rad(0),
                                              psi_out)
     sp = list(pl.speeds)
     orbit_c = np.stack([_speed_coeffs([orbits[(x, k)] for x in sp], pl.band)
@@ -408,7 +412,6 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
         "columns": list(COLUMNS), "state_columns": int(orbit_c.shape[-1] - X0),
         "profile": prof.source, "profile_hash": prof.content_hash(),
         "residual": _worst_residual(residuals),
-        "residual_by_speed": [r for r in residuals if r["section"] == 0],
         "solves": len(solves), "longest_window_steps": int(longest),
     }
     if pl.band > 0:

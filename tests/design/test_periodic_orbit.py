@@ -87,6 +87,8 @@ def test_the_orbit_repeats_and_the_speed_band_is_served_within_its_bound(pair):
     o = orb.meta["orbit"]
     res = o["residual"]
     assert res["field_rel"] <= 1e-3 and res["tip_m"] <= TIP_TOLERANCE_M / 2
+    if cfg.reference.rpm == 3000.0:      # 40 samples a revolution: periodicity alone
+        assert res["field_rel"] <= 1e-5 and res["tip_m"] <= 1e-9
     assert res["state_rel"] <= 1e-3
     sc = o["speed_check"]
     assert sc["speed_ratio"] == pytest.approx(1 + cfg.reference.rpm_band / math.sqrt(3))
