@@ -71,3 +71,19 @@ def test_the_time_variant_plays_by_time_whatever_the_configuration_says(tmp_path
     assert (timed.reference.sync, controller) == ("time", "nonlinear-lqg")
     assert played_by_time(cfg, "nonlinear-lqg") == (cfg, "nonlinear-lqg")
     assert "nonlinear-lqg-time" in COMPARE_ANGLE
+
+
+@pytest.mark.slow
+def test_a_speed_ramp_and_a_step_are_followed_without_redesign(tmp_path):
+    """+2 %/s (6 % over the part) and a 1 % step at 1.5 s, inside a 0.08 band: every
+    revolution after the first ≤ 0.5 µm, and ≤ 0.3 µm from the 5th after the step on."""
+    cfg = load_config(sets=[ANGLE, "reference.duration_s=3.0", "reference.rpm_band=0.08",
+                            "plant_sim.spindle_ramp_per_s=0.02",
+                            'plant_sim.faults=["spindle_step@1.5:0.01"]'])
+    r = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
+    assert r["final_state"] == "DONE"
+    revs = np.asarray(r["revolution_rms_error_m"])
+    assert r["spindle_rpm"]["max"] >= 3000.0 * 1.07
+    assert np.max(revs[1:]) <= 0.5e-6
+    after_step = int(1.5 * 3000.0 * 1.03 / 60.0) + 5       # revolutions before the 5th after
+    assert np.max(revs[after_step:]) <= 0.3e-6
