@@ -598,9 +598,7 @@ class OrbitTable:
         self._n_sec = n_sec
         self.band = float(band)
         self._w = np.zeros(6)
-        self._bw = np.zeros((2, 1))
-        self._w12 = np.zeros((2, 6))
-        self._w12_flat = self._w12.reshape(12)
+        self._w12_flat = np.zeros(12)
         self._out = np.zeros(nq)
 
     def in_band(self, speed_ratio: float) -> bool:
@@ -615,21 +613,33 @@ class OrbitTable:
         d = speed_ratio - 1.0
         gd = g * d
         fd = f * d
-        w = self._w
-        w[0] = g
-        w[1] = gd
-        w[2] = gd * d
-        w[3] = f
-        w[4] = fd
-        w[5] = fd * d
+        gdd = gd * d
+        fdd = fd * d
         if self._n_sec == 1:
+            w = self._w
+            w[0] = g
+            w[1] = gd
+            w[2] = gdd
+            w[3] = f
+            w[4] = fd
+            w[5] = fdd
             return np.dot(w, self._tab0[i], out=self._out)
         k, b = self._blend(axial_m)
-        bw = self._bw
-        bw[0, 0] = 1.0 - b
-        bw[1, 0] = b
-        np.multiply(bw, w, out=self._w12)
-        return np.dot(self._w12_flat, self._tab[i, k], out=self._out)
+        a = 1.0 - b
+        w = self._w12_flat
+        w[0] = a * g
+        w[1] = a * gd
+        w[2] = a * gdd
+        w[3] = a * f
+        w[4] = a * fd
+        w[5] = a * fdd
+        w[6] = b * g
+        w[7] = b * gd
+        w[8] = b * gdd
+        w[9] = b * f
+        w[10] = b * fd
+        w[11] = b * fdd
+        return np.dot(w, self._tab[i, k], out=self._out)
 
     def _blend(self, z: float) -> tuple[int, float]:
         zs = self._z
@@ -654,28 +664,32 @@ class RampTable:
         nxt = np.concatenate([c[1:], c[-1:]])
         self._pair = np.ascontiguousarray(np.concatenate([c, nxt], axis=1))
         self.step_rad = float(step_rad) / PLAYBACK_REFINE
+        self._last = self.n - 1
         self._out = np.zeros(c.shape[-1])
         self._w = np.zeros(6)
 
     def at(self, phi_rad: float, speed_ratio: float) -> np.ndarray:
         """The row at the angle since the ramp began (rad; held beyond the table's ends)."""
-        x = max(phi_rad, 0.0) / self.step_rad
-        i = int(x)
-        f = x - i
-        if i >= self.n - 1:
-            i, f = self.n - 1, 0.0
+        x = phi_rad / self.step_rad
+        if x <= 0.0:
+            i, f = 0, 0.0
+        else:
+            i = int(x)
+            f = x - i
+            if i >= self._last:
+                i, f = self._last, 0.0
         g = 1.0 - f
         d = speed_ratio - 1.0
-        dd = d * d
+        gd = g * d
+        fd = f * d
         w = self._w
         w[0] = g
-        w[1] = g * d
-        w[2] = g * dd
+        w[1] = gd
+        w[2] = gd * d
         w[3] = f
-        w[4] = f * d
-        w[5] = f * dd
-        np.dot(w, self._pair[i], out=self._out)
-        return self._out
+        w[4] = fd
+        w[5] = fd * d
+        return np.dot(w, self._pair[i], out=self._out)
 
 
 @dataclass(frozen=True)
