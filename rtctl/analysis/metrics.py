@@ -4,19 +4,20 @@ Tracking is judged on the truth: the error of the *part's surface*. The true cut
 (the tip less the tool holder's deflection; the tip itself when the holder is rigid), less the
 part's runout against the tool (the truth's `runout_m`, ρ cos(θ + φ0)), at every substep node
 while the schedule plays (RUNNING, from its first sample to its last), against the part
-r(θ, t) = `rtctl.design.reference.reference_at_angle_m(ref, θ, t − t_start)` at the TRUE
-spindle angle θ of that node (the truth's `spindle_angle_rad` and `spindle_revolution`),
+r(φ, t) = `rtctl.design.reference.reference_at_angle_m(ref, φ, t)` at the TRUE spindle angle
+θ of that node (the truth's `spindle_angle_rad` and `spindle_revolution`),
 recomputed from the configuration in the log's metadata:
 
-    e = edge − ρ cos(θ + φ0) − r(θ − θ_origin, t − t_start).
+    e = edge − ρ cos(θ + φ0) − r(θ − θ_0, t − t_0)      (`part_frame`).
 
-θ_origin, where the part's angle 0 is: the encoder's index (the last index crossing at or
-before the schedule's start) when the controller plays the schedule by the angle
-(reference.sync = "angle"; its ramp-out then begins at the first index crossing at or after
-duration_s − ramp_s, as `rtctl.design.periodic` plays it); the spindle's angle at the
-schedule's start when it plays it by time (reference.sync = "time": such a controller has no
-encoder, its part starts where it starts). Under an ideal spindle and time sync θ − θ_origin
-= ω0 (t − t_start) and the error is the time-indexed one, r(t − t_start). Logs without the
+Where the part starts (θ_0, t_0): when the controller plays the schedule by the angle
+(reference.sync = "angle"), at the first index crossing at or after the schedule's start, as
+the angle-synchronous loop counts it (before it r is the rest position; the ramp-out begins
+at the first index crossing at or after duration_s − ramp_s of part time, as
+`rtctl.design.periodic` plays it); when it plays it by time (reference.sync = "time"), at the
+schedule's start t_start with the angle there (such a controller has no encoder: its part
+starts where it starts). Under an ideal spindle and time sync θ − θ_0 = ω0 (t − t_start) and
+the error is the time-indexed one, r(t − t_start). Logs without the
 spindle's fields (older logs, writers without a spindle) and the paper's profile (a function
 of time) are judged against r(t − t_start). `revolution_rms_error_m`: one entry per complete
 revolution inside the profile's periodic window (`revolution_phase_rad`: index to index
@@ -129,45 +130,70 @@ def angle_sync(cfg: Config) -> bool:
     return getattr(cfg.reference, "sync", "time") == "angle"
 
 
-def part_angle_rad(truth: np.ndarray, t0_ns: int, cfg: Config) -> np.ndarray:
-    """φ = θ − θ_origin of each record (module docstring), the part's angle since the start:
-    sync = "time": θ_origin = the spindle's angle at t0_ns; sync = "angle": the last index
-    crossing at or before t0_ns (the part is fixed to the index; φ counts the revolutions since
-    the schedule's start, which a sectioned polar part's feed z = feed·φ/2π needs)."""
+def part_frame(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(φ, t_part) of each record: the part's angle (rad) and time (s) since its start.
+
+    sync = "time": φ = θ − θ(t0), t_part = t − t0 (the schedule's start). sync = "angle", as
+    the angle-synchronous loop plays the part (`rtctl.runtime` counts φ from the first index
+    at or after the schedule's start and holds the rest row before it): the part starts at
+    that index, θ_0 = 2π ⌈θ(t0)/2π⌉ at t_0; φ = θ − θ_0, t_part = t − t_0 (negative before
+    it, where r is the rest position). φ then counts the revolutions since the part's start
+    (a sectioned polar part's feed z = feed·φ/2π)."""
     theta = spindle_angle_from_start_rad(truth)
     t = truth["t_ns"].astype(float)
     at_start = float(np.interp(float(t0_ns), t, theta)) if t.size > 1 else float(theta[0])
-    if angle_sync(cfg):
-        return theta - 2.0 * np.pi * np.floor(at_start / (2.0 * np.pi) + 1e-9)
-    return theta - at_start
+    if not angle_sync(cfg):
+        return theta - at_start, (truth["t_ns"] - t0_ns) * 1e-9
+    theta0 = 2.0 * np.pi * np.ceil(at_start / (2.0 * np.pi) - 1e-9)
+    t_index_ns = _time_at_angle_ns(theta, t, theta0)
+    if t_index_ns is None:               # never reached: the part never started
+        t_index_ns = float(t[-1]) + 1.0
+    return theta - theta0, (t - t_index_ns) * 1e-9
+
+
+def _time_at_angle_ns(theta: np.ndarray, t_ns: np.ndarray, target: float) -> float | None:
+    """When θ first reaches `target` (linear between records), None if it never does."""
+    after = np.flatnonzero(theta >= target)
+    if after.size == 0:
+        return None
+    i = int(after[0])
+    if i == 0:
+        return float(t_ns[0])
+    f = (target - theta[i - 1]) / (theta[i] - theta[i - 1])
+    return float(t_ns[i - 1] + f * (t_ns[i] - t_ns[i - 1]))
+
+
+def part_angle_rad(truth: np.ndarray, t0_ns: int, cfg: Config) -> np.ndarray:
+    """φ of `part_frame`: the part's angle since its start (rad)."""
+    return part_frame(truth, t0_ns, cfg)[0]
 
 
 def ramp_out_start_s(phi_rad: np.ndarray, t_s: np.ndarray, cfg: Config) -> float | None:
-    """When an angle-synchronous schedule's ramp-out began (s since the start): the first
-    index crossing φ = 2πk at or after duration_s − ramp_s (`rtctl.design.periodic`); None
-    (the time schedule's duration_s − ramp_s) under time sync or when the log ends before."""
+    """When an angle-synchronous part's ramp-out began (s of part time): the first index
+    crossing φ = 2πk at or after duration_s − ramp_s (`rtctl.design.periodic`); after the
+    log's end when it ends before that crossing; None (the time schedule's duration_s −
+    ramp_s) under time sync."""
     ref = cfg.reference
     if not angle_sync(cfg) or t_s.size < 2:
         return None
     t_star = ref.duration_s - ref.ramp_s
+    beyond = float(t_s[-1]) + ref.ramp_s + 1.0          # not begun inside the log
     if t_star > t_s[-1]:
-        return None
+        return beyond
     phi_o = 2.0 * np.pi * np.ceil(float(np.interp(t_star, t_s, phi_rad)) / (2.0 * np.pi) - 1e-9)
-    if phi_o > phi_rad[-1] or np.any(np.diff(phi_rad) <= 0.0):
-        return None                      # not reached, or the angle not increasing
-    return float(np.interp(phi_o, phi_rad, t_s))
+    found = _time_at_angle_ns(phi_rad, t_s, phi_o)
+    return beyond if found is None else float(found)
 
 
 def part_error_m(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     """(e, r): the part's surface error (m) of each record and the part's r there (module
     docstring); against r(t − t_start) when the log cannot tell the angle."""
-    tt = (truth["t_ns"] - t0_ns) * 1e-9
     if by_angle(truth, cfg):
-        phi = part_angle_rad(truth, t0_ns, cfg)
+        phi, tt = part_frame(truth, t0_ns, cfg)
         r = reference_at_angle_m(cfg.reference, phi, tt,
                                  ramp_out_start_s=ramp_out_start_s(phi, tt, cfg))
         return truth["cutting_edge_m"] - truth["runout_m"] - r, r
-    r = reference_m(cfg.reference, tt)
+    r = reference_m(cfg.reference, (truth["t_ns"] - t0_ns) * 1e-9)
     return truth["cutting_edge_m"] - truth["runout_m"] - r, r
 
 
@@ -205,27 +231,26 @@ def truth_metrics(truth: np.ndarray, window_ns: tuple[int, int] | None,
     e_tip = sel["tip_m"] - sel["runout_m"] - r     # where the sensor looks
     out["truth_tip_rms_error_m"] = float(np.sqrt(np.mean(e_tip * e_tip)))
     out["truth_peak_current_A"] = float(np.max(np.abs(truth["current_A"])))
-    tt = (sel["t_ns"] - t0) * 1e-9
     if by_angle(sel, cfg):
+        phi, tt = part_frame(sel, t0, cfg)
         out["revolution_rms_error_m"] = angle_revolution_rms(
-            tt, revolution_phase_rad(sel, tt, cfg), e, cfg)
+            tt, revolution_phase_rad(phi, tt, cfg), e, cfg)
     else:
-        out["revolution_rms_error_m"] = revolution_rms(tt, e, cfg)
+        out["revolution_rms_error_m"] = revolution_rms((sel["t_ns"] - t0) * 1e-9, e, cfg)
     out["spindle_rpm"] = spindle_rpm(sel)
     return out
 
 
-def revolution_phase_rad(truth: np.ndarray, t_s: np.ndarray, cfg: Config) -> np.ndarray:
-    """The angle whose multiples of 2π bound the reported revolutions: the true angle from the
-    encoder's index (reference.sync = "angle": index to index), or the true angle turned since
-    the periodic window's start (sync = "time", whose controller has no index: under an ideal
-    spindle these are the nominal revolutions from the window's start, as in a log without
-    the spindle)."""
-    theta = spindle_angle_from_start_rad(truth)
-    if getattr(cfg.reference, "sync", "time") == "angle":
-        return theta
+def revolution_phase_rad(phi_rad: np.ndarray, t_s: np.ndarray, cfg: Config) -> np.ndarray:
+    """The angle whose multiples of 2π bound the reported revolutions, from the part's frame
+    (`part_frame`): φ itself under reference.sync = "angle" (index to index: φ counts from an
+    index), or the angle turned since the periodic window's start under sync = "time" (whose
+    controller has no index: under an ideal spindle these are the nominal revolutions from the
+    window's start, as in a log without the spindle)."""
+    if angle_sync(cfg):
+        return phi_rad
     lo, _ = periodic_window_s(cfg.reference)
-    return theta - float(np.interp(lo, t_s, theta))
+    return phi_rad - float(np.interp(lo, t_s, phi_rad))
 
 
 def angle_revolution_rms(t_s: np.ndarray, phase_rad: np.ndarray, e_m: np.ndarray,
@@ -279,10 +304,9 @@ def revolution_angle_map(truth: np.ndarray, window_ns: tuple[int, int], cfg: Con
     if sel.size < 2 or not by_angle(sel, cfg):
         return np.zeros(0), np.zeros(0), np.zeros((0, 0))
     e, _ = part_error_m(sel, t0, cfg)
-    tt = (sel["t_ns"] - t0) * 1e-9
-    phase = revolution_phase_rad(sel, tt, cfg)
-    rev = np.floor(phase / (2.0 * np.pi) + 1e-9).astype(np.int64)
-    angle = np.mod(part_angle_rad(sel, t0, cfg), 2.0 * np.pi)
+    phi, tt = part_frame(sel, t0, cfg)
+    rev = np.floor(revolution_phase_rad(phi, tt, cfg) / (2.0 * np.pi) + 1e-9).astype(np.int64)
+    angle = np.mod(phi, 2.0 * np.pi)
     col = np.minimum((angle * (bins / (2.0 * np.pi))).astype(np.int64), bins - 1)
     revs = np.arange(rev.min(), rev.max() + 1)
     row = rev - revs[0]

@@ -33,17 +33,22 @@ def records(cfg, n, theta_of_t, speed_of_t, edge_of, runout_m=0.0, t_first_ns=0)
     return rec
 
 
+def time_at(theta, target, t_from_s) -> float:
+    """When the increasing θ(t) reaches `target` after t_from_s (bisection)."""
+    lo, hi = t_from_s, t_from_s + 1.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if theta(mid) < target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def angle_ramp_out_s(theta, t_start_s, origin, cfg) -> float:
-    """The angle-synchronous ramp-out's start (s since t_start): where θ − origin first reaches
-    a whole revolution at or after duration_s − ramp_s (bisection on the increasing θ)."""
+    """The angle-synchronous ramp-out's start (s of part time, from t_start_s): where θ −
+    origin first reaches a whole revolution at or after duration_s − ramp_s."""
     ref = cfg.reference
     t_star = ref.duration_s - ref.ramp_s
     phi_o = 2 * np.pi * np.ceil((theta(t_start_s + t_star) - origin) / (2 * np.pi))
-    lo, hi = t_star, t_star + 1.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if theta(t_start_s + mid) - origin < phi_o else (lo, mid)
-    return 0.5 * (lo + hi)
+    return time_at(theta, origin + phi_o, t_start_s + t_star) - t_start_s
 
 
 def cfg_of(*sets):
@@ -86,12 +91,15 @@ def test_a_part_cut_at_the_true_angle_has_no_error(sync):
     speed = lambda t: w0 * (1 + e + k * t)                           # noqa: E731
     t_start = 3 * 500_000
     th_start = theta(t_start * 1e-9)
-    # angle sync: the part from the last index before the start, its ramp-out from an index
-    origin = 2 * np.pi * np.floor(th_start / (2 * np.pi)) if sync == "angle" else th_start
-    out_s = angle_ramp_out_s(theta, t_start * 1e-9, origin, cfg) if sync == "angle" else None
+    t_part0 = t_start * 1e-9
+    origin = th_start
+    out_s = None
+    if sync == "angle":   # the part from the first index at or after the start (bisection)
+        origin = 2 * np.pi * np.ceil(th_start / (2 * np.pi))
+        t_part0 = time_at(theta, origin, t_start * 1e-9)
+        out_s = angle_ramp_out_s(theta, t_part0, origin, cfg)
     rec = records(cfg, 3300, theta, speed,
-                  lambda t, th: reference_at_angle_m(cfg.reference, th - origin,
-                                                     t - t_start * 1e-9,
+                  lambda t, th: reference_at_angle_m(cfg.reference, th - origin, t - t_part0,
                                                      ramp_out_start_s=out_s), runout_m=1e-6)
     out = truth_metrics(rec, (t_start, int(rec["t_ns"][-1])), cfg)
     # the metric finds the ramp-out's index crossing by linear interpolation of θ between
@@ -108,21 +116,27 @@ def test_a_part_cut_at_the_true_angle_has_no_error(sync):
 
 
 def test_revolutions_are_index_to_index_with_angle_sync():
-    """A constant error per revolution number: each entry is that revolution's value."""
+    """A constant error per revolution number: each entry is that revolution's value, for the
+    revolutions from index to index (the part starts at the first index after the start)
+    inside the periodic window of part time."""
     cfg = cfg_of("reference.sync=angle")
     w0 = 2 * np.pi * 50.0 * 1.02
     theta = lambda t: w0 * t + 1.0                                  # noqa: E731
+    origin = 2 * np.pi                                              # the first index after 0
+    t_part0 = (origin - 1.0) / w0
+    out_s = angle_ramp_out_s(theta, t_part0, origin, cfg)
     errors = 1e-7 * (1 + np.arange(40))
     rec = records(cfg, 3300, theta, lambda t: np.full(t.size, w0),
-                  lambda t, th: reference_at_angle_m(cfg.reference, th, t)
+                  lambda t, th: reference_at_angle_m(cfg.reference, th - origin, t - t_part0,
+                                                     ramp_out_start_s=out_s)
                   + errors[np.floor(th / (2 * np.pi)).astype(int)])
     out = truth_metrics(rec, (0, int(rec["t_ns"][-1])), cfg)
     lo, hi = periodic_window_s(cfg.reference)
-    # revolutions n whose index lies at or after lo and whose next index lies by hi
-    first = int(np.ceil((theta(lo) - 1e-9) / (2 * np.pi)))
-    last = int(np.floor(theta(min(hi, rec["t_ns"][-1] * 1e-9)) / (2 * np.pi))) - 1
-    assert out["revolution_rms_error_m"] == pytest.approx(list(errors[first:last + 1]),
-                                                          rel=1e-9)
+    end = min(hi, rec["t_ns"][-1] * 1e-9 - t_part0)
+    want = [errors[n + 1] for n in range(40)                  # part revolution n = absolute n + 1
+            if 2 * np.pi * n / w0 >= lo and 2 * np.pi * (n + 1) / w0 <= end]
+    assert len(want) >= 5
+    assert out["revolution_rms_error_m"] == pytest.approx(want, rel=1e-9)
 
 
 def test_spindle_rpm_of_a_ramp():
