@@ -180,11 +180,12 @@ class AngleLearner(RepetitiveLearner):
         super().__init__(design, table_A_per_m)
         n = design.period_samples
         self._per_rad = n / (2.0 * math.pi)
-        self._acc = np.zeros(n)
-        self._wsum = np.zeros(n)
+        self._acc = [0.0] * n         # Σ w e per bin (lists: cheap scalar updates)
+        self._wsum = [0.0] * n        # Σ w
         self._rev = None              # revolution being observed (floor(φ / 2π))
         self._whole = False           # it began at its start (not part-way)
         self._last_x = math.nan
+        self._tab = self.table.tolist()
 
     def correction_at(self, phi_rad: float, weight: float = 1.0) -> float:
         """w · c(φ) (A/m): the table at angle φ, linear between bins (periodic)."""
@@ -194,8 +195,8 @@ class AngleLearner(RepetitiveLearner):
         x = (phi_rad * self._per_rad) % n
         i = int(x)
         f = x - i
-        t = self.table
-        return weight * float(t[i] * (1.0 - f) + t[(i + 1) % n] * f)
+        t = self._tab
+        return weight * (t[i] * (1.0 - f) + t[(i + 1) % n] * f)
 
     def observe_at(self, phi_rad: float, r_m: float, y_m: float | None) -> None:
         if self.frozen:
@@ -208,11 +209,11 @@ class AngleLearner(RepetitiveLearner):
         rev = int(x_abs // n)
         if self._rev is None or abs(x_abs - self._last_x) > 2.0:
             self._restart(rev)
-            self._whole = x_abs - rev * n < 1.0 and self._rev is not None
+            self._whole = x_abs - rev * n < 1.0
         elif rev != self._rev:
-            if self._whole and np.all(self._wsum > 0) or self._whole and self._fill():
-                self.error[:] = self._acc / self._wsum
+            if self._whole and self._complete():
                 self._update()
+                self._tab = self.table.tolist()
                 self.updates += 1
             self._restart(rev)
             self._whole = True
@@ -221,30 +222,37 @@ class AngleLearner(RepetitiveLearner):
         i = int(x)
         f = x - i
         e = r_m - y_m
+        i %= n
         j = (i + 1) % n
-        self._acc[i % n] += (1.0 - f) * e
-        self._wsum[i % n] += 1.0 - f
-        self._acc[j] += f * e
-        self._wsum[j] += f
+        acc, ws = self._acc, self._wsum
+        acc[i] += (1.0 - f) * e
+        ws[i] += 1.0 - f
+        acc[j] += f * e
+        ws[j] += f
 
     def _restart(self, rev) -> None:
-        self._acc[:] = 0.0
-        self._wsum[:] = 0.0
+        n = self._n
+        self._acc = [0.0] * n
+        self._wsum = [0.0] * n
         self._rev = rev
         self._whole = False
-        self._last_x = math.nan if rev is None else self._last_x
+        if rev is None:
+            self._last_x = math.nan
 
-    def _fill(self) -> bool:
-        """Bins no sample reached take the mean of their nearest reached neighbours (weights
-        become 1); False if too few bins were reached (under half)."""
-        got = self._wsum > 0
+    def _complete(self) -> bool:
+        """The revolution's errors into `error`: each bin's weighted mean; a bin no sample
+        reached takes the mean of its nearest reached neighbours. False (nothing learned) if
+        fewer than half the bins were reached."""
+        acc, ws = np.asarray(self._acc), np.asarray(self._wsum)
+        got = ws > 0
         if got.sum() < self._n // 2:
             return False
+        mean = np.zeros(self._n)
+        mean[got] = acc[got] / ws[got]
         idx = np.nonzero(got)[0]
-        mean = self._acc[got] / self._wsum[got]
         for i in np.nonzero(~got)[0]:
-            k = np.searchsorted(idx, i)
+            k = int(np.searchsorted(idx, i))
             a, b = idx[(k - 1) % idx.size], idx[k % idx.size]
-            v = 0.5 * (mean[np.searchsorted(idx, a)] + mean[np.searchsorted(idx, b)])
-            self._acc[i], self._wsum[i] = v, 1.0
+            mean[i] = 0.5 * (mean[a] + mean[b])
+        self.error[:] = mean
         return True

@@ -7,10 +7,11 @@ angle"). The tracker unwraps them into the angle since the first sample,
     θ_i = 2π (R_i + c_i / N),   R_i = R_{i−1} + wrap_W(n_i − n_{i−1})
 
 (a revolution count that steps by more than W/2 between two samples would be ambiguous: at
-2 kHz and W = 16 that is 240 000 rpm), and estimates the speed from the last samples by least
-squares of θ against the sample instants over a sliding window (`SPEED_WINDOW` samples, the
-encoder's quantum 2π/N spread over the window: 65536 counts, 50 rev/s, 2 kHz, 16 samples give
-~1e-5 relative). Between samples the angle is extrapolated at that speed:
+2 kHz and W = 16 that is 240 000 rpm), and estimates the speed over a sliding window of
+`SPEED_WINDOW` samples, ω̂ = (θ_i − θ_{i−W+1}) / (t_i − t_{i−W+1}) (O(1) a sample; the
+encoder's quantum 2π/N over the window's span: 65536 counts, 50 rev/s, 2 kHz, 16 samples give
+4e-5 relative, and a speed ramp is followed half a window late). Between samples the angle is
+extrapolated at that speed:
 
     θ̂(t) = θ_i + ω̂ (t − t_i),   t_i = the sample's instant (its read time less its age)
 
@@ -32,8 +33,7 @@ SPEED_WINDOW = 16
 class SpindleTracker:
     """Unwrapped spindle angle and speed from (count, revolution, instant) samples."""
 
-    __slots__ = ("counts", "wrap", "_rev", "_last_n", "_theta", "_t_ns", "_win", "omega",
-                 "_sum")
+    __slots__ = ("counts", "wrap", "_rev", "_last_n", "_theta", "_t_ns", "_win", "omega")
 
     def __init__(self, counts_per_rev: int, revolution_wrap: int) -> None:
         self.counts = int(counts_per_rev)
@@ -55,6 +55,9 @@ class SpindleTracker:
 
     def sample(self, count: int, revolution: int, t_sample_ns: int) -> float:
         """One encoder sample latched at t_sample_ns (loop clock); returns θ (rad)."""
+        win = self._win
+        if win and t_sample_ns <= win[-1][0]:
+            return self._theta                       # the same sample again
         w = self.wrap
         if self._last_n < 0:
             self._rev = 0
@@ -65,29 +68,12 @@ class SpindleTracker:
             self._rev += step
         self._last_n = revolution
         theta = TWO_PI * (self._rev + count / self.counts)
-        if self._win and t_sample_ns <= self._win[-1][0]:
-            return self._theta                       # the same sample again
         self._theta, self._t_ns = theta, t_sample_ns
-        self._win.append((t_sample_ns, theta))
-        if len(self._win) >= 2:
-            self.omega = self._slope()
+        win.append((t_sample_ns, theta))
+        if len(win) >= 2:
+            t0, th0 = win[0]
+            self.omega = (theta - th0) / ((t_sample_ns - t0) * 1e-9)
         return theta
-
-    def _slope(self) -> float:
-        """Least-squares slope of θ against t over the window (rad/s)."""
-        win = self._win
-        t0, th0 = win[0]
-        n = len(win)
-        st = sth = stt = stth = 0.0
-        for t, th in win:
-            x = (t - t0) * 1e-9
-            y = th - th0
-            st += x
-            sth += y
-            stt += x * x
-            stth += x * y
-        den = n * stt - st * st
-        return (n * stth - st * sth) / den if den > 0 else math.nan
 
     def angle_at(self, t_ns: int) -> float:
         """θ̂(t) (rad): the last sample's angle extrapolated at the estimated speed."""
