@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtctl.analysis.metrics import by_angle, part_angle_rad, part_error_m, revolution_angle_map
+from rtctl.analysis.metrics import by_angle, judged, revolution_angle_map
 from rtctl.config.schema import Config
 
 
@@ -51,10 +51,10 @@ def _time_panels(ax, truth, cycles, window_ns, cfg) -> None:
                       lw=0.6)
         ax[1, 1].plot(t_s * 1e3, truth["current_A"], lw=0.8, label="amplifier output")
     if window_ns and cfg is not None and truth.size:
-        sel = (truth["t_ns"] >= window_ns[0]) & (truth["t_ns"] <= window_ns[1])
-        e, r = part_error_m(truth[sel], window_ns[0], cfg)
-        ax[0, 0].plot(t_s[sel] * 1e3, r * 1e6, "--", lw=0.8, label="reference (part)")
-        ax[0, 1].plot(t_s[sel] * 1e3, e * 1e6, lw=0.6)
+        sel, e, r, _, _ = judged(truth, window_ns, cfg)
+        t_sel = (sel["t_ns"] - t0) * 1e-9
+        ax[0, 0].plot(t_sel * 1e3, r * 1e6, "--", lw=0.8, label="reference (part)")
+        ax[0, 1].plot(t_sel * 1e3, e * 1e6, lw=0.6)
     if cycles.size:
         tc = (cycles["t_ns"] - t0) * 1e-9
         ax[1, 1].plot(tc * 1e3, cycles["current_cmd_A"], lw=0.6, alpha=0.7,
@@ -69,9 +69,8 @@ def _time_panels(ax, truth, cycles, window_ns, cfg) -> None:
 
 
 def _angle_panels(fig, ax, truth, window_ns, cfg) -> None:
-    sel = truth[(truth["t_ns"] >= window_ns[0]) & (truth["t_ns"] <= window_ns[1])]
-    e, _ = part_error_m(sel, window_ns[0], cfg)
-    deg = np.degrees(np.mod(part_angle_rad(sel, window_ns[0], cfg), 2.0 * np.pi))
+    _, e, _, phi, _ = judged(truth, window_ns, cfg)
+    deg = np.degrees(np.mod(phi, 2.0 * np.pi))
     ax[0].scatter(deg, e * 1e6, s=1, alpha=0.3, lw=0)
     ax[0].set(xlabel="spindle angle (°)", ylabel="error (µm)", xlim=(0, 360),
               title="the part's error against the true angle")

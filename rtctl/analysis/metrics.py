@@ -28,6 +28,7 @@ it. Timing statistics come from the per-cycle records.
 from __future__ import annotations
 
 import tomllib
+from typing import NamedTuple
 
 import numpy as np
 
@@ -185,6 +186,32 @@ def ramp_out_start_s(phi_rad: np.ndarray, t_s: np.ndarray, cfg: Config) -> float
     return beyond if found is None else float(found)
 
 
+class Judged(NamedTuple):
+    """The records the part is judged on and, for each, its error, r, and (with the spindle's
+    angle; None otherwise) the part's angle φ and time t_part (`part_frame`)."""
+    records: np.ndarray
+    error_m: np.ndarray
+    reference_m: np.ndarray
+    phi_rad: np.ndarray | None
+    t_part_s: np.ndarray | None
+
+
+def judged(truth: np.ndarray, window_ns: tuple[int, int], cfg: Config) -> Judged:
+    """The schedule's window of the truth, judged (`part_error_m`); under angle sync from the
+    part's start on (the index crossing that starts it: before it the tool waits at rest and
+    there is no machined surface yet)."""
+    t0, t1 = window_ns
+    sel = truth[(truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)]
+    e, r = part_error_m(sel, t0, cfg)
+    if sel.size == 0 or not by_angle(sel, cfg):
+        return Judged(sel, e, r, None, None)
+    phi, tt = part_frame(sel, t0, cfg)
+    if angle_sync(cfg):
+        keep = tt >= -1e-12
+        return Judged(sel[keep], e[keep], r[keep], phi[keep], tt[keep])
+    return Judged(sel, e, r, phi, tt)
+
+
 def part_error_m(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     """(e, r): the part's surface error (m) of each record and the part's r there (module
     docstring); against r(t − t_start) when the log cannot tell the angle."""
@@ -221,18 +248,16 @@ def truth_metrics(truth: np.ndarray, window_ns: tuple[int, int] | None,
                  "revolution_rms_error_m": []}
     if window_ns is None or cfg is None or truth.size == 0:
         return out
-    t0, t1 = window_ns
-    sel = truth[(truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)]
+    t0 = window_ns[0]
+    sel, e, r, phi, tt = judged(truth, window_ns, cfg)  # the edge cuts the part, not the tip
     if sel.size == 0:
         return out
-    e, r = part_error_m(sel, t0, cfg)              # the edge cuts the part, not the tip
     out["truth_rms_error_m"] = float(np.sqrt(np.mean(e * e)))
     out["truth_max_error_m"] = float(np.max(np.abs(e)))
     e_tip = sel["tip_m"] - sel["runout_m"] - r     # where the sensor looks
     out["truth_tip_rms_error_m"] = float(np.sqrt(np.mean(e_tip * e_tip)))
     out["truth_peak_current_A"] = float(np.max(np.abs(truth["current_A"])))
-    if by_angle(sel, cfg):
-        phi, tt = part_frame(sel, t0, cfg)
+    if phi is not None:
         out["revolution_rms_error_m"] = angle_revolution_rms(
             tt, revolution_phase_rad(phi, tt, cfg), e, cfg)
     else:
@@ -299,12 +324,9 @@ def revolution_angle_map(truth: np.ndarray, window_ns: tuple[int, int], cfg: Con
     what a machinist reads, one row per revolution of `revolution_phase_rad` (index to index
     under angle sync), one column per angle bin of the part's angle; NaN where a bin has no
     sample. Empty arrays when the log cannot tell the angle."""
-    t0, t1 = window_ns
-    sel = truth[(truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)]
-    if sel.size < 2 or not by_angle(sel, cfg):
+    sel, e, _, phi, tt = judged(truth, window_ns, cfg)
+    if sel.size < 2 or phi is None:
         return np.zeros(0), np.zeros(0), np.zeros((0, 0))
-    e, _ = part_error_m(sel, t0, cfg)
-    phi, tt = part_frame(sel, t0, cfg)
     rev = np.floor(revolution_phase_rad(phi, tt, cfg) / (2.0 * np.pi) + 1e-9).astype(np.int64)
     angle = np.mod(phi, 2.0 * np.pi)
     col = np.minimum((angle * (bins / (2.0 * np.pi))).astype(np.int64), bins - 1)

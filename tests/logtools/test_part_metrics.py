@@ -181,3 +181,19 @@ def test_revolution_angle_map_rows_and_bins(tmp_path):
     png = session_figure(tmp_path / "f.png", rec, np.zeros(0), (0, int(rec["t_ns"][-1])), cfg,
                          "t")
     assert png.stat().st_size > 10_000
+
+
+def test_angle_sync_judges_from_the_index_that_starts_the_part():
+    """Under angle sync the tool waits at rest for the first index after the schedule's
+    start: what the truth shows before it (here 1 µm off) is not the part's surface."""
+    cfg = cfg_of("reference.sync=angle")
+    w0 = 2 * np.pi * 50.0
+    theta = lambda t: w0 * t + 1.0                                  # noqa: E731
+    origin, t_part0 = 2 * np.pi, (2 * np.pi - 1.0) / w0
+    out_s = angle_ramp_out_s(theta, t_part0, origin, cfg)
+    rec = records(cfg, 3300, theta, lambda t: np.full(t.size, w0),
+                  lambda t, th: reference_at_angle_m(cfg.reference, th - origin, t - t_part0,
+                                                     ramp_out_start_s=out_s)
+                  + np.where(t < t_part0, 1e-6, 0.0))
+    out = truth_metrics(rec, (0, int(rec["t_ns"][-1])), cfg)
+    assert out["truth_max_error_m"] < 1e-15
