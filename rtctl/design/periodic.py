@@ -577,7 +577,8 @@ class OrbitTable:
     `at(θ, σ, z)` returns a row (a reused numpy array; copy it to keep it) of `COLUMNS` then
     x*: linear in angle on the stored grid refined `PLAYBACK_REFINE` times (periodic cubic
     spline), quadratic in the speed ratio σ, blended along the axis z (m) with the profile's
-    smooth step. One numpy product per call. Valid while `in_band(σ)`."""
+    smooth step. One numpy product per call. Valid while `in_band(σ)`; an unknown angle (nan,
+    ±inf) gives a row of nan (the supervisor's non-finite check then faults)."""
 
     def __init__(self, coeffs: np.ndarray, section_z_m: np.ndarray, band: float) -> None:
         c = _refine(np.asarray(coeffs, dtype=float), 1, True)   # (sections, n, 3, nq)
@@ -607,6 +608,9 @@ class OrbitTable:
 
     def at(self, theta_rad: float, speed_ratio: float, axial_m: float = 0.0) -> np.ndarray:
         x = (theta_rad % TWO_PI) * self._per_rad
+        if x != x:                               # an unknown angle (nan, inf): a nan row
+            self._out.fill(math.nan)
+            return self._out
         i = int(x)
         f = x - i
         g = 1.0 - f
@@ -671,6 +675,9 @@ class RampTable:
     def at(self, phi_rad: float, speed_ratio: float) -> np.ndarray:
         """The row at the angle since the ramp began (rad; held beyond the table's ends)."""
         x = phi_rad / self.step_rad
+        if not -math.inf < x < math.inf:         # an unknown angle (nan, ±inf): a nan row
+            self._out.fill(math.nan)
+            return self._out
         if x <= 0.0:
             i, f = 0, 0.0
         else:

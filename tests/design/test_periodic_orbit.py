@@ -169,6 +169,9 @@ def test_the_playback_tables_are_linear_in_angle_and_exact_quadratics_in_speed()
     assert tab.in_band(1.05) and tab.in_band(0.95) and not tab.in_band(1.0501)
     for th in (np.nextafter(2 * np.pi, 0.0), -1e-300, -2 * np.pi):    # the seam, both ways
         np.testing.assert_allclose(tab.at(th, 1.0), c[0, 0, 0], atol=1e-9)
+    for bad in (math.nan, math.inf, -math.inf):
+        assert np.all(np.isnan(tab.at(bad, 1.0))) and np.all(np.isnan(tab.at(bad, 1.0, 0.005)))
+        assert np.all(np.isnan(RampTable(c[0], 0.1).at(bad, 1.0)))
     ramp = RampTable(c[0], 0.1)
     np.testing.assert_allclose(ramp.at(0.3, 1.0), c[0, 3, 0], atol=1e-12)
     np.testing.assert_allclose(ramp.at(-1.0, 1.0), c[0, 0, 0], atol=1e-12)
