@@ -47,7 +47,8 @@ def angle_ramp_out_s(theta, t_start_s, origin, cfg) -> float:
     origin first reaches a whole revolution at or after duration_s − ramp_s."""
     ref = cfg.reference
     t_star = ref.duration_s - ref.ramp_s
-    phi_o = 2 * np.pi * np.ceil((theta(t_start_s + t_star) - origin) / (2 * np.pi))
+    # "at or after": an index within rounding of t_star counts (as rtctl.design.periodic)
+    phi_o = 2 * np.pi * np.ceil((theta(t_start_s + t_star) - origin) / (2 * np.pi) - 1e-9)
     return time_at(theta, origin + phi_o, t_start_s + t_star) - t_start_s
 
 
