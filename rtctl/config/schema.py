@@ -169,6 +169,21 @@ class DesignConfig:
     tolerance: float = _f(1e-6, "relative convergence tolerance of the nonlinear solve", "",
                           0, 1, lo_open=True)
     max_iterations: int = _f(50, "iteration limit of the nonlinear solve", "", 1, 10000)
+    holder_stiffness_N_per_m: float = _f(0.0, "the tool holder's stiffness between the "
+                                         "sensed tip and the cutting edge, as the integrator "
+                                         "measured it (0 = rigid: no compensation); with "
+                                         "design.cut_specific_force_N_per_m2 the design "
+                                         "targets the tip at r + F/k_h so that the edge cuts r "
+                                         "(rtctl.design.holder)", "N/m", 0, 1e12)
+    cut_specific_force_N_per_m2: float = _f(0.0, "the cutting force's specific force k_c "
+                                            "(Kienzle, exponent 1) the compensation assumes: "
+                                            "F = k_c f max(0, d0 + r − μ r one revolution "
+                                            "earlier)", "N/m^2", 0, 1e10)
+    cut_feed_m: float = _f(2e-4, "feed per revolution f the compensation assumes", "m", 0,
+                           1e-2, lo_open=True)
+    cut_depth_m: float = _f(2e-4, "depth of cut at the rest position d0 the compensation "
+                            "assumes", "m", 0, 1e-2)
+    cut_overlap: float = _f(0.0, "regenerative overlap μ the compensation assumes", "", 0, 1)
     initial_state: str = _f("paper", "magnetic state the design's HEM starts in, at H = 0 with "
                             "its remanence absorbed in M0 (rod at rest): paper = demagnetized, "
                             "then +prefield (Section 4.1.1), then 0; demagnetized; saturated",
