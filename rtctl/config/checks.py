@@ -122,8 +122,10 @@ def check_bus_load(cfg: Config, db: Database) -> None:
     c = cfg.can
     name = FD_VARIANTS["CurrentCommand"] if c.fd else "CurrentCommand"
     length = db.get_message_by_name(name).length
+    angle = not c.fd and cfg.reference.sync == "angle"    # the classic SpindleAngle frame
     case = LoadCase("configured", cfg.loop.rate_hz, c.fd, length, float(c.bitrate),
-                    float(c.data_bitrate if c.fd else c.bitrate), sync=c.sync)
+                    float(c.data_bitrate if c.fd else c.bitrate), sync=c.sync,
+                    spindle_angle=angle)
     most = LOOKAHEAD_CAPACITY[c.fd]     # look-ahead setpoints a CurrentCommand carries
     if cfg.actuator.lookahead_cycles > most:
         raise ConfigError(f"actuator.lookahead_cycles = {cfg.actuator.lookahead_cycles}: a "
@@ -137,6 +139,7 @@ def check_bus_load(cfg: Config, db: Database) -> None:
                 else "lower loop.rate_hz, raise can.bitrate or set can.fd = true")
         raise ConfigError(f"loop.rate_hz = {cfg.loop.rate_hz!r}: two {per_frame} frames "
                           f"{'and a Sync ' if c.sync else ''}"
+                          f"{'and a SpindleAngle ' if angle else ''}"
                           f"({length} B) per cycle at can.bitrate = {c.bitrate}"
                           f"{f', can.data_bitrate = {c.data_bitrate}' if c.fd else ''} need "
                           f"{load:.0%} of the bus (the worst case must stay <= 100%); {hint}")

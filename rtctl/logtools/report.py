@@ -29,7 +29,7 @@ def empty_report() -> dict:
         "measured_rms_error_m": None, "truth_rms_error_m": None, "truth_max_error_m": None,
         "truth_peak_current_A": None, "revolution_rms_error_m": [], "final_state": None,
         "faults": [], "transitions": [], "controller": "", "truth_records": 0,
-        "scenario": "",
+        "scenario": "", "spindle_rpm": None,
     }
 
 

@@ -34,3 +34,13 @@ def test_truth_parameters_are_absolute_and_exclusive_with_mismatch():
 def test_spindle_keys_out_of_range_are_refused_by_name(key, bad):
     with pytest.raises(ConfigError, match=key.split(".")[1]):
         load_config(sets=[f"{key}={bad}"])
+
+
+def test_the_classic_angle_frame_counts_in_the_bus_load():
+    """2 kHz classic carries the SpindleAngle frame (80 %); 3 kHz does not fit by angle,
+    though it fits by time (85 %)."""
+    load_config(sets=['reference.sync="angle"', "loop.rate_hz=2000"])
+    load_config(sets=["loop.rate_hz=3000"])
+    with pytest.raises(ConfigError, match="SpindleAngle"):
+        load_config(sets=['reference.sync="angle"', "loop.rate_hz=3000"])
+    load_config(sets=['reference.sync="angle"', "loop.rate_hz=3000", "can.fd=true"])
