@@ -68,6 +68,7 @@ from scipy.interpolate import CubicSpline
 
 from rtctl.config import Config
 from rtctl.config.profile_file import check_profile
+from rtctl.design.holder import compensates, cutting_force_N
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import delay_feedforward, design_lqg, design_timing, timing_noise_m2_s
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
@@ -240,16 +241,28 @@ def plan(cfg: Config) -> Plan:
 
 
 def _r_fn(cfg: Config, shape, sigma: float, t_out_s: float | None):
-    """r(t) of a window: offset + e(t)·d(σ ω0 t), the ramp-out (if any) from t_out_s."""
+    """r(t) of a window: offset + e(t)·d(σ ω0 t), the ramp-out (if any) from t_out_s; with
+    the tool holder's compensation (`rtctl.design.holder`) the tip target r + F_r/k_h, the
+    previous revolution one revolution of this speed earlier (round stock before the start),
+    as the time design's `tip_target_m`."""
     ref = cfg.reference
     w = TWO_PI * ref.rpm / 60.0 * sigma
     end = math.inf if t_out_s is None else t_out_s + ref.ramp_s
 
-    def r_of_t(t):
-        t = np.asarray(t, dtype=float)
+    def part(t):
         env = _raised_cosine_envelope(t, ref.ramp_s, end)
         return ref.offset_m + env * shape(w * t)
-    return r_of_t
+
+    if not compensates(cfg):
+        return lambda t: part(np.asarray(t, dtype=float))
+    T = TWO_PI / w
+
+    def tip(t):
+        t = np.asarray(t, dtype=float)
+        r = part(t)
+        r_prev = np.where(t - T >= 0.0, part(np.maximum(t - T, 0.0)), 0.0)
+        return r + cutting_force_N(cfg, r, r_prev) / cfg.design.holder_stiffness_N_per_m
+    return tip
 
 
 def _window_t(pl: Plan, sigma: float, ramp_out: bool, revs: int = 2) -> np.ndarray:

@@ -254,3 +254,22 @@ def test_a_polar_schedule_is_cached_by_the_profile_s_content(tmp_path):
     b = cache_path(cfg, "nonlinear", tmp_path)
     assert a != b
     assert cache_path(_cfg(), "nonlinear", tmp_path).name.startswith("nonlinear-")
+
+
+def test_the_orbit_tracks_the_holder_s_tip_target_like_the_time_design():
+    """With the tool holder's compensation the orbit is designed for the tip target
+    r + F_r/k_h of `rtctl.design.holder.tip_target_m` (the previous revolution one revolution
+    earlier), not for r."""
+    from rtctl.design.holder import tip_target_m
+    cfg = _cfg(sync="angle", rpm_band=0.0, duration_s=10.0)
+    cfg = dataclasses.replace(cfg, design=dataclasses.replace(
+        cfg.design, holder_stiffness_N_per_m=2e7, cut_specific_force_N_per_m2=2e9,
+        cut_overlap=0.5))
+    pb = playback(design_schedule(cfg))
+    w0 = 2 * np.pi * cfg.reference.rpm / 60
+    phi = np.linspace(0.0, pb.phi_switch_rad + 2 * np.pi, 400)
+    got = [(pb.ramp_in.at(p, 1.0) if p < pb.phi_switch_rad else pb.orbit.at(p, 1.0))[COL["r_m"]]
+           for p in phi]
+    want = tip_target_m(cfg, phi / w0)
+    assert np.max(np.abs(want - _cfg(duration_s=10.0).reference.offset_m)) > 100e-6
+    np.testing.assert_allclose(got, want, rtol=0, atol=TIP_TOLERANCE_M / 4)
