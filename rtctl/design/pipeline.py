@@ -10,6 +10,7 @@ import numpy as np
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.config.profile_file import check_profile
+from rtctl.design.holder import tip_target_m
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import (
     delay_feedforward,
@@ -20,7 +21,7 @@ from rtctl.design.lqg import (
 )
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
 from rtctl.design.periodic import COL, design_orbit
-from rtctl.design.reference import profile_period_s, reference_m, time_grid_s
+from rtctl.design.reference import profile_period_s, time_grid_s
 from rtctl.design.riccati import RiccatiError
 from rtctl.design.schedule import FORMAT, ORBIT_VERSION, VERSION, Schedule
 from rtctl.design.timing import timing_meta, timing_series
@@ -79,9 +80,9 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
     t0 = time.perf_counter()
     dt = cfg.dt_s
     t = time_grid_s(cfg.reference, dt)
-    r_true = reference_m(cfg.reference, t)
+    r_true = tip_target_m(cfg, t)           # the part's r(t), or the tip that cuts it (holder)
     tm = design_timing(cfg.design, dt)      # solved against r(t + τ_c): see rtctl.design.lqg
-    r = reference_m(cfg.reference, t + tm.command_delay_s) if tm.command_delay_s else r_true
+    r = tip_target_m(cfg, t + tm.command_delay_s) if tm.command_delay_s else r_true
     model = SampledTransducer.from_config(cfg)
     _check_finite_model(cfg, model)
     g_lin = linear_field_gain_N_per_A_per_m(cfg.actuator, cfg.plant, cfg.hysteresis)
@@ -103,7 +104,7 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
     rod = rod_model(cfg.plant)
     gains = design_lqg(model.disc, g_bar, cfg.design, n_tip, rod,
                        timing_noise_m2_s(cfg.design, r_true, dt, profile_period_s(cfg.reference)))
-    r_shift = reference_m(cfg.reference, t + cfg.design.delay_s)
+    r_shift = tip_target_m(cfg, t + cfg.design.delay_s)
     dF_ff = delay_feedforward(model.disc, g_bar, cfg.design, n_tip, r_true, r_shift)
     du_ff = dF_ff / resp.gain_N_per_A_per_m
     arrays = {
