@@ -165,7 +165,41 @@ def check_cross(cfg: Config) -> None:
         raise ConfigError(f"plant_sim.truth_parameters and plant_sim.mismatch both set "
                           f"{', '.join(both)}: give the truth's value or a factor on the "
                           f"design's, not both")
-    _check_reference_band(cfg)
+    if ref.kind == "polar":
+        _check_polar(cfg)
+    else:
+        _check_reference_band(cfg)
+
+
+def _check_polar(cfg: Config) -> None:
+    """A polar part (reference.kind = "polar"): the profile file is read and checked now
+    (`rtctl.config.profile_file.check_profile`: readable, finite, periodic, within the
+    stroke, not too steep for the slew limit; ProfileError names the file, the line and the
+    reason, exit 78), so every command refuses a bad file at load, before anything runs.
+
+    The lobes/harmonics rule of the machining part does not apply (reference.lobes and
+    reference.harmonics are not the polar part's). Nyquist: a Fourier section names its
+    highest harmonic n, and n · rpm / 60 must stay below loop.rate_hz / 2 (refused, naming
+    the file and the section). A table section has no highest harmonic: its periodic cubic
+    spline is C² with a spectrum that decays as n⁻⁴ but never ends, and its point count
+    bounds only what the table resolves (72 points every 5° would "reach" harmonic 36, 1.8
+    kHz at 3000 rpm, for a smooth oval). What can be followed at the rate is then bounded by
+    the steepness check (the tip speed the amplifier's slew limit allows), not by Nyquist."""
+    from rtctl.config.profile_file import ProfileError, check_profile  # scipy: polar only
+
+    ref, nyquist_hz = cfg.reference, cfg.loop.rate_hz / 2
+    prof = check_profile(cfg)
+    for i, sec in enumerate(prof.sections):
+        if sec.angles_rad or not sec.harmonics:
+            continue
+        order = max(n for n, _, _ in sec.harmonics)
+        f_hz = ref.rpm / 60.0 * order
+        if f_hz >= nyquist_hz:
+            raise ProfileError(
+                f"reference.profile_file {prof.source}: section {i + 1}'s highest harmonic "
+                f"{order} at reference.rpm = {ref.rpm!r} gives {f_hz:g} Hz: the profile "
+                f"must stay below half the control rate (loop.rate_hz / 2 = {nyquist_hz:g} "
+                f"Hz); drop the harmonic, lower reference.rpm or raise loop.rate_hz")
 
 
 def _check_reference_band(cfg: Config) -> None:
