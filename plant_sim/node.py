@@ -418,6 +418,12 @@ class Emulator:
         else:
             stats.other_frames += 1
 
+    def unsync(self) -> None:
+        """Sync mode: the SYNC just received belongs to a period already advanced without it
+        (`plant_sim.server.serve_sync`): keep the command it latched for the next period,
+        and wait for the next SYNC to advance."""
+        self._sync_seen = False
+
     @property
     def synced(self) -> bool:
         """Sync mode: a SYNC arrived in the current period (its sample is out, the command

@@ -20,10 +20,12 @@ MCAP is finished and the exit code is 0.
 Sync mode (can.sync = true, `serve_sync`): the node is event-driven, woken by the controller's
 SYNC instead of its own clock. It blocks on the bus; a SYNC k publishes the sample taken on it,
 latches the command received after SYNC k−1 and advances the physics over [t_k, t_{k+1}] at
-once (it needs nothing else). Without a SYNC for 1.5 periods (the controller lost the CPU) it
+once (it needs nothing else). Without a SYNC for 2.5 periods (the controller lost the CPU) it
 flywheels: the physics advances a period on its own clock and the amplifier plays its
 look-ahead. A SYNC whose counter jumps over periods not yet flywheeled advances them first; one
-that arrives after its period was already flywheeled is counted in `sync_late`.
+that arrives after its period was already flywheeled is counted in `sync_late`: its sample is
+published and its command latched, and the physics does not advance again (the plant stays on
+the controller's timeline).
 
 The truth log's encoding and file I/O are not in this process: `plant_sim.truth_writer` runs
 them in a child process fed through a shared-memory ring (the loop only copies each period
@@ -190,8 +192,11 @@ def _finish(rep: ServeReport, emu: Emulator, truth: TruthWriter | None, lateness
     return rep
 
 
-#: Sync mode: periods without a SYNC after which the node flywheels one period.
-FLYWHEEL_PERIODS = 1.5
+#: Sync mode: periods without a SYNC after which the node flywheels one period. A SYNC is
+#: late by up to a period on a loaded machine (measured here: 1.07 ms at worst between two,
+#: p99 0.55 ms); a flywheel that a late SYNC then finds already done costs its sample's
+#: freshness, so the node waits 2.5 periods before it decides the controller stalled.
+FLYWHEEL_PERIODS = 2.5
 #: Sync mode: most periods one SYNC's counter jump may advance (a restarted controller's
 #: counter says nothing about the time that passed).
 MAX_CATCH_UP = 1000
@@ -224,14 +229,25 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
                 flywheeled += 1
             continue
         counter = _sync_counter(emu, msg)
+        ahead = 0                   # periods already flywheeled past this SYNC's own
         if counter is not None and last_wall is not None:
             gap = (counter - last_counter) & 0xFFFF
             behind = min(gap - 1 - flywheeled, MAX_CATCH_UP)
             if behind < 0:
                 rep.sync_late += 1
+                ahead = -behind
             for _ in range(max(0, behind)):
                 t = _advance(emu, t, period, rep, truth, check_every, warn)
                 rep.flywheel_periods += 1
+        if ahead:
+            # its period was flywheeled already: the sample (of the plant as it is now) and
+            # the command, but the physics does not advance again (that would put the plant a
+            # period ahead of the controller for good)
+            emu.receive(msg, t)
+            if counter is not None and emu.synced:
+                emu.unsync()
+                last_wall, last_counter, flywheeled = now, counter, ahead - 1
+            continue
         emu.receive(msg, t)
         if counter is None or not emu.synced:
             continue

@@ -107,6 +107,9 @@ class BusIO:
         self._ang_i = (ang.index("encoder_count"), ang.index("spindle_revolution"),
                        ang.index("sample_tag_lo"))
         self._last_tag_lo = -1
+        self._sync_tag_sent = -1              # counter of the SYNC this cycle sent
+        self._early_tip: list[int] | None = None     # sync: a sample of this cycle's SYNC
+        self._early_angle: list[int] | None = None
         self._stamp_i = tip.index("sample_time_us") if can_cfg.fd else self._tag_i
         self._cmd_counter = 0
         self._hb_counter = 0
@@ -127,11 +130,23 @@ class BusIO:
         self.tx_errors_in_row = 0    # ... since the last send it accepted (the supervisor's)
 
     def read(self, t_ns: int, requests: list) -> BusInputs:
-        """Drain pending frames (at most max_frames_per_cycle, so a flood cannot stall us)."""
+        """Drain pending frames (at most max_frames_per_cycle, so a flood cannot stall us).
+
+        Sync mode: a sample taken on this cycle's own SYNC (a sensor and a bus fast enough to
+        answer within the read) is the next cycle's sample, as the design has it (the sample
+        used in cycle k is the one of SYNC k − 1): it is kept, with its angle, and handed
+        over at the start of the next read, so every sample is used exactly one period old
+        whatever the bus's speed."""
         inp = self.inputs
         inp.position_fresh = False
         inp.amp_fresh = False
         inp.angle_fresh = False
+        if self._early_tip is not None:
+            tip, angle = self._early_tip, self._early_angle
+            self._early_tip = self._early_angle = None
+            self._use_tip(inp, t_ns, tip)
+            if angle is not None:
+                self._use_angle(inp, angle)
         poll, check = self._poll, self.decoder.check
         for _ in range(self.max_frames):
             msg = poll()
@@ -142,25 +157,16 @@ class BusIO:
                 continue
             kind, raws, _lost = checked
             if kind == _TIP:
-                valid, fault, position = self._tip_i
-                if raws[valid] == 1 and raws[fault] == 0:
-                    inp.position_m = raws[position] / 1e9
-                    inp.position_fresh = True
-                    inp.last_position_t_ns = t_ns
-                    self._age(inp, t_ns, raws)
-                    if self._enc_i is not None:
-                        inp.encoder_count = raws[self._enc_i[0]]
-                        inp.spindle_revolution = raws[self._enc_i[1]]
-                        inp.angle_fresh = True
-                    else:
-                        self._last_tag_lo = raws[self._tag_i] & 0xFF
-                        inp.angle_fresh = False
+                if self.sync and raws[self._tag_i] == self._sync_tag_sent:
+                    self._early_tip, self._early_angle = raws, None
+                    continue
+                self._use_tip(inp, t_ns, raws)
             elif kind == _ANGLE:
-                count, rev, tag_lo = self._ang_i
-                if raws[tag_lo] == self._last_tag_lo:
-                    inp.encoder_count = raws[count]
-                    inp.spindle_revolution = raws[rev]
-                    inp.angle_fresh = True
+                early = self._early_tip
+                if early is not None and raws[self._ang_i[2]] == early[self._tag_i] & 0xFF:
+                    self._early_angle = raws
+                    continue
+                self._use_angle(inp, raws)
             elif kind == _AMP:
                 state, current, code = self._amp_i
                 inp.amp_t_ns = t_ns
@@ -177,6 +183,31 @@ class BusIO:
                     requests.append(req)
         return inp
 
+    def _use_tip(self, inp: BusInputs, t_ns: int, raws: list[int]) -> None:
+        """A TipPosition sample (and, FD, its spindle angle) becomes the newest one."""
+        valid, fault, position = self._tip_i
+        if raws[valid] != 1 or raws[fault] != 0:
+            return
+        inp.position_m = raws[position] / 1e9
+        inp.position_fresh = True
+        inp.last_position_t_ns = t_ns
+        self._age(inp, t_ns, raws)
+        if self._enc_i is not None:
+            inp.encoder_count = raws[self._enc_i[0]]
+            inp.spindle_revolution = raws[self._enc_i[1]]
+            inp.angle_fresh = True
+        else:
+            self._last_tag_lo = raws[self._tag_i] & 0xFF
+            inp.angle_fresh = False
+
+    def _use_angle(self, inp: BusInputs, raws: list[int]) -> None:
+        """A classic SpindleAngle frame, if it belongs to the newest sample (tag's low byte)."""
+        count, rev, tag_lo = self._ang_i
+        if raws[tag_lo] == self._last_tag_lo:
+            inp.encoder_count = raws[count]
+            inp.spindle_revolution = raws[rev]
+            inp.angle_fresh = True
+
     def _age(self, inp: BusInputs, t_ns: int, raws: list[int]) -> None:
         """The fresh sample's age (and, free-running, the clock offset) at t_ns."""
         if self.sync:
@@ -192,6 +223,7 @@ class BusIO:
         taken on it."""
         c = k & 0xFFFF
         self.sync_ages.sent(c, t_ns)
+        self._sync_tag_sent = c
         raws = (self._sync_counter, c)
         self._sync_counter = (self._sync_counter + 1) & 0xF
         self._send(self._sync, self._sync.payload(raws))

@@ -223,7 +223,8 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         save_table(learner, table_file)
         print(f"rtctl run: learned table saved to {table_file}", file=out)
     print(f"rtctl run: stopped in {loop.sup.state.name}; {loop.counters.cycles} cycles, "
-          f"{loop.counters.overruns} overruns, {stats.cycles_written} records written, "
+          f"{loop.counters.overruns} overruns, {loop.busio.tx_errors} sends refused by the "
+          f"bus, {stats.cycles_written} records written, "
           f"{stats.cycles_dropped} dropped; log {path}", file=out)
     if stats.error_text:
         print(f"rtctl run: recorder error: {stats.error_text}; {stats.cycles_discarded} "

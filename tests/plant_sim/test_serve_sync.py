@@ -32,3 +32,44 @@ def test_serve_sync_is_woken_by_sync_and_flywheels(rig_factory):
     assert rep.flywheel_periods == 4 and rep.sync_late == 0
     assert rig.emu.state.t_ns == 8 * period
     assert rig.emu.stats.commands == 4 and rig.emu.decoder.counts.sum() == 0
+
+
+def test_a_sync_that_comes_after_its_period_flywheeled_does_not_advance_it_again(rig_factory):
+    """SYNC 2 arrives after the node gave up waiting and flywheeled its period: its sample
+    goes out, but the plant stays on the controller's timeline (SYNC 3's period is the 4th,
+    not the 5th)."""
+    from plant_sim.server import serve_sync
+
+    rig = rig_factory(*FAST)
+    period = rig.period_ns
+    p = rig.protocol
+
+    def cmd(i):
+        return to_can_message(build_current_command(p, 0.1, enable=True,
+                                                    mode=AmplifierMode.CURRENT, counter=i))
+    frames = [to_can_message(build_sync(p, 0, counter=0)), cmd(1),
+              to_can_message(build_sync(p, 1, counter=1)), cmd(2), None,
+              to_can_message(build_sync(p, 2, counter=2)), cmd(3),
+              to_can_message(build_sync(p, 3, counter=3)), cmd(4)]
+    now = {"t": 0}
+    stop = StopFlag()
+
+    def clock():
+        now["t"] += period // 8
+        return now["t"]
+
+    def recv(timeout):
+        if not frames:
+            stop.stop = True
+            return None
+        f = frames.pop(0)
+        if f is None:                       # nothing came for the whole wait
+            now["t"] += int(timeout * 1e9) + 1
+        return f
+
+    rig.emu.bus.recv = recv
+    rep = serve_sync(rig.emu, stop=stop, clock=clock)
+    assert rep.flywheel_periods == 1 and rep.sync_late == 1
+    assert rig.emu.state.t_ns == 4 * period          # 0, 1, flywheel (2), 3
+    tags = [f.sample_tag for f in tip_positions(rig.receive())]
+    assert tags == [0, 1, 2, 3]
