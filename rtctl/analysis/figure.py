@@ -70,6 +70,11 @@ def _time_panels(ax, truth, cycles, window_ns, cfg) -> None:
 
 def _angle_panels(fig, ax, truth, window_ns, cfg) -> None:
     _, e, _, phi, _ = judged(truth, window_ns, cfg)
+    if phi is None:          # the schedule's window holds no truth with the spindle's angle
+        for a in ax:
+            a.text(0.5, 0.5, "no truth with the spindle's angle in the schedule's window",
+                   ha="center", va="center", transform=a.transAxes)
+        return
     deg = np.degrees(np.mod(phi, 2.0 * np.pi))
     ax[0].scatter(deg, e * 1e6, s=1, alpha=0.3, lw=0)
     ax[0].set(xlabel="spindle angle (°)", ylabel="error (µm)", xlim=(0, 360),

@@ -62,13 +62,17 @@ def _stats_us(values_ns: np.ndarray) -> dict:
 
 
 def running_window_ns(cycles: np.ndarray) -> tuple[int, int] | None:
-    """(t_start, t_last) of the RUNNING records (schedule index 0 and the last played)."""
+    """(t_start, t_last) of the RUNNING records (schedule index 0 and the last played), at
+    their cycles' deadlines (the record's time less its lateness): the schedule's sample j
+    belongs to the deadline t0 + (k_start + j)·Δt, whenever the loop woke for it (in realtime
+    the first cycles after a start wake a few hundred µs late)."""
     run = cycles[cycles["state"] == _RUNNING]
     if run.size == 0:
         return None
-    start = run[run["schedule_index"] == 0]
-    t0 = int(start["t_ns"][0]) if start.size else int(run["t_ns"][0])
-    return t0, int(run["t_ns"][-1])
+    deadline = run["t_ns"] - run["lateness_ns"]
+    start = np.nonzero(run["schedule_index"] == 0)[0]
+    t0 = int(deadline[start[0]]) if start.size else int(deadline[0])
+    return t0, int(deadline[-1])
 
 
 def controller_metrics(cycles: np.ndarray, events: list, cfg: Config | None) -> dict:
@@ -340,3 +344,36 @@ def revolution_angle_map(truth: np.ndarray, window_ns: tuple[int, int], cfg: Con
         mean = np.where(count > 0, total / count, np.nan)
     centres = (np.arange(bins) + 0.5) * (2.0 * np.pi / bins)
     return revs, centres, mean
+
+
+def sync_truth_offset_ns(truth: np.ndarray, cycles: np.ndarray, cfg: Config | None) -> int:
+    """What to add to a sync-mode truth log's times to put them on the controller's clock.
+
+    In sync mode (`can.sync`) the emulator is woken by each SYNC and advances its physics one
+    period per SYNC on its own node clock, so its times are the controller's only up to a
+    constant: node period n begins at SYNC n, which the controller sent at its deadline
+    t0 + n·Δt (cycle n; both count from their first SYNC). The offset is the median over the
+    cycles both logs hold of (deadline of cycle n) − (time of truth node (n, substep 0)): 0 in
+    lockstep, the emulator's start-to-first-SYNC wait in a realtime session. 0 when not in sync
+    mode (the two share the host's clock then) or when the logs hold no common cycle."""
+    if cfg is None or not cfg.can.sync or truth.size == 0 or cycles.size == 0:
+        return 0
+    first = truth[truth["substep"] == 0]
+    if first.size == 0:
+        return 0
+    deadline = cycles["t_ns"] - cycles["lateness_ns"]
+    k = cycles["cycle"]
+    common, ic, it = np.intersect1d(k, first["cycle"], return_indices=True)
+    if common.size == 0:
+        return 0
+    return int(np.median(deadline[ic] - first["t_ns"][it]))
+
+
+def on_controller_clock(truth: np.ndarray, cycles: np.ndarray, cfg: Config | None) -> np.ndarray:
+    """The truth with its times on the controller's clock (`sync_truth_offset_ns`)."""
+    off = sync_truth_offset_ns(truth, cycles, cfg)
+    if off == 0:
+        return truth
+    out = truth.copy()
+    out["t_ns"] += off
+    return out

@@ -13,7 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtctl.analysis.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
+from rtctl.analysis.metrics import (
+    controller_metrics,
+    log_config,
+    on_controller_clock,
+    running_window_ns,
+    truth_metrics,
+)
 from rtctl.config import FAULT_KINDS
 from rtctl.logtools.source import CONTROLLER, SESSION, TRUTH, LoadedLog
 
@@ -96,7 +102,9 @@ def log_report(log: LoadedLog) -> dict:
     if log.kind in (CONTROLLER, SESSION):
         out.update(controller_metrics(log.cycles, log.events, cfg))
     if log.kind in (TRUTH, SESSION) and log.truth.size:
-        out.update(truth_metrics(log.truth, window, cfg))
+        truth = on_controller_clock(log.truth, log.cycles, cfg) if log.kind == SESSION else (
+            log.truth)
+        out.update(truth_metrics(truth, window, cfg))
     if log.kind == TRUTH:
         out.update(truth_log_metrics(log.truth))
     if log.truth.size and out["truth_peak_current_A"] is None:

@@ -9,7 +9,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rtctl.analysis.figure import session_figure
-from rtctl.analysis.metrics import controller_metrics, log_config, running_window_ns, truth_metrics
+from rtctl.analysis.metrics import (
+    controller_metrics,
+    log_config,
+    on_controller_clock,
+    running_window_ns,
+    truth_metrics,
+)
 from rtctl.config import Config, model_hash
 from rtctl.design.cache import cached_schedule
 from rtctl.design.schedule import Schedule
@@ -55,7 +61,7 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
 
     log = read_session(controller_log)
     cfg = log_config(log.meta)
-    truth = read_truth(truth_log)
+    truth = on_controller_clock(read_truth(truth_log), log.cycles, cfg)
     window = running_window_ns(log.cycles)
     report = controller_metrics(log.cycles, log.events, cfg)
     report.update(truth_metrics(truth, window, cfg))
