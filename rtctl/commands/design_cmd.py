@@ -12,10 +12,15 @@ holds; under layout "time" those keys are null.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 from pathlib import Path
 
+from rtctl.config import Config, ConfigError
+from rtctl.config.checks import check_wire
+from rtctl.design.holder import tip_target_m
+from rtctl.design.nonlinear import ReachError, reach_rate_hz
 from rtctl.design.pipeline import KINDS, design_schedule, schedule_summary
 from rtctl.design.schedule import Schedule, save_schedule
 from rtctl.host.cli import (
@@ -58,11 +63,15 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.exists():
         raise CommandError(f"--out {out}: folder {out.parent} does not exist", EX_CANTCREAT)
     show = progress_printer("design", quiet=args.quiet)
-    sched = design_schedule(cfg, args.kind,
-                            progress=lambda i, res, J: show(f"iteration {i}",
-                                                            f"residual {res:.3e}",
-                                                            f"cost {J:.4e}"))
-    show.done()
+    try:
+        sched = design_schedule(cfg, args.kind,
+                                progress=lambda i, res, J: show(f"iteration {i}",
+                                                                f"residual {res:.3e}",
+                                                                f"cost {J:.4e}"))
+    except ReachError as e:
+        raise ReachError(f"{e}{reach_hint(cfg)}", e.need_N, e.floor_N) from None
+    finally:
+        show.done()
     save_schedule(sched, out)
     summary = command_summary(sched, out)
     if args.json:
@@ -70,6 +79,27 @@ def run(args: argparse.Namespace) -> int:
     else:
         print_summary(summary)
     return 0
+
+
+def reach_hint(cfg: Config) -> str:
+    """"; loop.rate_hz = X reaches it" for a part out of reach at the configured rate
+    (`rtctl.design.nonlinear.reach_rate_hz` on the part played by time at the top of the
+    speed band), with can.fd = true where classic CAN cannot carry that rate; "" if no rate
+    up to 4x does."""
+    ref = cfg.reference
+    top = cfg
+    if ref.sync == "angle":
+        top = dataclasses.replace(cfg, reference=dataclasses.replace(
+            ref, sync="time", rpm=ref.rpm * (1.0 + ref.rpm_band)))
+    rate = reach_rate_hz(top, lambda t: tip_target_m(top, t), ref.duration_s)
+    if rate is None:
+        return ""
+    fd = ""
+    try:
+        check_wire(dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate)))
+    except ConfigError:
+        fd = " with can.fd = true (classic CAN cannot carry it)"
+    return f"; loop.rate_hz = {rate:g}{fd} reaches it"
 
 
 def command_summary(sched: Schedule, path: str | Path) -> dict:

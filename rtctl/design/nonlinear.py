@@ -18,10 +18,25 @@ Robustness. The paper keeps ∂B/∂u constant (Remark 1): with the quadratic co
 gain varies by ~3× over the stroke and that chord iteration diverges. Here (i) the Jacobian uses
 the tangent gain, (ii) a step is accepted only if it lowers J (backtracking), and (iii) the LU
 is reused while it keeps converging fast and refactored otherwise ("factor once per change").
+
+Reach. The quadratic law F = A a1 (M² − M0²) has a floor: the largest pull is
+F_min = −A a1 M0², at M = 0 (the bias fully cancelled), where the gain dF/dM = 2 A a1 M
+vanishes (and turns negative below). A reference whose samples need more pull than that has no
+schedule that follows it, and the solve stalls there (the Newton step is unbounded along
+samples of zero gain; measured: the 8-lobe, 100 µm part at 2 kHz converges at 748 and 770 Hz
+of lobe frequency and stalls from 780 Hz on: 5850–6120 rpm). The pull a reference needs is
+found before iterating (`required_force_N`: the design model's rod inverted at the samples, the
+LQ subproblem with unit gain, Eqs. 31–36 in force) and compared with the floor (`check_reach`):
+refused as a ReachError naming the keys. The continuous rod needs far less (−746 N at 800 Hz
+against the floor's −5672 N); the samples need more (−5979 N) because between setpoints the
+amplifier ramps linearly (the first-order hold, Eq. 20), which at 2.5 samples a period passes
+only 0.58 of the amplitude the rod passes at rest: the limit is the rate, not the actuator
+(at 3 kHz the same part needs −3626 N). `reach_rate_hz` finds a rate that works.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +49,21 @@ from rtctl.model.transducer import SampledResponse, SampledTransducer
 
 class DesignError(RuntimeError):
     """The design could not be computed (e.g. the nonlinear solve did not converge)."""
+
+
+class ReachError(DesignError):
+    """The reference needs more pull than the quadratic force law can give at this rate."""
+
+    def __init__(self, message: str, need_N: float, floor_N: float) -> None:
+        super().__init__(message)
+        self.need_N = need_N
+        self.floor_N = floor_N
+
+
+#: Keys a user changes to bring a part within reach (named by ReachError).
+REACH_KEYS = ("reference.rpm", "reference.lobes", "reference.harmonics",
+              "reference.profile_file", "reference.stroke_m", "reference.rpm_band",
+              "loop.rate_hz")
 
 
 @dataclass(frozen=True)
@@ -97,6 +127,40 @@ class NonlinearTracker:
             lu = lq.factor(g)
         return lq.solve(lu, c, r), lu
 
+    def required_force_N(self, r_m: np.ndarray) -> np.ndarray:
+        """The force samples F_0..F_T (F_0 = 0) with which the design model's rod follows
+        r: the LQ subproblem with unit gain and no affine term (the field weight R is then
+        ~1e-6 of the tracking weight's per N², so the samples follow r to well below a
+        nanometre). `solve` has it for free: its first LQ step's force g u + c."""
+        r = np.asarray(r_m, dtype=float)
+        F, _ = self.solve_lq(np.ones(r.size), np.zeros(r.size), r)
+        return F
+
+    def check_reach(self, r_m: np.ndarray, force_N: np.ndarray | None = None) -> None:
+        """Refuse (ReachError) a reference that needs more pull than the quadratic law's
+        floor −A a1 M0² (module docstring, Reach); nothing to check for the linear law.
+        `force_N`: the required force if known (default `required_force_N(r_m)`)."""
+        law = self.model.law
+        if law.law != "quadratic":
+            return
+        floor = float(law.force_N(0.0))
+        F = self.required_force_N(r_m) if force_N is None else np.asarray(force_N)
+        k = int(np.argmin(F))
+        if F[k] >= floor:
+            return
+        dt = self.model.disc.dt_s
+        f_hz = _dominant_hz(np.asarray(r_m, dtype=float), dt)
+        per = (f"; its main content, {f_hz:.4g} Hz, has {1.0 / (dt * f_hz):.3g} samples a "
+               f"period" if f_hz > 0 else "")
+        raise ReachError(
+            f"the reference is out of the actuator's reach at loop.rate_hz = {1.0 / dt:g}: "
+            f"its samples need a pull of {-F[k]:.0f} N (t = {k * dt:.4g} s), more than the "
+            f"{-floor:.0f} N the quadratic force law gives at M = 0 (A a1 M0², actuator.M0 "
+            f"= {law.M0_A_per_m:g} A/m fully cancelled){per}: between setpoints the "
+            f"amplifier ramps linearly and passes less of a fast profile than the rod does. "
+            f"Raise loop.rate_hz, or lower reference.rpm, reference.lobes (or the profile's "
+            f"harmonics), reference.stroke_m or reference.rpm_band", float(F[k]), floor)
+
     def solve(self, r_m: np.ndarray, u_init: np.ndarray | None = None, *,
               tolerance: float = 1e-6, max_iterations: int = 50,
               progress: Callable[[int, float, float], None] | None = None) -> OptimalSchedule:
@@ -112,7 +176,10 @@ class NonlinearTracker:
             if lu is None or last_ratio > 0.25:
                 g_lu, lu = resp.gain_N_per_A_per_m.copy(), None
                 n_fact += 1
-            cand, lu = self.solve_lq(g_lu, resp.force_N - g_lu * u, r, lu)
+            c = resp.force_N - g_lu * u
+            cand, lu = self.solve_lq(g_lu, c, r, lu)
+            if it == 1:     # before the first step: is r within reach? (its force g u + c)
+                self.check_reach(r, g_lu * cand + c)
             step = cand - u
             u_new, resp_new, J_new, tau = self._backtrack(u, step, J, r)
             if u_new is None:            # no decrease: refactor once, else stalled
@@ -153,3 +220,36 @@ class NonlinearTracker:
                 return u_try, resp, J_try, tau
             tau *= shrink
         return None, None, J, 0.0
+
+
+def _dominant_hz(r: np.ndarray, dt_s: float) -> float:
+    """The frequency (Hz) of the largest spectral line of the rate of r, the content that
+    needs force (not the slow ramps of the envelope); 0 if r is constant."""
+    if r.size < 5:
+        return 0.0
+    spec = np.abs(np.fft.rfft(np.diff(r)))
+    spec[0] = 0.0
+    k = int(np.argmax(spec))
+    return float(np.fft.rfftfreq(r.size - 1, dt_s)[k]) if spec[k] > 0 else 0.0
+
+
+#: Rates `reach_rate_hz` tries, as multiples of the configured one.
+REACH_RATE_FACTORS = (1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
+
+
+def reach_rate_hz(cfg, r_of_t: Callable[[np.ndarray], np.ndarray], duration_s: float,
+                  factors: tuple = REACH_RATE_FACTORS) -> float | None:
+    """The lowest loop rate of `factors` × loop.rate_hz at which the reference r(t) over
+    [0, duration_s] is within reach (`NonlinearTracker.check_reach` on the design model
+    sampled at that rate), rounded to 100 Hz; None if none is."""
+    for f in factors:
+        rate = 100.0 * math.ceil(cfg.loop.rate_hz * f / 100.0 - 1e-9)
+        model = SampledTransducer.from_config(cfg, 1.0 / rate)
+        t = np.arange(int(round(duration_s * rate)) + 1) / rate
+        tracker = NonlinearTracker(model, Weights(cfg.design.Q, cfg.design.R, 0.0))
+        try:
+            tracker.check_reach(r_of_t(t))
+        except ReachError:
+            continue
+        return rate
+    return None

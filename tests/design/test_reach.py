@@ -1,0 +1,88 @@
+"""The quadratic force law's floor (rtctl.design.nonlinear, Reach): a reference whose
+samples need more pull than −A a1 M0² is refused before iterating, naming the keys and a
+rate that works; within reach, the hard 8-lobe cases converge."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rtctl.cli import main
+from rtctl.config import load_config
+from rtctl.design.holder import tip_target_m
+from rtctl.design.nonlinear import NonlinearTracker, ReachError, Weights, reach_rate_hz
+from rtctl.design.reference import time_grid_s
+from rtctl.model.transducer import SampledTransducer, simulate_rod
+
+
+def _cfg(rpm, lobes=8, *sets):
+    return load_config(sets=[f"reference.rpm={rpm}", f"reference.lobes={lobes}",
+                             "reference.duration_s=0.08", "reference.ramp_s=0.02", *sets])
+
+
+def _problem(cfg, law=None):
+    model = SampledTransducer.from_config(cfg, law=law)
+    t = time_grid_s(cfg.reference, cfg.dt_s)
+    return model, NonlinearTracker(model, Weights(cfg.design.Q, cfg.design.R, 1e6)), \
+        tip_target_m(cfg, t)
+
+
+def _floor_N(cfg):
+    return -cfg.plant.A * cfg.actuator.a1 * cfg.actuator.M0 ** 2
+
+
+def test_the_required_force_makes_the_rod_follow_the_samples():
+    """Independent: the rod simulated on the required force follows r at the samples."""
+    for rpm, lobes in ((3000, 2), (5500, 8), (6120, 8)):
+        model, tracker, r = _problem(_cfg(rpm, lobes))
+        F = tracker.required_force_N(r)
+        _, y = simulate_rod(model.disc, F)
+        assert F[0] == 0.0 and np.max(np.abs(y[1:] - r[1:])) < 1e-9
+
+
+@pytest.mark.parametrize("rpm", [5500, 5775, 5850, 5940, 6120])
+def test_refused_exactly_when_beyond_the_floor_and_converges_otherwise(rpm):
+    """8 lobes at 2 kHz, 733-816 Hz: refused iff the required pull exceeds the floor (the
+    refusal's figure is the required force's minimum, computed apart); else it converges."""
+    cfg = _cfg(rpm)
+    _, tracker, r = _problem(cfg)
+    need = float(np.min(tracker.required_force_N(r)))
+    floor = _floor_N(cfg)
+    if need < floor:
+        with pytest.raises(ReachError, match=r"loop.rate_hz = 2000.*reference.rpm.*"
+                                             r"reference.lobes.*reference.stroke_m") as e:
+            tracker.solve(r, tolerance=1e-6, max_iterations=50)
+        assert e.value.need_N == pytest.approx(need, abs=1.0)
+        assert e.value.floor_N == pytest.approx(floor, rel=1e-12)
+    else:
+        sol = tracker.solve(r, tolerance=1e-6, max_iterations=50)
+        assert sol.report.converged
+        assert np.sqrt(np.mean((sol.response.y_m - r) ** 2)) < 20e-9
+    # the boundary, measured: within reach at 5775 rpm (770 Hz), beyond from 5850 (780 Hz)
+    assert (need < floor) == (rpm >= 5850)
+
+
+def test_the_linear_law_has_no_floor():
+    cfg = _cfg(6120)
+    _, tracker, r = _problem(cfg, law="linear")
+    tracker.check_reach(r)                        # no ReachError: F is linear in M
+
+
+def test_a_rate_that_works_is_found_and_works():
+    cfg = _cfg(6120)
+    rate = reach_rate_hz(cfg, lambda t: tip_target_m(cfg, t), cfg.reference.duration_s)
+    assert rate == 2500.0
+    fast = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=rate))
+    _, tracker, r = _problem(fast)
+    assert tracker.solve(r, tolerance=1e-6, max_iterations=50).report.converged
+
+
+def test_the_cli_refuses_with_exit_78_naming_a_rate(tmp_path, capsys):
+    out = tmp_path / "x.schedule"
+    args = ["design", "--out", str(out), "--quiet", "--set", "reference.rpm=6000",
+            "--set", "reference.lobes=8", "--set", 'reference.sync="angle"',
+            "--set", "reference.duration_s=0.2", "--set", "reference.ramp_s=0.03"]
+    assert main(args) == 78
+    err = capsys.readouterr().err
+    assert "out of the actuator's reach at loop.rate_hz = 2000" in err
+    assert "loop.rate_hz = 2500 reaches it" in err and not out.exists()
