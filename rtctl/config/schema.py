@@ -92,8 +92,8 @@ class ActuatorConfig:
                    "(first-order hold) or zero-order hold", "", choices=("linear", "zero"))
     lookahead_cycles: int = _f(1, "look-ahead setpoints each CurrentCommand carries and the "
                                "amplifier plays through a controller stall of up to this many "
-                               "cycles (docs/protocol.md, Look-ahead)", "cycles", 0, 4,
-                               allowed="classic CAN: 0 … 1; can.fd: 0 … 4")
+                               "cycles (docs/protocol.md, Look-ahead)", "cycles", 0, 24,
+                               allowed="classic CAN: 0 … 1; can.fd: 0 … 24")
 
 
 @dataclass(frozen=True)
