@@ -24,9 +24,12 @@ F_min = −A a1 M0², at M = 0 (the bias fully cancelled), where the gain dF/dM 
 vanishes (and turns negative below). A reference whose samples need more pull than that has no
 schedule that follows it, and the solve stalls there (the Newton step is unbounded along
 samples of zero gain; measured: the 8-lobe, 100 µm part at 2 kHz converges at 748 and 770 Hz
-of lobe frequency and stalls from 780 Hz on: 5850–6120 rpm). The pull a reference needs is
-found before iterating (`required_force_N`: the design model's rod inverted at the samples, the
-LQ subproblem with unit gain, Eqs. 31–36 in force) and compared with the floor (`check_reach`):
+of lobe frequency and stalls from 780 Hz on: 5850–6120 rpm). Close to the floor the gain is
+small and the solve converges or stalls by the window (windows needing 0.956 of the floor
+stalled, 0.963–0.984 converged; all up to 0.945 converged): `REACH_FRACTION`. The pull a
+reference needs is found before iterating (`required_force_N`: the design model's rod inverted
+at the samples, the LQ subproblem with unit gain, Eqs. 31–36 in force; `solve` takes it from
+its first LQ step) and compared with the floor (`check_reach`): beyond REACH_FRACTION of it,
 refused as a ReachError naming the keys. The continuous rod needs far less (−746 N at 800 Hz
 against the floor's −5672 N); the samples need more (−5979 N) because between setpoints the
 amplifier ramps linearly (the first-order hold, Eq. 20), which at 2.5 samples a period passes
@@ -59,6 +62,10 @@ class ReachError(DesignError):
         self.need_N = need_N
         self.floor_N = floor_N
 
+
+#: The largest fraction of the quadratic law's floor a reference may need: M ≥ √0.05 M0
+#: = 0.22 M0, the gain dF/dM at least 22 % of its value at rest (module docstring, Reach).
+REACH_FRACTION = 0.95
 
 #: Keys a user changes to bring a part within reach (named by ReachError).
 REACH_KEYS = ("reference.rpm", "reference.lobes", "reference.harmonics",
@@ -137,8 +144,9 @@ class NonlinearTracker:
         return F
 
     def check_reach(self, r_m: np.ndarray, force_N: np.ndarray | None = None) -> None:
-        """Refuse (ReachError) a reference that needs more pull than the quadratic law's
-        floor −A a1 M0² (module docstring, Reach); nothing to check for the linear law.
+        """Refuse (ReachError) a reference that needs more pull than REACH_FRACTION of the
+        quadratic law's floor −A a1 M0² (module docstring, Reach); nothing to check for the
+        linear law.
         `force_N`: the required force if known (default `required_force_N(r_m)`)."""
         law = self.model.law
         if law.law != "quadratic":
@@ -146,7 +154,7 @@ class NonlinearTracker:
         floor = float(law.force_N(0.0))
         F = self.required_force_N(r_m) if force_N is None else np.asarray(force_N)
         k = int(np.argmin(F))
-        if F[k] >= floor:
+        if F[k] >= REACH_FRACTION * floor:
             return
         dt = self.model.disc.dt_s
         f_hz = _dominant_hz(np.asarray(r_m, dtype=float), dt)
@@ -154,9 +162,10 @@ class NonlinearTracker:
                f"period" if f_hz > 0 else "")
         raise ReachError(
             f"the reference is out of the actuator's reach at loop.rate_hz = {1.0 / dt:g}: "
-            f"its samples need a pull of {-F[k]:.0f} N (t = {k * dt:.4g} s), more than the "
-            f"{-floor:.0f} N the quadratic force law gives at M = 0 (A a1 M0², actuator.M0 "
-            f"= {law.M0_A_per_m:g} A/m fully cancelled){per}: between setpoints the "
+            f"its samples need a pull of {-F[k]:.0f} N (t = {k * dt:.4g} s), "
+            f"{F[k] / floor:.1%} of the {-floor:.0f} N the quadratic force law gives at M = 0 "
+            f"(A a1 M0², actuator.M0 = {law.M0_A_per_m:g} A/m fully cancelled; at most "
+            f"{REACH_FRACTION:.0%} leaves the field authority){per}: between setpoints the "
             f"amplifier ramps linearly and passes less of a fast profile than the rod does. "
             f"Raise loop.rate_hz, or lower reference.rpm, reference.lobes (or the profile's "
             f"harmonics), reference.stroke_m or reference.rpm_band", float(F[k]), floor)

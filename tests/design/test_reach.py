@@ -1,6 +1,6 @@
 """The quadratic force law's floor (rtctl.design.nonlinear, Reach): a reference whose
-samples need more pull than −A a1 M0² is refused before iterating, naming the keys and a
-rate that works; within reach, the hard 8-lobe cases converge."""
+samples need more pull than REACH_FRACTION of −A a1 M0² is refused before iterating, naming
+the keys and a rate that works; within reach, the hard 8-lobe cases converge."""
 
 import dataclasses
 
@@ -10,7 +10,13 @@ import pytest
 from rtctl.cli import main
 from rtctl.config import load_config
 from rtctl.design.holder import tip_target_m
-from rtctl.design.nonlinear import NonlinearTracker, ReachError, Weights, reach_rate_hz
+from rtctl.design.nonlinear import (
+    REACH_FRACTION,
+    NonlinearTracker,
+    ReachError,
+    Weights,
+    reach_rate_hz,
+)
 from rtctl.design.reference import time_grid_s
 from rtctl.model.transducer import SampledTransducer, simulate_rod
 
@@ -40,15 +46,16 @@ def test_the_required_force_makes_the_rod_follow_the_samples():
         assert F[0] == 0.0 and np.max(np.abs(y[1:] - r[1:])) < 1e-9
 
 
-@pytest.mark.parametrize("rpm", [5500, 5775, 5850, 5940, 6120])
+@pytest.mark.parametrize("rpm", [5500, 5650, 5775, 5850, 6120])
 def test_refused_exactly_when_beyond_the_floor_and_converges_otherwise(rpm):
-    """8 lobes at 2 kHz, 733-816 Hz: refused iff the required pull exceeds the floor (the
-    refusal's figure is the required force's minimum, computed apart); else it converges."""
+    """8 lobes at 2 kHz, 733-816 Hz: refused iff the required pull exceeds REACH_FRACTION of
+    the floor (the refusal's figure is the required force's minimum, computed apart); else
+    it converges."""
     cfg = _cfg(rpm)
     _, tracker, r = _problem(cfg)
     need = float(np.min(tracker.required_force_N(r)))
     floor = _floor_N(cfg)
-    if need < floor:
+    if need < REACH_FRACTION * floor:
         with pytest.raises(ReachError, match=r"loop.rate_hz = 2000.*reference.rpm.*"
                                              r"reference.lobes.*reference.stroke_m") as e:
             tracker.solve(r, tolerance=1e-6, max_iterations=50)
@@ -58,7 +65,9 @@ def test_refused_exactly_when_beyond_the_floor_and_converges_otherwise(rpm):
         sol = tracker.solve(r, tolerance=1e-6, max_iterations=50)
         assert sol.report.converged
         assert np.sqrt(np.mean((sol.response.y_m - r) ** 2)) < 20e-9
-    # the boundary, measured: within reach at 5775 rpm (770 Hz), beyond from 5850 (780 Hz)
+    # the boundary on these windows: 0.933 of the floor at 5650 rpm (753 Hz), 0.977 at 5775
+    # (770 Hz), beyond the floor itself from 5850 (780 Hz)
+    assert (need < REACH_FRACTION * floor) == (rpm >= 5775)
     assert (need < floor) == (rpm >= 5850)
 
 
