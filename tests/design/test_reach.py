@@ -95,3 +95,29 @@ def test_the_cli_refuses_with_exit_78_naming_a_rate(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "out of the actuator's reach at loop.rate_hz = 2000" in err
     assert "loop.rate_hz = 2500 reaches it" in err and not out.exists()
+
+
+@pytest.mark.parametrize("f_hz, rate_hz", [(701.3, 2000.0), (784.0, 2000.0),
+                                           (816.0, 3000.0), (310.7, 1000.0)])
+def test_the_pull_the_samples_need_is_the_hold_s_frequency_response(f_hz, rate_hz):
+    """Independent closed form: a steady r = s/2 (1 − cos 2πft) needs, at the samples, the
+    force s/2 / H(1) − s/2 / |H(e^{j2πf/fs})|·cos(...), H the hold-matched discrete rod's
+    transfer function C (zI − Φ)⁻¹ (Γ0 + z Γ1): its trough over many periods (the samples
+    drift in phase) is s/2 (1/H(1) − 1/|H|) to 0.5 %."""
+    cfg = load_config(sets=[f"loop.rate_hz={rate_hz}", "can.fd=true"])
+    model = SampledTransducer.from_config(cfg)
+    d = model.disc
+    n = d.Phi.shape[0]
+
+    def H(z):
+        return d.C @ np.linalg.solve(z * np.eye(n) - d.Phi, d.Gamma0 + z * d.Gamma1)
+
+    half = 50e-6
+    t = np.arange(int(0.3 * rate_hz) + 1) / rate_hz
+    ramp = np.clip(t / 0.05, 0.0, 1.0)
+    r = half * (1 - np.cos(2 * np.pi * f_hz * t)) * ramp ** 2 * (3 - 2 * ramp)
+    tracker = NonlinearTracker(model, Weights(cfg.design.Q, cfg.design.R, 1e6))
+    F = tracker.required_force_N(r)
+    steady = (t > 0.1) & (t < 0.25)
+    want = half / H(1.0).real - half / abs(H(np.exp(2j * np.pi * f_hz / rate_hz)))
+    assert np.min(F[steady]) == pytest.approx(want, rel=5e-3)
