@@ -62,6 +62,9 @@ class ReachError(DesignError):
         self.need_N = need_N
         self.floor_N = floor_N
 
+    def __reduce__(self):           # picklable across a process pool (the sweep's workers)
+        return (type(self), (str(self), self.need_N, self.floor_N))
+
 
 #: The largest fraction of the quadratic law's floor a reference may need: M ≥ √0.05 M0
 #: = 0.22 M0, the gain dF/dM at least 22 % of its value at rest (module docstring, Reach).

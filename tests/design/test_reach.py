@@ -3,6 +3,7 @@ samples need more pull than REACH_FRACTION of −A a1 M0² is refused before ite
 the keys and a rate that works; within reach, the hard 8-lobe cases converge."""
 
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
@@ -61,6 +62,8 @@ def test_refused_exactly_when_beyond_the_floor_and_converges_otherwise(rpm):
             tracker.solve(r, tolerance=1e-6, max_iterations=50)
         assert e.value.need_N == pytest.approx(need, abs=1.0)
         assert e.value.floor_N == pytest.approx(floor, rel=1e-12)
+        again = pickle.loads(pickle.dumps(e.value))         # crosses a process pool
+        assert (str(again), again.need_N) == (str(e.value), e.value.need_N)
     else:
         sol = tracker.solve(r, tolerance=1e-6, max_iterations=50)
         assert sol.report.converged
