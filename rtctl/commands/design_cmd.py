@@ -81,17 +81,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Revolutions after the ramp-in over which `reach_hint` checks a rate (the samples drift
+#: in phase against the lobes over them; a long part's later revolutions repeat them).
+HINT_REVOLUTIONS = 10
+
+
 def reach_hint(cfg: Config) -> str:
     """"; loop.rate_hz = X reaches it" for a part out of reach at the configured rate
     (`rtctl.design.nonlinear.reach_rate_hz` on the part played by time at the top of the
-    speed band), with can.fd = true where classic CAN cannot carry that rate; "" if no rate
-    up to 4x does."""
+    speed band, over its ramp-in and HINT_REVOLUTIONS revolutions), with can.fd = true where
+    classic CAN cannot carry that rate; "" if no rate up to 4x does."""
     ref = cfg.reference
     top = cfg
     if ref.sync == "angle":
         top = dataclasses.replace(cfg, reference=dataclasses.replace(
             ref, sync="time", rpm=ref.rpm * (1.0 + ref.rpm_band)))
-    rate = reach_rate_hz(top, lambda t: tip_target_m(top, t), ref.duration_s)
+    span_s = min(ref.duration_s, ref.ramp_s + HINT_REVOLUTIONS * 60.0 / top.reference.rpm)
+    rate = reach_rate_hz(top, lambda t: tip_target_m(top, t), span_s)
     if rate is None:
         return ""
     fd = ""
