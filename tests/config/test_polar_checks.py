@@ -57,13 +57,12 @@ def test_the_machining_lobe_rule_does_not_apply_to_a_polar_part(tmp_path):
 
 
 @pytest.mark.parametrize("rate_hz, rpm", [(2000.0, 3000.0), (1000.0, 600.0),
-                                          (5000.0, 6000.0), (2000.0, 2950.0)])
+                                          (1500.0, 6000.0), (2000.0, 2950.0)])
 def test_a_fourier_section_keeps_a_nyquist_rule(tmp_path, rate_hz, rpm):
     """Refused iff its highest order n gives n · rpm / 60 >= rate / 2, the highest order in
     any section (0.05 um amplitude: far from the slew limit)."""
     n_edge = rate_hz / 2 / (rpm / 60.0)             # the order at Nyquist (may be fractional)
-    sets = [f"loop.rate_hz={rate_hz}", f"reference.rpm={rpm}", "reference.rpm_band=0",
-            "can.fd=true"]
+    sets = [f"loop.rate_hz={rate_hz}", f"reference.rpm={rpm}", "reference.rpm_band=0"]
     for n in sorted({1, int(n_edge) - 1, int(n_edge), int(n_edge) + 1} - {0}):
         p = tmp_path / f"h{n}.toml"
         p.write_text('units = "um"\n[[section]]\nmean = 0.1\nharmonics = [[1, -0.05, 0.0]]\n'

@@ -107,8 +107,8 @@ def test_the_pull_the_samples_need_is_the_hold_s_frequency_response(f_hz, rate_h
     force s/2 / H(1) − s/2 / |H(e^{j2πf/fs})|·cos(...), H the hold-matched discrete rod's
     transfer function C (zI − Φ)⁻¹ (Γ0 + z Γ1): its trough over many periods (the samples
     drift in phase) is s/2 (1/H(1) − 1/|H|) to 0.5 %."""
-    cfg = load_config(sets=[f"loop.rate_hz={rate_hz}", "can.fd=true"])
-    model = SampledTransducer.from_config(cfg)
+    cfg = load_config()
+    model = SampledTransducer.from_config(cfg, 1.0 / rate_hz)     # the rod at that rate
     d = model.disc
     n = d.Phi.shape[0]
 
