@@ -4,6 +4,7 @@ the keys and a rate that works; within reach, the hard 8-lobe cases converge."""
 
 import dataclasses
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -97,7 +98,9 @@ def test_the_cli_refuses_with_exit_78_naming_a_rate(tmp_path, capsys):
     assert main(args) == 78
     err = capsys.readouterr().err
     assert "out of the actuator's reach at loop.rate_hz = 2000" in err
-    assert "loop.rate_hz = 2500 reaches it" in err and not out.exists()
+    # (with can.fd = true if the classic bus cannot carry 2.5 kHz and the SpindleAngle frame)
+    assert re.search(r"loop.rate_hz = 2500( with can.fd = true \(classic CAN cannot carry "
+                     r"it\))? reaches it", err) and not out.exists()
 
 
 @pytest.mark.parametrize("f_hz, rate_hz", [(701.3, 2000.0), (784.0, 2000.0),
