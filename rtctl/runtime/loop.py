@@ -267,6 +267,7 @@ class ControlLoop:
         self.stale_age_ns = (getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
                              + 0.5 * self.period_ns)
         self._sensor_delay_ns = getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
+        self._conversion_ns = getattr(cfg.can, "sensor_conversion_s", 0.0) * 1e9
 
     # ------------------------------------------------------------------ time
     def run(self, stop: Callable[[], bool], max_cycles: int | None = None) -> None:
@@ -504,14 +505,18 @@ class ControlLoop:
         return cmd, cmd != 0.0, AmplifierMode.RAMP_DOWN if cmd != 0.0 else AmplifierMode.OFF
 
     def _angle_age_ns(self) -> float:
-        """The newest sample's age for its angle (ns): measured in sync mode; free-running
-        the design's sensor latency plus what the stamps show beyond their floor (the
-        offset filter absorbs a constant latency, `rtctl.runtime.timing`)."""
+        """How long ago (ns) the newest sample's encoder was latched: at the sample's instant,
+        its trigger (the position's conversion time, can.sensor_conversion_s, makes the
+        position older than that, not the angle). Sync mode: the SYNC's age, measured;
+        free-running: the design's sensor latency less the conversion time, plus what the
+        stamps show beyond their floor (the offset filter absorbs a constant latency,
+        `rtctl.runtime.timing`)."""
         age = self._age_ns
         if self.sync:
-            return age if math.isfinite(age) else self._sensor_delay_ns
+            known = age if math.isfinite(age) else self._sensor_delay_ns
+            return known - self._conversion_ns
         extra = age - self.busio.age_floor_ns if math.isfinite(age) else 0.0
-        return self._sensor_delay_ns + max(extra, 0.0)
+        return self._sensor_delay_ns - self._conversion_ns + max(extra, 0.0)
 
     def _enter(self, tr: Transition, k: int) -> None:
         if tr.to_state == LoopState.RUNNING:

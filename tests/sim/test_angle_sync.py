@@ -87,3 +87,15 @@ def test_a_speed_ramp_and_a_step_are_followed_without_redesign(tmp_path):
     assert np.max(revs[1:]) <= 0.5e-6
     after_step = int(1.5 * 3000.0 * 1.03 / 60.0) + 5       # revolutions before the 5th after
     assert np.max(revs[after_step:]) <= 0.3e-6
+
+
+def test_the_encoder_is_latched_at_the_samples_instant_not_its_positions_age(tmp_path):
+    """A position sensor with 150 µs of documented conversion time: the encoder is latched at
+    the sample's trigger, the position shows the tip 150 µs before it. Extrapolating the angle
+    over the position's age played the part 150 µs late (shop-floor: 2.37 µm against 1.21 µm
+    by time)."""
+    lat = ["plant_sim.sensor_latency_s=1.5e-4", "can.sensor_conversion_s=1.5e-4",
+           "design.sensor_delay_s=1.5e-4", "reference.duration_s=0.3"]
+    by_time = simulate(load_config(sets=lat), "nonlinear-lqg", tmp_path)
+    by_angle = simulate(load_config(sets=[ANGLE, *lat]), "nonlinear-lqg", tmp_path)
+    assert _settled(by_angle, 2) <= 1.3 * _settled(by_time, 2) + 0.02e-6
