@@ -409,7 +409,7 @@ class Emulator:
                 stats.commands_superseded += 1
             self._pending = AmpCommand(raws[4] / 1e6, raws[2] == 1 and raws[3] != _MODE_OFF,
                                        int(t_ns))
-            self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:10])
+            self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:])
             stats.commands += 1
         elif kind == _SYNC and self.sync:
             self._on_sync(t_ns, raws[2])

@@ -17,7 +17,7 @@ import operator
 
 import can
 
-from rtctl.protocol.crc import crc8_register
+from rtctl.protocol.crc import crc8_register, crc16_register
 from rtctl.protocol.frames import (
     AmplifierMode,
     AmplifierState,
@@ -122,10 +122,22 @@ def _enum_raw(value: int, enum: type) -> int:
 
 
 def encode_frame(protocol: Protocol, spec: MessageSpec, raws: tuple[int, ...]) -> Frame:
-    """Pack raw values (crc slot ignored), compute the E2E CRC into byte 0."""
-    payload = bytearray(spec.layout.pack((0, *raws[1:])))
-    crc = crc8_register(protocol.crc_table, spec.crc_seed, payload[1:])
-    payload[0] = crc ^ protocol.crc_params.xorout
+    """Pack raw values (crc slot ignored) into the frame's length (`MessageSpec.frame_length`:
+    a variable-length message is cut to the length its count needs), compute the E2E CRC
+    into byte 0 (CRC-8) or bytes 0..1 (CRC-16, low byte first)."""
+    raws = (0, *raws[1:])
+    full, length = spec.layout.pack(raws), spec.frame_length(raws)
+    if any(full[length:]):
+        raise ValueError(f"{spec.dbc_name}: a value beyond the {length} bytes its count needs "
+                         f"is not 0")
+    payload = bytearray(full[:length])
+    if spec.crc_bits == 16:
+        crc = crc16_register(protocol.crc16_table, spec.crc_seed, payload[2:])
+        crc ^= protocol.crc16_params.xorout
+        payload[0], payload[1] = crc & 0xFF, crc >> 8
+    else:
+        crc = crc8_register(protocol.crc_table, spec.crc_seed, payload[1:])
+        payload[0] = crc ^ protocol.crc_params.xorout
     return Frame(spec.arbitration_id, bytes(payload), spec.is_fd)
 
 
@@ -205,7 +217,9 @@ def build_current_command(
     current_A: coil current setpoint (A), sent as round(current_A * 1e6) µA, |I| <= 25 A.
     command_time_us: controller cycle time, µs mod 2^32, required iff protocol.fd.
     lookahead_A: the next setpoints (A), one period apart, that the amplifier plays if no
-    command arrives in time (at most 1 classic, 4 FD; `lookahead_raws`).
+    command arrives in time (at most 1 classic, 24 FD; `lookahead_raws`); an FD frame is
+    as long as its count needs (`current_command_length_bytes`: 12 + 2 n bytes rounded up
+    to a CAN FD length).
     """
     spec = protocol.specs[MessageKind.CURRENT_COMMAND]
     current_uA = current_uA_from_A(current_A)

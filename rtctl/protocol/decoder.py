@@ -8,8 +8,12 @@ Checks, in this order (the first failing check decides the rejection kind):
 1. `unknown_id`   -- extended (29-bit) ID, or an 11-bit ID that is not one of the seven.
 2. `wrong_format` -- FD flag differs from the message's (an FD frame where a classic one
    is expected or vice versa), or a remote / error frame.
-3. `bad_length`   -- payload length differs from the DBC length.
-4. `bad_crc`      -- CRC-8 over Data ID + bytes 1..n-1 differs from byte 0.
+3. `bad_length`   -- payload length differs from the DBC length (CurrentCommand_FD: is not
+   one of the CAN FD lengths its look-ahead count can need, 12..64 bytes).
+4. `bad_crc`      -- CRC-8 over Data ID + bytes 1..n-1 differs from byte 0 (CurrentCommand_FD:
+   CRC-16 over Data ID + bytes 2..n-1 differs from bytes 0..1, low byte first).
+   CurrentCommand_FD, after the CRC: a frame whose length is not the one its lookahead_n
+   needs (`rtctl.protocol.spec.current_command_length_bytes`) is `bad_length` too.
 5. counter, with delta = (counter - last_accepted) mod 16:
    - delta == 0                      -> `stale_repeat`; the reference is unchanged.
    - delta > max_counter_delta       -> `counter_jump`; the frame becomes the new
@@ -91,6 +95,9 @@ class _Plan(NamedTuple):
     counter_index: int
     unpack: Callable[[int], list[int]]
     checks: tuple[tuple[int, int, int, frozenset | None], ...]
+    #: None for a CRC-8 frame of fixed length; else (CRC-16 table or None for CRC-8,
+    #: accepted lengths, raw index of the count or -1, length by count or ())
+    special: tuple | None = None
 
 
 def _control(raws: list[int], counter: int, lost: int, t_s: float) -> ControlFrame:
@@ -144,14 +151,15 @@ def lookahead_currents_A(current_uA: int, n: int, deltas: list[int]) -> tuple[fl
 
 
 def _current_command(raws: list[int], counter: int, lost: int, t_s: float) -> CurrentCommandFrame:
-    _crc, _ctr, enable, mode, current_uA, n, d1, *fd = raws
-    deltas = [d1, *fd[:3]]
+    _crc, _ctr, enable, mode, current_uA, n, *rest = raws
+    fd = len(rest) > 1                # classic: one difference; FD: 24 and the time stamp
+    deltas = rest[:-1] if fd else rest
     return CurrentCommandFrame(
         current_uA,
         current_uA / 1e6,
         enable == 1,
         _MODES[mode],
-        fd[3] if fd else None,
+        rest[-1] if fd else None,
         counter,
         lost,
         t_s,
@@ -185,6 +193,17 @@ _CONVERTERS = (_control, _tip_position, _current_command, _amplifier_status,
                _controller_heartbeat, _sync, _spindle_angle)
 
 
+def _special(protocol: Protocol, spec) -> tuple | None:
+    """_Plan.special of `spec`: None for a fixed-length CRC-8 frame (the common path)."""
+    if spec.crc_bits == 8 and spec.lengths_by_count is None:
+        return None
+    table16 = protocol.crc16_table if spec.crc_bits == 16 else None
+    if spec.lengths_by_count is None:
+        return table16, frozenset({spec.layout.length_bytes}), -1, ()
+    index, by_count = spec.lengths_by_count
+    return table16, frozenset(by_count), index, by_count
+
+
 class FrameDecoder:
     """Validate and decode frames of one `Protocol` (see the module docstring for the rules).
 
@@ -214,9 +233,11 @@ class FrameDecoder:
                        length=spec.layout.length_bytes, crc_seed=spec.crc_seed,
                        counter_index=spec.counter_index, unpack=spec.layout.unpack_word,
                        checks=tuple((i, f.minimum, f.maximum, f.choices)
-                                    for i, f in spec.layout.checks))
+                                    for i, f in spec.layout.checks),
+                       special=_special(protocol, spec))
             for arb, spec in protocol.by_id.items()
         }
+        self._xorout16 = protocol.crc16_params.xorout
 
     @property
     def last_counters(self) -> tuple[int, ...]:
@@ -240,10 +261,12 @@ class FrameDecoder:
         plan = self._plan.get(msg.arbitration_id)
         if plan is None or msg.is_extended_id:
             return self._reject(_UNKNOWN_ID)
-        index, is_fd, length, reg, counter_index, unpack, checks = plan     # _Plan's fields
+        index, is_fd, length, reg, counter_index, unpack, checks, special = plan
         if msg.is_fd != is_fd or msg.is_remote_frame or msg.is_error_frame:
             return self._reject(_WRONG_FORMAT)
         data = msg.data
+        if special is not None:
+            return self._check_special(plan, data)
         if data is None or len(data) != length:
             return self._reject(_BAD_LENGTH)
         table = self._table
@@ -252,6 +275,53 @@ class FrameDecoder:
         if reg ^ self._xorout != data[0]:
             return self._reject(_BAD_CRC)
         raws = unpack(int.from_bytes(data, "little"))
+        counter = raws[counter_index]          # as _accept, written out: the hot path
+        last = self._last[index]
+        lost = 0
+        if last >= 0:
+            delta = (counter - last) & 0xF
+            if delta == 0:
+                return self._reject(_STALE_REPEAT)
+            if delta > self.max_counter_delta:
+                self._last[index] = counter
+                return self._reject(_COUNTER_JUMP)
+            lost = delta - 1
+        self._last[index] = counter
+        for i, lo, hi, choices in checks:
+            raw = raws[i]
+            if raw < lo or raw > hi or (choices is not None and raw not in choices):
+                return self._reject(_OUT_OF_RANGE)
+        self.accepted[index] += 1
+        return index, raws, lost
+
+    def _check_special(self, plan: _Plan, data) -> tuple[int, list[int], int] | None:
+        """`check` from the length on for a CRC-16 or variable-length frame."""
+        table16, lengths, count_index, by_count = plan.special
+        n = 0 if data is None else len(data)
+        if data is None or n not in lengths:
+            return self._reject(_BAD_LENGTH)
+        reg = plan.crc_seed
+        if table16 is None:
+            table = self._table
+            for byte in data[1:]:
+                reg = table[reg ^ byte]
+            ok = reg ^ self._xorout == data[0]
+        else:
+            for byte in data[2:]:
+                reg = ((reg << 8) & 0xFFFF) ^ table16[(reg >> 8) ^ byte]
+            ok = reg ^ self._xorout16 == data[0] | (data[1] << 8)
+        if not ok:
+            return self._reject(_BAD_CRC)
+        raws = plan.unpack(int.from_bytes(data, "little"))
+        if count_index >= 0:
+            count = raws[count_index]       # beyond the DBC's range: out_of_range below
+            if count < len(by_count) and by_count[count] != n:
+                return self._reject(_BAD_LENGTH)
+        return self._accept(plan, raws)
+
+    def _accept(self, plan: _Plan, raws: list[int]) -> tuple[int, list[int], int] | None:
+        """The counter and range checks of an intact frame (module docstring, 5 and 6)."""
+        index, counter_index, checks = plan.kind, plan.counter_index, plan.checks
         counter = raws[counter_index]
         last = self._last[index]
         lost = 0

@@ -11,7 +11,10 @@ random values of every message) and raises ValueError for the same out-of-range 
     data = enc.payload((counter, enable, mode, current_uA))      # + (command_time_us,) if FD
     bus.send(enc.message(data))
 
-Raw values follow the DBC layout order after the CRC byte: counter first, then the signals
+CurrentCommand_FD: the CRC is a CRC-16 in bytes 0..1 and the payload is as long as its
+look-ahead count needs (`MessageSpec.frame_length`), as the builders make it.
+
+Raw values follow the DBC layout order after the CRC: counter first, then the signals
 as the builder lists them (`MessageLayout.names[1:]`). They must be ints.
 """
 
@@ -26,7 +29,7 @@ class FrameEncoder:
     """Pre-bound encoder of one message kind (see the module docstring)."""
 
     __slots__ = ("arbitration_id", "is_fd", "names", "_fields", "_enums", "_length",
-                 "_seed", "_table", "_xorout", "_layout", "_pack")
+                 "_seed", "_table", "_xorout", "_layout", "_pack", "_crc16", "_var")
 
     def __init__(self, protocol: Protocol, kind: MessageKind) -> None:
         spec = protocol.specs[kind]
@@ -47,6 +50,13 @@ class FrameEncoder:
         self._xorout = protocol.crc_params.xorout
         self._layout = layout
         self._pack = _compile_pack(self._fields, self._enums)
+        self._crc16 = spec.crc_bits == 16
+        if self._crc16:
+            self._table = protocol.crc16_table
+            self._xorout = protocol.crc16_params.xorout
+        # variable length: (raw index after the CRC, length by count)
+        self._var = (None if spec.lengths_by_count is None
+                     else (spec.lengths_by_count[0] - 1, spec.lengths_by_count[1]))
 
     def payload(self, raws: tuple[int, ...]) -> bytes:
         """Payload bytes (CRC in byte 0) of raw values in layout order, counter first."""
@@ -57,11 +67,19 @@ class FrameEncoder:
                              f"({', '.join(self.names)}) expected, got {len(raws)}") from None
         if word is None:
             self._layout.check_all((0, *raws))          # raises, naming the signal
-        length = self._length
-        data = word.to_bytes(length, "little")
+        length = self._length if self._var is None else self._var[1][raws[self._var[0]]]
+        try:
+            data = word.to_bytes(length, "little")
+        except OverflowError:                           # a slot beyond the count's length
+            raise ValueError(f"{self._layout.name}: a value beyond the {length} bytes its "
+                             f"count needs is not 0") from None
         table, reg = self._table, self._seed
-        for byte in data[1:]:
-            reg = table[reg ^ byte]
+        if self._crc16:
+            for byte in data[2:]:
+                reg = ((reg << 8) & 0xFFFF) ^ table[(reg >> 8) ^ byte]
+        else:
+            for byte in data[1:]:
+                reg = table[reg ^ byte]
         return (word | (reg ^ self._xorout)).to_bytes(length, "little")
 
     def message(self, data: bytes, timestamp_s: float = 0.0) -> can.Message:

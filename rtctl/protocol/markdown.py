@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from cantools.database.can import Database, Message, Signal
 
-from rtctl.protocol.busload import bus_load, frame_time_s, standard_load_cases
+from rtctl.protocol.busload import bus_load, frame_time_s, most_lookahead, standard_load_cases
 from rtctl.protocol.spec import FD_VARIANTS
 
 BEGIN_MARKER = "<!-- BEGIN GENERATED: python -m rtctl.protocol.gendoc docs/protocol.md -->"
@@ -73,17 +73,39 @@ def _load_section() -> list[str]:
         "Two data frames per cycle (TipPosition + CurrentCommand) plus AmplifierStatus and",
         "ControllerHeartbeat at 100 Hz each (classic frames); \"+ SpindleAngle\": the classic",
         "SpindleAngle frame (6 B) every cycle too. On FD buses the spindle angle rides in",
-        "TipPosition_FD (16 B, counted at CurrentCommand_FD's 20 B here).",
+        "TipPosition_FD (16 B, always counted) and CurrentCommand_FD is as long as its",
+        "look-ahead needs; \"sync\": a Sync frame (4 B, FD on an FD bus) every cycle too.",
         "",
-        "| Case | Data frame time (µs) | Load |",
+        "| Case | Data frame times (µs) | Load |",
         "|---|---|---|",
     ]
     for case in standard_load_cases():
-        t_s = frame_time_s(case.data_length_bytes, case.data_frames_fd,
-                           case.nominal_bit_rate_bps, case.data_bit_rate_bps)
+        times = [frame_time_s(n, case.data_frames_fd, case.nominal_bit_rate_bps,
+                              case.data_bit_rate_bps)
+                 for n in (case.data_length_bytes, case.command_length_bytes) if n is not None]
         load = bus_load(case)
         verdict = "" if load <= 0.8 else (" (over 80 %)" if load <= 1.0 else " (does not fit)")
-        lines.append(f"| {case.label} | {t_s * 1e6:.1f} | {load * 100:.1f} %{verdict} |")
+        shown = " + ".join(f"{t * 1e6:.1f}" for t in times)
+        lines.append(f"| {case.label} | {shown} | {load * 100:.1f} %{verdict} |")
+    lines += [
+        "",
+        "The most look-ahead setpoints a CAN FD bus carries (generated from",
+        "rtctl.protocol.busload.most_lookahead; nominal 1 Mbit/s, the data rate in the column;",
+        "\"–\": not even a command without look-ahead fits). Each cell: at most 80 % load /",
+        "at most 100 % (the load check's limit). The spindle angle costs nothing extra on FD.",
+        "",
+        "| Loop rate | SYNC | 2 Mbit/s | 5 Mbit/s | 8 Mbit/s |",
+        "|---|---|---|---|---|",
+    ]
+    for rate_Hz in (2000.0, 3000.0, 4000.0, 5000.0):
+        for sync in (False, True):
+            cells = []
+            for data_bps in (2e6, 5e6, 8e6):
+                pair = [most_lookahead(rate_Hz, 1e6, data_bps, sync=sync, limit=limit)
+                        for limit in (0.8, 1.0)]
+                cells.append(" / ".join("–" if n < 0 else str(n) for n in pair))
+            lines.append(f"| {rate_Hz / 1000:g} kHz | {'yes' if sync else 'no'} | "
+                         + " | ".join(cells) + " |")
     return lines + [""]
 
 

@@ -18,7 +18,16 @@ from types import MappingProxyType
 import cantools
 from cantools.database.can import Database, Message
 
-from rtctl.protocol.crc import PROTOCOL_CRC, Crc8Params, frame_crc_seed, make_crc8_table
+from rtctl.protocol.crc import (
+    PROTOCOL_CRC,
+    PROTOCOL_CRC16,
+    Crc8Params,
+    Crc16Params,
+    frame_crc16_seed,
+    frame_crc_seed,
+    make_crc8_table,
+    make_crc16_table,
+)
 from rtctl.protocol.frames import ENUM_SIGNALS
 from rtctl.protocol.layout import MessageLayout, compile_layout
 
@@ -60,8 +69,7 @@ SIGNAL_ORDER: dict[str, tuple[str, ...]] = {
     "CurrentCommand": ("crc", "counter", "enable", "mode", "current_uA", "lookahead_n",
                        "lookahead1_64uA"),
     "CurrentCommand_FD": ("crc", "counter", "enable", "mode", "current_uA", "lookahead_n",
-                          "lookahead1_64uA", "lookahead2_64uA", "lookahead3_64uA",
-                          "lookahead4_64uA", "command_time_us"),
+                          *(f"lookahead{i}_64uA" for i in range(1, 25)), "command_time_us"),
     "AmplifierStatus": ("crc", "counter", "state", "measured_current_uA", "fault_code",
                         "lookahead_active", "lookahead_played"),
     "ControllerHeartbeat": ("crc", "counter", "state", "fault_code"),
@@ -77,8 +85,39 @@ SPINDLE_REVOLUTION_MODULUS = {False: 16, True: 256}
 SPINDLE_ANGLE_ID = 0x112
 
 #: Look-ahead setpoints a CurrentCommand carries: one in the classic frame's spare 16 bits,
-#: four in the 20-byte FD frame (docs/protocol.md, "Look-ahead").
-LOOKAHEAD_CAPACITY = {False: 1, True: 4}
+#: 24 in the FD frame at its longest, 64 bytes (docs/protocol.md, "Look-ahead").
+LOOKAHEAD_CAPACITY = {False: 1, True: 24}
+#: The payload lengths CAN FD has (DLC 0..15).
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+#: Messages whose frame length follows a count signal: DBC name -> (the count signal, the
+#: bytes before the counted int16 slots). CurrentCommand_FD is sent at the shortest CAN FD
+#: length that holds its lookahead_n differences (12 + 2 n bytes used), so the 4 setpoints
+#: of the old 20-byte frame still cost 20 bytes on the wire and only a longer look-ahead
+#: pays for its bits.
+VARIABLE_LENGTH: dict[str, tuple[str, int]] = {"CurrentCommand_FD": ("lookahead_n", 12)}
+#: Messages whose E2E check is CRC-16 (bytes 0..1) instead of CRC-8 (rtctl.protocol.crc).
+CRC16_MESSAGES = frozenset({"CurrentCommand_FD"})
+
+
+def fd_length_bytes(used_bytes: int) -> int:
+    """The shortest CAN FD payload length that holds `used_bytes` bytes."""
+    for n in FD_LENGTHS:
+        if n >= used_bytes:
+            return n
+    raise ValueError(f"{used_bytes} bytes do not fit a CAN FD frame (at most 64)")
+
+
+def current_command_length_bytes(fd: bool, lookahead_n: int) -> int:
+    """Payload length (bytes) of a CurrentCommand carrying `lookahead_n` setpoints: classic
+    8; FD the shortest FD length holding 12 + 2 n bytes (12 for none, 20 for 3..4, 64 for
+    19..24)."""
+    if not 0 <= lookahead_n <= LOOKAHEAD_CAPACITY[bool(fd)]:
+        raise ValueError(f"a {'CAN FD' if fd else 'classic'} CurrentCommand carries 0.."
+                         f"{LOOKAHEAD_CAPACITY[bool(fd)]} look-ahead setpoints, got "
+                         f"{lookahead_n}")
+    if not fd:
+        return 8
+    return fd_length_bytes(VARIABLE_LENGTH["CurrentCommand_FD"][1] + 2 * lookahead_n)
 #: Unit of a look-ahead difference on the wire, µA (64 µA: ±2.097 A per period in int16).
 LOOKAHEAD_UNIT_UA = 64
 
@@ -127,6 +166,17 @@ class MessageSpec:
     layout: MessageLayout
     crc_seed: int  # CRC register after init + Data ID (see crc.frame_crc_seed)
     counter_index: int  # position of "counter" in the raw value tuple
+    crc_bits: int = 8  # 8: CRC-8 in byte 0; 16: CRC-16 in bytes 0..1 (CRC16_MESSAGES)
+    #: variable length (VARIABLE_LENGTH): (raw index of the count, length in bytes by count);
+    #: None: always layout.length_bytes
+    lengths_by_count: tuple[int, tuple[int, ...]] | None = None
+
+    def frame_length(self, raws) -> int:
+        """Payload length (bytes) of the frame with raw values `raws` (layout order)."""
+        if self.lengths_by_count is None:
+            return self.layout.length_bytes
+        index, lengths = self.lengths_by_count
+        return lengths[raws[index]]
 
     @property
     def is_fd(self) -> bool:
@@ -151,6 +201,8 @@ class Protocol:
     crc_table: tuple[int, ...]
     specs: tuple[MessageSpec, ...]  # in MESSAGE_KINDS order
     by_id: MappingProxyType  # arbitration ID -> MessageSpec
+    crc16_params: Crc16Params = PROTOCOL_CRC16
+    crc16_table: tuple[int, ...] = ()
 
     def spec(self, kind: str) -> MessageSpec:
         """Spec of logical message `kind` (one of MESSAGE_KINDS)."""
@@ -183,12 +235,13 @@ def _check_enums(message: Message, kind: str) -> None:
             raise ValueError(f"{message.name}.{signal_name}: DBC VAL_ {dbc} != codec {codec}")
 
 
-def _check_e2e_slots(layout: MessageLayout) -> None:
-    """CRC must be byte 0 (the CRC covers bytes 1..n-1) and the counter 4 bits wide."""
+def _check_e2e_slots(layout: MessageLayout, crc_bits: int) -> None:
+    """CRC must be byte 0 (CRC-8, covering bytes 1..n-1) or bytes 0..1 (CRC-16, covering
+    bytes 2..n-1), and the counter 4 bits wide."""
     crc = layout.fields[layout.index("crc")]
     counter = layout.fields[layout.index("counter")]
-    if (crc.start_bit, crc.length_bits) != (0, 8):
-        raise ValueError(f"{layout.name}: crc must occupy bits 0..7")
+    if (crc.start_bit, crc.length_bits, crc.is_signed) != (0, crc_bits, False):
+        raise ValueError(f"{layout.name}: crc must occupy bits 0..{crc_bits - 1}")
     if counter.length_bits != 4 or counter.is_signed:
         raise ValueError(f"{layout.name}: counter must be an unsigned 4-bit signal")
 
@@ -209,13 +262,15 @@ def load_protocol(
     """Load the DBC and build the active protocol.
 
     ids: arbitration IDs (default ProtocolIds()).  fd: use TipPosition_FD (16 bytes, with
-    the spindle encoder), CurrentCommand_FD (20 bytes) and Sync_FD for the per-cycle frames;
+    the spindle encoder), CurrentCommand_FD (20..64 bytes by its look-ahead count, CRC-16)
+    and Sync_FD for the per-cycle frames;
     the other messages stay classic frames, which an FD bus carries too (SpindleAngle is
     loaded but not sent there).
     """
     ids = ProtocolIds() if ids is None else ids
     source = load_dbc(dbc_path)
     table = make_crc8_table(PROTOCOL_CRC.poly)
+    table16 = make_crc16_table(PROTOCOL_CRC16.poly)
     messages, specs = [], []
     for index, (kind, arb_id) in enumerate(ids.by_kind().items()):
         dbc_name = FD_VARIANTS[kind] if fd and kind in FD_VARIANTS else kind
@@ -225,11 +280,13 @@ def load_protocol(
         message.frame_id = arb_id
         _check_enums(message, kind)
         layout = compile_layout(message, SIGNAL_ORDER[dbc_name])
-        _check_e2e_slots(layout)
-        seed = frame_crc_seed(arb_id, PROTOCOL_CRC, table)
-        specs.append(
-            MessageSpec(kind, index, dbc_name, arb_id, layout, seed, layout.index("counter"))
-        )
+        crc_bits = 16 if dbc_name in CRC16_MESSAGES else 8
+        _check_e2e_slots(layout, crc_bits)
+        seed = (frame_crc16_seed(arb_id, PROTOCOL_CRC16, table16) if crc_bits == 16
+                else frame_crc_seed(arb_id, PROTOCOL_CRC, table))
+        specs.append(MessageSpec(kind, index, dbc_name, arb_id, layout, seed,
+                                 layout.index("counter"), crc_bits,
+                                 _lengths_by_count(dbc_name, layout)))
         messages.append(message)
     database = Database(
         messages=messages,
@@ -247,4 +304,28 @@ def load_protocol(
         crc_table=table,
         specs=tuple(specs),
         by_id=MappingProxyType({s.arbitration_id: s for s in specs}),
+        crc16_params=PROTOCOL_CRC16,
+        crc16_table=table16,
     )
+
+
+def _lengths_by_count(dbc_name: str, layout: MessageLayout):
+    """MessageSpec.lengths_by_count of a VARIABLE_LENGTH message (None for the others),
+    checked against the layout: every counted slot i lies inside the length for count i."""
+    if dbc_name not in VARIABLE_LENGTH:
+        return None
+    count_name, head_bytes = VARIABLE_LENGTH[dbc_name]
+    count = layout.fields[layout.index(count_name)]
+    lengths = tuple(fd_length_bytes(head_bytes + 2 * n) for n in range(count.maximum + 1))
+    if lengths[-1] != layout.length_bytes:
+        raise ValueError(f"{dbc_name}: {count.maximum} slots need {lengths[-1]} bytes, the "
+                         f"DBC says {layout.length_bytes}")
+    slots = [f for f in layout.fields if f.name.startswith("lookahead") and f.name != count_name]
+    for i, f in enumerate(sorted(slots, key=lambda f: f.start_bit), start=1):
+        if f.start_bit != 8 * head_bytes + 16 * (i - 1) or f.length_bits != 16:
+            raise ValueError(f"{dbc_name}.{f.name}: slot {i} must be bits "
+                             f"{8 * head_bytes + 16 * (i - 1)}..+16")
+    others = [f for f in layout.fields if f not in slots]
+    if any(f.start_bit + f.length_bits > 8 * head_bytes for f in others):
+        raise ValueError(f"{dbc_name}: the fixed signals must lie in bytes 0..{head_bytes - 1}")
+    return layout.index(count_name), lengths

@@ -32,7 +32,8 @@ from rtctl.protocol import (
     time_us_from_ns,
     to_can_message,
 )
-from tests.protocol.helpers import e2e_crc_reference
+from rtctl.protocol.spec import current_command_length_bytes
+from tests.protocol.helpers import e2e_crc16_reference, e2e_crc_reference
 
 
 def _assert_golden(frame, arbitration_id: int, crc: int, body_hex: str, is_fd: bool = False):
@@ -129,13 +130,56 @@ def test_spindle_angle_ranges(protocol):
         build_tip_position(protocol, 0, valid=True, counter=0, encoder_count=3)
 
 
+def _assert_golden16(frame, arbitration_id: int, crc: int, body_hex: str):
+    """CurrentCommand_FD: CRC-16 in bytes 0..1 (low byte first), body = bytes 2..n-1."""
+    body = bytes.fromhex(body_hex)
+    assert frame.arbitration_id == arbitration_id and frame.is_fd is True
+    assert frame.data[2:] == body
+    assert e2e_crc16_reference(arbitration_id, body) == crc
+    assert frame.data[:2] == crc.to_bytes(2, "little")
+
+
 def test_golden_current_command_fd(protocol_fd):
-    # -1 uA = 0xFFFFFFFF; counter 3 + enable + CURRENT -> 0x33; time 0xDEADBEEF
-    # bytes 10..18: lookahead_n 0 and four zero differences (20-byte frame)
+    # -1 uA = 0xFFFFFFFF in bytes 3..6; counter 3 (bits 16..19) + enable (bit 20) + CURRENT
+    # (bits 21..22) -> byte 2 = 0x33; time 0xDEADBEEF in bytes 7..10; lookahead_n 0 in byte
+    # 11: no setpoints, the shortest FD length that holds 12 bytes
     frame = build_current_command(protocol_fd, -1e-6, enable=True, mode=1, counter=3,
                                   command_time_us=0xDEADBEEF)
-    _assert_golden(frame, 0x120, 0xDD, "33 FF FF FF FF EF BE AD DE 00 00" + " 00" * 8,
-                   is_fd=True)
+    assert len(frame.data) == 12
+    _assert_golden16(frame, 0x120, 0x0363, "33 FF FF FF FF EF BE AD DE 00")
+
+
+def test_golden_current_command_fd_24_setpoints(protocol_fd):
+    # 1 A = 0x000F4240; time 0x01020304; n = 24 (0x18); differences +1, -2, +1, -2, ...
+    # (64 uA units, int16 LE: 01 00 / FE FF) in bytes 12..59, bytes 60..63 unused (0)
+    steps = [1, -2] * 12
+    la = tuple(1.0 + 64e-6 * sum(steps[:i + 1]) for i in range(24))
+    frame = build_current_command(protocol_fd, 1.0, enable=True, mode=1, counter=0,
+                                  command_time_us=0x01020304, lookahead_A=la)
+    assert len(frame.data) == 64
+    body = "30 40 42 0F 00 04 03 02 01 18" + " 01 00 FE FF" * 12 + " 00" * 4
+    _assert_golden16(frame, 0x120, e2e_crc16_reference(0x120, bytes.fromhex(body)), body)
+    assert frame.data[:2] == bytes.fromhex("40 D0")     # the literal (the reference agrees)
+
+
+@pytest.mark.parametrize("n, length", [(0, 12), (1, 16), (2, 16), (3, 20), (4, 20), (5, 24),
+                                       (6, 24), (7, 32), (10, 32), (11, 48), (18, 48),
+                                       (19, 64), (24, 64)])
+def test_fd_command_length_follows_its_lookahead(protocol_fd, n, length):
+    """12 + 2 n bytes used, rounded up to a CAN FD length; 4 setpoints keep the old 20 B."""
+    frame = build_current_command(protocol_fd, 0.5, enable=True, mode=1, counter=1,
+                                  command_time_us=7, lookahead_A=(0.5,) * n)
+    assert len(frame.data) == length == current_command_length_bytes(True, n)
+    assert current_command_length_bytes(False, min(n, 1)) == 8
+    assert e2e_crc16_reference(0x120, frame.data[2:]) == int.from_bytes(frame.data[:2], "little")
+
+
+def test_fd_command_carries_at_most_24(protocol_fd):
+    with pytest.raises(ValueError, match="at most 24"):
+        build_current_command(protocol_fd, 0.0, enable=True, mode=1, counter=0,
+                              command_time_us=0, lookahead_A=(0.0,) * 25)
+    with pytest.raises(ValueError, match="0..24"):
+        current_command_length_bytes(True, 25)
 
 
 def test_golden_current_command_lookahead(protocol):

@@ -10,14 +10,19 @@ import pytest
 from rtctl.protocol.crc import (
     CRC8_AUTOSAR,
     CRC8_SAE_J1850,
+    CRC16_CCITT_FALSE,
     PROTOCOL_CRC,
+    PROTOCOL_CRC16,
     crc8,
+    crc16,
     data_id_bytes,
     frame_crc,
+    frame_crc16,
     frame_crc_seed,
     make_crc8_table,
+    make_crc16_table,
 )
-from tests.protocol.helpers import crc8_bitwise
+from tests.protocol.helpers import crc8_bitwise, crc16_bitwise
 
 CHECK_INPUT = b"123456789"
 
@@ -135,3 +140,52 @@ def test_sixteen_byte_tip_frame_keeps_distance_four_on_every_used_bit():
     layout = load_protocol(fd=True).spec("TipPosition").layout
     used = {f.start_bit + i for f in layout.fields for i in range(f.length_bits)}
     assert layout.length_bytes == 16 and 15 not in used and len(used) == 127
+
+
+def test_crc16_check_value_and_table():
+    table = make_crc16_table(CRC16_CCITT_FALSE.poly)
+    assert crc16(CHECK_INPUT, CRC16_CCITT_FALSE, table) == 0x29B1 == CRC16_CCITT_FALSE.check
+    assert crc16_bitwise(CHECK_INPUT, 0x1021, 0xFFFF, 0) == 0x29B1
+    rng = np.random.default_rng(20261223)
+    for _ in range(300):
+        data = rng.integers(0, 256, size=int(rng.integers(0, 70)), dtype=np.uint8).tobytes()
+        assert crc16(data, CRC16_CCITT_FALSE, table) == crc16_bitwise(data, 0x1021, 0xFFFF, 0)
+    assert frame_crc16(0x120, b"\x00\x00\x01", CRC16_CCITT_FALSE, table) == frame_crc16(
+        0x120, b"\xff\xff\x01", CRC16_CCITT_FALSE, table)       # bytes 0..1 are the CRC
+
+
+def _crc16_syndromes(n_bytes: int) -> list[int]:
+    """As _error_syndromes for CurrentCommand_FD's CRC-16 (bytes 0..1 transmitted)."""
+    table = make_crc16_table(PROTOCOL_CRC16.poly)
+    base = bytes(n_bytes)
+    ref = frame_crc16(0x120, base, PROTOCOL_CRC16, table)
+    syndromes = [1 << bit for bit in range(16)]
+    for i in range(16, 8 * n_bytes):
+        flipped = bytearray(base)
+        flipped[i // 8] ^= 1 << (i % 8)
+        syndromes.append(frame_crc16(0x120, flipped, PROTOCOL_CRC16, table) ^ ref)
+    return syndromes
+
+
+@pytest.mark.parametrize("n_bytes", [12, 16, 20, 24, 32, 48, 64])
+def test_fd_command_crc16_distance_four_at_every_length(n_bytes):
+    """Every 1-, 2- and 3-bit error of a CurrentCommand_FD of any length (up to 64 bytes,
+    24 setpoints: 528 bits with the Data ID) changes the CRC-16: the single-bit syndromes
+    are distinct and non-zero, and no two of them XOR to a third."""
+    syn = _crc16_syndromes(n_bytes)
+    assert all(s != 0 for s in syn) and len(set(syn)) == len(syn)
+    syn_set = set(syn)
+    for a, b in itertools.combinations(range(len(syn)), 2):
+        assert syn[a] ^ syn[b] not in syn_set
+    # and why 3 can never cancel: 0x1021 has the factor x + 1, every syndrome has odd weight
+    assert all(bin(s).count("1") % 2 == 1 for s in syn)
+
+
+def test_crc8_would_not_protect_the_fd_command():
+    """The reason for the CRC-16: CRC-8/AUTOSAR's syndromes repeat every 127 bits of the
+    serial stream, so over a frame longer than 16 bytes some two-bit errors go undetected;
+    the 20-byte command of protocol 2 had such holes between used bits (current_uA bit 16
+    and lookahead4 bit 145, ...)."""
+    syn = _error_syndromes(20)
+    holes = [(a, b) for a, b in itertools.combinations(range(len(syn)), 2) if syn[a] == syn[b]]
+    assert len(holes) == 33 and (16, 145) in holes

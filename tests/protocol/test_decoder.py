@@ -30,7 +30,8 @@ from rtctl.protocol import (
     load_protocol,
     to_can_message,
 )
-from tests.protocol.helpers import SEEDED, e2e_crc_reference
+from rtctl.protocol.spec import current_command_length_bytes
+from tests.protocol.helpers import SEEDED, e2e_crc16_reference, e2e_crc_reference
 
 CLASSIC = load_protocol()
 FD = load_protocol(fd=True)
@@ -285,3 +286,61 @@ def test_counters_are_per_message_and_reset():
 def test_max_counter_delta_validated(bad):
     with pytest.raises(ValueError):
         FrameDecoder(CLASSIC, max_counter_delta=bad)
+
+
+def crafted16(raws: list[int], length: int) -> can.Message:
+    """A CurrentCommand_FD of `length` bytes with a correct CRC-16 for any raw values."""
+    spec = FD.spec("CurrentCommand")
+    word = 0
+    for (shift, mask, _sign), raw in zip(spec.layout.extract, raws, strict=True):
+        word |= (raw & mask) << shift
+    data = bytearray(word.to_bytes(64, "little")[:length])
+    data[0:2] = e2e_crc16_reference(0x120, bytes(data[2:])).to_bytes(2, "little")
+    return can.Message(arbitration_id=0x120, is_extended_id=False, data=data, is_fd=True)
+
+
+@SEEDED
+@given(current_uA=st.integers(-20_000_000, 20_000_000), counter=COUNTER, t_us=UINT32,
+       deltas=st.lists(st.integers(-(2**15), 2**15 - 1), max_size=24))
+def test_roundtrip_fd_command_with_lookahead(current_uA, counter, t_us, deltas):
+    """Any 0..24 differences: the setpoints come back as the running sums (exact in µA)."""
+    la = tuple((current_uA + 64 * sum(deltas[:i + 1])) / 1e6 for i in range(len(deltas)))
+    frame = build_current_command(FD, current_uA / 1e6, enable=True, mode=1, counter=counter,
+                                  command_time_us=t_us, lookahead_A=la)
+    out = FrameDecoder(FD).decode(to_can_message(frame))
+    assert isinstance(out, CurrentCommandFrame)
+    assert out.current_uA == current_uA and out.command_time_us == t_us
+    assert [round(a * 1e6) for a in out.lookahead_A] == [round(a * 1e6) for a in la]
+    assert out.counter == counter
+
+
+def _fd_raws(n: int) -> list[int]:
+    return [0, 1, 1, 1, 1000, n, *([3] * min(n, 24) + [0] * (24 - min(n, 24))), 5]
+
+
+@pytest.mark.parametrize("n, length, kind", [
+    (4, 64, RejectKind.BAD_LENGTH),       # intact, but not the length its count needs
+    (24, 20, RejectKind.BAD_LENGTH),      # 24 setpoints cut to 20 bytes
+    (0, 16, RejectKind.BAD_LENGTH),
+    (25, 64, RejectKind.OUT_OF_RANGE),    # beyond the DBC's 0..24
+    (4, 8, RejectKind.BAD_LENGTH),        # not a length this frame has at all
+])
+def test_fd_command_length_must_match_its_count(n, length, kind):
+    d = FrameDecoder(FD)
+    assert d.decode(crafted16(_fd_raws(n), length)) is None
+    assert list(d.counts) == only(kind)
+    assert FrameDecoder(FD).decode(crafted16(_fd_raws(4), 20)) is not None    # right length
+
+
+def test_fd_command_bit_errors_are_bad_crc_at_every_length():
+    rng = np.random.default_rng(5)
+    d = FrameDecoder(FD, max_counter_delta=15)
+    for n in range(25):
+        data = bytearray(crafted16(_fd_raws(n), current_command_length_bytes(True, n)).data)
+        for _ in range(20):
+            bad = bytearray(data)
+            for bit in rng.choice(8 * len(bad), size=int(rng.integers(1, 4)), replace=False):
+                bad[bit // 8] ^= 1 << (bit % 8)
+            msg = can.Message(arbitration_id=0x120, is_extended_id=False, data=bad, is_fd=True)
+            assert d.decode(msg) is None
+    assert list(d.counts) == only(RejectKind.BAD_CRC, 25 * 20)

@@ -51,7 +51,7 @@ def _random_cases(rng, fd: bool, n: int):
                 p, count, spindle_revolution=rev16, sample_tag=tag, counter=c))
         ua = int(rng.integers(-20_000_000, 20_000_001))
         en, mode = int(rng.integers(0, 2)), int(rng.integers(0, len(AmplifierMode)))
-        cap = 4 if fd else 1
+        cap = 24 if fd else 1
         n_la = int(rng.integers(0, cap + 1))
         deltas = [int(d) for d in rng.integers(-(2**15), 2**15, n_la)] + [0] * (cap - n_la)
         la = tuple((ua + 64 * sum(deltas[:i + 1])) / 1e6 for i in range(n_la))
@@ -112,7 +112,7 @@ def test_encoder_refuses_what_the_dbc_refuses(raws, where):
 def test_encoder_wants_every_signal():
     enc = FrameEncoder(load_protocol(fd=True), MessageKind.CURRENT_COMMAND)
     with pytest.raises(ValueError, match="command_time_us"):
-        enc.payload((0, 1, 0, 0, 0, 0, 0, 0, 0))    # FD: the timestamp is not optional
+        enc.payload((0, 1, 0, 0, 0, *[0] * 24))     # FD: the timestamp is not optional
 
 
 @pytest.mark.parametrize("fd", [False, True])

@@ -6,6 +6,7 @@ import can
 import numpy as np
 
 from rtctl.protocol import (
+    LOOKAHEAD_CAPACITY,
     FrameDecoder,
     RejectKind,
     build_amplifier_status,
@@ -34,9 +35,13 @@ def _valid_frames(protocol, rng, n):
                                    valid=bool(rng.integers(2)), counter=c,
                                    sample_time_us=int(rng.integers(0, 2**32)) if fd else None)
         elif kind == 2:
-            f = build_current_command(protocol, float(rng.uniform(-25, 25)), enable=True,
+            i_A = float(rng.uniform(-20, 20))
+            n_la = int(rng.integers(0, LOOKAHEAD_CAPACITY[fd] + 1))     # FD: 12..64 bytes
+            la = tuple(i_A + np.cumsum(rng.uniform(-2, 2, n_la)))
+            f = build_current_command(protocol, i_A, enable=True,
                                       mode=int(rng.integers(0, 3)), counter=c,
-                                      command_time_us=int(rng.integers(0, 2**32)) if fd else None)
+                                      command_time_us=int(rng.integers(0, 2**32)) if fd else None,
+                                      lookahead_A=la)
         elif kind == 3:
             f = build_amplifier_status(protocol, float(rng.uniform(-100, 100)),
                                        state=int(rng.integers(0, 3)),
@@ -96,7 +101,9 @@ def test_decoder_never_raises_over_20000_random_and_mutated_frames():
         order = rng.permutation(len(frames))
         for i in order:
             result = d.decode(frames[i])  # must not raise
-            assert result is None or result.counter == frames[i].data[1] & 0xF
+            # the counter follows the CRC: byte 1, or byte 2 after CurrentCommand_FD's CRC-16
+            at = p.by_id[frames[i].arbitration_id].crc_bits // 8 if result is not None else 1
+            assert result is None or result.counter == frames[i].data[at] & 0xF
         total += len(frames)
         assert int(d.counts.sum() + d.accepted.sum()) == len(frames)
         assert d.rejections == int(d.counts.sum())

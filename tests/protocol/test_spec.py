@@ -52,7 +52,7 @@ def test_dbc_file_reports_fd_variants():
         "TipPosition_FD": (True, 16),
         "SpindleAngle": (False, 6),
         "CurrentCommand": (False, 8),
-        "CurrentCommand_FD": (True, 20),
+        "CurrentCommand_FD": (True, 64),
         "AmplifierStatus": (False, 8),
         "ControllerHeartbeat": (False, 8),
         "Sync": (False, 4),
