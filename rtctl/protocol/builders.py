@@ -87,20 +87,29 @@ def lookahead_raws(current_uA: int, lookahead_A, capacity: int,
     n = len(lookahead_A)
     if n > capacity:
         raise ValueError(f"{n} look-ahead setpoints, the frame carries at most {capacity}")
-    deltas = [0] * capacity
+    out = [n]
+    append = out.append
     uA = current_uA
-    for i, target_A in enumerate(lookahead_A):
-        d = round((current_uA_from_A(target_A) - uA) / LOOKAHEAD_UNIT_UA)
-        if d < INT16_MIN or d > INT16_MAX:
-            if not saturate:
-                most_A = INT16_MAX * LOOKAHEAD_UNIT_UA / 1e6
-                raise ValueError(f"look-ahead setpoint {i + 1} ({target_A!r} A) is "
-                                 f"{(d * LOOKAHEAD_UNIT_UA) / 1e6:.3f} A from the one before; "
-                                 f"a frame carries at most ±{most_A:.3f} A")
-            d = min(max(d, INT16_MIN), INT16_MAX)
-        deltas[i] = d
-        uA += d * LOOKAHEAD_UNIT_UA
-    return (n, *deltas)
+    try:                                # current_uA_from_A inlined: 24 a cycle on FD
+        for target_A in lookahead_A:
+            d = round((round(target_A * 1e6) - uA) / LOOKAHEAD_UNIT_UA)
+            if d < INT16_MIN or d > INT16_MAX:
+                if not saturate:
+                    most_A = INT16_MAX * LOOKAHEAD_UNIT_UA / 1e6
+                    raise ValueError(f"look-ahead setpoint {len(out)} ({target_A!r} A) is "
+                                     f"{(d * LOOKAHEAD_UNIT_UA) / 1e6:.3f} A from the one "
+                                     f"before; a frame carries at most ±{most_A:.3f} A")
+                d = INT16_MIN if d < INT16_MIN else INT16_MAX
+            append(d)
+            uA += d * LOOKAHEAD_UNIT_UA
+    except (OverflowError, TypeError) as e:     # round(±inf), or not a number
+        raise ValueError(f"look-ahead current must be finite, got {target_A!r}") from e
+    except ValueError as e:
+        if "look-ahead setpoint" in str(e):
+            raise
+        raise ValueError(f"look-ahead current must be finite, got {target_A!r}") from e
+    out += [0] * (capacity - n)
+    return tuple(out)
 
 
 def _fd_field(spec: MessageSpec, value: int | None, name: str) -> tuple[int, ...]:

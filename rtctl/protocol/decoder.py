@@ -29,6 +29,8 @@ Rejections change no state other than the reference updates stated above.
 
 from __future__ import annotations
 
+import struct
+from binascii import crc_hqx
 from collections.abc import Callable
 from enum import IntEnum
 from typing import NamedTuple
@@ -193,15 +195,47 @@ _CONVERTERS = (_control, _tip_position, _current_command, _amplifier_status,
                _controller_heartbeat, _sync, _spindle_angle)
 
 
+#: CurrentCommand_FD's byte-aligned layout (bytes 0..59) for struct: crc uint16, byte 2
+#: (counter, enable, mode), current_uA int32, command_time_us uint32, lookahead_n uint8,
+#: 24 int16 differences. `_fd_command_unpack` checks it against the DBC layout at load.
+_FD_COMMAND = struct.Struct("<HBiIB24h")
+_FD_COMMAND_FIELDS = {"crc": (0, 16, False), "counter": (16, 4, False), "enable": (20, 1, False),
+                      "mode": (21, 2, False), "current_uA": (24, 32, True),
+                      "command_time_us": (56, 32, False), "lookahead_n": (88, 8, False),
+                      **{f"lookahead{i}_64uA": (96 + 16 * (i - 1), 16, True)
+                         for i in range(1, 25)}}
+
+
+def _fd_command_unpack(spec) -> Callable[[bytes], list[int]]:
+    """Raw values (layout order) of a CurrentCommand_FD payload of any of its lengths, with
+    one struct call instead of 31 shifts (4x cheaper); the generic unpack when the DBC
+    layout is not the one the struct describes."""
+    layout = spec.layout
+    fields = {f.name: (f.start_bit, f.length_bits, f.is_signed) for f in layout.fields}
+    if fields != _FD_COMMAND_FIELDS or layout.length_bytes != 64 or layout.names[:6] != (
+            "crc", "counter", "enable", "mode", "current_uA", "lookahead_n") or \
+            layout.names[-1] != "command_time_us":
+        return layout.unpack
+    unpack_from = _FD_COMMAND.unpack_from
+
+    def unpack(data) -> list[int]:
+        crc, b2, current_uA, time_us, n, *deltas = unpack_from(bytes(data).ljust(64, b"\0"))
+        return [crc, b2 & 0xF, (b2 >> 4) & 1, (b2 >> 5) & 3, current_uA, n, *deltas, time_us]
+
+    return unpack
+
+
 def _special(protocol: Protocol, spec) -> tuple | None:
     """_Plan.special of `spec`: None for a fixed-length CRC-8 frame (the common path)."""
     if spec.crc_bits == 8 and spec.lengths_by_count is None:
         return None
     table16 = protocol.crc16_table if spec.crc_bits == 16 else None
+    unpack = (_fd_command_unpack(spec) if spec.dbc_name == "CurrentCommand_FD"
+              else spec.layout.unpack)
     if spec.lengths_by_count is None:
-        return table16, frozenset({spec.layout.length_bytes}), -1, ()
+        return table16, frozenset({spec.layout.length_bytes}), -1, (), unpack
     index, by_count = spec.lengths_by_count
-    return table16, frozenset(by_count), index, by_count
+    return table16, frozenset(by_count), index, by_count, unpack
 
 
 class FrameDecoder:
@@ -296,7 +330,7 @@ class FrameDecoder:
 
     def _check_special(self, plan: _Plan, data) -> tuple[int, list[int], int] | None:
         """`check` from the length on for a CRC-16 or variable-length frame."""
-        table16, lengths, count_index, by_count = plan.special
+        table16, lengths, count_index, by_count, unpack = plan.special
         n = 0 if data is None else len(data)
         if data is None or n not in lengths:
             return self._reject(_BAD_LENGTH)
@@ -306,13 +340,11 @@ class FrameDecoder:
             for byte in data[1:]:
                 reg = table[reg ^ byte]
             ok = reg ^ self._xorout == data[0]
-        else:
-            for byte in data[2:]:
-                reg = ((reg << 8) & 0xFFFF) ^ table16[(reg >> 8) ^ byte]
-            ok = reg ^ self._xorout16 == data[0] | (data[1] << 8)
+        else:                   # CRC-16/CCITT-FALSE's update in C (see rtctl.protocol.encoder)
+            ok = crc_hqx(data[2:], reg) ^ self._xorout16 == data[0] | (data[1] << 8)
         if not ok:
             return self._reject(_BAD_CRC)
-        raws = plan.unpack(int.from_bytes(data, "little"))
+        raws = unpack(data)
         if count_index >= 0:
             count = raws[count_index]       # beyond the DBC's range: out_of_range below
             if count < len(by_count) and by_count[count] != n:

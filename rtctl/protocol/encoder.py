@@ -12,13 +12,18 @@ random values of every message) and raises ValueError for the same out-of-range 
     bus.send(enc.message(data))
 
 CurrentCommand_FD: the CRC is a CRC-16 in bytes 0..1 and the payload is as long as its
-look-ahead count needs (`MessageSpec.frame_length`), as the builders make it.
+look-ahead count needs (`MessageSpec.frame_length`), as the builders make it. Its CRC runs in
+`binascii.crc_hqx` (the standard library's C CRC-16 with poly 0x1021, non-reflected: with the
+register seeded by init 0xFFFF and the Data ID it is CRC-16/CCITT-FALSE); the builders keep the
+table-driven `rtctl.protocol.crc` code, so the encoder tests compare the two.
 
 Raw values follow the DBC layout order after the CRC: counter first, then the signals
 as the builder lists them (`MessageLayout.names[1:]`). They must be ints.
 """
 
 from __future__ import annotations
+
+from binascii import crc_hqx
 
 import can
 
@@ -75,8 +80,7 @@ class FrameEncoder:
                              f"count needs is not 0") from None
         table, reg = self._table, self._seed
         if self._crc16:
-            for byte in data[2:]:
-                reg = ((reg << 8) & 0xFFFF) ^ table[(reg >> 8) ^ byte]
+            reg = crc_hqx(data[2:], reg)                # CRC-16/CCITT-FALSE's update, in C
         else:
             for byte in data[1:]:
                 reg = table[reg ^ byte]

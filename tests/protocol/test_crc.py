@@ -18,6 +18,7 @@ from rtctl.protocol.crc import (
     data_id_bytes,
     frame_crc,
     frame_crc16,
+    frame_crc16_seed,
     frame_crc_seed,
     make_crc8_table,
     make_crc16_table,
@@ -189,3 +190,16 @@ def test_crc8_would_not_protect_the_fd_command():
     syn = _error_syndromes(20)
     holes = [(a, b) for a, b in itertools.combinations(range(len(syn)), 2) if syn[a] == syn[b]]
     assert len(holes) == 33 and (16, 145) in holes
+
+
+def test_hot_path_crc16_is_the_table_crc():
+    """The encoder and decoder use binascii.crc_hqx (C) from the Data ID's register."""
+    import binascii
+
+    table = make_crc16_table(0x1021)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        data = rng.integers(0, 256, size=int(rng.integers(0, 64)), dtype=np.uint8).tobytes()
+        seed = frame_crc16_seed(0x120, PROTOCOL_CRC16, table)
+        assert binascii.crc_hqx(data, seed) ^ PROTOCOL_CRC16.xorout == frame_crc16(
+            0x120, b"\0\0" + data, PROTOCOL_CRC16, table)

@@ -344,3 +344,18 @@ def test_fd_command_bit_errors_are_bad_crc_at_every_length():
             msg = can.Message(arbitration_id=0x120, is_extended_id=False, data=bad, is_fd=True)
             assert d.decode(msg) is None
     assert list(d.counts) == only(RejectKind.BAD_CRC, 25 * 20)
+
+
+def test_fd_command_struct_unpack_equals_the_layout():
+    """The decoder's one-struct-call unpack of CurrentCommand_FD gives the DBC layout's raw
+    values for random payloads of every length the frame has."""
+    from rtctl.protocol.decoder import _fd_command_unpack
+
+    spec = FD.spec("CurrentCommand")
+    fast = _fd_command_unpack(spec)
+    assert fast is not spec.layout.unpack
+    rng = np.random.default_rng(11)
+    for length in (12, 16, 20, 24, 32, 48, 64):
+        for _ in range(200):
+            data = rng.integers(0, 256, length, dtype=np.uint8).tobytes()
+            assert fast(bytearray(data)) == spec.layout.unpack(data)
