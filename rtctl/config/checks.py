@@ -19,7 +19,7 @@ from cantools.database.can import Database
 
 from rtctl.config.errors import ConfigError
 from rtctl.config.schema import Config
-from rtctl.protocol.busload import SYNC_LENGTH_BYTES, LoadCase, bus_load, frame_time_s
+from rtctl.protocol.busload import SYNC_LENGTH_BYTES, bus_load, configured_case, frame_time_s
 from rtctl.protocol.spec import FD_VARIANTS, LOOKAHEAD_CAPACITY, ids_from_can_config, load_dbc
 
 
@@ -118,24 +118,27 @@ def check_sync_design(cfg: Config) -> None:
 
 
 def check_bus_load(cfg: Config, db: Database) -> None:
-    """Two data frames per cycle plus the heartbeats must fit on the bus (load <= 1)."""
+    """Two data frames per cycle plus the heartbeats must fit on the bus (load <= 1); on FD
+    the CurrentCommand counts at the length its actuator.lookahead_cycles setpoints need."""
     c = cfg.can
-    name = FD_VARIANTS["CurrentCommand"] if c.fd else "CurrentCommand"
-    length = db.get_message_by_name(name).length
     angle = not c.fd and cfg.reference.sync == "angle"    # the classic SpindleAngle frame
-    case = LoadCase("configured", cfg.loop.rate_hz, c.fd, length, float(c.bitrate),
-                    float(c.data_bitrate if c.fd else c.bitrate), sync=c.sync,
-                    spindle_angle=angle)
     most = LOOKAHEAD_CAPACITY[c.fd]     # look-ahead setpoints a CurrentCommand carries
+    fd_most = LOOKAHEAD_CAPACITY[True]
     if cfg.actuator.lookahead_cycles > most:
         raise ConfigError(f"actuator.lookahead_cycles = {cfg.actuator.lookahead_cycles}: a "
                           f"{'CAN FD' if c.fd else 'classic'} CurrentCommand carries at most "
                           f"{most} look-ahead setpoint(s); set it <= {most}"
-                          f"{'' if c.fd else ' or can.fd = true (up to 4)'}")
+                          f"{'' if c.fd else f' or can.fd = true (up to {fd_most})'}")
+    case = configured_case("configured", cfg.loop.rate_hz, c.fd,
+                           int(cfg.actuator.lookahead_cycles), float(c.bitrate),
+                           float(c.data_bitrate if c.fd else c.bitrate), sync=c.sync,
+                           spindle_angle=angle)
+    length = case.command_length_bytes or case.data_length_bytes
     load = bus_load(case)
     if load > 1.0:
         per_frame = "CAN FD" if c.fd else "classic CAN"
-        hint = ("lower loop.rate_hz or raise can.data_bitrate" if c.fd
+        hint = ("lower loop.rate_hz or actuator.lookahead_cycles (the command frame's length "
+                "follows it), or raise can.data_bitrate" if c.fd
                 else "lower loop.rate_hz, raise can.bitrate or set can.fd = true")
         raise ConfigError(f"loop.rate_hz = {cfg.loop.rate_hz!r}: two {per_frame} frames "
                           f"{'and a Sync ' if c.sync else ''}"
