@@ -77,6 +77,7 @@ class Row:
     reaction: str = ""
     recovery: str = ""
     tracking_tol_m: float = 0.0         # absorbed while RUNNING: max |tip − clean tip|
+    value: float | None = None          # a value fault's value (spindle_step's relative step)
 
     @property
     def id(self) -> str:
@@ -85,6 +86,8 @@ class Row:
     def fault_specs(self, t_s: float, dt_s: float) -> list[str]:
         if not self.kind:
             return []
+        if self.value is not None:
+            return [f"{self.kind}@{t_s:.6g}:{self.value:g}"]
         dur = "" if self.periods is None else f":{self.periods * dt_s:.6g}"
         return [f"{self.kind}@{t_s:.6g}{dur}"]
 
@@ -235,6 +238,11 @@ ROWS: tuple[Row, ...] = (
         "the innovation's latency estimate, less 3σ, leaves design.delay_uncertainty_s + "
         "latency_fault_margin_s)",
         recovery="clear → IDLE → ARMED (the design must be corrected: a restart faults again)"),
+    Row("spindle_step", "the spindle's speed steps by +1 % (a schedule played by time: no "
+        "encoder to see it; by angle it is followed, tests/sim/test_angle_sync.py)",
+        "spindle_step", value=0.01, armed=Outcome(), running=Outcome(),
+        reaction="the tip is not affected (the part is: judged at the true angle)",
+        recovery=NONE_NEEDED),
     Row("recorder lost", "the recorder stops (alive() false)", hook="recorder_dead",
         armed=Outcome(Fault.RECORDER_LOST), running=Outcome(Fault.RECORDER_LOST),
         bound=Bound("1/20 s (alive() polled at 20 Hz)", lambda c: 1 / 20),

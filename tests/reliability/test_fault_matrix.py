@@ -195,7 +195,9 @@ def test_fault_matrix(row: Row, phase: str, sched, clean_tip):
 def test_every_fault_kind_and_bit_is_in_the_matrix():
     assert {r.kind for r in ROWS if r.kind} == set(FAULT_KINDS)
     bits = {o.fault for r in ROWS for o in (r.armed, r.running) if o is not None and o.fault}
-    assert bits == {int(f) for f in Fault}
+    # SPINDLE needs an angle-synchronous (orbit) schedule, which this matrix's shared time
+    # schedule is not: tests/sim/test_angle_sync.py::test_a_spindle_outside_the_band_is_a_fault
+    assert bits == {int(f) for f in Fault} - {int(Fault.SPINDLE)}
     for r in ROWS:        # a fault outcome needs a bound; both phases are decided or "—"
         for o in (r.armed, r.running):
             assert o is None or not o.fault or r.bound is not None, r.name

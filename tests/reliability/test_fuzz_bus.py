@@ -19,7 +19,8 @@ import pytest
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.protocol import MESSAGE_KINDS, REJECT_KINDS, FrameDecoder, load_protocol
-from rtctl.protocol.crc import frame_crc
+from rtctl.protocol.crc import frame_crc, frame_crc16
+from rtctl.protocol.spec import LOOKAHEAD_CAPACITY, current_command_length_bytes
 from rtctl.recording.record import LoopState
 from rtctl.runtime.safety import Request
 from tests.reliability.lockstep import Lockstep, fault_events, limit_violations
@@ -39,11 +40,30 @@ def oracle(protocol, msg: can.Message) -> str | None:
         return "unknown_id"
     if msg.is_fd != spec.is_fd or msg.is_remote_frame or msg.is_error_frame:
         return "wrong_format"
+    if spec.crc_bits == 16:                 # CurrentCommand_FD: its length follows its count
+        return _oracle_crc16(protocol, msg)
     if len(msg.data) != spec.length_bytes:
         return "bad_length"
     if frame_crc(msg.arbitration_id, msg.data, protocol.crc_params,
                  protocol.crc_table) != msg.data[0]:
         return "bad_crc"
+    return None
+
+
+def _oracle_crc16(protocol, msg: can.Message) -> str | None:
+    """Rules 3–4 for the CRC-16 command frame: a length some look-ahead count needs, the
+    CRC-16 (low byte first), then the length its own lookahead_n (byte 11) needs."""
+    most = LOOKAHEAD_CAPACITY[True]
+    lengths = {current_command_length_bytes(True, n) for n in range(most + 1)}
+    data = bytes(msg.data)
+    if len(data) not in lengths:
+        return "bad_length"
+    crc = frame_crc16(msg.arbitration_id, data, protocol.crc16_params, protocol.crc16_table)
+    if crc != data[0] | data[1] << 8:
+        return "bad_crc"
+    n = data[11]
+    if n > most or current_command_length_bytes(True, n) != len(data):
+        return "bad_length"
     return None
 
 
