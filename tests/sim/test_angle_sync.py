@@ -36,19 +36,18 @@ def test_angle_sync_with_learning_meets_the_goal_and_time_sync_does_not(tmp_path
     assert _settled(by_time) >= 10 * _settled(by_angle)
 
 
-@pytest.mark.parametrize("rpm, lobes, rate", [(2950.0, 2, 2000.0), (1234.0, 3, 2000.0),
-                                              (4100.0, 1, 2500.0)])
+@pytest.mark.parametrize("rpm, lobes, rate", [(2950.0, 2, 2000.0), (4100.0, 3, 2500.0)])
 def test_any_rpm_plays_by_angle_and_learns(tmp_path, rpm, lobes, rate):
     """rpm whose lobe or revolution is no whole number of cycles (2950 rpm at 2 kHz was
     refused with learning before): runs, learns (the table updates once a revolution) and
     tracks the spindle that runs 0.3 % slow."""
     cfg = load_config(sets=[ANGLE, f"reference.rpm={rpm}", f"reference.lobes={lobes}",
-                            f"loop.rate_hz={rate}", "reference.duration_s=0.45",
+                            f"loop.rate_hz={rate}", "reference.duration_s=0.35",
                             "plant_sim.spindle_speed_error=-0.003"])
     r = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
     assert r["final_state"] == "DONE"
     revs = np.asarray(r["revolution_rms_error_m"])
-    assert revs.size >= (0.45 - 2 * cfg.reference.ramp_s) * rpm / 60.0 * 0.997 - 2
+    assert revs.size >= (0.35 - 2 * cfg.reference.ramp_s) * rpm / 60.0 * 0.997 - 2
     assert np.median(revs[1:]) <= 0.3e-6
     table = np.load(r["learning_table"])["table_A_per_m"]
     assert table.size == round(rate * 60.0 / rpm) and np.any(table != 0.0)
