@@ -72,7 +72,9 @@ class FoundLatency:
 
 def probe_config(cfg: Config) -> Config:
     """The probe's configuration: the same machine and profile, ramp-in plus PROBE_PERIODS
-    lobe periods plus the ramp-out, designed for zero delays, no learning."""
+    lobe periods plus the ramp-out, designed for zero delays, no learning, played by time
+    (the response's shift is read against the r(t) the probe played, whatever the spindle
+    does; runout, if any, is one more residual the fit's gain and offset do not absorb)."""
     ref = cfg.reference
     if ref.kind not in ("machining", "paper"):
         raise LatencyProbeError(f"--find-latency: reference.kind = {ref.kind!r} is not "
@@ -84,7 +86,7 @@ def probe_config(cfg: Config) -> Config:
     duration = min(ref.duration_s, duration)
     return dataclasses.replace(
         cfg,
-        reference=dataclasses.replace(ref, duration_s=duration),
+        reference=dataclasses.replace(ref, duration_s=duration, sync="time"),
         design=dataclasses.replace(cfg.design, delay_s=0.0, sensor_delay_s=0.0,
                                    delay_uncertainty_s=0.0),
         learning=dataclasses.replace(cfg.learning, enabled=False))

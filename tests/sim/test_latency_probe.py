@@ -80,6 +80,7 @@ def test_the_probe_is_short_open_and_designed_without_delays():
     assert p.design.delay_s == 0 and p.design.sensor_delay_s == 0
     assert not p.learning.enabled
     assert p.reference.duration_s < 0.2
+    assert p.reference.sync == "time"
     assert dataclasses.replace(p, reference=cfg.reference, design=cfg.design,
                                learning=cfg.learning) == cfg
 
