@@ -133,7 +133,8 @@ class AnglePlayback:
         speed (exact per design for i = 2: the row's own u*_{j+2})."""
         if i == 2:
             return self.row[_U_NEXT2]
-        saved = (self.phi, self.sigma, self.phase, self.row)
+        saved = (self.phi, self.sigma, self.phase, self.row, self.phi_out)
         row = self.at_cycle(t_ns + int(round((i - 1) * self.dt_s * 1e9)))
-        self.phi, self.sigma, self.phase, self.row = saved
+        # a look-ahead never decides where the ramp-out begins (the cycle at its time does)
+        self.phi, self.sigma, self.phase, self.row, self.phi_out = saved
         return row[_U_NEXT]
