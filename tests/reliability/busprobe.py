@@ -23,7 +23,8 @@ from rtctl.protocol import (
 SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01"]
 #: settings outside the model hash: a slow feeder thread is enough to arm the daemon
 LENIENT = ["safety.sensor_timeout_cycles=100000", "safety.heartbeat_timeout_s=5",
-           "safety.innovation_limit_m=1.0",
+           "safety.innovation_limit_m=1.0", "safety.latency_fault_margin_s=1.0",
+           "safety.latency_error_limit_m=1.0",
            "safety.amp_tracking_tolerance_A=100.0"]        # the feeder reports 0 A
 
 

@@ -43,7 +43,8 @@ def test_disk_full_is_reported_and_the_loop_runs_on(tmp_path, remote, rt_schedul
                                                     small_disk):
     # a stall of the shared machine must not pass for an effect of the disk: no innovation check
     rig = Rig(tmp_path, remote, rt_schedule, log_dir=small_disk / "logs",
-              sets=("safety.innovation_limit_m=1.0",))
+              sets=("safety.innovation_limit_m=1.0", "safety.latency_fault_margin_s=1.0",
+                    "safety.latency_error_limit_m=1.0"))
     try:
         rig.ctl.wait_for(r"ARMED -> RUNNING", 60)
         line = rig.ctl.wait_for(r"recorder error: .*No space left on device", 10)

@@ -36,7 +36,9 @@ SETS = ["loop.rate_hz=500", "plant_sim.truth=design-model", "plant_sim.hysteresi
         "loop.busy_wait_us=300",
         "safety.heartbeat_timeout_s=0.1", "safety.sensor_timeout_cycles=50",
         "plant_sim.watchdog_s=0.05", "safety.innovation_limit_m=1e-3", "design.delay_s=0.002",
-        "safety.envelope_min_m=-1e-3", "safety.envelope_max_m=1e-3"]
+        "safety.envelope_min_m=-1e-3", "safety.envelope_max_m=1e-3",
+        # about signals and logs, not latency: an undesigned ~1 ms transport must not fault
+        "safety.latency_fault_margin_s=1.0", "safety.latency_error_limit_m=1.0"]
 
 
 @pytest.fixture
