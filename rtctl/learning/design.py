@@ -146,7 +146,6 @@ def design_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
     the closed loop's response. period_s: the learning period (default: the profile's).
     Raises LearningError for a configuration learning cannot work with.
     """
-    lc = cfg.learning
     rate = sched.rate_hz
     if abs(rate - cfg.loop.rate_hz) > 1e-9 * rate:
         raise LearningError(f"the schedule was designed for {rate!r} Hz, but loop.rate_hz = "
@@ -154,8 +153,19 @@ def design_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
     n = period_samples(cfg, period_s)
     first, last = learning_window(cfg, rate, sched.steps, n)
     g = phase_gain(sched, n, first, last)
+    return _design(cfg, sched, n, g, feedback, first, filter_order, regularization,
+                   learn_first=first, learn_last=last,
+                   fade_in=fade(cfg, np.arange(first) / rate),
+                   fade_out=fade(cfg, np.arange(sched.steps - last) / rate), steps=sched.steps)
+
+
+def _design(cfg: Config, sched: Schedule, n: int, g: np.ndarray, feedback: bool, j: int,
+            filter_order: int, regularization: float, **window) -> LearningDesign:
+    """The update law (1) over N = n samples for the phase gain g (module docstring); the
+    loop response T probed at schedule index j; `window`: the learning window's fields."""
+    lc, rate = cfg.learning, sched.rate_hz
     w = 2 * np.pi * np.arange(n // 2 + 1) / n
-    T = loop_response(sched, np.exp(1j * w), 1.0, feedback=feedback, j=first)
+    T = loop_response(sched, np.exp(1j * w), 1.0, feedback=feedback, j=j)
     beta = regularization * rod_dc_gain_m_per_N(sched)
     H = np.conj(T) / (np.abs(T) ** 2 + beta * beta)
     q = zero_phase_lowpass(n, rate, lc.filter_hz, filter_order)
@@ -164,10 +174,8 @@ def design_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
         period_samples=n, rate_hz=rate, gain=lc.gain, lead_cycles=lc.lead_cycles,
         filter_hz=lc.filter_hz, max_field_A_per_m=lc.max_field_A_per_m, feedback=feedback,
         q=q, learn=learn, loop_response_m_per_N=T, g_N_per_A_per_m=g, g_inv=1.0 / g,
-        update_matrix=_update_matrix(q, learn, n),
-        learn_first=first, learn_last=last, fade_in=fade(cfg, np.arange(first) / rate),
-        fade_out=fade(cfg, np.arange(sched.steps - last) / rate), steps=sched.steps,
-        schedule_hash=sched.content_hash)
+        update_matrix=_update_matrix(q, learn, n), schedule_hash=sched.content_hash,
+        **window)
 
 
 def design_angle_learning(cfg: Config, sched: Schedule, *, feedback: bool = True,
@@ -183,7 +191,6 @@ def design_angle_learning(cfg: Config, sched: Schedule, *, feedback: bool = True
     g_i: the orbit's tangent gain at bin i at the nominal speed."""
     from rtctl.design.periodic import COL, playback
 
-    lc = cfg.learning
     rate = sched.rate_hz
     n = int(round(rate * 60.0 / cfg.reference.rpm))
     if n < 8:
@@ -198,16 +205,6 @@ def design_angle_learning(cfg: Config, sched: Schedule, *, feedback: bool = True
         raise LearningError("the orbit's tangent gain is not positive over the revolution; "
                             "learning cannot invert it")
     g = np.maximum(g, 0.1 * float(np.max(g)))
-    w = 2 * np.pi * np.arange(n // 2 + 1) / n
-    T = loop_response(sched, np.exp(1j * w), 1.0, feedback=feedback, j=0)
-    beta = regularization * rod_dc_gain_m_per_N(sched)
-    H = np.conj(T) / (np.abs(T) ** 2 + beta * beta)
-    q = zero_phase_lowpass(n, rate, lc.filter_hz, filter_order)
-    learn = q * lc.gain * np.exp(1j * w * (lc.lead_cycles - 1)) * H
-    return LearningDesign(
-        period_samples=n, rate_hz=rate, gain=lc.gain, lead_cycles=lc.lead_cycles,
-        filter_hz=lc.filter_hz, max_field_A_per_m=lc.max_field_A_per_m, feedback=feedback,
-        q=q, learn=learn, loop_response_m_per_N=T, g_N_per_A_per_m=g, g_inv=1.0 / g,
-        update_matrix=_update_matrix(q, learn, n), learn_first=0, learn_last=0,
-        fade_in=np.zeros(0), fade_out=np.zeros(0), steps=0,
-        schedule_hash=sched.content_hash)
+    return _design(cfg, sched, n, g, feedback, 0, filter_order, regularization,
+                   learn_first=0, learn_last=0, fade_in=np.zeros(0), fade_out=np.zeros(0),
+                   steps=0)
