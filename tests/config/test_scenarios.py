@@ -54,7 +54,7 @@ def test_default_scenario_is_the_defaults():
     assert load_config().plant_sim.scenario == "default"
 
 
-@pytest.mark.parametrize("name", ["shop-floor"])
+@pytest.mark.parametrize("name", ["shop-floor", "realtime"])
 def test_builtin_scenario_by_name_applies_every_key_of_its_file(name):
     want = _leaves(_builtin_toml(name))
     assert want, f"{name}.toml sets no key"
