@@ -245,3 +245,17 @@ def test_config_sets_order_scenario_options_sets_extra(tmp_path):
     shop = load_config(None, ['plant_sim.scenario="shop-floor"'])
     assert cfg.plant_sim.mismatch == shop.plant_sim.mismatch
     assert config_sets(argparse.Namespace(scenario=None, sets=["a.b=1"])) == ["a.b=1"]
+
+
+@pytest.mark.slow
+def test_shop_floor_learning_holds_the_part_within_1_um_from_revolution_20(tmp_path):
+    """Issue 16's goal on the scenario as shipped (the machine around the rod, the spindle,
+    the part by angle; the holder and the cut compensated as commissioned, ~5 % off)."""
+    from rtctl.config import load_config
+    from rtctl.sim.run import simulate
+
+    cfg = load_config(sets=['plant_sim.scenario="shop-floor"', "reference.duration_s=0.8"])
+    r = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
+    revs = r["revolution_rms_error_m"]
+    assert r["final_state"] == "DONE" and len(revs) >= 30
+    assert max(revs[19:]) <= 1e-6
