@@ -296,8 +296,8 @@ class PlantSimConfig:
     scenario: str = _f("default", "the scenario this configuration builds on: a built-in "
                        "name or a scenario TOML file's path, applied before --config and "
                        "--set (`rtctl sim --scenario`); recorded in reports and logs", "",
-                       allowed="default, shop-floor, realtime, or a path ending in .toml or holding "
-                       "a /")
+                       allowed="default, shop-floor, realtime, or a path ending in .toml or "
+                       "holding a /")
     mismatch: dict = _f({}, "factors applied to the design's Table 1 parameters, e.g. "
                         "mismatch.kL = 1.1", "",
                         allowed="Table 1 keys (and rho) = finite factor, 0.1 … 10")
