@@ -174,18 +174,19 @@ def part_angle_rad(truth: np.ndarray, t0_ns: int, cfg: Config) -> np.ndarray:
 
 
 def ramp_out_start_s(phi_rad: np.ndarray, t_s: np.ndarray, cfg: Config) -> float | None:
-    """When an angle-synchronous part's ramp-out began (s of part time): the first index
-    crossing φ = 2πk at or after duration_s − ramp_s (`rtctl.design.periodic`); after the
-    log's end when it ends before that crossing; None (the time schedule's duration_s −
-    ramp_s) under time sync."""
+    """When an angle-synchronous part's ramp-out began (s of part time): at the index of
+    revolution K = ⌈(duration_s − ramp_s) · rpm/60⌉ of the part (the first index at or after
+    duration_s − ramp_s at the nominal speed; the loop's rule, fixed by the configuration);
+    after the log's end when it ends before that crossing; None (the time schedule's
+    duration_s − ramp_s) under time sync."""
     ref = cfg.reference
     if not angle_sync(cfg) or t_s.size < 2:
         return None
     t_star = ref.duration_s - ref.ramp_s
     beyond = float(t_s[-1]) + ref.ramp_s + 1.0          # not begun inside the log
-    if t_star > t_s[-1]:
-        return beyond
-    phi_o = 2.0 * np.pi * np.ceil(float(np.interp(t_star, t_s, phi_rad)) / (2.0 * np.pi) - 1e-9)
+    # the index of revolution K = ⌈t* · rpm/60⌉ of the part, as the loop plays it
+    # (rtctl.runtime.angle_playback.ramp_out_index_rad): fixed by the configuration
+    phi_o = 2.0 * np.pi * np.ceil(t_star * ref.rpm / 60.0 - 1e-9)
     found = _time_at_angle_ns(phi_rad, t_s, phi_o)
     return beyond if found is None else float(found)
 

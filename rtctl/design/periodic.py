@@ -12,7 +12,8 @@ keeps, by spindle angle (what the angle-synchronous loop plays, `playback`):
   `ORBIT_OVERSAMPLE` points per design sample (a revolution need not be a whole number of
   cycles);
 - the ramp-out, by the angle since it began. It begins at an index crossing (a whole
-  revolution), the first at or after duration_s − ramp_s, and lasts ramp_s (the part ends up
+  revolution): that of revolution K = ⌈(duration_s − ramp_s)·rpm/60⌉ of the part (the first
+  at or after duration_s − ramp_s at the nominal speed), and lasts ramp_s (the part ends up
   to one revolution after duration_s); `rtctl.design.reference.reference_at_angle_m(...,
   ramp_out_start_s=)` judges it.
 
@@ -720,8 +721,9 @@ class Playback:
     the start) and speed ratio σ = ω/ω0 (refuse to start / fault when not `in_band(σ)`):
     - φ < phi_switch_rad: `ramp_in.at(φ, σ)`;
     - then until the ramp-out: `orbit.at(φ, σ, z)`, z = feed_m_per_rev·φ/2π;
-    - the ramp-out begins at the first index crossing φ_o = 2πk at or after
-      t = duration_s − ramp_s and lasts ramp_s: `ramp_out.at(φ − φ_o, σ)`
+    - the ramp-out begins at φ_o = 2πK, K = ⌈(duration_s − ramp_s)·rpm/60⌉ (the first index at
+      or after duration_s − ramp_s at the nominal speed) and lasts ramp_s:
+      `ramp_out.at(φ − φ_o, σ)`
       (judge it with `reference_at_angle_m(..., ramp_out_start_s=<its start time>)`).
     Each returns a reused row: `COL[name]` for `COLUMNS`, the 2N rod states x* from `X0`
     (tip position at X0 + N − 1, velocity at X0 + 2N − 1); the K_fb and Kalman gains are the

@@ -8,8 +8,8 @@ loop time t_j the loop asks `AnglePlayback.at_cycle(t_j)` for
     φ̂_j = θ̂(t_j) − θ_0,  σ̂ = ω̂ / ω0         (`rtctl.runtime.spindle.SpindleTracker`)
 
 and the row there (`rtctl.design.periodic.Playback`): ramp-in for φ̂ < φ_switch, then the
-orbit (blended along the axis at z = feed · φ̂/2π), then, from the first index crossing at or
-after duration_s − ramp_s of the part's time, the ramp-out; `done` after it. The angle of
+orbit (blended along the axis at z = feed · φ̂/2π), then, from the index of revolution
+K = ⌈(duration_s − ramp_s) · rpm/60⌉ of the part, the ramp-out; `done` after it. The angle of
 each sample is its encoder reading at its sampling instant, extrapolated over the sample's
 age and to the cycle's instant at the estimated speed, so the schedule follows the spindle
 whatever its speed does inside the band; the field is corrected for the actual speed by the
@@ -34,6 +34,12 @@ _U_NEXT, _U_NEXT2 = COL["u_next_A_per_m"], COL["u_next2_A_per_m"]
 RAMP_IN, ORBIT, RAMP_OUT, DONE = 0, 1, 2, 3
 
 
+def ramp_out_index_rad(duration_s: float, ramp_s: float, rpm: float) -> float:
+    """2π K, K = ⌈(duration_s − ramp_s) · rpm/60⌉: the part's angle where its ramp-out
+    begins (the first index at or after duration_s − ramp_s at the nominal speed)."""
+    return TWO_PI * math.ceil((duration_s - ramp_s) * rpm / 60.0 - 1e-9)
+
+
 class AnglePlayback:
     """The part's angle, the playback phase and the row of each RUNNING cycle."""
 
@@ -43,9 +49,12 @@ class AnglePlayback:
         self.tracker = SpindleTracker(encoder_counts, revolution_wrap)
         self.omega0 = TWO_PI * rpm / 60.0
         self.dt_s = 1.0 / sched.rate_hz
-        self.ramp_out_after_s = duration_s - self.pb.ramp_s
         out = self.pb.ramp_out
         self.ramp_out_rad = (out.n - 1) * out.step_rad
+        #: where the ramp-out begins: the index of revolution K = ⌈(duration_s − ramp_s) ·
+        #: rpm/60⌉ of the part (fixed by the configuration, so the loop and the metrics that
+        #: judge it agree even when duration_s − ramp_s falls on an index)
+        self.phi_out_rad = ramp_out_index_rad(duration_s, self.pb.ramp_s, rpm)
         self.reset()
 
     def reset(self) -> None:
@@ -53,7 +62,7 @@ class AnglePlayback:
         self.theta0 = math.nan
         self.t_start_ns = 0
         self.wait_s = 0.0
-        self.phi_out = math.inf
+        self.phi_out = self.phi_out_rad
         self.phase = RAMP_IN
         self.phi = math.nan
         self.sigma = math.nan
@@ -81,7 +90,7 @@ class AnglePlayback:
         self.t_start_ns = t_ns
         self.wait_s = (self.theta0 - theta) / self.tracker.omega
         self.phase = RAMP_IN
-        self.phi_out = math.inf
+        self.phi_out = self.phi_out_rad
 
     def at_cycle(self, t_ns: int) -> list[float]:
         """The row of the cycle at t_ns (COLUMNS then x*, as Python floats); sets `phi`,
@@ -90,11 +99,6 @@ class AnglePlayback:
         sigma = self.tracker.omega / self.omega0
         phi = self.tracker.angle_at(t_ns) - self.theta0
         self.phi, self.sigma = phi, sigma
-        if self.phase == ORBIT and math.isinf(self.phi_out):
-            # the part's time: since the index that started it
-            t_part = (t_ns - self.t_start_ns) * 1e-9 - self.wait_s
-            if t_part >= self.ramp_out_after_s:
-                self.phi_out = first_index_at_or_after(phi)
         if phi >= self.phi_out:
             if phi - self.phi_out >= self.ramp_out_rad:
                 self.phase = DONE

@@ -44,12 +44,13 @@ def time_at(theta, target, t_from_s) -> float:
 
 def angle_ramp_out_s(theta, t_start_s, origin, cfg) -> float:
     """The angle-synchronous ramp-out's start (s of part time, from t_start_s): where θ −
-    origin first reaches a whole revolution at or after duration_s − ramp_s."""
+    origin reaches revolution K = ⌈(duration_s − ramp_s)·rpm/60⌉ (the first index at or after
+    duration_s − ramp_s at the nominal speed, as the loop plays it)."""
     ref = cfg.reference
     t_star = ref.duration_s - ref.ramp_s
-    # "at or after": an index within rounding of t_star counts (as rtctl.design.periodic)
-    phi_o = 2 * np.pi * np.ceil((theta(t_start_s + t_star) - origin) / (2 * np.pi) - 1e-9)
-    return time_at(theta, origin + phi_o, t_start_s + t_star) - t_start_s
+    # "at or after": an index within rounding of t_star counts
+    phi_o = 2 * np.pi * np.ceil(t_star * ref.rpm / 60.0 - 1e-9)
+    return time_at(theta, origin + phi_o, t_start_s) - t_start_s
 
 
 def cfg_of(*sets):

@@ -82,7 +82,7 @@ def test_a_speed_ramp_and_a_step_are_followed_without_redesign(tmp_path):
     r = simulate(cfg, "nonlinear-lqg-learning", tmp_path)
     assert r["final_state"] == "DONE"
     revs = np.asarray(r["revolution_rms_error_m"])
-    assert r["spindle_rpm"]["max"] >= 3000.0 * 1.07
+    assert r["spindle_rpm"]["max"] >= 3000.0 * 1.06      # the ramp (the part is revolutions)
     assert np.max(revs[1:]) <= 0.5e-6
     after_step = int(1.5 * 3000.0 * 1.03 / 60.0) + 5       # revolutions before the 5th after
     assert np.max(revs[after_step:]) <= 0.3e-6
@@ -98,3 +98,13 @@ def test_the_encoder_is_latched_at_the_samples_instant_not_its_positions_age(tmp
     by_time = simulate(load_config(sets=lat), "nonlinear-lqg", tmp_path)
     by_angle = simulate(load_config(sets=[ANGLE, *lat]), "nonlinear-lqg", tmp_path)
     assert _settled(by_angle, 2) <= 1.3 * _settled(by_time, 2) + 0.02e-6
+
+
+def test_a_ramp_out_threshold_on_an_index_is_played_and_judged_alike(tmp_path):
+    """0.27 s at 3000 rpm: duration − ramp = 0.22 s is exactly the 11th index. The loop and
+    the metrics both begin the ramp-out at revolution K = ⌈(duration − ramp)·rpm/60⌉; before,
+    one decided by its cycle's time and the other by the true angle at t*, and they picked
+    indices a revolution apart (10.7 µm of a 0.013 µm part at 5 kHz)."""
+    cfg = load_config(sets=[ANGLE, "reference.duration_s=0.27"])
+    r = simulate(cfg, "nonlinear-lqg", tmp_path)
+    assert r["final_state"] == "DONE" and r["truth_rms_error_m"] <= 0.3e-6
