@@ -70,6 +70,7 @@ from scipy.interpolate import CubicSpline
 from rtctl.config import Config
 from rtctl.config.profile_file import check_profile
 from rtctl.design.holder import compensates, cutting_force_N
+from rtctl.design.limits import check_limits
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import delay_feedforward, design_lqg, design_timing, timing_noise_m2_s
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
@@ -371,7 +372,7 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
         sol = solve_window(cfg, parts, kind, t, r_fn, progress, start)
         warm[key] = (sol, t, sigma)
         solves.append(sol.report)
-        _check_limits(cfg, sol.u)
+        check_limits(cfg, sol.u)
         if gains is None:             # nominal speed, first section: the time-invariant gains
             # from the kept revolution (the part is mostly orbit; a time schedule averages
             # over its ramps too: 0.5 s default, ḡ 0.946 there against 0.980 here, which
@@ -454,19 +455,6 @@ def _residual(kept: np.ndarray, again: np.ndarray, sigma: float, section: int) -
 def _worst_residual(res: list[dict]) -> dict:
     keys = ("field_rel", "field_A_per_m", "tip_m", "magnetization_A_per_m", "state_rel")
     return {k: max(r[k] for r in res) for k in keys}
-
-
-def _check_limits(cfg: Config, u: np.ndarray) -> None:
-    turns = cfg.actuator.turns_per_m
-    peak_A = float(np.max(np.abs(u))) / turns
-    if peak_A > cfg.actuator.current_limit_A:
-        raise DesignError(f"the schedule needs {peak_A:.3f} A peak, above actuator."
-                          f"current_limit_A = {cfg.actuator.current_limit_A} A: reduce "
-                          f"reference.stroke_m or raise the limit")
-    slew = float(np.max(np.abs(np.diff(u)))) / turns * cfg.loop.rate_hz
-    if slew > cfg.actuator.slew_limit_A_per_s:
-        raise DesignError(f"the schedule needs a slew of {slew:.0f} A/s, above actuator."
-                          f"slew_limit_A_per_s = {cfg.actuator.slew_limit_A_per_s} A/s")
 
 
 def play(orbit_c: np.ndarray, ramp_in_c: np.ndarray, pl: Plan, t: np.ndarray,

@@ -11,6 +11,7 @@ from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.config.profile_file import check_profile
 from rtctl.design.holder import tip_target_m
+from rtctl.design.limits import check_limits
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import (
     delay_feedforward,
@@ -98,7 +99,7 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
         sol = tracker.solve(r, u_lin, tolerance=cfg.design.tolerance,
                             max_iterations=cfg.design.max_iterations, progress=progress)
         u, resp, report = sol.u_A_per_m, sol.response, sol.report
-    _check_limits(cfg, u)
+    check_limits(cfg, u)
     g_bar = float(np.mean(resp.gain_N_per_A_per_m[1:]))
     n_tip = cfg.plant.elements
     rod = rod_model(cfg.plant)
@@ -187,19 +188,6 @@ def is_current(s: Schedule) -> bool:
     """True if the schedule was designed by this revision of the numerics (DESIGN_REVISION);
     a schedule cached by model hash alone may predate a fix and must then be redesigned."""
     return s.meta.get("design_revision") == DESIGN_REVISION
-
-
-def _check_limits(cfg: Config, u: np.ndarray) -> None:
-    turns = cfg.actuator.turns_per_m
-    peak_A = float(np.max(np.abs(u))) / turns
-    if peak_A > cfg.actuator.current_limit_A:
-        raise DesignError(f"the schedule needs {peak_A:.3f} A peak, above actuator."
-                          f"current_limit_A = {cfg.actuator.current_limit_A} A: reduce "
-                          f"reference.stroke_m or raise the limit")
-    slew = float(np.max(np.abs(np.diff(u)))) / turns * cfg.loop.rate_hz
-    if slew > cfg.actuator.slew_limit_A_per_s:
-        raise DesignError(f"the schedule needs a slew of {slew:.0f} A/s, above actuator."
-                          f"slew_limit_A_per_s = {cfg.actuator.slew_limit_A_per_s} A/s")
 
 
 def scenario_summary(cfg: Config) -> dict:
