@@ -108,7 +108,7 @@ _MODE_OFF = int(AmplifierMode.OFF)
 def sends_angle_frame(cfg: Config) -> bool:
     """A classic bus carries the SpindleAngle frame when the controller plays the schedule by
     the angle (reference.sync = "angle"); FD carries the angle in TipPosition_FD always."""
-    return not cfg.can.fd and getattr(cfg.reference, "sync", "time") == "angle"
+    return not cfg.can.fd and bool(getattr(cfg.reference, "by_angle", False))
 
 
 def protocol_from_config(cfg: Config):

@@ -132,7 +132,7 @@ def by_angle(truth: np.ndarray, cfg: Config) -> bool:
 
 def angle_sync(cfg: Config) -> bool:
     """The controller plays the schedule by the spindle's angle (reference.sync = "angle")."""
-    return getattr(cfg.reference, "sync", "time") == "angle"
+    return bool(getattr(cfg.reference, "by_angle", False))
 
 
 def part_frame(truth: np.ndarray, t0_ns: int, cfg: Config) -> tuple[np.ndarray, np.ndarray]:

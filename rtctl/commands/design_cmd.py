@@ -93,7 +93,7 @@ def reach_hint(cfg: Config) -> str:
     classic CAN cannot carry that rate; "" if no rate up to 4x does."""
     ref = cfg.reference
     top = cfg
-    if ref.sync == "angle":
+    if ref.by_angle:
         top = dataclasses.replace(cfg, reference=dataclasses.replace(
             ref, sync="time", rpm=ref.rpm * (1.0 + ref.rpm_band)))
     span_s = min(ref.duration_s, ref.ramp_s + HINT_REVOLUTIONS * 60.0 / top.reference.rpm)

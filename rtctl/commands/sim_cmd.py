@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--rerun: {e}", EX_USAGE) from None
     set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
-    compare = COMPARE_ANGLE if cfg.reference.sync == "angle" else COMPARE
+    compare = COMPARE_ANGLE if cfg.reference.by_angle else COMPARE
     names = compare if args.compare else (args.controller,)
     reports = {}
     for name in names:

@@ -121,7 +121,7 @@ def check_bus_load(cfg: Config, db: Database) -> None:
     """Two data frames per cycle plus the heartbeats must fit on the bus (load <= 1); on FD
     the CurrentCommand counts at the length its actuator.lookahead_cycles setpoints need."""
     c = cfg.can
-    angle = not c.fd and cfg.reference.sync == "angle"    # the classic SpindleAngle frame
+    angle = not c.fd and cfg.reference.by_angle    # the classic SpindleAngle frame
     most = LOOKAHEAD_CAPACITY[c.fd]     # look-ahead setpoints a CurrentCommand carries
     fd_most = LOOKAHEAD_CAPACITY[True]
     if cfg.actuator.lookahead_cycles > most:

@@ -108,9 +108,10 @@ class ReferenceConfig:
     feed_m_per_rev: float = _f(0.0, "polar profile: axial feed per revolution, to blend the "
                                "profile's axial sections (0 = the first section only)", "m",
                                0, 1e-2)
-    sync: str = _f("time", "what plays the schedule: time = the time from start; angle = the "
-                   "measured spindle angle (extrapolated over the sample's age)", "",
-                   choices=("time", "angle"))
+    sync: str = _f("angle", "what plays the schedule: angle = the measured spindle angle "
+                   "(extrapolated over the sample's age); time = the time from start. The "
+                   "paper profile is a function of time and always plays by time", "",
+                   choices=("angle", "time"))
     encoder_counts: int = _f(65536, "the spindle encoder's counts per revolution, as the "
                              "controller reads them (the emulator's encoder: "
                              "plant_sim.encoder_counts)", "1/rev", 4, 1 << 24)
@@ -132,6 +133,12 @@ class ReferenceConfig:
                          allowed="[integer ≥ 1, finite, finite] each; see rpm")
     frequency_hz: float = _f(2.0, "paper profile: oscillation frequency", "Hz", 0, lo_open=True,
                              allowed="paper: < loop.rate_hz / 2")
+
+    @property
+    def by_angle(self) -> bool:
+        """The schedule is played by the spindle's angle: sync = "angle" on a part in the
+        angle domain (machining, polar); the paper profile plays by time whatever sync says."""
+        return self.sync == "angle" and self.kind != "paper"
 
 
 @dataclass(frozen=True)

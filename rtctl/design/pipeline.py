@@ -54,7 +54,7 @@ def design_schedule(cfg: Config, kind: str = "nonlinear",
     if cfg.reference.kind == "polar":
         check_profile(cfg)
     try:
-        if cfg.reference.sync == "angle":
+        if cfg.reference.by_angle:
             return _design_orbit(cfg, kind, progress)
         return _design(cfg, kind, progress)
     except (np.linalg.LinAlgError, RiccatiError) as e:
@@ -195,8 +195,8 @@ def scenario_summary(cfg: Config) -> dict:
     ref = cfg.reference
     out = {"kind": ref.kind, "stroke_m": ref.stroke_m, "offset_m": ref.offset_m,
            "duration_s": ref.duration_s, "ramp_s": ref.ramp_s}
-    if ref.sync != "time":
-        out.update(sync=ref.sync, rpm_band=ref.rpm_band)
+    if ref.by_angle:
+        out.update(sync="angle", rpm_band=ref.rpm_band)
     if ref.kind == "machining":
         out.update(rpm=ref.rpm, lobes=ref.lobes, harmonics=ref.harmonics)
     elif ref.kind == "polar":

@@ -8,13 +8,15 @@ need a schedule: the default run covers every whole-sample (rate, lobe frequency
 shortest duration, every duration at 2 kHz / 3000 rpm / 2 lobes and two more at N = 15 and
 125, on linear schedules (the learner reads only the model, the gains, g* and the length from
 a schedule; a linear one is ~20× faster to design);
-RTCTL_FULL_GRID=1 designs the whole grid (~80 s).
+24 more points are drawn from the rest of the grid with a fixed seed; RTCTL_FULL_GRID=1
+designs the whole grid (~20-80 s).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import os
 from dataclasses import replace
 from fractions import Fraction
 
@@ -144,8 +146,12 @@ def test_design_without_feedback(point):
     assert check_point(*point, feedback=False) is not None
 
 
-@pytest.mark.slow                 # ~40-80 s on 2 cores: all 176 whole-sample grid points
-def test_design_and_check_over_the_whole_grid():
-    for duration, rate, rpm, lobes in GRID:
-        if oracle(duration, rate, rpm, lobes)[0] is not None:
-            check_point(duration, rate, rpm, lobes)
+def test_design_and_check_at_seeded_points_of_the_whole_grid():
+    """24 whole-sample points of the grid beyond the default ones, drawn with a fixed seed
+    (RTCTL_FULL_GRID=1: all 176, ~20-80 s)."""
+    whole = [p for p in GRID if oracle(*p)[0] is not None and p not in set(default_points())]
+    if os.environ.get("RTCTL_FULL_GRID") != "1":
+        rng = np.random.default_rng(20261223)
+        whole = [whole[i] for i in sorted(rng.choice(len(whole), size=24, replace=False))]
+    made = [check_point(*p) for p in whole]
+    assert len(made) >= 24 and sum(lr is not None for lr in made) >= 0.5 * len(made)
