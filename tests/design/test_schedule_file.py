@@ -11,7 +11,10 @@ from rtctl.config import load_config
 from rtctl.design.pipeline import DESIGN_REVISION, design_schedule, is_current
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule, save_schedule
 
-CFG = load_config(sets=["reference.duration_s=0.08", "reference.ramp_s=0.02"])
+# The time layout (version 2) pinned: these tests edit its time series (u*, r, y*, the timing
+# series) and count its steps; the orbit layout's file is tested in test_periodic_orbit.py.
+CFG = load_config(sets=["reference.duration_s=0.08", "reference.ramp_s=0.02",
+                        'reference.sync="time"'])
 
 
 @pytest.fixture(scope="module")
@@ -120,17 +123,23 @@ def test_not_a_schedule_and_missing(tmp_path):
     assert zipfile.is_zipfile(other)
 
 
-def test_cli_design_json_writes_exactly_the_path(tmp_path, capsys):
+@pytest.mark.parametrize("sync, layout, steps", [
+    ("time", "time", 120),         # 0.06 s at 2000 Hz
+    ("angle", "orbit", None),      # the default: an orbit schedule has no series of steps
+])
+def test_cli_design_json_writes_exactly_the_path(tmp_path, capsys, sync, layout, steps):
     out = tmp_path / "sub" / "my.schedule"
     out.parent.mkdir()
     args = ["design", "--out", str(out), "--json", "--quiet",
-            "--set", "reference.duration_s=0.06", "--set", "reference.ramp_s=0.01"]
+            "--set", "reference.duration_s=0.06", "--set", "reference.ramp_s=0.01",
+            "--set", f'reference.sync="{sync}"']
     assert main(args) == 0
     summary = json.loads(capsys.readouterr().out)
     for key in ("iterations", "residual", "steps", "rate_hz", "solve_s", "design_rms_error_m",
                 "design_max_error_m", "peak_field_A_per_m", "peak_current_A"):
         assert key in summary
-    assert summary["steps"] == 120 and summary["rate_hz"] == 2000.0
+    assert summary["layout"] == layout
+    assert summary["steps"] == steps and summary["rate_hz"] == 2000.0
     assert summary["peak_current_A"] == pytest.approx(summary["peak_field_A_per_m"] / 1e4)
     assert sorted(p.name for p in out.parent.iterdir()) == ["my.schedule"]
     loaded = load_schedule(out)
