@@ -43,7 +43,7 @@ def pair(request):
     """(cfg, time schedule, orbit schedule) of one machining part (with design delays: the
     schedule solved against r(t + τ_c), the nominal at the sample's instant)."""
     rpm, harm, delays = request.param
-    cfg = _cfg(rpm=rpm, harmonics=harm)
+    cfg = _cfg(rpm=rpm, harmonics=harm, sync="time")     # the time schedule, pinned
     cfg = dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, **delays))
     return (cfg, design_schedule(cfg),
             design_schedule(dataclasses.replace(cfg, reference=dataclasses.replace(
@@ -200,7 +200,7 @@ def test_the_design_does_not_grow_with_the_part(tmp_path):
     np.testing.assert_allclose(pb.orbit.at(0.0, 1.0), c[0, 0, 0], atol=1e-9)
     np.testing.assert_allclose(pb.ramp_in.at(0.0, 1.0), loaded.ramp_in_coeffs[0, 0], atol=1e-9)
     with pytest.raises(ScheduleError, match=r"time-indexed \(version 2\): it has no orbit"):
-        playback(design_schedule(_cfg(duration_s=0.2)))
+        playback(design_schedule(_cfg(duration_s=0.2, sync="time")))
     with pytest.raises(LayoutError, match=r"orbit\) schedule: it has no time series"):
         _ = loaded.u_star_A_per_m
     assert not hasattr(loaded, "y_star_m")
@@ -240,8 +240,16 @@ def test_axial_sections_are_blended_within_the_measured_error(tmp_path):
 
 
 def test_the_paper_profile_has_no_angle_domain():
+    """The paper's profile is a function of time: under sync = "angle" (the default) it is
+    designed and played by time (issue 15), and the orbit design refuses it by name."""
+    from rtctl.design.periodic import design_orbit
+    cfg = _cfg(kind="paper", sync="angle", duration_s=0.2, ramp_s=0.05)
+    assert not cfg.reference.by_angle
+    s = design_schedule(cfg)
+    assert s.layout == "time" and s.meta["version"] == 2
+    assert s.steps == round(0.2 * cfg.loop.rate_hz)
     with pytest.raises(DesignError, match=r"sync = \"angle\" needs a part in the angle domain"):
-        design_schedule(_cfg(kind="paper", sync="angle"))
+        design_orbit(cfg, "nonlinear")
 
 
 def test_a_polar_schedule_is_cached_by_the_profile_s_content(tmp_path):
