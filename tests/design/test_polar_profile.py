@@ -217,8 +217,9 @@ def test_csv_sections_are_read_by_their_z_column(tmp_path):
 def test_a_polar_part_under_time_sync_is_today_s_time_design(tmp_path):
     """The machining part written as a polar file, designed by time: the same schedule."""
     from rtctl.design.pipeline import design_schedule
+    # sync pinned to "time": this compares the two parts' time series (r, u*)
     base = dataclasses.replace(default_config().reference, duration_s=0.2, ramp_s=0.04,
-                               harmonics=[[2, 0.05, 0.3]])
+                               harmonics=[[2, 0.05, 0.3]], sync="time")
     half = 0.5 * base.stroke_m
     f = tmp_path / "m.toml"
     f.write_text(f"[[section]]\nmean = {half!r}\nharmonics = "
