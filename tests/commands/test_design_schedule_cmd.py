@@ -84,8 +84,10 @@ def test_orbit_text_says_what_it_holds(orbit, capsys):
 
 
 def test_both_layouts_give_the_same_keys(orbit, tmp_path, capsys):
+    # the time layout, pinned (the default sync is "angle"): its keys against the orbit's
     out, t = _design(tmp_path, capsys, "t.schedule",
-                     ["--set", "reference.duration_s=0.06", "--set", "reference.ramp_s=0.01"])
+                     ["--set", "reference.duration_s=0.06", "--set", "reference.ramp_s=0.01",
+                      "--set", 'reference.sync="time"'])
     assert t["layout"] == "time" and t["version"] == 2 and t["steps"] == 120
     assert all(t[k] is None for k in ORBIT_KEYS)
     assert t["file_size_bytes"] == os.path.getsize(out)
