@@ -26,7 +26,8 @@ GAINS = ("K_fb", "kf_F", "kf_B", "kf_H", "kf_Q", "kf_R", "kf_K", "kf_P")
 
 @pytest.mark.parametrize("extra", [[], ["design.delay_s=0.001"],
                                    ["design.delay_s=0.0007", "design.sensor_delay_s=0.00015"],
-                                   ["design.disturbance_state=false"]])
+                                   ["design.disturbance_state=false"],
+                                   ['reference.sync="time"']])    # the time layout too
 def test_gains_match_rtctl_in_shape_meaning_and_value(extra):
     cfg = load_config(sets=SHORT + extra)
     own = design_schedule(cfg, "linear")
@@ -38,7 +39,13 @@ def test_gains_match_rtctl_in_shape_meaning_and_value(extra):
         np.testing.assert_allclose(pc.arrays[name], own.arrays[name], rtol=1e-8,
                                    atol=1e-12 * np.max(np.abs(own.arrays[name])), err_msg=name)
     _assert_same_kalman_solution(own, pc)
-    assert np.array_equal(pc.u_star_A_per_m, own.u_star_A_per_m)
+    # everything but the gains is the schedule's own (u* of a time schedule, the orbit's
+    # tables of the default angle-synchronous one)
+    assert set(pc.arrays) == set(own.arrays)
+    for name in set(own.arrays) - set(GAINS):
+        assert np.array_equal(pc.arrays[name], own.arrays[name]), name
+    if own.layout == "time":
+        assert np.array_equal(pc.u_star_A_per_m, own.u_star_A_per_m)
     assert pc.meta["kind"] == "linear" and pc.meta["baseline"]["name"] == BASELINE_NAME
     assert pc.meta["baseline"]["source_content_hash"] == own.content_hash
     assert pc.content_hash != own.content_hash
