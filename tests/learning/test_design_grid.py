@@ -43,10 +43,12 @@ GRID = list(itertools.product(DURATIONS, RATES, RPMS, LOBES))
 
 
 def cfg_of(duration: str, rate: int, rpm: int, lobes: int, *extra: str):
-    """The grid point's configuration (the defaults elsewhere)."""
+    """The grid point's configuration (the defaults elsewhere, but reference.sync = "time":
+    this grid is the per-lobe time learner's, over a time schedule of `steps` samples; the
+    default angle sync has the per-revolution learner instead)."""
     return load_config(None, [f"reference.duration_s={duration}", f"loop.rate_hz={rate}",
                               f"reference.rpm={rpm}", f"reference.lobes={lobes}",
-                              "learning.enabled=true", *extra])
+                              "learning.enabled=true", 'reference.sync="time"', *extra])
 
 
 def oracle(duration: str, rate: int, rpm: int, lobes: int) -> tuple[int | None, bool]:
