@@ -59,8 +59,11 @@ def cfg_of(*sets):
 
 @pytest.mark.parametrize("rpm, lobes", [(3000.0, 2), (2400.0, 3)])
 def test_ideal_spindle_gives_the_time_indexed_figure(rpm, lobes):
-    """θ = ω0 t: the error and every revolution's RMS equal those against r(t − t_start)."""
-    cfg = cfg_of(f"reference.rpm={rpm}", f"reference.lobes={lobes}",
+    """θ = ω0 t: the error and every revolution's RMS equal those against r(t − t_start).
+
+    sync = "time" pinned: the time-indexed figure is time sync's (under the default angle
+    sync the part starts at the first index after t_start, tested below)."""
+    cfg = cfg_of("reference.sync=time", f"reference.rpm={rpm}", f"reference.lobes={lobes}",
                  "reference.harmonics=[[2, 0.1, 0.3]]")
     w0 = 2 * np.pi * rpm / 60
     t_start = 7 * 500_000                                       # a control instant

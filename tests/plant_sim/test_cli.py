@@ -16,13 +16,19 @@ import pytest
 
 from plant_sim.cli import main
 from plant_sim.truthlog import read_truth
+from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import save_schedule
+
+from .conftest import short_config
 
 
 @pytest.fixture(scope="module")
-def schedule_file(tmp_path_factory, short_schedule):
+def schedule_file(tmp_path_factory):
+    """The short scenario's schedule with reference.sync = "time" pinned: `open-loop` plays a
+    schedule's u*(t) (an orbit schedule, the default angle sync, has no time series and is
+    refused with exit 65) and these tests count its steps."""
     path = tmp_path_factory.mktemp("sched") / "short.npz"
-    save_schedule(short_schedule, path)
+    save_schedule(design_schedule(short_config("reference.sync=time")), path)
     return path
 
 

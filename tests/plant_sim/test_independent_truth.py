@@ -24,6 +24,7 @@ from plant_sim.physics.rod import PeriodRod, solve_ivp_reference
 from plant_sim.physics.truth import AmpCommand
 from plant_sim.plant import PeriodSamples, PlantState, TruthPlant
 from rtctl.config import load_config
+from rtctl.design.pipeline import design_schedule
 from rtctl.model.hysteresis import HEM
 from rtctl.model.rod import rod_model
 
@@ -32,6 +33,13 @@ from .conftest import short_config
 PKG = Path(__file__).resolve().parents[2] / "plant_sim" / "physics"
 TABLE1 = (15.0, 3.7e4, 3.3e3, 0.65, 1.5e4)          # χ_m, M_R, H̄c, c, b
 FORBIDDEN = ("rtctl.model", "rtctl.design")
+
+
+@pytest.fixture(scope="module")
+def short_time_schedule():
+    """The short scenario's schedule with reference.sync = "time" pinned: the end-to-end check
+    plays its u*(t), a time series an orbit schedule (the default angle sync) does not have."""
+    return design_schedule(short_config("reference.sync=time"))
 
 
 # ----------------------------------------------------------------- independence
@@ -318,12 +326,12 @@ def test_period_step_matches_solve_ivp_radau():
 
 
 # ----------------------------------------------------------------- end to end
-def test_demagnetized_independent_truth_agrees_with_the_design_truth(short_schedule):
+def test_demagnetized_independent_truth_agrees_with_the_design_truth(short_time_schedule):
     """Both implementations from the same (demagnetized) state and reading of Eq. 7: the
     open-loop tips differ by the design truth's quadrature staircase and the force law within
     a substep (linear there, quadratic here) — measured 0.02 µm; bound 0.1 µm of 100 µm."""
     cfg = short_config()
-    u, turns = short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m
+    u, turns = short_time_schedule.u_star_A_per_m, cfg.actuator.turns_per_m
     mine = play_schedule(independent_truth(cfg, initial_state="demagnetized"), u, turns)
     theirs = play_schedule(TruthPlant(truth_parameters(cfg)), u, turns)
     assert np.max(np.abs(mine.tip_m - theirs.tip_m)) < 0.1e-6

@@ -12,20 +12,25 @@ from plant_sim.params import truth_parameters
 from plant_sim.plant import TruthPlant
 from plant_sim.truthlog import TRUTH_DTYPE, TRUTH_TOPIC, TruthLog, read_truth
 from rtctl.config import config_to_toml, load_config
-from rtctl.protocol import AmplifierState, AmplifierStatusFrame
+from rtctl.protocol import AmplifierState, AmplifierStatusFrame, SpindleAngleFrame
 from tests.plant_sim.conftest import rms, tip_positions
 
 FAST = ("plant_sim.hysteresis_points=32", "plant_sim.status_rate_hz=2000")   # status every cycle
 
 
-def test_each_cycle_sends_one_position_and_one_heartbeat(rig_factory):
-    rig = rig_factory(*FAST)
+@pytest.mark.parametrize("sync, angle_frames", [("time", 0), ("angle", 1)])
+def test_each_cycle_sends_one_position_and_one_heartbeat(rig_factory, sync, angle_frames):
+    """Classic CAN: a TipPosition and an AmplifierStatus every cycle, plus one SpindleAngle
+    under reference.sync = "angle" (the default) and none under "time"."""
+    rig = rig_factory(*FAST, f"reference.sync={sync}")
     for k in range(40):
         truth_nm = round(rig.emu.plant.tip_m(rig.emu.state) * 1e9)
         got = rig.cycle(0.02 * k)
         tips = tip_positions(got)
         status = [f for f in got if isinstance(f, AmplifierStatusFrame)]
-        assert len(got) == 2 and len(tips) == 1 and len(status) == 1
+        angles = [f for f in got if isinstance(f, SpindleAngleFrame)]
+        assert len(got) == 2 + angle_frames and len(tips) == 1 and len(status) == 1
+        assert len(angles) == angle_frames
         assert tips[0].position_nm == truth_nm and tips[0].valid
         if k:
             assert status[0].measured_current_A == pytest.approx(0.02 * (k - 1))

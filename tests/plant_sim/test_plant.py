@@ -15,11 +15,20 @@ from plant_sim.params import truth_parameters
 from plant_sim.plant import AmpCommand, TruthPlant
 from plant_sim.truth_factory import make_truth
 from rtctl.config import TABLE1_KEYS, ConfigError
+from rtctl.design.pipeline import design_schedule
 from rtctl.protocol import AmplifierState
 from tests.plant_sim.conftest import DESIGN_MATCHED, short_config
 
 #: These tests are about the design-model truth (TruthPlant) itself.
 DESIGN_MODEL = "plant_sim.truth=design-model"
+
+
+@pytest.fixture(scope="module")
+def short_time_schedule():
+    """The short scenario's schedule with reference.sync = "time" pinned: check 1 plays its
+    u*(t) and compares with its y*(t), time series an orbit schedule (the default angle sync)
+    does not have."""
+    return design_schedule(short_config("reference.sync=time"))
 
 
 def plant_of(*sets: str) -> TruthPlant:
@@ -42,15 +51,15 @@ def static_gain(plant) -> float:
 
 
 # ----------------------------------------------------------------- check 1
-def test_one_substep_reproduces_the_design_exactly(short_schedule):
+def test_one_substep_reproduces_the_design_exactly(short_time_schedule):
     # The design-model truth in the design's initial state (the paper's, by default).
     cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=1", DESIGN_MODEL)
     plant = make_truth(cfg)
-    res = play_schedule(plant, short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m)
-    assert np.max(np.abs(res.tip_at_samples_m - short_schedule.y_star_m)) < 1e-15
+    res = play_schedule(plant, short_time_schedule.u_star_A_per_m, cfg.actuator.turns_per_m)
+    assert np.max(np.abs(res.tip_at_samples_m - short_time_schedule.y_star_m)) < 1e-15
 
 
-def test_open_loop_matches_design_prediction_at_the_samples(short_schedule):
+def test_open_loop_matches_design_prediction_at_the_samples(short_time_schedule):
     """Tolerance 0.25 µm max / 0.1 µm RMS on a 100 µm profile at 2 kHz.
 
     With one substep the truth IS the design model (previous test). With substeps the truth
@@ -60,16 +69,16 @@ def test_open_loop_matches_design_prediction_at_the_samples(short_schedule):
     8 substeps; the same within 1 % at 16 and 32, so it is not the substep resolution).
     """
     cfg = short_config(*DESIGN_MATCHED, "plant_sim.substeps=8", DESIGN_MODEL)
-    u, turns = short_schedule.u_star_A_per_m, cfg.actuator.turns_per_m
+    u, turns = short_time_schedule.u_star_A_per_m, cfg.actuator.turns_per_m
     res8 = play_schedule(make_truth(cfg), u, turns)
-    err = res8.tip_at_samples_m - short_schedule.y_star_m
+    err = res8.tip_at_samples_m - short_time_schedule.y_star_m
     assert np.max(np.abs(err)) < 0.25e-6
     assert np.sqrt(np.mean(err ** 2)) < 0.1e-6
     cfg32 = short_config(*DESIGN_MATCHED, "plant_sim.substeps=32", DESIGN_MODEL)
     res32 = play_schedule(make_truth(cfg32), u, turns)
     assert np.max(np.abs(res32.tip_at_samples_m - res8.tip_at_samples_m)) < 0.02e-6
-    metrics = truth_tracking(res8, short_schedule)
-    assert metrics["truth_rms_error_m"] < 1e-6 and metrics["steps"] == short_schedule.steps
+    metrics = truth_tracking(res8, short_time_schedule)
+    assert metrics["truth_rms_error_m"] < 1e-6 and metrics["steps"] == short_time_schedule.steps
 
 
 # ----------------------------------------------------------------- amplifier

@@ -212,7 +212,8 @@ def test_classic_bus_sends_the_angle_frame_with_angle_sync(rig_factory):
         revs = 50.0 * 0.98 * k * rig.period_ns * 1e-9
         assert angle.encoder_count == int((revs % 1.0) * 65536)
         assert angle.spindle_revolution == int(revs) % 16
-    quiet = rig_factory("plant_sim.hysteresis_points=32")
+    # sync = "time" pinned: angle is the default, so the quiet rig must ask for time
+    quiet = rig_factory("plant_sim.hysteresis_points=32", "reference.sync=time")
     frames = [f for _ in range(5) for f in quiet.cycle(None)]
     assert not any(isinstance(f, SpindleAngleFrame) for f in frames)
     assert quiet.emu.stats.angle_frames_sent == 0 and rig.emu.stats.angle_frames_sent == 40
