@@ -104,6 +104,12 @@ CYCLE_FIELDS: tuple[Field, ...] = (
     Field("clock_offset_sigma_s", "<f8", (), "uncertainty (1 sigma) of clock_offset_s [s]"),
     Field("lookahead_played", "<u4", (), "periods the amplifier played from its look-ahead "
           "buffer, as it last reported (mod 256) [-]"),
+    # Layout 3: the latency-error estimate as the loop ran it (angle-synchronous sessions'
+    # nominal follows the spindle, so a log cannot replay it).
+    Field("latency_error_s", "<f8", (), "how much longer the loop's latency (sensor + command) "
+          "is than designed, from the innovations (LQGController.latency_error_s); NaN while "
+          "not RUNNING or before the profile moves [s]"),
+    Field("latency_error_sigma_s", "<f8", (), "standard deviation of latency_error_s [s]"),
 )
 
 EVENT_FIELDS: tuple[Field, ...] = (

@@ -86,6 +86,7 @@ from rtctl.runtime.safety import (
 
 _RUNNING, _ARMED = LoopState.RUNNING, LoopState.ARMED
 _NAN = math.nan
+_NAN2 = (math.nan, math.nan)
 _REJECT_PAD = (0,) * (N_REJECT_KINDS - len(REJECT_KINDS))   # spare slots of `rejected`
 _U32 = 0xFFFFFFFF                                          # u4 counters wrap, as uint32 do
 
@@ -102,6 +103,7 @@ RECORD_ORDER = (
     "est_velocity_m_per_s", "innovation_m", "state", "fault_flags", "rejected",
     "correction_A_per_m", "flags", "overruns", "dropped_records", "schedule_index",
     "sample_age_s", "clock_offset_s", "clock_offset_sigma_s", "lookahead_played",
+    "latency_error_s", "latency_error_sigma_s",
 )
 
 
@@ -257,6 +259,7 @@ class ControlLoop:
         self._la_band = (0.0, 0.0)                 # ... of the frame before the last gap
         self._la_band_until = -1
         self._age_ns = _NAN                        # age of the newest sample when read
+        self._lat = _NAN2                          # (δ̂, σ) of the latency-error estimate
         self._age_t_ns = 0
         self.stalls = parse_stalls(cfg.loop.stalls, cfg.loop.rate_hz)
         self._stall_left = 0
@@ -342,7 +345,12 @@ class ControlLoop:
         if x.missed > 0 and self._la_sent:
             self._note_gap(k)
         x.innovation_m = innovation
-        x.latency_error_s = ctrl.latency_error_confident_s if running and ctrl.feedback else 0.0
+        if running:
+            self._lat = ctrl.latency_error_s
+            x.latency_error_s = ctrl.latency_error_confident_s if ctrl.feedback else 0.0
+        else:
+            self._lat = _NAN2
+            x.latency_error_s = 0.0
         x.nonfinite = not math.isfinite(field)
         x.recorder_ok = self._recorder_poll(k)
         x.schedule_done = running and done and spindle_ok
@@ -574,7 +582,7 @@ class ControlLoop:
             parts.est_velocity_m_per_s, innovation, sup.state, sup.faults,
             self._rejected_fields(), parts.correction_A_per_m, flags, c.overruns & _U32,
             c.dropped_records & _U32, j, age_s, inp.clock_offset_ns * 1e-9,
-            inp.clock_offset_sigma_ns * 1e-9, inp.amp_lookahead_played)
+            inp.clock_offset_sigma_ns * 1e-9, inp.amp_lookahead_played, *self._lat)
         rec = self._rec
         while not self.sink.push(rec):
             if not self.block_on_full or not self._recorder_ok():

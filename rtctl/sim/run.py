@@ -8,6 +8,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from rtctl.analysis.figure import session_figure
 from rtctl.analysis.metrics import (
     controller_metrics,
@@ -71,23 +73,37 @@ def session_report(log_dir: Path, controller_log: Path, truth_log: Path) -> tupl
     return report, truth, log.cycles, window, cfg
 
 
+def _recorded_latency_error(cycles) -> tuple[float, float]:
+    """(δ̂, σ) at the last RUNNING cycle that had an estimate, (nan, nan) without one. A log
+    from before the field reads zeros there (the reader fills absent fields with 0): a σ the
+    loop recorded is never 0 (NaN, inf or > 0), so all-zero σ is an absent field."""
+    nan = (float("nan"), float("nan"))
+    sig = cycles["latency_error_sigma_s"]
+    if not np.any(sig != 0.0):
+        return nan
+    err = cycles["latency_error_s"]
+    got = np.flatnonzero(np.isfinite(err) & (cycles["schedule_index"] >= 0))
+    return (float(err[got[-1]]), float(sig[got[-1]])) if got.size else nan
+
+
 def latency_report(cycles, sched: Schedule, cfg: Config | None, found=None) -> dict:
     """The report's `latency_us` block: the controller's latency estimate and the truth's.
 
-    The estimate is `LQGController.latency_error_s` replayed from the log (the innovations
-    at each schedule index, the same arithmetic the loop ran; a cycle with innovation 0 fused
-    no sample). The innovation sees only the loop's total latency error (sensor + command:
-    the same input-to-measurement delay), so `total_error_estimated` is that sum and it is
-    attributed to the command path (`command_estimated`; `sensor_estimated` is the designed
-    sensor latency, which the sensor's stamps do not contradict). `*_true`: the latencies the
-    emulator ran with (plant_sim.sensor_latency_s, plant_sim.latency_s, applied exactly).
-    With `found` (a `latency_probe.FoundLatency`: the session was designed for what the probe
-    found) `sensor_estimated` and `command_estimated` are the probe's values plus the
-    session's own remaining error (on the command path), and `found` holds the probe's
-    figures. An angle-synchronous session's nominal follows the spindle, which the log does
-    not replay: its estimate is NaN (the loop ran it, and faults on it, all the same)."""
-    err_s, sigma_s = float("nan"), float("nan")
-    if getattr(sched, "layout", "time") == "time":
+    The estimate is `LQGController.latency_error_s` as the loop ran it (the record's
+    latency_error_s at its last RUNNING cycle with an estimate). The innovation sees only the
+    loop's total latency error (sensor + command: the same input-to-measurement delay), so
+    `total_error_estimated` is that sum and it is attributed to the command path
+    (`command_estimated`; `sensor_estimated` is the designed sensor latency, which the sensor's
+    stamps do not contradict). `*_true`: the latencies the emulator ran with
+    (plant_sim.sensor_latency_s, plant_sim.latency_s, applied exactly). With `found` (a
+    `latency_probe.FoundLatency`: the session was designed for what the probe found)
+    `sensor_estimated` and `command_estimated` are the probe's values plus the session's own
+    remaining error (on the command path), and `found` holds the probe's figures. A log from
+    before that record field is replayed from its innovations (the same arithmetic; a cycle with
+    innovation 0 fused no sample) when its schedule is a time schedule; an angle-synchronous
+    one's nominal follows the spindle, which a log cannot replay: NaN."""
+    err_s, sigma_s = _recorded_latency_error(cycles)
+    if not np.isfinite(err_s) and getattr(sched, "layout", "time") == "time":
         ctrl = LQGController(sched, feedback=False)
         prev = -1
         for j, nu in zip(cycles["schedule_index"].tolist(), cycles["innovation_m"].tolist(),

@@ -22,8 +22,10 @@ from rtctl.recording.record import (
 
 def test_cycle_dtype_layout_is_packed_little_endian_and_in_table_order():
     assert CYCLE_DTYPE.names == tuple(f.name for f in CYCLE_FIELDS)
-    # layout 1 (169 B) + layout 2: three f8 timing fields and the u4 look-ahead count
-    assert CYCLE_DTYPE.itemsize == 4 * 8 + 9 * 8 + 1 + 4 + 8 * 4 + 8 + 4 + 4 + 4 + 8 + 3 * 8 + 4
+    # layout 1 (169 B) + layout 2: three f8 timing fields and the u4 look-ahead count;
+    # layout 3: the f8 latency-error estimate and its sigma
+    assert CYCLE_DTYPE.itemsize == (4 * 8 + 9 * 8 + 1 + 4 + 8 * 4 + 8 + 4 + 4 + 4 + 8
+                                    + 3 * 8 + 4 + 2 * 8)
     offsets = [CYCLE_DTYPE.fields[n][1] for n in CYCLE_DTYPE.names]
     assert offsets == sorted(offsets) and offsets[0] == 0
     for name in CYCLE_DTYPE.names:

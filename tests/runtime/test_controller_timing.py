@@ -2,7 +2,14 @@
 path's latency known to the design (design.sensor_delay_s, design.delay_s), the feedback tracks
 as without latency and is never worse than the schedule alone on the same truth. Before it, the
 estimator compared the stale sample with the present prediction: 150 µs of sensor latency made
-the default LQG 2.8 µm RMS (the schedule alone 0.11 µm)."""
+the default LQG 2.8 µm RMS (the schedule alone 0.11 µm).
+
+The emulator's sensor latency (plant_sim.sensor_latency_s) is a conversion time: the position is
+that old at its stamp, the encoder latched at the stamp and the frame sent at once. The sessions
+here tell the controller so (can.sensor_conversion_s = the designed sensor delay: the encoder is
+not extrapolated over it; the default reference.sync = "angle" plays the part by that angle), so
+what they measure is the position's delay in the estimator; the angle's own age is
+tests/sim/test_angle_sync.py's."""
 
 from __future__ import annotations
 
@@ -16,6 +23,12 @@ from rtctl.sim.session import run_lockstep
 DESIGN_MODEL = "plant_sim.truth=design-model"
 
 
+def sensor_sets(true_s: float, designed_s: float) -> list[str]:
+    """The emulator's sensor latency and the design's, all of it conversion to the controller."""
+    return [f"plant_sim.sensor_latency_s={true_s!r}", f"design.sensor_delay_s={designed_s!r}",
+            f"can.sensor_conversion_s={designed_s!r}"]
+
+
 def truth_rms_m(tmp_path, sets: list[str], controller: str = "nonlinear-lqg") -> float:
     cfg = load_config(None, sets)
     sched = design_schedule(cfg)
@@ -27,7 +40,7 @@ def truth_rms_m(tmp_path, sets: list[str], controller: str = "nonlinear-lqg") ->
 
 
 def test_150us_sensor_latency_known_to_the_design_tracks_within_0_15um(tmp_path):
-    sets = [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6", "design.sensor_delay_s=150e-6"]
+    sets = [DESIGN_MODEL, *sensor_sets(150e-6, 150e-6)]
     assert truth_rms_m(tmp_path, sets) <= 0.15e-6
 
 
@@ -48,6 +61,8 @@ def test_feedback_with_known_latency_is_never_worse_than_the_schedule_alone(
     exactly that (it rounded to 125 µs before, and the LQG designed for 130 µs was 4 % worse
     than the schedule alone)."""
     sets = [DESIGN_MODEL, f"{plant_key}={tau_s!r}", f"{design_key}={tau_s!r}"]
+    if plant_key == "plant_sim.sensor_latency_s":
+        sets.append(f"can.sensor_conversion_s={tau_s!r}")
     lqg = truth_rms_m(tmp_path, sets)
     open_ = truth_rms_m(tmp_path, sets, "nonlinear-open")
     assert lqg <= open_
@@ -55,8 +70,7 @@ def test_feedback_with_known_latency_is_never_worse_than_the_schedule_alone(
 
 def test_on_the_default_truth_150us_sensor_latency_costs_at_most_half_again(tmp_path):
     zero = truth_rms_m(tmp_path, [])
-    late = truth_rms_m(tmp_path, ["plant_sim.sensor_latency_s=150e-6",
-                                  "design.sensor_delay_s=150e-6"])
+    late = truth_rms_m(tmp_path, sensor_sets(150e-6, 150e-6))
     assert late <= 1.5 * zero
 
 
@@ -66,8 +80,7 @@ def test_sensor_latency_50us_off_the_design_within_its_uncertainty_stays_within_
     """The truth's 150 µs, designed ±50 µs off with design.delay_uncertainty_s = 50 µs: the
     filter weighs the timing error ṙ·δτ as measurement noise (without it: ~0.9 µm). With a
     latency-error limit that lets 50 µs through (2 µm of tracking)."""
-    sets = [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6",
-            f"design.sensor_delay_s={designed_s!r}", "design.delay_uncertainty_s=50e-6",
+    sets = [DESIGN_MODEL, *sensor_sets(150e-6, designed_s), "design.delay_uncertainty_s=50e-6",
             "safety.latency_error_limit_m=2e-6"]
     assert truth_rms_m(tmp_path, sets) <= 0.3e-6
 
@@ -83,8 +96,9 @@ def test_a_latency_50us_off_is_refused_even_inside_the_designs_uncertainty(
     true_key = "plant_sim.sensor_latency_s" if path == "sensor" else "plant_sim.latency_s"
     design_key = "design.sensor_delay_s" if path == "sensor" else "design.delay_s"
     true_s = 150e-6 if path == "sensor" else 500e-6
-    rep = session(tmp_path, [DESIGN_MODEL, f"{true_key}={true_s!r}",
-                             f"{design_key}={designed_s!r}", "design.delay_uncertainty_s=50e-6"])
+    sets = (sensor_sets(true_s, designed_s) if path == "sensor" else
+            [f"{true_key}={true_s!r}", f"{design_key}={designed_s!r}"])
+    rep = session(tmp_path, [DESIGN_MODEL, *sets, "design.delay_uncertainty_s=50e-6"])
     assert rep["final_state"] == "FAULT"
     assert [f["kind"] for f in rep["faults"]] == ["latency"]
     assert abs(rep["latency_us"]["total_error_estimated"]) == pytest.approx(50.0, abs=10.0)
@@ -99,7 +113,8 @@ def test_the_controller_estimates_how_much_older_the_samples_are_than_designed(o
 
     from rtctl.runtime.controller import LQGController
 
-    cfg = load_config(None, ["design.sensor_delay_s=150e-6"])
+    # the controller on its own, fed samples of the time schedule's nominal
+    cfg = load_config(None, ["design.sensor_delay_s=150e-6", 'reference.sync="time"'])
     sched = design_schedule(cfg)
     ctrl = LQGController(sched, feedback=False)
     t = np.arange(sched.steps + 1) / sched.rate_hz
@@ -126,8 +141,8 @@ def session(tmp_path, sets: list[str], controller: str = "nonlinear-lqg") -> dic
 
 
 @pytest.mark.parametrize("sets, error_us", [
-    (["plant_sim.sensor_latency_s=150e-6", "design.sensor_delay_s=100e-6"], 50.0),
-    (["plant_sim.sensor_latency_s=150e-6", "design.sensor_delay_s=200e-6"], -50.0),
+    (sensor_sets(150e-6, 100e-6), 50.0),
+    (sensor_sets(150e-6, 200e-6), -50.0),
     (["plant_sim.latency_s=500e-6", "design.delay_s=450e-6"], 50.0),
 ])
 def test_a_design_latency_50us_off_is_refused_with_the_latency_fault(tmp_path, sets, error_us):
@@ -151,8 +166,8 @@ def test_a_latency_error_inside_the_designs_uncertainty_runs_and_is_reported(tmp
     """150 µs truth, designed 100 ± 50 µs: inside the tolerated band (uncertainty + margin =
     90 µs) the loop runs DONE within 0.3 µm, and the report carries the estimate (≈ +50 µs,
     attributed to the command path) beside the true latencies the emulator ran with."""
-    rep = session(tmp_path, [DESIGN_MODEL, "plant_sim.sensor_latency_s=150e-6",
-                             "design.sensor_delay_s=100e-6", "design.delay_uncertainty_s=50e-6",
+    rep = session(tmp_path, [DESIGN_MODEL, *sensor_sets(150e-6, 100e-6),
+                             "design.delay_uncertainty_s=50e-6",
                              "safety.latency_error_limit_m=2e-6"])
     assert rep["final_state"] == "DONE" and rep["truth_rms_error_m"] <= 0.3e-6
     lat = rep["latency_us"]
@@ -177,7 +192,8 @@ def test_the_latency_error_estimate_is_exact_without_feedback(offset_s):
 
     from rtctl.runtime.controller import LQGController
 
-    cfg = load_config(None, ["design.sensor_delay_s=150e-6"])
+    # the controller on its own, fed samples of the time schedule's nominal
+    cfg = load_config(None, ["design.sensor_delay_s=150e-6", 'reference.sync="time"'])
     sched = design_schedule(cfg)
     ctrl = LQGController(sched, feedback=False)
     t = np.arange(sched.steps + 1) / sched.rate_hz

@@ -64,15 +64,17 @@ def test_sync_mode_stalls_played_through_and_stale_samples_not_fused(tmp_path):
 
 
 def test_without_lookahead_each_stall_holds_the_command(tmp_path, long_schedule):
-    """Today's behaviour: the same stalls with no look-ahead miss the goal."""
+    """Today's behaviour: the same stalls with no look-ahead miss the goal: each held command
+    leaves microns of error (~0.031 m/s for up to 2 ms), and a long one trips the supervisor
+    (innovation or latency) before the session ends."""
     res, report, _cycles = _run(tmp_path, long_schedule, STALLS, "actuator.lookahead_cycles=0",
                                 'plant_sim.truth="design-model"')
-    assert res.overruns == 10
-    assert report["truth_rms_error_m"] > GOAL_RMS_M
-    assert report["truth_max_error_m"] > 5e-6           # ~0.031 m/s for up to 2 ms
+    assert res.overruns >= 1 + 2 + 3
+    assert res.final_state == "FAULT" or report["truth_rms_error_m"] > GOAL_RMS_M
+    assert report["truth_max_error_m"] > 5e-6
 
 
-SHORT = ("reference.duration_s=0.06", "reference.ramp_s=0.02")
+SHORT = ("reference.duration_s=0.08", "reference.ramp_s=0.02")   # an orbit needs > 0.061 s
 
 
 def test_sync_mode_is_deterministic_and_its_age_fixed(tmp_path):
