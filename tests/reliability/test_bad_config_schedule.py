@@ -6,6 +6,7 @@ on the bus (a listener on the same virtual channel sees every frame the daemon s
 from __future__ import annotations
 
 import uuid
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -38,8 +39,11 @@ def files(tmp_path_factory) -> dict[str, Path]:
 
     put("empty.schedule", b"")
     put("truncated.schedule", raw[: len(raw) // 2])
+    # the archive's first array, of either layout (orbit_coeffs.npy under the default angle
+    # sync, u_star_A_per_m.npy under time)
+    first = zipfile.ZipFile(good).namelist()[0].encode()
     mid = bytearray(raw)
-    i = raw.index(b"u_star_A_per_m.npy") + 200         # inside the first array's data
+    i = raw.index(first) + 200                          # inside the first array's data
     mid[i] ^= 0x01
     put("altered.schedule", bytes(mid))
     cd = raw.index(b"PK\x01\x02")                       # first central-directory entry
@@ -49,9 +53,9 @@ def files(tmp_path_factory) -> dict[str, Path]:
     method = bytearray(raw)
     method[cd + 10] = 99                                # unknown compression method
     put("zip-method.schedule", bytes(method))
-    shape = raw.index(b"'shape': (", raw.index(b"x_star.npy")) + len(b"'shape': (")
+    shape = raw.index(b"'shape': (", raw.index(first)) + len(b"'shape': (")
     header = bytearray(raw)
-    header[raw.index(b",", shape) - 1] = ord("]")     # (101, 16) -> (10], 16): bad literal
+    header[raw.index(b",", shape) - 1] = ord("]")     # (1, 40, …) -> (], 40, …): bad literal
     put("npy-header.schedule", bytes(header))
     put("random.schedule", bytes(range(256)) * 8)
     other = d / "other-rate.schedule"
