@@ -18,6 +18,7 @@ from rtctl.learning import (
     LearningError,
     check_stability,
     controller_state_space,
+    design_angle_learning,
     design_learning,
     learner_from_config,
     loop_response,
@@ -31,13 +32,17 @@ BASE = ["reference.duration_s=0.3", "reference.ramp_s=0.03"]
 RTOL = 1e-8
 
 
-@pytest.fixture(scope="module", params=[0.0, 5e-4, 7e-4], ids=["no-delay", "delay-1",
-                                                                "delay-1.4"])
+@pytest.fixture(scope="module", params=[(0.0, "angle"), (5e-4, "angle"), (7e-4, "angle"),
+                                        (7e-4, "time")],
+                ids=["no-delay", "delay-1", "delay-1.4", "delay-1.4-time"])
 def sched(request):
     """Linear schedules (the learner reads only the model and the gains from them), without
-    and with a known command delay of one and of 1.4 samples (0.5 and 0.7 ms at 2 kHz)."""
-    return design_schedule(load_config(None, BASE + [f"design.delay_s={request.param}"]),
-                           "linear")
+    and with a known command delay of one and of 1.4 samples (0.5 and 0.7 ms at 2 kHz):
+    orbit schedules (the default reference.sync = "angle"), and one time schedule (the
+    per-lobe time learner's, its controller at time index j)."""
+    delay_s, sync = request.param
+    return design_schedule(load_config(None, BASE + [f"design.delay_s={delay_s}",
+                                                     f'reference.sync="{sync}"']), "linear")
 
 
 def quotient(sched, z: complex, gamma: float, j: int) -> complex:
@@ -99,17 +104,22 @@ def test_a_controller_pole_exactly_at_one_is_evaluated_at_one():
 def test_an_unstable_loop_is_refused_not_inverted(sched):
     with pytest.raises(LearningError, match=r"stable loop .* pole at \|z\|"):
         loop_response(sched, np.exp(1j * np.linspace(0, np.pi, 5)), 20.0, feedback=True, j=60)
-    cfg = load_config(None, BASE)
-    design = design_learning(cfg, sched)
+    # the layout's learner: per revolution on an orbit schedule, per lobe on a time one
+    orbit = sched.layout == "orbit"
+    cfg = load_config(None, BASE + [f'reference.sync="{"angle" if orbit else "time"}"'])
+    design = design_angle_learning(cfg, sched) if orbit else design_learning(cfg, sched)
     with pytest.raises(LearningError, match=r"plant gain -?[0-9.]+ × the model.s has") as exc:
         check_stability(design, sched, model_uncertainty=9.5)       # γ from −8.5 to 10.5
     assert exc.value.exit_code == 78
 
 
-def test_default_machining_at_0_6_s_designs_and_passes_the_check():
-    """Regression of the reported crash (LinAlgError at 0.6 s): the schedule's controller
-    has its integrator eigenvalue at exactly 1.0 there on the machine it was found on."""
-    cfg = load_config(None, ["reference.duration_s=0.6", "learning.enabled=true"])
+@pytest.mark.parametrize("sync", ["angle", "time"])     # the default; the crash's layout
+def test_default_machining_at_0_6_s_designs_and_passes_the_check(sync):
+    """Regression of the reported crash (LinAlgError at 0.6 s, found on a time schedule): the
+    schedule's controller has its integrator eigenvalue at exactly 1.0 there on the machine
+    it was found on."""
+    cfg = load_config(None, ["reference.duration_s=0.6", "learning.enabled=true",
+                             f'reference.sync="{sync}"'])
     sched = design_schedule(cfg, "linear")
     lr = learner_from_config(cfg, sched)
     assert np.all(np.isfinite(lr.design.learn)) and abs(lr.design.learn[0]) < 1e-3 * abs(
