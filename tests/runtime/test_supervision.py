@@ -26,7 +26,9 @@ from rtctl.runtime.loop import RECORD_ORDER, LatenessWindow
 from rtctl.runtime.safety import CycleInputs, Fault, Request, Supervisor
 from tests.reliability.lockstep import Lockstep, fault_events, limit_violations
 
-SHORT = ["reference.duration_s=0.03", "reference.ramp_s=0.01"]
+#: Short but long enough for the default angle-synchronous (orbit) schedule: the ramp-out
+#: must begin after the ramp-in and one revolution at the bottom of reference.rpm_band.
+SHORT = ["reference.duration_s=0.15", "reference.ramp_s=0.01"]
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +84,11 @@ def test_nonfinite_field_faults_through_the_supervisor_at_k_and_t(sched):
         ls.run_until(0.005)
         ls.request(Request.START)
         ls.run_until(0.008)
+        # into the ramp-in, a command well off zero (played by angle, the part waits for the
+        # index first: at rest, the ramp's decrease below would not show)
+        while abs(ls.loop.current_A) < 0.2 and ls.t_ns() < 50_000_000:
+            ls.step()
+        assert abs(ls.loop.current_A) >= 0.2
         ls.loop.ctrl.feedback_field = lambda j: math.nan
         ls.before_cycle = lambda s, t: s.clock.advance_to(t + 123_457)   # clock moves on
         k, t = ls.k, ls.t_ns()
@@ -167,15 +174,18 @@ def test_amp_tracking_needs_bad_samples_spanning_the_configured_cycles():
 def test_no_amp_tracking_trip_when_the_amplifier_follows(sets, sched):
     """The default scenario, its ramps, the limits and the ramp-down after DONE, with a
     status every cycle (the strictest sampling): no FAULT, limits held. The LATENCY fault is
-    off: a zero-hold amplifier or a 2 kHz current loop is a timing error the design does not
-    model (−113 / +82 µs estimated, 4.4 / 1.5 µm RMS if run), which it refuses by default."""
+    off (its margin and its harm limit): a zero-hold amplifier or a 2 kHz current loop is a
+    timing error the design does not model (−113 / +82 µs estimated, 4.4 / 1.5 µm RMS if run),
+    which it refuses by default (in a 0.15 s part the estimate gets confident, by time or by
+    angle alike; a 0.03 s part ended before it did)."""
     cfg = load_config(sets=[*SHORT, "plant_sim.status_rate_hz=2000", *sets,
-                            "safety.latency_fault_margin_s=1.0"])
+                            "safety.latency_fault_margin_s=1.0",
+                            "safety.latency_error_limit_m=1.0"])
     ls = Lockstep(cfg, sched)
     try:
         ls.run_until(0.003)
         ls.request(Request.START)
-        ls.run_to_rest(0.1, tail_s=0.01)
+        ls.run_to_rest(0.25, tail_s=0.01)   # the part waits up to a revolution for the index
         assert ls.state == LoopState.DONE, [e["cause"] for e in ls.sink.event_array()]
         c = ls.sink.cycles()
         assert limit_violations(c, cfg) == 0 and np.max(np.abs(c["current_cmd_A"])) > 0.1
