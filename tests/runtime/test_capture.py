@@ -23,7 +23,8 @@ class Sink:
 
 
 def test_capture_then_play_back(tmp_path, capsys):
-    cfg = load_config(sets=["reference.duration_s=0.03", "reference.ramp_s=0.01"])
+    # 0.15 s: long enough for the default angle-synchronous (orbit) schedule
+    cfg = load_config(sets=["reference.duration_s=0.15", "reference.ramp_s=0.01"])
     sched = design_schedule(cfg)
     ch = uuid.uuid4().hex
     inner = can.Bus(interface="virtual", channel=ch)
@@ -41,10 +42,12 @@ def test_capture_then_play_back(tmp_path, capsys):
     cap.shutdown()
     emu_bus.shutdown()
     text = (tmp_path / "run.log").read_text().splitlines()
-    assert len(text) == frames >= 40 * 2 + 2             # tip in, command out; status at 100 Hz
+    angle = int(cfg.reference.by_angle)                  # + SpindleAngle in (the default)
+    assert len(text) == frames >= 40 * (2 + angle) + 2   # tip in, command out; status at 100 Hz
     assert text[0].startswith("(") and "#" in text[0]    # candump -L: (ts) iface id#data
     ids = {line.split()[2].split("#")[0] for line in text}
-    assert {"110", "120", "130"} <= {i.lstrip("0") or "0" for i in ids}
+    assert {"110", "120", "130", *(["112"] if angle else [])} <= {i.lstrip("0") or "0"
+                                                                  for i in ids}
     ch2 = uuid.uuid4().hex
     tx = can.Bus(interface="virtual", channel=ch2)
     rx = can.Bus(interface="virtual", channel=ch2)
