@@ -31,7 +31,7 @@ def test_angle_sync_with_learning_meets_the_goal_and_time_sync_does_not(tmp_path
     assert _settled(by_angle) <= 0.3e-6
     rpm = by_angle["spindle_rpm"]
     assert rpm["mean"] == pytest.approx(3000.0 * 1.007, rel=0.01)
-    timed = load_config(sets=["reference.duration_s=0.8", *SHOP_SPINDLE])
+    timed = load_config(sets=['reference.sync="time"', "reference.duration_s=0.8", *SHOP_SPINDLE])
     by_time = simulate(timed, "nonlinear-lqg", tmp_path)
     assert _settled(by_time) >= 10 * _settled(by_angle)
 

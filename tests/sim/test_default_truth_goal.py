@@ -41,7 +41,8 @@ def test_a_design_that_starts_demagnetized_misses_the_paper_state():
     """What the design's initial state is worth: the schedule alone (open loop) on a short
     profile, designed from the paper's state and from the demagnetized one, played into the
     same default truth."""
-    short = ["reference.duration_s=0.06", "reference.ramp_s=0.02"]
+    short = ["reference.duration_s=0.06", "reference.ramp_s=0.02",
+             'reference.sync="time"']                 # played as the time series u*(t)
     err = {}
     for kind in ("paper", "demagnetized"):
         cfg = load_config(None, [*short, f"design.initial_state={kind}"])

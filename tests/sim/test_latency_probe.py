@@ -23,8 +23,10 @@ from rtctl.sim.run import simulate
                                                  (4500.0, 1, 3000.0)])
 @pytest.mark.parametrize("tau_s", [0.0, 37.3e-6, 230e-6, 1.07e-3])
 def test_the_fit_finds_a_shift_of_the_reference(rpm, lobes, rate_hz, tau_s):
+    # the fit against the time reference r(t - tau) (3 kHz on classic CAN has no room for
+    # the SpindleAngle frame an angle-synchronous session adds)
     cfg = load_config(sets=[f"reference.rpm={rpm}", f"reference.lobes={lobes}",
-                            f"loop.rate_hz={rate_hz}"])
+                            f"loop.rate_hz={rate_hz}", 'reference.sync="time"'])
     pcfg = probe_config(cfg)
     lo, hi = periodic_window_s(pcfg.reference)
     t = np.arange(int(lo * rate_hz) + 1, int(hi * rate_hz)) / rate_hz
