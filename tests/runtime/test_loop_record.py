@@ -15,7 +15,10 @@ from tests.reliability.lockstep import Lockstep
 
 
 def test_record_fields_follow_the_control_law_and_the_posterior_estimate():
+    # sync = "time" pinned: the record is checked against the time schedule's r_j, u*_{j+1}
+    # and the controller's x*_j lists, indexed by the schedule index j
     cfg = load_config(sets=["reference.duration_s=0.03", "reference.ramp_s=0.01",
+                            "reference.sync=time",
                             "plant_sim.sensor_noise_m=2e-8", "plant_sim.seed=5"])
     sched = design_schedule(cfg)
     ls = Lockstep(cfg, sched)
@@ -60,7 +63,9 @@ def test_one_product_gives_the_regulator_on_the_total_force():
 
     rng = np.random.default_rng(11)
     for sets in ([], ["design.delay_s=0.0005"]):
-        cfg = load_config(sets=["reference.duration_s=0.02", "reference.ramp_s=0.005", *sets])
+        # sync = "time" pinned: the time controller (LQGController) on a time schedule's lists
+        cfg = load_config(sets=["reference.duration_s=0.02", "reference.ramp_s=0.005",
+                                "reference.sync=time", *sets])
         ctrl = LQGController(design_schedule(cfg))
         assert ctrl.disturbance and ctrl.command_slots == (2 if sets else 1)
         for _ in range(20):
@@ -79,7 +84,8 @@ def test_one_product_gives_the_regulator_on_the_total_force():
 def test_command_is_sent_before_the_time_update_and_the_record():
     """Sensor-to-command path: the frame goes out right after the feedback and limits; the
     estimator's predict step (for the next cycle) and the record follow it."""
-    cfg = load_config(sets=["reference.duration_s=0.02", "reference.ramp_s=0.005"])
+    # 0.15 s: long enough for the default angle-synchronous (orbit) schedule
+    cfg = load_config(sets=["reference.duration_s=0.15", "reference.ramp_s=0.005"])
     ls = Lockstep(cfg, design_schedule(cfg))
     loop, order = ls.loop, []
 
@@ -94,7 +100,8 @@ def test_command_is_sent_before_the_time_update_and_the_record():
     try:
         ls.run_until(0.005)
         ls.request(Request.START)
-        ls.step()
+        ls.run_until(0.025)         # past the first index (20 ms): the part is being cut
+        assert loop.angle is None or loop.angle.phi > 0
         for obj, name in ((loop.busio, "read"), (loop.ctrl, "correct"),
                           (loop.busio, "send_command"), (loop.ctrl, "predict"),
                           (loop, "_record")):
