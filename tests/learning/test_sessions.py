@@ -63,11 +63,21 @@ def test_cli_learning_at_0_6_s_ends_done(tmp_path):
     assert Path(report["learning_table"]).is_file()
 
 
-@pytest.mark.parametrize(("args", "key"), [
-    (["--duration", "0.2", "--set", "reference.rpm=2857"], "reference.rpm"),
-    (["--duration", "0.2", "--set", "reference.ramp_s=0.095"], "reference.duration_s"),
-], ids=["period-not-whole", "no-whole-period-in-window"])
-def test_cli_refuses_what_learning_cannot_do_with_exit_78(tmp_path, args, key):
+#: The per-lobe time learner's refusals (its period a whole number of samples, one whole
+#: period in the window between the ramps) are of a time schedule: reference.sync pinned.
+TIME = ["--set", 'reference.sync="time"']
+
+
+@pytest.mark.parametrize(("args", "key", "words"), [
+    (["--duration", "0.2", "--set", "reference.rpm=2857", *TIME], "reference.rpm",
+     "learning needs"),
+    (["--duration", "0.2", "--set", "reference.ramp_s=0.095", *TIME], "reference.duration_s",
+     "learning needs"),
+    # the default angle sync's per-revolution learner: 6.67 cycles a revolution
+    (["--duration", "0.2", "--set", "reference.rpm=18000", "--set", "reference.lobes=1",
+      "--set", "reference.stroke_m=5e-5"], "loop.rate_hz", "learning per revolution needs"),
+], ids=["period-not-whole", "no-whole-period-in-window", "angle-too-few-cycles-a-revolution"])
+def test_cli_refuses_what_learning_cannot_do_with_exit_78(tmp_path, args, key, words):
     p = _cli(args + ["--controller", "linear-lqg", "--set", "learning.enabled=true"], tmp_path)
     assert p.returncode == 78 and "Traceback" not in p.stderr
-    assert key in p.stderr and "learning needs" in p.stderr
+    assert key in p.stderr and words in p.stderr
