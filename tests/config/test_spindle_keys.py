@@ -40,7 +40,9 @@ def test_the_classic_angle_frame_counts_in_the_bus_load():
     """2 kHz classic carries the SpindleAngle frame (80 %); 3 kHz does not fit by angle,
     though it fits by time (85 %)."""
     load_config(sets=['reference.sync="angle"', "loop.rate_hz=2000"])
-    load_config(sets=["loop.rate_hz=3000"])
+    load_config(sets=['reference.sync="time"', "loop.rate_hz=3000"])   # by time: no angle frame
+    with pytest.raises(ConfigError, match="SpindleAngle"):
+        load_config(sets=["loop.rate_hz=3000"])                         # the default: by angle
     with pytest.raises(ConfigError, match="SpindleAngle"):
         load_config(sets=['reference.sync="angle"', "loop.rate_hz=3000"])
     load_config(sets=['reference.sync="angle"', "loop.rate_hz=3000", "can.fd=true"])

@@ -16,10 +16,13 @@ def test_sync_frame_counts_in_the_bus_load():
     sync = LoadCase("x", 2000.0, False, 8, 1e6, 1e6, sync=True)
     assert bus_load(sync) - bus_load(free) == pytest.approx(2000.0 * frame_time_s(4, False, 1e6,
                                                                                    1e6))
-    load_config(None, [*SYNC])                                # 2 kHz classic: ~76 %, fits
+    # by time (pinned): the Sync frame alone on top of the two data frames; by angle the
+    # classic SpindleAngle frame counts too (tests/config/test_spindle_keys.py)
+    time = ['reference.sync="time"']
+    load_config(None, [*SYNC, *time])                         # 2 kHz classic: ~76 %, fits
     with pytest.raises(ConfigError, match="and a Sync"):
-        load_config(None, [*SYNC, "loop.rate_hz=3000"])       # fits only without SYNC
-    load_config(None, ["loop.rate_hz=3000"])
+        load_config(None, [*SYNC, *time, "loop.rate_hz=3000"])    # fits only without SYNC
+    load_config(None, [*time, "loop.rate_hz=3000"])
 
 
 def test_lookahead_limited_by_the_frame():
