@@ -10,7 +10,6 @@ from plant_sim.params import truth_parameters
 from plant_sim.plant import AmpCommand, TruthPlant
 from rtctl.config import load_config
 from rtctl.sim.run import simulate
-from tests.plant_sim.conftest import SHORT
 
 
 @pytest.mark.parametrize("rate_hz, substeps", [(1500, 8), (2000, 7), (2500, 3)])
@@ -30,7 +29,9 @@ def test_node_times_are_whole_ns_within_the_period_and_the_physics_uses_h(rate_h
 
 
 def test_a_session_at_1500_hz_with_the_default_substeps_is_done(tmp_path):
-    cfg = load_config(None, [*SHORT, "loop.rate_hz=1500"])
+    # 0.15 s: long enough for the default angle-synchronous (orbit) schedule
+    cfg = load_config(None, ["reference.duration_s=0.15", "reference.ramp_s=0.02",
+                             "loop.rate_hz=1500"])
     report = simulate(cfg, "nonlinear-lqg", tmp_path)
     assert report["final_state"] == "DONE", report
     assert report["truth_rms_error_m"] < 2e-6        # tracks (2 kHz default: 0.1 µm)
