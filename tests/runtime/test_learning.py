@@ -2,7 +2,10 @@
 check, companion file, and lockstep sessions (convergence under mismatch, no harm without).
 
 One short schedule (0.3 s, ramps 0.03 s: 12 revolutions of 40 samples, 24 lobes of N = 20) is
-designed once for the module; the plant's mismatch lives in plant_sim, so it is shared.
+designed once for the module; the plant's mismatch lives in plant_sim, so it is shared. It is
+a time schedule (reference.sync = "time" pinned): this module is the per-lobe time learner's
+(RepetitiveLearner, indexed by the schedule's sample); under the default angle sync the loop
+plays an orbit schedule with the per-revolution AngleLearner instead.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from rtctl.recording.record import LoopState
 from rtctl.sim.run import session_report
 from rtctl.sim.session import run_lockstep
 
-BASE = ["reference.duration_s=0.3", "reference.ramp_s=0.03"]
+BASE = ["reference.duration_s=0.3", "reference.ramp_s=0.03", "reference.sync=time"]
 #: The hard signs of the 10 % case: the truth has less gain (χ_m, M0 low) and a stiffer load
 #: (kL, cD high): the largest schedule error of the 16 sign choices (~11 µm open loop).
 HARD = ["plant_sim.mismatch.chi_m=0.9", "plant_sim.mismatch.M0=0.9",
