@@ -27,6 +27,8 @@ MISMATCH = ["plant_sim.mismatch.chi_m=0.9", "plant_sim.mismatch.M0=0.9",
 RTCTL = [sys.executable, "-c", "import sys; from rtctl.cli import main; sys.exit(main())"]
 
 
+# the default angle sync: the per-revolution learner, N = 50 bins a revolution in each (per
+# lobe by time: 25, 50, 50)
 @pytest.mark.parametrize(("controller", "sets"), [
     ("nonlinear-lqg", ["reference.duration_s=0.27", "loop.rate_hz=2500"]),          # N = 25
     ("nonlinear-lqg", ["reference.duration_s=0.41", "loop.rate_hz=1000",
