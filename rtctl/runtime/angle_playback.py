@@ -68,9 +68,10 @@ class AnglePlayback:
         self.sigma = math.nan
         self.row: list[float] = []
 
-    def sample(self, count: int, revolution: int, t_sample_ns: int) -> None:
-        """An encoder sample latched at t_sample_ns (loop clock)."""
-        self.tracker.sample(count, revolution, t_sample_ns)
+    def sample(self, count: int, revolution: int, t_sample_ns: int, map_ns: int = 0) -> None:
+        """An encoder sample latched at t_sample_ns on the sensor's timeline (t_sample_ns +
+        map_ns on the loop clock; `SpindleTracker.sample`)."""
+        self.tracker.sample(count, revolution, t_sample_ns, map_ns)
 
     @property
     def known(self) -> bool:

@@ -66,6 +66,7 @@ class BusInputs:
     sample_age_ns: float = math.nan      # age of the newest sample when read (ns)
     clock_offset_ns: float = math.nan    # free-running: sensor clock − loop clock (ns)
     clock_offset_sigma_ns: float = math.nan
+    sample_stamp_ns: float = math.nan    # free-running: its stamp unwrapped (OffsetFilter)
     encoder_count: int = -1              # spindle encoder latched with the newest sample
     spindle_revolution: int = 0          # its revolution counter (modulo the wire's wrap)
     angle_fresh: bool = False            # the newest sample's angle arrived in this read
@@ -216,6 +217,7 @@ class BusIO:
         off = self.offset
         inp.sample_age_ns = float(off.update(t_ns, raws[self._stamp_i]))
         inp.clock_offset_ns = float(off.offset_ns)
+        inp.sample_stamp_ns = float(off.stamp_ns)
         inp.clock_offset_sigma_ns = off.sigma_ns
 
     def send_sync(self, k: int, t_ns: int) -> None:

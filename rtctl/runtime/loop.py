@@ -261,6 +261,7 @@ class ControlLoop:
         self._age_ns = _NAN                        # age of the newest sample when read
         self._lat = _NAN2                          # (δ̂, σ) of the latency-error estimate
         self._age_t_ns = 0
+        self._stamp_ns = _NAN                      # its stamp, unwrapped (free-running)
         self.stalls = parse_stalls(cfg.loop.stalls, cfg.loop.rate_hz)
         self._stall_left = 0
         self._stall_skipped = 0
@@ -311,8 +312,10 @@ class ControlLoop:
         fresh = inp.position_fresh
         angle = self.angle
         if angle is not None and inp.angle_fresh:
-            angle.sample(inp.encoder_count, inp.spindle_revolution,
-                         self._age_t_ns - int(self._angle_age_ns()))
+            t_inst = self._age_t_ns - int(self._angle_age_ns())     # on the loop clock
+            s = self._stamp_ns          # the sensor's timeline (NaN in sync mode: the loop's)
+            s = t_inst if s != s else int(s)
+            angle.sample(inp.encoder_count, inp.spindle_revolution, s, t_inst - s)
         stale = fresh and self._age_ns > self.stale_age_ns     # NaN (unknown) is not stale
         usable = fresh and not stale            # the sensor watchdog counts usable samples
         self.since_sensor = 0 if usable else self.since_sensor + 1
@@ -417,6 +420,7 @@ class ControlLoop:
         inp = self.busio.read(t_ns, self.sup.pending)
         if inp.position_fresh:
             self._age_ns, self._age_t_ns = inp.sample_age_ns, t_ns
+            self._stamp_ns = inp.sample_stamp_ns
         return inp
 
     def _note_gap(self, k: int) -> None:
@@ -518,13 +522,16 @@ class ControlLoop:
         position older than that, not the angle). Sync mode: the SYNC's age, measured;
         free-running: the design's sensor latency less the conversion time, plus what the
         stamps show beyond their floor (the offset filter absorbs a constant latency,
-        `rtctl.runtime.timing`)."""
+        `rtctl.runtime.timing`). That excess is kept with its sign: the age is measured at the
+        cycle's deadline, and a late cycle reads samples that arrived after it (a negative
+        excess; clamping it at zero put those samples' instants up to the lateness late, and
+        a realtime session's speed estimate outside the band at start)."""
         age = self._age_ns
         if self.sync:
             known = age if math.isfinite(age) else self._sensor_delay_ns
             return known - self._conversion_ns
         extra = age - self.busio.age_floor_ns if math.isfinite(age) else 0.0
-        return self._sensor_delay_ns - self._conversion_ns + max(extra, 0.0)
+        return self._sensor_delay_ns - self._conversion_ns + extra
 
     def _enter(self, tr: Transition, k: int) -> None:
         if tr.to_state == LoopState.RUNNING:

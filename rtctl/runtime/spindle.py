@@ -15,6 +15,13 @@ extrapolated at that speed:
 
     θ̂(t) = θ_i + ω̂ (t − t_i),   t_i = the sample's instant (its read time less its age)
 
+The window holds each sample on the sensor's own timeline s_i (free-running: its stamp,
+unwrapped, `rtctl.runtime.timing.OffsetFilter.stamp_ns`; sync mode: the loop's instant), and
+t_i = s_i + m with m the newest sample's map to the loop clock: a re-estimate of the clocks'
+offset moves m, not the speed (on instants in the loop clock each offset step showed in ω̂ as
+a speed error: 2.4 % on the first 16 samples of a realtime session at 600 rpm, outside the
+band).
+
 The part's angle φ (what an angle-synchronous schedule is indexed by) counts from the first
 index at or after the start of the schedule: φ = θ̂ − θ_0, θ_0 = 2π ⌈θ_start / 2π⌉; before
 that index φ < 0 and the schedule holds its first row (the rest state).
@@ -33,7 +40,8 @@ SPEED_WINDOW = 16
 class SpindleTracker:
     """Unwrapped spindle angle and speed from (count, revolution, instant) samples."""
 
-    __slots__ = ("counts", "wrap", "_rev", "_last_n", "_theta", "_t_ns", "_win", "omega")
+    __slots__ = ("counts", "wrap", "_rev", "_last_n", "_theta", "_t_ns", "_map_ns", "_win",
+                 "omega")
 
     def __init__(self, counts_per_rev: int, revolution_wrap: int) -> None:
         self.counts = int(counts_per_rev)
@@ -45,6 +53,7 @@ class SpindleTracker:
         self._last_n = -1
         self._theta = math.nan
         self._t_ns = 0
+        self._map_ns = 0
         self._win: deque = deque(maxlen=SPEED_WINDOW)
         self.omega = math.nan          # rad/s, NaN until two samples
 
@@ -53,11 +62,13 @@ class SpindleTracker:
         """True once the angle and the speed are estimated."""
         return not math.isnan(self.omega)
 
-    def sample(self, count: int, revolution: int, t_sample_ns: int) -> float:
-        """One encoder sample latched at t_sample_ns (loop clock); returns θ (rad)."""
+    def sample(self, count: int, revolution: int, t_sample_ns: int, map_ns: int = 0) -> float:
+        """One encoder sample latched at t_sample_ns on the sensor's timeline, t_sample_ns +
+        map_ns on the loop clock; returns θ (rad)."""
         win = self._win
         if win and t_sample_ns <= win[-1][0]:
             return self._theta                       # the same sample again
+        self._map_ns = map_ns
         w = self.wrap
         if self._last_n < 0:
             self._rev = 0
@@ -77,7 +88,7 @@ class SpindleTracker:
 
     def angle_at(self, t_ns: int) -> float:
         """θ̂(t) (rad): the last sample's angle extrapolated at the estimated speed."""
-        return self._theta + self.omega * (t_ns - self._t_ns) * 1e-9
+        return self._theta + self.omega * (t_ns - self._map_ns - self._t_ns) * 1e-9
 
 
 def first_index_at_or_after(theta_rad: float) -> float:

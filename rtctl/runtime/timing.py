@@ -51,7 +51,7 @@ class OffsetFilter:
     unwrapped, the EWMA of the squared residual and the sample count."""
 
     __slots__ = ("wrap_ns", "floor_ns", "conversion_ns", "_n", "_lam", "_var", "_prev",
-                 "_du", "_mins")
+                 "_du", "_mins", "stamp_ns")
 
     def __init__(self, wrap_us: int, floor_ns: int, conversion_ns: int) -> None:
         self.wrap_ns = int(wrap_us) * 1000
@@ -63,6 +63,9 @@ class OffsetFilter:
         self._prev = 0
         self._du = 0
         self._mins: deque = deque()
+        #: the last sample's stamp, unwrapped (ns; t_read − the unwrapped apparent delay): a
+        #: timeline of the sensor's clock that no offset re-estimate moves
+        self.stamp_ns = 0
 
     def _wrap(self, x: int) -> int:
         """x modulo the stamp wrap, as the representative in [−wrap/2, wrap/2)."""
@@ -81,6 +84,7 @@ class OffsetFilter:
         else:
             du = self._du + (d - self._prev + half) % w - half
         self._prev, self._du = d, du
+        self.stamp_ns = t_read_ns - du
         mins = self._mins
         while mins and mins[-1][1] >= du:
             mins.pop()

@@ -20,7 +20,8 @@ from rtctl.protocol import (
     to_can_message,
 )
 
-SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01"]
+#: the feeder is a sensor without an encoder: the schedule is played by time
+SETS = ["reference.duration_s=0.05", "reference.ramp_s=0.01", 'reference.sync="time"']
 #: settings outside the model hash: a slow feeder thread is enough to arm the daemon
 LENIENT = ["safety.sensor_timeout_cycles=100000", "safety.heartbeat_timeout_s=5",
            "safety.innovation_limit_m=1.0", "safety.latency_fault_margin_s=1.0",
