@@ -71,3 +71,28 @@ def test_nothing_known_before_two_samples():
     assert not tr.known
     tr.sample(1800, 0, 500_000)
     assert tr.known and tr.omega > 0
+
+
+@pytest.mark.parametrize("rpm", [600.0, 3000.0, 6000.0])
+def test_offset_re_estimates_move_the_extrapolation_not_the_speed(rpm):
+    """Samples on the sensor's timeline (their stamps) with a map to the loop clock that steps
+    by up to ±150 µs, as a free-running offset filter's re-estimates do: the speed stays that
+    of the encoder counts over the stamps (within the encoder's quantum), and the angle at a
+    loop instant t is extrapolated from the newest sample's loop instant (stamp + its map)."""
+    counts, wrap, period_ns = 65536, 16, 500_000
+    omega = TWO_PI * rpm / 60.0
+    rng = np.random.default_rng(5)
+    stamps = np.arange(64) * period_ns + 7_000_000
+    theta = omega * stamps * 1e-9
+    count, rev = _encoder(theta, counts, wrap)
+    maps = np.cumsum(rng.choice([0, 0, 0, 150_000, -150_000], size=stamps.size))
+    tr = SpindleTracker(counts, wrap)
+    for c, n, s, m in zip(count.tolist(), rev.tolist(), stamps.tolist(), maps.tolist(),
+                          strict=True):
+        tr.sample(c, n, s, m)
+        if tr.known:
+            span_s = (len(tr._win) - 1) * period_ns * 1e-9
+            assert abs(tr.omega - omega) <= 2 * TWO_PI / counts / span_s + 1e-9 * omega
+    t_loop = int(stamps[-1] + maps[-1] + 300_000)
+    expect = TWO_PI * (np.floor(theta[-1] / TWO_PI) + count[-1] / counts) + omega * 300e-6
+    assert tr.angle_at(t_loop) == pytest.approx(expect, abs=4 * TWO_PI / counts)
