@@ -8,8 +8,9 @@ series goes out in one ``send_columns`` call, never per sample, so a 10-minute 2
 Entities (units in the first path component, errors are position − reference):
 
 * ``position_um/{reference,measured,estimate}`` (controller), ``position_um/true_tip`` (truth)
-* ``error_um/measured`` (controller), ``error_um/true`` (truth against r(t − t_start), over the
-  schedule window; needs the controller log's start time and the configuration)
+* ``error_um/measured`` (controller), ``error_um/true`` (the part's surface error the report
+  judges: the cutting edge less the runout against r at the true angle, or r(t − t_start) by
+  time, over the schedule window; needs the controller log's start time and the configuration)
 * ``field_A_per_m/{command,u_star,feedback}`` (controller), ``field_A_per_m/true`` (truth)
 * ``current_A/command`` (controller), ``current_A/amplifier`` (truth)
 * ``timing_us/{lateness,compute}`` (controller)
@@ -32,8 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rtctl.analysis.metrics import log_config, running_window_ns
-from rtctl.design.reference import reference_m
+from rtctl.analysis.metrics import judged, log_config, on_controller_clock, running_window_ns
 from rtctl.logtools.report import fault_onsets
 from rtctl.logtools.source import LoadedLog
 from rtctl.recording.live import (
@@ -126,14 +126,15 @@ def _loop_points(entity: str, t_ns, x, y, x_name: str, y_name: str, y_unit: floa
 
 
 def _true_error(truth: np.ndarray, log: LoadedLog) -> Series | None:
+    """The part's surface error the report judges (`rtctl.analysis.metrics.judged`: the
+    cutting edge less the runout against r at the true angle under angle sync, on the
+    controller's clock), so the plot and `rtctl inspect` show the same figure."""
     cfg = log_config(log.meta)
     window = running_window_ns(log.cycles) if log.cycles.size else None
     if cfg is None or window is None:
         return None
-    t0, t1 = window
-    sel = truth[(truth["t_ns"] >= t0) & (truth["t_ns"] <= t1)]
-    r = reference_m(cfg.reference, (sel["t_ns"] - t0) * 1e-9)
-    return Series("error_um/true", sel["t_ns"], (sel["tip_m"] - r) * 1e6)
+    j = judged(on_controller_clock(truth, log.cycles, cfg), window, cfg)
+    return Series("error_um/true", j.records["t_ns"], j.error_m * 1e6)
 
 
 def _events(log: LoadedLog, truth: np.ndarray) -> tuple[np.ndarray, list[str], list[str]]:

@@ -10,7 +10,6 @@ import pytest
 
 from plant_sim.node import Emulator, protocol_from_config
 from rtctl.config import Config, load_config
-from rtctl.design.pipeline import design_schedule
 from rtctl.protocol import (
     AmplifierMode,
     FrameDecoder,
@@ -28,12 +27,6 @@ _channels = itertools.count()
 
 def short_config(*sets: str) -> Config:
     return load_config(None, [*SHORT, *sets])
-
-
-@pytest.fixture(scope="session")
-def short_schedule():
-    """The nonlinear schedule of the short scenario (designed once per test session)."""
-    return design_schedule(short_config())
 
 
 class Rig:
