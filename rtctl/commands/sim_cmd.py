@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 from pathlib import Path
 
 from rtctl.config import CONTROLLERS
@@ -78,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--rerun: {e}", EX_USAGE) from None
     set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
+    note = conversion_note(cfg)
+    if note:
+        print(f"rtctl sim: note: {note}", file=sys.stderr)
     compare = COMPARE_ANGLE if cfg.reference.by_angle else COMPARE
     names = compare if args.compare else (args.controller,)
     reports = {}
@@ -107,6 +112,21 @@ def run(args: argparse.Namespace) -> int:
     else:
         print_report(reports[names[0]])
     return 0
+
+
+def conversion_note(cfg) -> str:
+    """What to say when the emulator's sensor latency (a conversion time: its encoder is
+    latched at the sample's stamp) is not declared in can.sensor_conversion_s while the part
+    is played by angle: the loop then extrapolates the angle over time it did not age."""
+    lat, conv = cfg.plant_sim.sensor_latency_s, cfg.can.sensor_conversion_s
+    if not cfg.reference.by_angle or lat <= conv + 1e-9:
+        return ""
+    err_rad = (lat - conv) * 2 * math.pi * cfg.reference.rpm / 60.0
+    return (f"plant_sim.sensor_latency_s = {lat:g} s is the emulated sensor's conversion time "
+            f"(its encoder is latched at the sample's stamp) but can.sensor_conversion_s = "
+            f"{conv:g} s: the loop extrapolates the spindle angle over {(lat - conv) * 1e6:.0f} "
+            f"us it did not age ({err_rad * 1e3:.1f} mrad of the part); set "
+            f"can.sensor_conversion_s = {lat:g} to model the sensor as emulated")
 
 
 def _um(v) -> str:
