@@ -77,6 +77,9 @@ class Row:
     reaction: str = ""
     recovery: str = ""
     tracking_tol_m: float = 0.0         # absorbed while RUNNING: max |tip − clean tip|
+    #: absorbed while RUNNING by following it (None: judged against the clean tip instead):
+    #: max |measured − reference| the loop sees after the injection
+    follow_tol_m: float | None = None
     value: float | None = None          # a value fault's value (spindle_step's relative step)
 
     @property
@@ -238,11 +241,19 @@ ROWS: tuple[Row, ...] = (
         "the innovation's latency estimate, less 3σ, leaves design.delay_uncertainty_s + "
         "latency_fault_margin_s)",
         recovery="clear → IDLE → ARMED (the design must be corrected: a restart faults again)"),
-    Row("spindle_step", "the spindle's speed steps by +1 % (a schedule played by time: no "
-        "encoder to see it; by angle it is followed, tests/sim/test_angle_sync.py)",
+    Row("spindle_step", "the spindle's speed steps by +1 % (inside reference.rpm_band; the "
+        "schedule is played by the encoder's angle)",
         "spindle_step", value=0.01, armed=Outcome(), running=Outcome(),
-        reaction="the tip is not affected (the part is: judged at the true angle)",
-        recovery=NONE_NEEDED),
+        reaction="followed: the loop reads the schedule at the new speed's angle (the tip "
+        "moves with the part, not with the clean run; the part is judged at the true angle, "
+        "tests/sim/test_angle_sync.py)", recovery=NONE_NEEDED, follow_tol_m=0.3e-6),
+    Row("spindle out of band", "the spindle's speed steps by +5 % (outside reference.rpm_band "
+        "= 2 %)", "spindle_step", value=0.05, armed=Outcome(),
+        running=Outcome(Fault.SPINDLE),
+        bound=Bound("the speed window (16 samples) + 1 cycle",
+                    lambda c: 17 / c.loop.rate_hz),
+        reaction=FAULT_REACTION + " (RUNNING only: ARMED does not need the spindle)",
+        recovery="clear → IDLE; starts again inside the band"),
     Row("recorder lost", "the recorder stops (alive() false)", hook="recorder_dead",
         armed=Outcome(Fault.RECORDER_LOST), running=Outcome(Fault.RECORDER_LOST),
         bound=Bound("1/20 s (alive() polled at 20 Hz)", lambda c: 1 / 20),

@@ -16,7 +16,7 @@ from plant_sim.amplifier import FAULT_BITS
 from rtctl.config import FAULT_KINDS, load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.protocol import REJECT_KINDS
-from rtctl.recording.record import LoopState
+from rtctl.recording.record import FLAG_SENSOR_FRESH, LoopState
 from rtctl.runtime.safety import Fault, Request
 from tests.reliability.fault_table import (
     BASE_SETS,
@@ -173,6 +173,12 @@ def _check_absorbed(row: Row, phase: str, ls, c, ev, clean_tip) -> None:
         assert ls.state == LoopState.ARMED and np.all(c["current_cmd_A"] == 0.0)
         return
     assert ls.state == LoopState.DONE and ev[-1]["cause"] == b"schedule complete"
+    if row.follow_tol_m is not None:
+        run = c[(c["state"] == LoopState.RUNNING) & (c["t_ns"] * 1e-9 >= T_RUNNING_S)
+                & ((c["flags"] & FLAG_SENSOR_FRESH) != 0)]
+        e = np.abs(run["position_meas_m"] - run["position_ref_m"])
+        assert run.size > 0 and float(np.max(e)) <= row.follow_tol_m, float(np.max(e))
+        return
     tip = np.array(ls.truth.tip_m)
     n = min(tip.size, clean_tip.size)
     dev = float(np.max(np.abs(tip[:n] - clean_tip[:n])))
@@ -195,9 +201,7 @@ def test_fault_matrix(row: Row, phase: str, sched, clean_tip):
 def test_every_fault_kind_and_bit_is_in_the_matrix():
     assert {r.kind for r in ROWS if r.kind} == set(FAULT_KINDS)
     bits = {o.fault for r in ROWS for o in (r.armed, r.running) if o is not None and o.fault}
-    # SPINDLE needs an angle-synchronous (orbit) schedule, which this matrix's shared time
-    # schedule is not: tests/sim/test_angle_sync.py::test_a_spindle_outside_the_band_is_a_fault
-    assert bits == {int(f) for f in Fault} - {int(Fault.SPINDLE)}
+    assert bits == {int(f) for f in Fault}
     for r in ROWS:        # a fault outcome needs a bound; both phases are decided or "—"
         for o in (r.armed, r.running):
             assert o is None or not o.fault or r.bound is not None, r.name

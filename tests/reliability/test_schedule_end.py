@@ -15,15 +15,18 @@ from rtctl.runtime.safety import Request
 from tests.reliability.fault_table import BASE_SETS, START_S
 from tests.reliability.lockstep import Lockstep, limit_violations
 
+#: the index past the end of a time schedule (an orbit schedule ends by angle, not by index)
+SETS = (*BASE_SETS, 'reference.sync="time"')
+
 
 @pytest.fixture(scope="module")
 def sched():
-    return design_schedule(load_config(sets=list(BASE_SETS)))
+    return design_schedule(load_config(sets=list(SETS)))
 
 
 @pytest.mark.parametrize("before_end, stall", [(1, 2), (1, 5), (0, 3), (3, 4)])
 def test_stall_across_the_end_of_the_schedule(sched, before_end, stall):
-    cfg = load_config(sets=list(BASE_SETS))
+    cfg = load_config(sets=list(SETS))
     with Lockstep(cfg, sched) as ls:
         ls.run_until(START_S)
         ls.request(Request.START)
