@@ -8,6 +8,48 @@ os.environ.setdefault("RERUN_ANALYTICS", "0")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+def _memoize_designs() -> dict:
+    """Many tests design the same configuration (the default above all); a design is a
+    deterministic function of the configuration and the kind, so the suite designs each
+    (full configuration, kind) once and hands every caller its own deep copy (a test may
+    damage its schedule). Calls with a progress callback, and every subprocess, design anew.
+    Bound here, before any test module imports `design_schedule`."""
+    import copy
+    import sys
+
+    import rtctl.design.pipeline as pipeline
+    from rtctl.config import config_to_toml
+
+    original = pipeline.design_schedule
+    memo: dict = {"designed": 0, "reused": 0}
+    done: dict = {}
+
+    def design_schedule(cfg, kind="nonlinear", progress=None):
+        if progress is not None:
+            return original(cfg, kind, progress)
+        key = (config_to_toml(cfg), kind)
+        if key not in done:
+            done[key] = original(cfg, kind)
+            memo["designed"] += 1
+        else:
+            memo["reused"] += 1
+        return copy.deepcopy(done[key])
+
+    design_schedule.__doc__ = original.__doc__
+    for mod in list(sys.modules.values()):
+        if getattr(mod, "design_schedule", None) is original:
+            mod.design_schedule = design_schedule
+    return memo
+
+
+_DESIGNS = _memoize_designs()
+
+
+def pytest_terminal_summary(terminalreporter):
+    terminalreporter.write_line(f"designs: {_DESIGNS['designed']} computed, "
+                                f"{_DESIGNS['reused']} reused (tests/conftest.py)")
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _rerun_analytics_off(tmp_path_factory):
     """Point rerun, and every process the tests start, at a config with analytics disabled

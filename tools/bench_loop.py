@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import platform
 import sys
@@ -42,9 +43,12 @@ import numpy as np
 from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.host.realtime import apply_realtime_settings, restore_gc
+from rtctl.learning import learner_for
 from rtctl.protocol import (
+    SPINDLE_REVOLUTION_MODULUS,
     AmplifierState,
     build_amplifier_status,
+    build_spindle_angle,
     build_tip_position,
     ids_from_can_config,
     load_protocol,
@@ -70,32 +74,52 @@ class SyntheticBus(can.BusABC):
     move is not a new sample to the loop."""
 
     @classmethod
-    def for_config(cls, cfg, sched, cycles: int) -> SyntheticBus:
-        """The bus for `cfg` (IDs, classic/FD, rate, status rate) and its schedule's y*."""
+    def for_config(cls, cfg, sched, cycles: int, y_star=None) -> SyntheticBus:
+        """The bus for `cfg` (IDs, classic/FD, rate, status rate) and its schedule's y* (an
+        orbit schedule has none: pass the time schedule's). Under angle sync the samples carry
+        the encoder of a spindle at reference.rpm (FD: in TipPosition_FD; classic: a
+        SpindleAngle frame after each TipPosition)."""
         protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
-        return cls(protocol, sched.y_star_m, cfg.can.fd, int(round(1e9 / cfg.loop.rate_hz)),
-                   cycles, max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)))
+        ref = cfg.reference
+        spindle = ((ref.encoder_counts, ref.rpm, SPINDLE_REVOLUTION_MODULUS[bool(cfg.can.fd)])
+                   if ref.by_angle else None)
+        return cls(protocol, sched.y_star_m if y_star is None else y_star, cfg.can.fd,
+                   int(round(1e9 / cfg.loop.rate_hz)), cycles,
+                   max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)), spindle)
 
     def __init__(self, protocol, y_star, fd: bool, period_ns: int, cycles: int,
-                 status_every: int = 1):
+                 status_every: int = 1, spindle: tuple[int, float, int] | None = None):
         self.proto = protocol
         self.channel_info = "synthetic"
         self._frames: list[tuple[can.Message, ...]] = []
         tip_c = amp_c = 0
+        ang_c = 0
         for k in range(cycles + 2):
             nm, _ = quantize_position_nm(float(y_star[min(k, y_star.size - 1)]))
             t_us = k * period_ns // 1000
             st = t_us & 0xFFFFFFFF if fd else None
+            enc = {}
+            if spindle is not None:                 # the encoder latched at the sample
+                n_counts, rpm, wrap = spindle
+                turns = rpm / 60.0 * k * period_ns * 1e-9
+                enc = {"encoder_count": int((turns % 1.0) * n_counts),
+                       "spindle_revolution": int(turns) % wrap}
             tip = build_tip_position(protocol, nm, valid=True, counter=tip_c, sample_time_us=st,
-                                     sample_tag=0 if fd else t_us & 0xFFFF)
-            amp = build_amplifier_status(protocol, 0.0, state=AmplifierState.ENABLED,
-                                         fault_code=0, counter=amp_c)
+                                     sample_tag=0 if fd else t_us & 0xFFFF,
+                                     **(enc if fd else {}))
+            frames = [to_can_message(tip)]
+            if enc and not fd:
+                frames.append(to_can_message(build_spindle_angle(
+                    protocol, enc["encoder_count"], spindle_revolution=enc["spindle_revolution"],
+                    sample_tag=t_us & 0xFFFF, counter=ang_c)))
+                ang_c = next_counter(ang_c)
             tip_c = next_counter(tip_c)
             if k % status_every == 0:
+                amp = build_amplifier_status(protocol, 0.0, state=AmplifierState.ENABLED,
+                                             fault_code=0, counter=amp_c)
                 amp_c = next_counter(amp_c)
-                self._frames.append((to_can_message(tip), to_can_message(amp)))
-            else:
-                self._frames.append((to_can_message(tip),))
+                frames.append(to_can_message(amp))
+            self._frames.append(tuple(frames))
         self._next = 0
         self._pending: tuple = ()
         self._i = 0
@@ -301,13 +325,15 @@ def summarize(blocks: list[dict], bare: list[dict]) -> dict:
     return out
 
 
-def lockstep_compute(cfg, sched, cycles: int) -> dict:
+def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None) -> dict:
     """The same loop and synthetic bus stepped back to back under a simulated clock: compute
     per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees."""
     period = int(round(1e9 / cfg.loop.rate_hz))
     sink = CollectSink(NullSink(), cycles)
-    bus = SyntheticBus.for_config(cfg, sched, cycles + 10)
-    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True)
+    bus = SyntheticBus.for_config(cfg, sched, cycles + 10, y_star)
+    loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True,
+                       controller="nonlinear-lqg-learning" if learning else "nonlinear-lqg",
+                       learning=learning)
     for k in range(cycles):
         loop.cycle(k, k * period)
     bus.shutdown()
@@ -316,7 +342,45 @@ def lockstep_compute(cfg, sched, cycles: int) -> dict:
     io = bus.io_ns[: bus._sent]
     return {"cycles": int(sink.i), "running_fraction": float(run.mean()),
             "compute_p50_us": _p(comp[run], 50), "compute_p99_us": _p(comp[run], 99),
+            "compute_mean_us": float(np.mean(comp[run])) / 1e3 if run.any() else math.nan,
             "io_p50_us": _p(io, 50)}
+
+
+#: The warm-cycle variants of the angle path's table: (name, reference.sync, learning).
+ANGLE_VARIANTS = (("time", "time", False), ("angle", "angle", False),
+                  ("angle_learning", "angle", True))
+
+
+def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
+    """Warm cycles (`lockstep_compute`) by time, by angle and by angle with the
+    per-revolution learner, interleaved over `rounds`: per round the compute p50 and mean, and
+    what the angle path adds to the time path's warm cycle (the median over rounds)."""
+    runs = {}
+    for name, sync, learn in ANGLE_VARIANTS:
+        cfg = load_config(sets=[*sets, f'reference.sync="{sync}"',
+                                *(["learning.enabled=true"] if learn else [])])
+        sched = time_sched if sync == "time" else design_schedule(cfg)
+        learning = learner_for(cfg, sched, "nonlinear-lqg-learning") if learn else None
+        runs[name] = (cfg, sched, learning)
+    out = {name: {"p50_us": [], "mean_us": [], "running_fraction": []}
+           for name, _, _ in ANGLE_VARIANTS}
+    for r in range(rounds):
+        order = [v[0] for v in ANGLE_VARIANTS]
+        order = order[r % len(order):] + order[:r % len(order)]
+        for name in order:
+            cfg, sched, learning = runs[name]
+            if learning is not None:
+                learning = learner_for(cfg, sched, "nonlinear-lqg-learning")
+            w = lockstep_compute(cfg, sched, cycles, time_sched.y_star_m, learning)
+            out[name]["p50_us"].append(w["compute_p50_us"])
+            out[name]["mean_us"].append(w["compute_mean_us"])
+            out[name]["running_fraction"].append(w["running_fraction"])
+    for name in ("angle", "angle_learning"):
+        out[name]["added_p50_us"] = float(np.median(np.subtract(out[name]["p50_us"],
+                                                                out["time"]["p50_us"])))
+        out[name]["added_mean_us"] = float(np.median(np.subtract(out[name]["mean_us"],
+                                                                 out["time"]["mean_us"])))
+    return out
 
 
 def main(argv=None) -> int:
@@ -358,7 +422,7 @@ def main(argv=None) -> int:
                     "safety.amp_tracking_tolerance_A=100.0",   # the peer reports 0 A
                     "safety.latency_fault_margin_s=1.0",   # its replies: no rod, no latency
                     "safety.latency_error_limit_m=1.0"]
-            cfg = load_config(sets=sets)
+            cfg = load_config(sets=[*sets, 'reference.sync="time"'])
             sched = design_schedule(cfg)
             blocks = interleaved(cfg, sched, args.seconds, args.rounds, Path(tmp), rt)
             res = {name: summarize(blocks[name], blocks["bare"]) for name, _ in VARIANTS}
@@ -368,6 +432,7 @@ def main(argv=None) -> int:
             # within the schedule (its duration covers a block, not the whole run)
             warm_s = min(args.seconds, 0.9 * cfg.reference.duration_s)
             res["lockstep"] = lockstep_compute(cfg, sched, int(warm_s * rate))
+            res["angle_path"] = angle_path(sets, sched, int(warm_s * rate), args.rounds)
             results[f"{rate:.0f}"] = res
     print(render(results))
     if args.json:
@@ -422,6 +487,19 @@ def render(results) -> str:
         lines.append(f"| {rate} Hz | {w['cycles']} cycles, {w['running_fraction']:.0%} "
                      f"RUNNING | {w['compute_p50_us']:.1f} | {w['compute_p99_us']:.1f} | "
                      f"{w['io_p50_us']:.1f} |")
+    lines += ["", "| rate | warm cycle (lockstep, interleaved rounds) | compute p50 µs per round "
+              "| mean µs per round | RUNNING | added to the time path: p50 / mean µs (median) |",
+              "|---|---|---|---|---|---|"]
+    for rate in ("2000", "5000"):
+        a = results[rate]["angle_path"]
+        for name, _, _ in ANGLE_VARIANTS:
+            v = a[name]
+            added = (f"{v['added_p50_us']:.2f} / {v['added_mean_us']:.2f}"
+                     if "added_p50_us" in v else "–")
+            lines.append(f"| {rate} Hz | {name.replace('_', ' + ')} | "
+                         f"{', '.join(f'{x:.1f}' for x in v['p50_us'])} | "
+                         f"{', '.join(f'{x:.1f}' for x in v['mean_us'])} | "
+                         f"{min(v['running_fraction']):.0%} | {added} |")
     return "\n".join(lines)
 
 

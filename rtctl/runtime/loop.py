@@ -225,6 +225,8 @@ class ControlLoop:
         self.learning = learning
         self.block_on_full = block_on_full
         self.autostart = autostart
+        self._angle_wait = 0                        # ARMED cycles autostart waited for an angle
+        self._angle_wait_max = int(cfg.safety.sensor_timeout_cycles)
         self.limits = CurrentLimits(cfg.actuator.current_limit_A,
                                     cfg.actuator.slew_limit_A_per_s, self.period_ns * 1e-9)
         self.turns = cfg.actuator.turns_per_m
@@ -322,7 +324,13 @@ class ControlLoop:
         y = inp.position_m if usable else None
         x = self._inputs
         x.t_ns = t_ns
-        if self.autostart and sup.state == _ARMED:
+        # autostart waits for the angle an angle-synchronous part needs (a realtime
+        # session's first encoder samples may come cycles after ARMED: a start then was FAULT
+        # spindle at once), at most safety.sensor_timeout_cycles; the band is judged at START
+        if self.autostart and sup.state == _ARMED and angle is not None and not angle.known:
+            self._angle_wait += 1
+        if self.autostart and sup.state == _ARMED and (
+                angle is None or angle.known or self._angle_wait > self._angle_wait_max):
             sup.request(Request.START)
             self.autostart = False
         for tr in sup.requests(x):       # a start takes effect in this cycle

@@ -108,3 +108,31 @@ def test_a_ramp_out_threshold_on_an_index_is_played_and_judged_alike(tmp_path):
     cfg = load_config(sets=[ANGLE, "reference.duration_s=0.27"])
     r = simulate(cfg, "nonlinear-lqg", tmp_path)
     assert r["final_state"] == "DONE" and r["truth_rms_error_m"] <= 0.3e-6
+
+
+@pytest.mark.parametrize("late_samples", [5, 30])
+def test_autostart_waits_for_the_first_angles(tmp_path, monkeypatch, late_samples):
+    """The first encoder samples come after ARMED (a realtime session's may): autostart waits
+    for the angle instead of starting without one (which was FAULT spindle at once), and the
+    part runs DONE. With no angle for longer than safety.sensor_timeout_cycles it starts
+    anyway and faults spindle."""
+    from rtctl.runtime.busio import BusIO
+
+    real = BusIO._use_angle
+    seen = {"n": 0}
+
+    def late(self, inp, raws):
+        seen["n"] += 1
+        if seen["n"] > late_samples:
+            real(self, inp, raws)
+
+    monkeypatch.setattr(BusIO, "_use_angle", late)
+    cfg = load_config(sets=[ANGLE, "reference.duration_s=0.2", "safety.sensor_timeout_cycles=20"])
+    r = simulate(cfg, "nonlinear-lqg", tmp_path)
+    if late_samples < 20:
+        assert r["final_state"] == "DONE" and r["truth_rms_error_m"] <= 0.3e-6
+        start = next(t for t in r["transitions"] if t["to"] == "RUNNING")
+        assert start["t_s"] >= late_samples / cfg.loop.rate_hz
+    else:
+        assert r["final_state"] == "FAULT"
+        assert [f["kind"] for f in r["faults"]] == ["spindle"]
