@@ -12,8 +12,9 @@ def _memoize_designs() -> dict:
     """Many tests design the same configuration (the default above all); a design is a
     deterministic function of the configuration and the kind, so the suite designs each
     (full configuration, kind) once and hands every caller its own deep copy (a test may
-    damage its schedule). Calls with a progress callback, and every subprocess, design anew.
-    Bound here, before any test module imports `design_schedule`."""
+    damage its schedule). A progress callback sees the first design only (it is display);
+    every subprocess designs anew. Bound here, before any test module imports
+    `design_schedule`."""
     import copy
     import sys
 
@@ -25,11 +26,9 @@ def _memoize_designs() -> dict:
     done: dict = {}
 
     def design_schedule(cfg, kind="nonlinear", progress=None):
-        if progress is not None:
-            return original(cfg, kind, progress)
         key = (config_to_toml(cfg), kind)
         if key not in done:
-            done[key] = original(cfg, kind)
+            done[key] = original(cfg, kind, progress)
             memo["designed"] += 1
         else:
             memo["reused"] += 1
