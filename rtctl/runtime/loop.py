@@ -532,8 +532,9 @@ class ControlLoop:
         stamps show beyond their floor (the offset filter absorbs a constant latency,
         `rtctl.runtime.timing`). That excess is kept with its sign: the age is measured at the
         cycle's deadline, and a late cycle reads samples that arrived after it (a negative
-        excess; clamping it at zero put those samples' instants up to the lateness late, and
-        a realtime session's speed estimate outside the band at start)."""
+        excess; clamping it at zero put those samples' instants up to the lateness late).
+        The tracker's speed comes from the stamps (`SpindleTracker`); this age places the
+        newest sample on the loop clock for the extrapolation."""
         age = self._age_ns
         if self.sync:
             known = age if math.isfinite(age) else self._sensor_delay_ns
