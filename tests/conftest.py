@@ -66,6 +66,22 @@ def _rerun_analytics_off(tmp_path_factory):
             os.environ[key] = value
 
 
+#: Folders whose tests are computation only (no wall-clock bounds, no realtime processes):
+#: `tools/run.sh test` runs them on two workers and the rest after, alone on the machine.
+PURE_DIRS = ("baselines", "config", "design", "identify", "learning", "logtools", "model",
+             "protocol", "recording")
+
+
+def _mark_pure(items) -> None:
+    import pathlib
+
+    root = pathlib.Path(__file__).parent
+    for item in items:
+        rel = pathlib.Path(str(item.path)).resolve().relative_to(root)
+        if rel.parts[0] in PURE_DIRS and not item.get_closest_marker("realtime"):
+            item.add_marker(pytest.mark.pure)
+
+
 def pytest_collection_modifyitems(config, items):
     """Wall-clock tests (marker `realtime`) run processes against each other on a shared
     2-core VM: each gets up to two reruns (pytest-rerunfailures) for a timing miss only
@@ -74,6 +90,7 @@ def pytest_collection_modifyitems(config, items):
     test must carry the same filter: one without it is refused at collection."""
     from tests.timing import RERUN, TimingMiss
 
+    _mark_pure(items)
     if not config.pluginmanager.hasplugin("rerunfailures"):
         return
     for item in items:

@@ -19,7 +19,7 @@ fi
 # the imports of rtctl, plant_sim, tests and tools)
 extras="dev,sweep-dask"
 if ! python -c "import rtctl, filterpy, can, cantools, mcap, mcap_protobuf, lz4, rerun, control, \
-pytest, pytest_rerunfailures, can_remote, hypothesis, dask.distributed" 2>/dev/null \
+pytest, pytest_rerunfailures, xdist, can_remote, hypothesis, dask.distributed" 2>/dev/null \
    || [ pyproject.toml -nt "$venv/.installed" ]; then
     echo "installing rtctl and its dependencies ($extras) into $venv" >&2
     python -m pip install -q --upgrade pip
@@ -38,7 +38,11 @@ case "$job" in
         shift || true
         mkdir -p logs                   # the default log folder (only logs/.gitkeep is tracked)
         ruff check .
-        exec python -m pytest -q "$@"
+        if [ "$#" -gt 0 ]; then exec python -m pytest -q "$@"; fi
+        # the computation-only tests (marker `pure`, tests/conftest.py) on two workers, a
+        # file to a worker; then every other test (wall clock, realtime processes) alone
+        python -m pytest -q -p xdist -n 2 --dist loadfile -m pure
+        exec python -m pytest -q -m "not pure"
         ;;
     *)
         echo "usage: bash tools/run.sh main|test [args...]" >&2

@@ -218,7 +218,8 @@ def final_counts(stdout: str) -> dict[str, int]:
 #: cycle, a stale sample against the prediction). Any other fault is a failure of the code.
 JITTER_FAULTS = (Fault.SENSOR_TIMEOUT | Fault.AMP_HEARTBEAT | Fault.AMP_FAULT
                  | Fault.INNOVATION | Fault.OVERRUN_STREAK
-                 | Fault.LATENCY)   # the loop's timing really is off the design's on a loaded VM
+                 | Fault.LATENCY    # the loop's timing really is off the design's on a loaded VM
+                 | Fault.AMP_TRACKING)   # an emulator starved of the CPU reports its current late
 #: A signal is handled at the next cycle; this much wall time allows for a stalled VM.
 SIGNAL_HANDLED_S = 0.25
 

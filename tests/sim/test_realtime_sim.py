@@ -41,7 +41,10 @@ def check_outcome(r: dict, tmp_path, duration_s: float) -> str:
     assert r["mode"] == "realtime" and r["bus"]["kind"] in KINDS
     ran = any(t["to"] == "RUNNING" for t in r["transitions"])
     assert r["limit_violations"] == 0
-    assert (r["truth_rms_error_m"] is not None) == ran     # tracking judged while RUNNING
+    # tracking judged while the part is cut: by angle it begins at the first index after
+    # START, so a session that faults before it has no judged record
+    assert ran or r["truth_rms_error_m"] is None
+    assert r["final_state"] != "DONE" or r["truth_rms_error_m"] is not None
     assert r["missing_cycles"] == 0 and r["dropped_records"] == 0
     assert r["overruns"] >= 0                      # counted, never asserted to be zero
     emu = r["emulator"]                            # plant-sim serve's own account
