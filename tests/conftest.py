@@ -70,15 +70,24 @@ def _rerun_analytics_off(tmp_path_factory):
 #: `tools/run.sh test` runs them on two workers and the rest after, alone on the machine.
 PURE_DIRS = ("baselines", "config", "design", "identify", "learning", "logtools", "model",
              "protocol", "recording")
+#: ... and the lockstep sessions elsewhere (a simulated clock: no wall-clock bound)
+PURE_FILES = ("sim/test_lockstep_session.py", "sim/test_angle_sync.py",
+              "sim/test_latency_probe.py", "sim/test_default_truth_goal.py",
+              "runtime/test_controller_timing.py", "runtime/test_loop_stalls.py",
+              "runtime/test_lookahead_long.py", "runtime/test_learning.py")
 
 
 def _mark_pure(items) -> None:
     import pathlib
 
-    root = pathlib.Path(__file__).parent
+    root = pathlib.Path(__file__).resolve().parent
     for item in items:
-        rel = pathlib.Path(str(item.path)).resolve().relative_to(root)
-        if rel.parts[0] in PURE_DIRS and not item.get_closest_marker("realtime"):
+        path = pathlib.Path(str(item.path)).resolve()
+        if not path.is_relative_to(root):         # e.g. a pytester run's own test files
+            continue
+        rel = path.relative_to(root)
+        pure = rel.parts[0] in PURE_DIRS or rel.as_posix() in PURE_FILES
+        if pure and not item.get_closest_marker("realtime"):
             item.add_marker(pytest.mark.pure)
 
 
