@@ -221,7 +221,10 @@ class LQGController:
         """δ̂ moved 3σ towards zero (0 when that crosses zero, before
         LATENCY_MIN_MEMORY_SHARE of a full memory of fused samples, or without an estimate):
         the error the loop may act on."""
-        d, sigma = self.latency_error_s
+        return self.confident_latency_error_s(*self.latency_error_s)
+
+    def confident_latency_error_s(self, d: float, sigma: float) -> float:
+        """`latency_error_confident_s` of an estimate (δ̂, σ) already read this cycle."""
         if not self._n_lat >= self._lat_min_n or not math.isfinite(d):
             return 0.0
         mag = abs(d) - 3.0 * sigma

@@ -357,8 +357,8 @@ class ControlLoop:
             self._note_gap(k)
         x.innovation_m = innovation
         if running:
-            self._lat = ctrl.latency_error_s
-            x.latency_error_s = ctrl.latency_error_confident_s if ctrl.feedback else 0.0
+            self._lat = lat = ctrl.latency_error_s     # read once: recorded and supervised
+            x.latency_error_s = ctrl.confident_latency_error_s(*lat) if ctrl.feedback else 0.0
         else:
             self._lat = _NAN2
             x.latency_error_s = 0.0
