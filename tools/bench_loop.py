@@ -360,17 +360,15 @@ def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
         cfg = load_config(sets=[*sets, f'reference.sync="{sync}"',
                                 *(["learning.enabled=true"] if learn else [])])
         sched = time_sched if sync == "time" else design_schedule(cfg)
-        learning = learner_for(cfg, sched, "nonlinear-lqg-learning") if learn else None
-        runs[name] = (cfg, sched, learning)
+        runs[name] = (cfg, sched, learn)
     out = {name: {"p50_us": [], "mean_us": [], "running_fraction": []}
            for name, _, _ in ANGLE_VARIANTS}
     for r in range(rounds):
         order = [v[0] for v in ANGLE_VARIANTS]
         order = order[r % len(order):] + order[:r % len(order)]
         for name in order:
-            cfg, sched, learning = runs[name]
-            if learning is not None:
-                learning = learner_for(cfg, sched, "nonlinear-lqg-learning")
+            cfg, sched, learn = runs[name]          # a fresh learner every round
+            learning = learner_for(cfg, sched, "nonlinear-lqg-learning") if learn else None
             w = lockstep_compute(cfg, sched, cycles, time_sched.y_star_m, learning)
             out[name]["p50_us"].append(w["compute_p50_us"])
             out[name]["mean_us"].append(w["compute_mean_us"])
