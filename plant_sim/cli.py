@@ -38,6 +38,7 @@ from rtctl.host.cli import (
     set_crash_dir,
 )
 from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_IOERR, EX_UNAVAILABLE
+from rtctl.host.multicast_bus import open_python_can_bus
 from rtctl.host.netns import bus_options
 from rtctl.host.realtime import apply_realtime_settings, restore_gc
 
@@ -129,7 +130,7 @@ def open_bus(cfg: Config) -> can.BusABC:
     if c.fd:
         kwargs.update(fd=True, data_bitrate=c.data_bitrate)
     try:
-        return can.Bus(**kwargs, **bus_options(c.interface, c.channel))  # udp_multicast: netns
+        return open_python_can_bus(**kwargs, **bus_options(c.interface, c.channel))  # netns
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError,
             TypeError) as e:
         raise CommandError(f"cannot open CAN bus interface={c.interface!r} "

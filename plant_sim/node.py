@@ -396,9 +396,10 @@ class Emulator:
             receive(msg, t_ns)
         return n
 
-    def receive(self, msg: can.Message, t_ns: int) -> None:
+    def receive(self, msg: can.Message, t_ns: int, sample: bool = True) -> None:
         """Handle one received frame at node time t_ns (what `consume` does for each; the
-        event-driven sync-mode server calls it for the frame it waited for)."""
+        event-driven sync-mode server calls it for the frame it waited for). `sample` False:
+        a SYNC latches the command but takes no sample (it came after its period)."""
         checked = self.decoder.check(msg)
         if checked is None:
             return
@@ -412,7 +413,7 @@ class Emulator:
             self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:])
             stats.commands += 1
         elif kind == _SYNC and self.sync:
-            self._on_sync(t_ns, raws[2])
+            self._on_sync(t_ns, raws[2], sample)
         elif kind == _CONTROL:
             stats.control_frames += 1
         else:
@@ -430,8 +431,9 @@ class Emulator:
         latched): the period can be advanced at once."""
         return self._sync_seen
 
-    def _on_sync(self, t_ns: int, sync_counter: int) -> None:
-        """SYNC at t_ns: latch the command received since the last SYNC, sample, publish."""
+    def _on_sync(self, t_ns: int, sync_counter: int, sample: bool = True) -> None:
+        """SYNC at t_ns: latch the command received since the last SYNC, sample, publish
+        (`sample` False: latch only)."""
         self.stats.syncs += 1
         if self._sync_seen:                 # a second SYNC in one period: sample only
             self._sync_tag = sync_counter
@@ -440,7 +442,8 @@ class Emulator:
         self._latched, self._latched_la = self._pending, self._pending_la
         self._pending, self._pending_la = None, ()
         self._sync_tag = sync_counter
-        self.publish(t_ns)
+        if sample:
+            self.publish(t_ns)
 
     def _period_command(self) -> AmpCommand | None:
         """The command of the coming period: a new one if one arrived for it (free-running:

@@ -23,9 +23,9 @@ latches the command received after SYNC k−1 and advances the physics over [t_k
 once (it needs nothing else). Without a SYNC for 2.5 periods (the controller lost the CPU) it
 flywheels: the physics advances a period on its own clock and the amplifier plays its
 look-ahead. A SYNC whose counter jumps over periods not yet flywheeled advances them first; one
-that arrives after its period was already flywheeled is counted in `sync_late`: its sample is
-published and its command latched, and the physics does not advance again (the plant stays on
-the controller's timeline).
+that arrives after its period was already flywheeled is counted in `sync_late`: its command is
+latched, no sample is taken (the plant is already past that SYNC's instant) and the physics
+does not advance again (the plant stays on the controller's timeline).
 
 The truth log's encoding and file I/O are not in this process: `plant_sim.truth_writer` runs
 them in a child process fed through a shared-memory ring (the loop only copies each period
@@ -240,10 +240,12 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
                 t = _advance(emu, t, period, rep, truth, check_every, warn)
                 rep.flywheel_periods += 1
         if ahead:
-            # its period was flywheeled already: the sample (of the plant as it is now) and
-            # the command, but the physics does not advance again (that would put the plant a
-            # period ahead of the controller for good)
-            emu.receive(msg, t)
+            # its period was flywheeled already: the command is latched, but the physics does
+            # not advance again (that would put the plant a period ahead of the controller for
+            # good) and no sample goes out: the plant is already a period past this SYNC, and
+            # a sample of it under this SYNC's tag put the spindle's angle one period ahead of
+            # its instant (a 6.7 % speed step in the loop's window: FAULT spindle)
+            emu.receive(msg, t, sample=False)
             if counter is not None and emu.synced:
                 emu.unsync()
                 last_wall, last_counter, flywheeled = now, counter, ahead - 1

@@ -258,7 +258,8 @@ def log_check(log_dir: Path) -> dict:
 
 def final_line(out: str) -> dict:
     import re
-    m = re.search(r"(\d+) cycles, (\d+) overruns, (\d+) records written, (\d+) dropped", out)
+    m = re.search(r"(\d+) cycles, (\d+) overruns, (?:\d+ sends refused by the bus, )?"
+                  r"(?:\d+ late commands withheld, )?(\d+) records written, (\d+) dropped", out)
     if not m:
         return {}
     return dict(zip(("cycles", "overruns", "written", "dropped"), map(int, m.groups()),

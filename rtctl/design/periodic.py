@@ -598,6 +598,7 @@ class OrbitTable:
         self._n = n_th
         self._per_rad = n_th / TWO_PI
         self._z = [float(z) for z in np.asarray(section_z_m).reshape(-1)] or [0.0]
+        self._columns: dict[int, list] = {}
         self._n_sec = n_sec
         self.band = float(band)
         self._w = np.zeros(6)
@@ -647,6 +648,35 @@ class OrbitTable:
         w[11] = b * fdd
         return np.dot(w, self._tab[i, k], out=self._out)
 
+    def column_at(self, theta_rad: list[float], speed_ratio: float, axial_m: list[float],
+                  col: int) -> list[float]:
+        """Column `col` of `at(θ_i, σ, z_i)` for every (finite) θ_i: the look-ahead's u*, a
+        handful of float operations a point (no row, no array: on these machines a numpy
+        call on a 23-point array costs what ~4 points do in plain floats)."""
+        rows = self._columns.get(col)
+        if rows is None:
+            rows = self._columns[col] = [[tuple(r) for r in sec] for sec in
+                                         self._tab[..., col].transpose(1, 0, 2).tolist()]
+        per, d, out = self._per_rad, speed_ratio - 1.0, []
+        append = out.append
+        one = self._n_sec == 1
+        rows0 = rows[0]
+        for th, z in zip(theta_rad, axial_m, strict=True):
+            x = (th % TWO_PI) * per
+            i = int(x)
+            f = x - i
+            if one:
+                r0, r1, r2, r3, r4, r5 = rows0[i]
+                append((1.0 - f) * (r0 + d * (r1 + d * r2)) + f * (r3 + d * (r4 + d * r5)))
+                continue
+            k, b = self._blend(z)
+            r = rows[k][i]
+            lo = (1.0 - f) * (r[0] + d * (r[1] + d * r[2])) + f * (r[3] + d * (r[4] + d * r[5]))
+            hi = ((1.0 - f) * (r[6] + d * (r[7] + d * r[8]))
+                  + f * (r[9] + d * (r[10] + d * r[11])))
+            append((1.0 - b) * lo + b * hi)
+        return out
+
     def _blend(self, z: float) -> tuple[int, float]:
         zs = self._z
         if z <= zs[0]:
@@ -673,6 +703,7 @@ class RampTable:
         self._last = self.n - 1
         self._out = np.zeros(c.shape[-1])
         self._w = np.zeros(6)
+        self._columns: dict[int, list] = {}
 
     def at(self, phi_rad: float, speed_ratio: float) -> np.ndarray:
         """The row at the angle since the ramp began (rad; held beyond the table's ends)."""
@@ -699,6 +730,26 @@ class RampTable:
         w[4] = fd
         w[5] = fd * d
         return np.dot(w, self._pair[i], out=self._out)
+
+    def column_at(self, phi_rad: list[float], speed_ratio: float, col: int) -> list[float]:
+        """Column `col` of `at(φ_i, σ)` for every (finite) φ_i (`OrbitTable.column_at`)."""
+        rows = self._columns.get(col)
+        if rows is None:
+            rows = self._columns[col] = [tuple(r) for r in self._pair[..., col].tolist()]
+        step, last, d, out = self.step_rad, self._last, speed_ratio - 1.0, []
+        append = out.append
+        for phi in phi_rad:
+            x = phi / step
+            if x <= 0.0:
+                i, f = 0, 0.0
+            else:
+                i = int(x)
+                f = x - i
+                if i >= last:
+                    i, f = last, 0.0
+            r0, r1, r2, r3, r4, r5 = rows[i]
+            append((1.0 - f) * (r0 + d * (r1 + d * r2)) + f * (r3 + d * (r4 + d * r5)))
+        return out
 
 
 @dataclass(frozen=True)

@@ -124,6 +124,11 @@ class AnglePlayback:
         """The part's angle i cycles after this one's instant (rad)."""
         return self.phi + i * self.tracker.omega * self.dt_s
 
+    def phis_ahead(self, n: int) -> list[float]:
+        """`phi_ahead(i)` for i = 2 … n + 1 (rad)."""
+        step, phi = self.tracker.omega * self.dt_s, self.phi
+        return [phi + i * step for i in range(2, n + 2)]
+
     def learning_weight(self) -> float:
         """The learned table's weight this cycle: 0 in the ramp-in, rising over the first
         revolution of the orbit, 1 in the orbit, falling to 0 over the ramp-out."""
@@ -132,6 +137,45 @@ class AnglePlayback:
         if self.phase == RAMP_OUT:
             return max(0.0, 1.0 - (self.phi - self.phi_out) / self.ramp_out_rad)
         return 0.0
+
+    def u_ahead_many(self, n: int) -> list[float]:
+        """u*_{j+i} for i = 2 … n + 1 at once (the look-ahead: `u_ahead(t_j, i)` for each i,
+        at the angles φ̂ + (i − 1) ω̂ Δt of this cycle's estimate, a column, not a row, per
+        point: 24 row lookups were ~70 µs of a 2 kHz cycle here).
+
+        u*_{j+2} is the row's own u_next2; from i = 3 on, u_next of the row at φ_i."""
+        if n <= 0:
+            return []
+        out = [self.row[_U_NEXT2]]
+        if n > 1:
+            step = self.tracker.omega * self.dt_s
+            phi = self.phi
+            out += self._u_next_at([phi + i * step for i in range(2, n + 1)], self.sigma)
+        return out
+
+    def _u_next_at(self, phis: list[float], sigma: float) -> list[float]:
+        """The rows' u_next at the part's angles φ_i (each from its region's table)."""
+        pb = self.pb
+        lo, hi = min(phis[0], phis[-1]), max(phis[0], phis[-1])    # φ_i monotonic
+        if not (-math.inf < lo and hi < math.inf):                # an unknown angle: NaN
+            return [math.nan] * len(phis)
+        out_at, switch = self.phi_out, pb.phi_switch_rad
+        feed = pb.feed_m_per_rev / TWO_PI
+        if lo >= switch and hi < out_at:                          # the orbit: nearly always
+            return pb.orbit.column_at(phis, sigma, [feed * p for p in phis], _U_NEXT)
+        if lo >= out_at:
+            return pb.ramp_out.column_at([p - out_at for p in phis], sigma, _U_NEXT)
+        if hi < switch:
+            return pb.ramp_in.column_at(phis, sigma, _U_NEXT)
+        res = []                                                  # across a boundary
+        for p in phis:
+            if p < switch:
+                res += pb.ramp_in.column_at([p], sigma, _U_NEXT)
+            elif p >= out_at:
+                res += pb.ramp_out.column_at([p - out_at], sigma, _U_NEXT)
+            else:
+                res += pb.orbit.column_at([p], sigma, [feed * p], _U_NEXT)
+        return res
 
     def u_ahead(self, t_ns: int, i: int) -> float:
         """u*_{j+i} for the look-ahead (i ≥ 2): the row i − 1 cycles on, at the estimated

@@ -109,6 +109,7 @@ class BusIO:
                        ang.index("sample_tag_lo"))
         self._last_tag_lo = -1
         self._sync_tag_sent = -1              # counter of the SYNC this cycle sent
+        self._sync_t_ns = 0                   # the read's instant on the SYNC grid
         self._early_tip: list[int] | None = None     # sync: a sample of this cycle's SYNC
         self._early_angle: list[int] | None = None
         self._stamp_i = tip.index("sample_time_us") if can_cfg.fd else self._tag_i
@@ -130,14 +131,16 @@ class BusIO:
         self.tx_errors = 0           # sends the bus refused, ever
         self.tx_errors_in_row = 0    # ... since the last send it accepted (the supervisor's)
 
-    def read(self, t_ns: int, requests: list) -> BusInputs:
+    def read(self, t_ns: int, requests: list, sync_t_ns: int | None = None) -> BusInputs:
         """Drain pending frames (at most max_frames_per_cycle, so a flood cannot stall us).
 
         Sync mode: a sample taken on this cycle's own SYNC (a sensor and a bus fast enough to
         answer within the read) is the next cycle's sample, as the design has it (the sample
         used in cycle k is the one of SYNC k − 1): it is kept, with its angle, and handed
         over at the start of the next read, so every sample is used exactly one period old
-        whatever the bus's speed."""
+        whatever the bus's speed. Its ages are measured at sync_t_ns (the cycle's deadline:
+        the SYNC grid; default t_ns)."""
+        self._sync_t_ns = t_ns if sync_t_ns is None else sync_t_ns
         inp = self.inputs
         inp.position_fresh = False
         inp.amp_fresh = False
@@ -212,7 +215,7 @@ class BusIO:
     def _age(self, inp: BusInputs, t_ns: int, raws: list[int]) -> None:
         """The fresh sample's age (and, free-running, the clock offset) at t_ns."""
         if self.sync:
-            inp.sample_age_ns = self.sync_ages.age_ns(t_ns, raws[self._tag_i])
+            inp.sample_age_ns = self.sync_ages.age_ns(self._sync_t_ns, raws[self._tag_i])
             return
         off = self.offset
         inp.sample_age_ns = float(off.update(t_ns, raws[self._stamp_i]))

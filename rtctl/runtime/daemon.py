@@ -20,6 +20,7 @@ from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
 from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_UNAVAILABLE
+from rtctl.host.multicast_bus import open_python_can_bus
 from rtctl.host.netns import bus_options
 from rtctl.host.realtime import apply_realtime_settings, restore_gc
 from rtctl.learning import learner_for, load_table, save_table, table_path
@@ -70,8 +71,8 @@ def open_bus(cfg: Config, interface: str | None, channel: str | None) -> can.Bus
     if cfg.can.fd:
         kwargs.update(fd=True, data_bitrate=cfg.can.data_bitrate)
     try:
-        return can.Bus(interface=iface, channel=chan, receive_own_messages=False, **kwargs,
-                       **bus_options(iface, chan))   # udp_multicast: private netns only
+        return open_python_can_bus(interface=iface, channel=chan, receive_own_messages=False,
+                                   **kwargs, **bus_options(iface, chan))   # udp_multicast: netns
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
         raise DaemonError(f"CAN bus {iface}:{chan} unavailable: {e}", EX_UNAVAILABLE) from None
 
@@ -224,7 +225,8 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         print(f"rtctl run: learned table saved to {table_file}", file=out)
     print(f"rtctl run: stopped in {loop.sup.state.name}; {loop.counters.cycles} cycles, "
           f"{loop.counters.overruns} overruns, {loop.busio.tx_errors} sends refused by the "
-          f"bus, {stats.cycles_written} records written, "
+          f"bus, {loop.counters.commands_withheld} late commands withheld, "
+          f"{stats.cycles_written} records written, "
           f"{stats.cycles_dropped} dropped; log {path}", file=out)
     if stats.error_text:
         print(f"rtctl run: recorder error: {stats.error_text}; {stats.cycles_discarded} "

@@ -198,6 +198,19 @@ class AngleLearner(RepetitiveLearner):
         t = self._tab
         return weight * (t[i] * (1.0 - f) + t[(i + 1) % n] * f)
 
+    def corrections_at(self, phi_rad: list[float], weight: float = 1.0) -> list[float]:
+        """`correction_at(φ_i, weight)` for every φ_i (the look-ahead's)."""
+        if weight <= 0.0:
+            return [0.0] * len(phi_rad)
+        n, per, t, out = self._n, self._per_rad, self._tab, []
+        append = out.append
+        for phi in phi_rad:
+            x = (phi * per) % n
+            i = int(x)
+            f = x - i
+            append(weight * (t[i % n] * (1.0 - f) + t[(i + 1) % n] * f))
+        return out
+
     def observe_at(self, phi_rad: float, r_m: float, y_m: float | None) -> None:
         if self.frozen:
             return

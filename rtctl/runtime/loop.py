@@ -193,6 +193,7 @@ class LoopCounters:
     last_fault: str = ""
     peak_current_A: float = 0.0
     stale_samples: int = 0       # samples older than the design's age + half a period
+    commands_withheld: int = 0   # commands not sent: the cycle ended past the next deadline
 
 
 class ControlLoop:
@@ -263,6 +264,7 @@ class ControlLoop:
         self._age_ns = _NAN                        # age of the newest sample when read
         self._lat = _NAN2                          # (δ̂, σ) of the latency-error estimate
         self._age_t_ns = 0
+        self._t_grid_ns = 0                        # this cycle's instant on sync mode's grid
         self._stamp_ns = _NAN                      # its stamp, unwrapped (free-running)
         self.stalls = parse_stalls(cfg.loop.stalls, cfg.loop.rate_hz)
         self._stall_left = 0
@@ -273,6 +275,8 @@ class ControlLoop:
         self.stale_age_ns = (getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
                              + 0.5 * self.period_ns)
         self._sensor_delay_ns = getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
+        #: a command still unsent this long after its cycle's deadline is withheld (`cycle`)
+        self._withhold_after_ns = 2 * self.period_ns
         self._conversion_ns = getattr(cfg.can, "sensor_conversion_s", 0.0) * 1e9
 
     # ------------------------------------------------------------------ time
@@ -310,7 +314,10 @@ class ControlLoop:
         send, predict, record. Every transition is stamped (k, t_ns)."""
         wall0 = time.perf_counter_ns()
         sup, ctrl = self.sup, self.ctrl
-        inp = self._read(k, t_ns)
+        # sync mode's clock is the SYNC grid (the deadlines): ages, the spindle's instants
+        # and the angle a cycle plays are taken there, whatever this cycle's lateness
+        self._t_grid_ns = t_grid = t_ns - lateness_ns if self.sync else t_ns
+        inp = self._read(k, t_ns, t_grid)
         fresh = inp.position_fresh
         angle = self.angle
         if angle is not None and inp.angle_fresh:
@@ -341,7 +348,7 @@ class ControlLoop:
         if angle is not None and running:
             spindle_ok = angle.known and angle.in_band()
             if spindle_ok:
-                ctrl.set_row(angle.at_cycle(t_ns))
+                ctrl.set_row(angle.at_cycle(t_grid))
             done = angle.phase == _DONE or not spindle_ok
         else:
             done = j >= ctrl.steps
@@ -374,9 +381,18 @@ class ControlLoop:
         for tr in sup.supervise(x):
             self._enter(tr, k)
         cmd, enable, mode = self._command(j, field)
-        self._la_sent = la = (self._lookahead(j, cmd, t_ns) if self.n_lookahead
-                              and sup.state == _RUNNING else ())
-        self.busio.send_command(cmd, enable, mode, t_ns, la)
+        la = (self._lookahead(j, cmd) if self.n_lookahead and sup.state == _RUNNING else ())
+        # A cycle that lost the CPU after its SYNC and its read ends past the next deadline:
+        # the next cycle skips it, its command would be latched periods late and restart
+        # the amplifier's look-ahead from setpoints already played (a 3.8 ms stall put the
+        # tip 40 µm off: FAULT innovation). Withheld, the amplifier plays on the last
+        # frame's look-ahead, which holds exactly those periods; the next cycle sends anew.
+        if self.clock.now_ns() - (t_ns - lateness_ns) >= self._withhold_after_ns:
+            self.counters.commands_withheld += 1
+            la = self._la_sent
+        else:
+            self._la_sent = la
+            self.busio.send_command(cmd, enable, mode, t_ns, la)
         parts = self._parts
         if sup.state == _RUNNING and spindle_ok:   # after the send: off the sensor-to-command path
             ctrl.predict(j, parts.du_A_per_m)
@@ -421,13 +437,14 @@ class ControlLoop:
         x.cmd_lo_A = lo
         x.cmd_hi_A = hi
 
-    def _read(self, k: int, t_ns: int):
-        """SYNC first in sync mode, then the bus; keeps the newest sample's age."""
+    def _read(self, k: int, t_ns: int, t_grid_ns: int):
+        """SYNC first in sync mode, then the bus; keeps the newest sample's age (sync mode:
+        on the SYNC grid, t_grid_ns the cycle's deadline)."""
         if self.sync:
-            self.busio.send_sync(k, t_ns)
-        inp = self.busio.read(t_ns, self.sup.pending)
+            self.busio.send_sync(k, t_grid_ns)
+        inp = self.busio.read(t_ns, self.sup.pending, t_grid_ns)
         if inp.position_fresh:
-            self._age_ns, self._age_t_ns = inp.sample_age_ns, t_ns
+            self._age_ns, self._age_t_ns = inp.sample_age_ns, t_grid_ns
             self._stamp_ns = inp.sample_stamp_ns
         return inp
 
@@ -438,22 +455,27 @@ class ControlLoop:
         self._la_band = (min(self._la_sent), max(self._la_sent))
         self._la_band_until = k + (4 if self.sync else 3)
 
-    def _lookahead(self, j: int, cmd_A: float, t_ns: int) -> tuple[float, ...]:
+    def _lookahead(self, j: int, cmd_A: float) -> tuple[float, ...]:
         """RUNNING: the setpoints for t_{j+2} … t_{j+1+n} (A): u* + learning correction +
         this cycle's feedback δu (held), clamped to the current limit; past the schedule's end
         the last setpoint repeats. Angle-synchronous: u* of the rows the spindle reaches at
         the estimated speed."""
         ctrl, parts, angle = self.ctrl, self._parts, self.angle
         du, turns, lim = parts.du_A_per_m, self.turns, self.limits.current_limit_A
+        if angle is not None:                  # the spindle's rows, all at once
+            u = angle.u_ahead_many(self.n_lookahead)
+            if self.learning is not None:
+                w = angle.learning_weight()
+                if w > 0.0:
+                    corr = self.learning.corrections_at(angle.phis_ahead(self.n_lookahead), w)
+                    u = [a + b for a, b in zip(u, corr, strict=True)]
+            return tuple(min(max((a + du) / turns, -lim), lim) for a in u)
         out, last = [], cmd_A
         for i in range(2, self.n_lookahead + 2):
             if j + i <= ctrl.steps:
-                u = (ctrl.scheduled_field(j + i) if angle is None
-                     else angle.u_ahead(t_ns, i)) + du
+                u = ctrl.scheduled_field(j + i) + du
                 if self.learning is not None:
-                    u += (self.learning.correction(j + i) if angle is None else
-                          self.learning.correction_at(angle.phi_ahead(i),
-                                                      angle.learning_weight()))
+                    u += self.learning.correction(j + i)
                 last = min(max(u / turns, -lim), lim)
             out.append(last)
         return tuple(out)
@@ -549,7 +571,7 @@ class ControlLoop:
             if self.angle is not None:
                 self.angle.reset()
                 if self.angle.known:
-                    self.angle.start(tr.t_ns)
+                    self.angle.start(self._t_grid_ns)
         if tr.to_state in (LoopState.DONE, LoopState.FAULT, LoopState.IDLE):
             self.ramp_rate_A_per_s = ramp_rate_for(self.current_A, self.cfg.safety.ramp_down_s,
                                                    self.limits)
@@ -590,7 +612,7 @@ class ControlLoop:
         flags = ((FLAG_SENSOR_FRESH if fresh else 0) | (FLAG_SYNC if self.sync else 0)
                  | (FLAG_AMP_LOOKAHEAD if inp.amp_lookahead_active else 0)
                  | (FLAG_RESUMED if resumed else 0) | (FLAG_SAMPLE_STALE if stale else 0))
-        age_s = (self._age_ns + (t_ns - self._age_t_ns)) * 1e-9
+        age_s = (self._age_ns + (self._t_grid_ns - self._age_t_ns)) * 1e-9
         self._pack(
             self._rec_bytes, t_ns, k, lateness_ns, time.perf_counter_ns() - wall0,
             inp.position_m, self.ctrl.reference(j) if j >= 0 else 0.0, parts.u_star_A_per_m,

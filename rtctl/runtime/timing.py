@@ -10,6 +10,16 @@ sample used at loop time t is fixed and known:
 documented conversion time, can.sensor_conversion_s: its value shows the tip that long before
 its sampling instant.)
 
+Both t and t_SYNC are instants of the SYNC grid t_0 + kΔt (the cycles' deadlines), not the
+wall times the loop woke at: in sync mode the SYNC is the bus's clock, and the plant's periods
+follow its counter (the emulator's node advances one period per SYNC, a hardware-timed SYNC
+goes out on the grid). A cycle that wakes 330 µs late still reads the sample of SYNC k − 1 one
+period old, and its command still lands at SYNC k + 1; measured on wall times the same sample
+showed 830 µs (stale, not fused) and the spindle's speed over its window read 4 % fast (FAULT
+spindle 2 cycles into a realtime session, after the start's own late cycles). A SYNC that
+software sends δ late does sample δ late on a real bus: that δ is the cycle's recorded
+lateness (a few µs p50 with SCHED_FIFO and a busy-wait tail here).
+
 Free-running: the sensor stamps its sampling instant on its own clock (µs modulo 2^16 in the
 classic frame's `sample_tag`, modulo 2^32 in the FD frame's `sample_time_us`). The apparent
 delay d_k = t_read − stamp_k (modular) is the frame's transport minus the clock offset θ

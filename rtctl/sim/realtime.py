@@ -16,8 +16,9 @@ gets a private namespace). The two processes are `plant-sim serve` and `rtctl ru
 done.
 
 A `udp_multicast` bus delivers every frame to each member of the group, the sender included
-(python-can does not implement `receive_own_messages=False` there): each end polls its own
-frames too and rejects them as an ID it does not read (counted as unknown-ID rejections).
+(python-can does not implement `receive_own_messages=False` there): both ends open it as
+`rtctl.host.multicast_bus.OwnFramesDroppedBus`, which drops its own datagrams before
+unpacking them, as a CAN controller does.
 """
 
 from __future__ import annotations

@@ -35,9 +35,10 @@ def test_serve_sync_is_woken_by_sync_and_flywheels(rig_factory):
 
 
 def test_a_sync_that_comes_after_its_period_flywheeled_does_not_advance_it_again(rig_factory):
-    """SYNC 2 arrives after the node gave up waiting and flywheeled its period: its sample
-    goes out, but the plant stays on the controller's timeline (SYNC 3's period is the 4th,
-    not the 5th)."""
+    """SYNC 2 arrives after the node gave up waiting and flywheeled its period: its command
+    is latched but no sample goes out under its tag (the plant is already a period past it),
+    and the plant stays on the controller's timeline (SYNC 3's period is the 4th, not the
+    5th)."""
     from plant_sim.server import serve_sync
 
     rig = rig_factory(*FAST)
@@ -72,4 +73,4 @@ def test_a_sync_that_comes_after_its_period_flywheeled_does_not_advance_it_again
     assert rep.flywheel_periods == 1 and rep.sync_late == 1
     assert rig.emu.state.t_ns == 4 * period          # 0, 1, flywheel (2), 3
     tags = [f.sample_tag for f in tip_positions(rig.receive())]
-    assert tags == [0, 1, 2, 3]
+    assert tags == [0, 1, 3]

@@ -112,3 +112,100 @@ def test_stall_specs_parsed_and_refused():
     for bad in ("stall@0.2", "pause@0.2:3", "stall@-1:3", "stall@0.2:0", "stall@x:1"):
         with pytest.raises(ValueError, match="stall@start_s:cycles"):
             parse_stalls([bad], 2000.0)
+
+
+@pytest.mark.parametrize("late_fraction", [0.3, 0.66, 0.95])
+def test_sync_mode_late_wakes_keep_the_grid(tmp_path, monkeypatch, late_fraction):
+    """A realtime cycle that wakes late (here every 7th RUNNING cycle, by up to 0.95 of a
+    period, without skipping a deadline) still reads the sample of SYNC k − 1 one period
+    old, and plays the part at the angle of its SYNC: sync mode's clock is the SYNC grid.
+    Measured on wall times the sample read 830 µs (stale, not fused) and the spindle's speed
+    4 % fast: a realtime session of the realtime scenario faulted `spindle` 2 cycles after
+    its start (whose own cycles ran 330 µs late)."""
+    from rtctl.runtime.loop import ControlLoop
+
+    period = 500_000
+    late_ns = int(late_fraction * period)
+    orig = ControlLoop.lockstep_cycle
+
+    def late_wakes(self, k, t_ns):
+        if self.sup.state == LoopState.RUNNING and k % 7 == 0:
+            self.cycle(k, t_ns + late_ns, late_ns)
+            return True
+        return orig(self, k, t_ns)
+
+    sets = ("reference.duration_s=0.3", "can.fd=true", *SYNC_DESIGN,
+            "actuator.lookahead_cycles=4", 'plant_sim.truth="design-model"')
+    cfg = load_config(None, list(sets))
+    sched = design_schedule(cfg)
+    res = run_lockstep(cfg, sched, tmp_path / "on-time")
+    on_time, _t, _c, _w, _cfg = session_report(tmp_path / "on-time", res.controller_log,
+                                               res.truth_log)
+    monkeypatch.setattr(ControlLoop, "lockstep_cycle", late_wakes)
+    res = run_lockstep(cfg, sched, tmp_path / "late")
+    report, _t, cycles, _w, _cfg = session_report(tmp_path / "late", res.controller_log,
+                                                  res.truth_log)
+    assert res.final_state == "DONE"
+    running = cycles[cycles["state"] == LoopState.RUNNING]
+    late = running[running["lateness_ns"] == late_ns]
+    assert late.size >= 0.3 / (7 * period * 1e-9) - 2
+    np.testing.assert_allclose(running["sample_age_s"], period * 1e-9, rtol=0, atol=1e-9)
+    assert not np.any(running["flags"] & FLAG_SAMPLE_STALE)
+    # the late cycles' commands land on the same SYNCs: the part is cut as on time
+    assert report["truth_rms_error_m"] <= 1.05 * on_time["truth_rms_error_m"] + 1e-9
+
+
+class _LateClock:
+    """What the loop's clock reads inside a cycle that lost the CPU after its read."""
+
+    def __init__(self, now_ns: int) -> None:
+        self.now = now_ns
+
+    def now_ns(self) -> int:
+        return self.now
+
+
+@pytest.mark.parametrize("withhold", [True, False], ids=["withheld", "sent-late"])
+def test_a_command_finished_after_the_next_deadline_is_withheld(tmp_path, monkeypatch,
+                                                                withhold):
+    """A cycle that loses the CPU between its SYNC and its command (realtime: 3.8 ms, then
+    40 µm off and FAULT innovation): the command, finished 3 periods late, would reach the
+    amplifier after it had played its look-ahead over the stall and restart it from
+    setpoints already played. Withheld, the amplifier plays on; sent late (as before, the
+    frame delivered just before the next SYNC, as the bus did), the part is cut wrong."""
+    from rtctl.runtime.loop import ControlLoop
+
+    period = 500_000
+    orig = ControlLoop.lockstep_cycle
+    held = []
+
+    def stalled_inside(self, k, t_ns):
+        if not withhold:
+            self._withhold_after_ns = 1 << 62
+        if held and k not in self.stalls and self._stall_left == 0:
+            self.busio.send_command(*held.pop())          # the late frame, then SYNC k
+        if (k + 1) in self.stalls and self.sup.state == LoopState.RUNNING:
+            real = self.clock
+            self.clock = _LateClock(t_ns + 3 * period)
+            self.busio.send_command = lambda *a: held.append(a)
+            try:
+                self.cycle(k, t_ns)
+            finally:
+                self.clock = real
+                del self.busio.send_command
+            return True
+        return orig(self, k, t_ns)
+
+    sets = ("reference.duration_s=0.3", "can.fd=true", *SYNC_DESIGN,
+            "actuator.lookahead_cycles=8", 'plant_sim.truth="design-model"',
+            'loop.stalls=["stall@0.1:3","stall@0.2:5"]')
+    cfg = load_config(None, list(sets))
+    monkeypatch.setattr(ControlLoop, "lockstep_cycle", stalled_inside)
+    res = run_lockstep(cfg, design_schedule(cfg), tmp_path)
+    report, _t, _c, _w, _cfg = session_report(tmp_path, res.controller_log, res.truth_log)
+    if withhold:
+        assert res.final_state == "DONE" and not held
+        assert report["truth_rms_error_m"] <= GOAL_RMS_M
+    else:
+        assert (res.final_state == "FAULT"
+                or report["truth_max_error_m"] >= 10 * GOAL_RMS_M), report

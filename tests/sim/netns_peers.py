@@ -6,7 +6,8 @@
 client in it through the namespace's `nsenter` prefix, and reports what the client measured.
 Both peers open the bus through the controller's own `open_bus`, so the namespace guard runs
 exactly as in `rtctl run`. The peers run as `python -m tests.sim.netns_peers echo|client N`.
-A multicast member also receives its own frames, so each peer reads only the ID it expects.
+A multicast member also receives its own frames; the bus drops them (`rtctl.host.multicast_bus`),
+and the client reports any of its own it was handed.
 """
 
 from __future__ import annotations
@@ -32,12 +33,18 @@ def _bus():
     return open_bus(load_config(), "udp_multicast", GROUP)
 
 
-def _next(bus, ids: tuple[int, ...], wait_s: float = WAIT_S):
-    """The next frame with one of `ids` (own frames and others skipped), None after
-    `wait_s` without one."""
+#: Frames of the reader's own sending ID it was handed (the bus drops its own frames).
+OWN_SEEN = {"n": 0}
+
+
+def _next(bus, ids: tuple[int, ...], wait_s: float = WAIT_S, own: int = -1):
+    """The next frame with one of `ids` (others skipped; one with the reader's own sending
+    ID `own` counted in OWN_SEEN), None after `wait_s` without one."""
     deadline = time.monotonic() + wait_s
     while (left := deadline - time.monotonic()) > 0:
         msg = bus.recv(left)
+        if msg is not None and msg.arbitration_id == own:
+            OWN_SEEN["n"] += 1
         if msg is not None and msg.arbitration_id in ids:
             return msg
     return None
@@ -73,7 +80,7 @@ def client(n: int) -> int:
             data = i.to_bytes(4, "little")
             t0 = time.perf_counter_ns()
             bus.send(can.Message(arbitration_id=PING, data=data, is_extended_id=False))
-            msg = _next(bus, (PONG,))
+            msg = _next(bus, (PONG,), own=PING)
             if msg is None:
                 break
             rtt_us.append((time.perf_counter_ns() - t0) * 1e-3)
@@ -82,7 +89,7 @@ def client(n: int) -> int:
     finally:
         bus.shutdown()
     print(json.dumps({"sent": n, "matched": matched, "rtt_us": sorted(rtt_us),
-                      "interfaces": interfaces_here()}), flush=True)
+                      "interfaces": interfaces_here(), "own_seen": OWN_SEEN["n"]}), flush=True)
     return 0
 
 

@@ -127,6 +127,7 @@ def test_round_trip_between_two_processes_in_a_private_namespace():
     assert r["interfaces"] == ["lo"], r["interfaces"]        # what the peers saw
     assert r["sent"] == r["matched"] == len(r["rtt_us"]) == ROUND_TRIPS, r
     assert r["echo_rc"] == 0
+    assert r["own_seen"] == 0, r          # its own PINGs never reach the reader
     p50 = r["rtt_us"][ROUND_TRIPS // 2]
     print(f"udp_multicast round trip in a namespace: p50 {p50:.0f} us, "
           f"p99 {r['rtt_us'][int(ROUND_TRIPS * 0.99)]:.0f} us")
