@@ -130,12 +130,20 @@ class AnglePlayback:
         return [phi + i * step for i in range(2, n + 2)]
 
     def learning_weight(self) -> float:
-        """The learned table's weight this cycle: 0 in the ramp-in, rising over the first
-        revolution of the orbit, 1 in the orbit, falling to 0 over the ramp-out."""
+        """The learned table's weight this cycle: 0 in the ramp-in, rising over its last
+        revolution (the settling one: the reference is already the part's, the field settles
+        onto the orbit), 1 in the orbit, falling to 0 over the ramp-out.
+
+        A table learned on an earlier part is then whole from the orbit's first cycle; rising
+        over the orbit's first revolution instead cut that revolution and the next unlearned
+        (5.7 and 1.7 µm under a 10 % mismatch). A table learned from zero is unchanged by it:
+        it is zero until its first revolution of the orbit is observed."""
         if self.phase == ORBIT:
-            return min(1.0, max(0.0, (self.phi - self.pb.phi_switch_rad) / TWO_PI))
+            return 1.0
         if self.phase == RAMP_OUT:
             return max(0.0, 1.0 - (self.phi - self.phi_out) / self.ramp_out_rad)
+        if self.phase == RAMP_IN:
+            return min(1.0, max(0.0, 1.0 + (self.phi - self.pb.phi_switch_rad) / TWO_PI))
         return 0.0
 
     def u_ahead_many(self, n: int) -> list[float]:
