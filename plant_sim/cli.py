@@ -150,7 +150,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if not args.no_log:       # before the realtime settings: the child must not inherit them
             writer = _truth_writer(cfg, plant, args.log or cfg.log.dir)
             blocks = writer.block_names()
-        for note in apply_realtime_settings(cfg.loop):     # rtctl run's, gc.freeze included
+        # rtctl run's settings (gc.freeze included), on the emulator's own CPU
+        for note in apply_realtime_settings(dataclasses.replace(cfg.loop, cpu=cfg.plant_sim.cpu)):
             if "failed" in note:
                 print(f"plant-sim: warning: {note}", file=sys.stderr)
         t0 = time.monotonic_ns() + 20 * plant.period_ns

@@ -330,6 +330,9 @@ class PlantSimConfig:
     status_rate_hz: float = _f(100.0, "AmplifierStatus heartbeat rate (also sent at once on a "
                                "state or fault-code change)", "Hz", 0, 20000, lo_open=True)
     seed: int = _f(1, "random seed of noise and faults", "", 0)
+    cpu: int = _f(-1, "pin `plant-sim serve` to this CPU (-1 = no affinity; loop.cpu pins "
+                  "the controller: two SCHED_FIFO processes on one CPU share its RT cap)",
+                  "", -1, 1023)
     faults: list = _f([], "injected faults: 'kind@start_s[:duration_s]'; "
                       "'spindle_step@start_s:relative' steps the spindle speed", "",
                       allowed="finite start 0 … 1e9 s, duration > 0 … 1e9 s (none: never "

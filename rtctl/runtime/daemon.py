@@ -34,6 +34,7 @@ from rtctl.runtime.clock import MonotonicClock
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
 from rtctl.runtime.housekeeping import Housekeeping
 from rtctl.runtime.loop import ControlLoop
+from rtctl.runtime.rt_budget import RtBudget, throttling_cap
 from rtctl.runtime.safety import Request
 from rtctl.runtime.sdnotify import SystemdNotifier
 
@@ -187,6 +188,13 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     t_end = time.monotonic() + opt.max_seconds if opt.max_seconds else None
     keeper.start()                  # before the realtime settings: not SCHED_FIFO, any CPU
     notes = apply_realtime_settings(cfg.loop)
+    cap = throttling_cap() if any(n.startswith("sched_fifo") and n.endswith(": ok")
+                                  for n in notes) else None
+    if cap is not None:               # keep the FIFO loop under the kernel's RT cap itself
+        loop.rt_budget = RtBudget(cap, loop.period_ns, loop.clock.busy_wait_ns)
+        notes.append(f"rt throttling: FIFO capped at {cap:.0%} of each period "
+                     f"(kernel.sched_rt_runtime_us); the loop keeps its share under "
+                     f"{loop.rt_budget.target:.0%}")
     print(f"rtctl run: log {path}; {'; '.join(notes) or 'no realtime settings'}", file=out,
           flush=True)
 
@@ -226,6 +234,7 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     print(f"rtctl run: stopped in {loop.sup.state.name}; {loop.counters.cycles} cycles, "
           f"{loop.counters.overruns} overruns, {loop.busio.tx_errors} sends refused by the "
           f"bus, {loop.counters.commands_withheld} late commands withheld, "
+          f"{loop.counters.rt_yields} deadlines yielded to the RT cap, "
           f"{stats.cycles_written} records written, "
           f"{stats.cycles_dropped} dropped; log {path}", file=out)
     if stats.error_text:

@@ -194,6 +194,7 @@ class LoopCounters:
     peak_current_A: float = 0.0
     stale_samples: int = 0       # samples older than the design's age + half a period
     commands_withheld: int = 0   # commands not sent: the cycle ended past the next deadline
+    rt_yields: int = 0           # deadlines skipped on purpose under the RT throttling cap
 
 
 class ControlLoop:
@@ -277,19 +278,30 @@ class ControlLoop:
         self._sensor_delay_ns = getattr(cfg.design, "sensor_delay_s", 0.0) * 1e9
         #: a command still unsent this long after its cycle's deadline is withheld (`cycle`)
         self._withhold_after_ns = 2 * self.period_ns
+        #: realtime: the CPU share kept under the kernel's RT throttling (set by the daemon)
+        self.rt_budget = None
         self._conversion_ns = getattr(cfg.can, "sensor_conversion_s", 0.0) * 1e9
 
     # ------------------------------------------------------------------ time
     def run(self, stop: Callable[[], bool], max_cycles: int | None = None) -> None:
-        """Realtime: absolute deadlines, skip-and-count overruns, until stop() or max."""
-        period = self.period_ns
-        t0 = self.clock.now_ns() + period
+        """Realtime: absolute deadlines, skip-and-count overruns, until stop() or max. With
+        `rt_budget` (SCHED_FIFO under the kernel's RT throttling) a deadline may be skipped
+        on purpose to stay under the cap (`rtctl.runtime.rt_budget`): counted as an overrun,
+        the cycle after it runs as after any missed deadline."""
+        period, clock, budget = self.period_ns, self.clock, self.rt_budget
+        t0 = clock.now_ns() + period
         k = 0
+        yielded = False
         while not stop() and (max_cycles is None or k < max_cycles):
-            k, wake, late, skipped = wait_for_cycle(self.clock, t0, k, period)
-            self.counters.overruns += int(skipped)
-            self.cycle(k, wake, late, skipped > 0)
+            k, wake, late, skipped = wait_for_cycle(clock, t0, k, period)
+            self.counters.overruns += int(skipped) + yielded
+            self.cycle(k, wake, late, skipped > 0 or yielded)
             k += 1
+            if budget is not None:
+                yielded, clock.busy_wait_ns = budget.after_cycle(clock.now_ns())
+                if yielded:
+                    self.counters.rt_yields += 1
+                    k += 1
 
     def lockstep_cycle(self, k: int, t_ns: int) -> bool:
         """Cycle k under a simulated clock, or nothing when an injected stall (loop.stalls)

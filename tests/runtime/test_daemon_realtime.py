@@ -104,7 +104,7 @@ def test_realtime_session_sigterm_leaves_a_complete_log(tmp_path, remote, schedu
     assert ctl.returncode == 0 and "Traceback" not in err, err
     assert emu.returncode == 0 and "Traceback" not in emu_err, emu_err
     m = re.search(r"(\d+) cycles, (\d+) overruns, (?:\d+ sends refused by the bus, )?"
-                  r"(?:\d+ late commands withheld, )?"
+                  r"(?:\d+ late commands withheld, )?(?:\d+ deadlines yielded to the RT cap, )?"
                   r"(\d+) records written, (\d+) dropped", out)
     assert m, out
     cycles, overruns, written, dropped = (int(g) for g in m.groups())
