@@ -655,8 +655,7 @@ class OrbitTable:
         call on a 23-point array costs what ~4 points do in plain floats)."""
         rows = self._columns.get(col)
         if rows is None:
-            rows = self._columns[col] = [[tuple(r) for r in sec] for sec in
-                                         self._tab[..., col].transpose(1, 0, 2).tolist()]
+            rows = self.prepare_column(col)
         per, d, out = self._per_rad, speed_ratio - 1.0, []
         append = out.append
         one = self._n_sec == 1
@@ -676,6 +675,13 @@ class OrbitTable:
                   + f * (r[9] + d * (r[10] + d * r[11])))
             append((1.0 - b) * lo + b * hi)
         return out
+
+    def prepare_column(self, col: int) -> list:
+        """Build `column_at`'s table of column `col` (tens of ms for a refined table: call it
+        before the loop starts, not in a cycle)."""
+        rows = self._columns[col] = [[tuple(r) for r in sec] for sec in
+                                     self._tab[..., col].transpose(1, 0, 2).tolist()]
+        return rows
 
     def _blend(self, z: float) -> tuple[int, float]:
         zs = self._z
@@ -731,11 +737,16 @@ class RampTable:
         w[5] = fd * d
         return np.dot(w, self._pair[i], out=self._out)
 
+    def prepare_column(self, col: int) -> list:
+        """Build `column_at`'s table of column `col` (`OrbitTable.prepare_column`)."""
+        rows = self._columns[col] = [tuple(r) for r in self._pair[..., col].tolist()]
+        return rows
+
     def column_at(self, phi_rad: list[float], speed_ratio: float, col: int) -> list[float]:
         """Column `col` of `at(φ_i, σ)` for every (finite) φ_i (`OrbitTable.column_at`)."""
         rows = self._columns.get(col)
         if rows is None:
-            rows = self._columns[col] = [tuple(r) for r in self._pair[..., col].tolist()]
+            rows = self.prepare_column(col)
         step, last, d, out = self.step_rad, self._last, speed_ratio - 1.0, []
         append = out.append
         for phi in phi_rad:

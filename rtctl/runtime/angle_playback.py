@@ -46,6 +46,8 @@ class AnglePlayback:
     def __init__(self, sched: Schedule, *, encoder_counts: int, revolution_wrap: int,
                  rpm: float, duration_s: float) -> None:
         self.pb = playback(sched)
+        for table in (self.pb.orbit, self.pb.ramp_in, self.pb.ramp_out):
+            table.prepare_column(_U_NEXT)      # the look-ahead's column, before any cycle
         self.tracker = SpindleTracker(encoder_counts, revolution_wrap)
         self.omega0 = TWO_PI * rpm / 60.0
         self.dt_s = 1.0 / sched.rate_hz
