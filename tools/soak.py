@@ -257,14 +257,8 @@ def log_check(log_dir: Path) -> dict:
 
 
 def final_line(out: str) -> dict:
-    import re
-    m = re.search(r"(\d+) cycles, (\d+) overruns, (?:\d+ sends refused by the bus, )?"
-                  r"(?:\d+ late commands withheld, )?(?:\d+ deadlines yielded to the RT cap, )?"
-                  r"(\d+) records written, (\d+) dropped", out)
-    if not m:
-        return {}
-    return dict(zip(("cycles", "overruns", "written", "dropped"), map(int, m.groups()),
-                    strict=True))
+    from rtctl.runtime.daemon import final_counts
+    return final_counts(out) or {}
 
 
 def per_10k(overruns: int, cycles: int) -> float:

@@ -149,11 +149,11 @@ class AnglePlayback:
         return 0.0
 
     def u_ahead_many(self, n: int) -> list[float]:
-        """u*_{j+i} for i = 2 … n + 1 at once (the look-ahead: `u_ahead(t_j, i)` for each i,
-        at the angles φ̂ + (i − 1) ω̂ Δt of this cycle's estimate, a column, not a row, per
-        point: 24 row lookups were ~70 µs of a 2 kHz cycle here).
-
-        u*_{j+2} is the row's own u_next2; from i = 3 on, u_next of the row at φ_i."""
+        """u*_{j+i} for i = 2 … n + 1, the look-ahead: u*_{j+2} is this row's own u_next2;
+        from i = 3 on, u_next of the row i − 1 cycles on, at the angles φ̂ + (i − 1) ω̂ Δt of
+        this cycle's estimate (what `at_cycle` at those instants gives, by columns: a row
+        lookup per point was ~70 µs of a 2 kHz cycle here). Moves no state: a look-ahead never
+        decides where the ramp-out begins (the cycle at its time does)."""
         if n <= 0:
             return []
         out = [self.row[_U_NEXT2]]
@@ -186,14 +186,3 @@ class AnglePlayback:
             else:
                 res += pb.orbit.column_at([p], sigma, [feed * p], _U_NEXT)
         return res
-
-    def u_ahead(self, t_ns: int, i: int) -> float:
-        """u*_{j+i} for the look-ahead (i ≥ 2): the row i − 1 cycles on, at the estimated
-        speed (exact per design for i = 2: the row's own u*_{j+2})."""
-        if i == 2:
-            return self.row[_U_NEXT2]
-        saved = (self.phi, self.sigma, self.phase, self.row, self.phi_out)
-        row = self.at_cycle(t_ns + int(round((i - 1) * self.dt_s * 1e9)))
-        # a look-ahead never decides where the ramp-out begins (the cycle at its time does)
-        self.phi, self.sigma, self.phase, self.row, self.phi_out = saved
-        return row[_U_NEXT]

@@ -8,6 +8,8 @@ disables the amplifier, and only then exits; the recorder drains and finishes th
 
 from __future__ import annotations
 
+import os
+import re
 import signal
 import sys
 import time
@@ -63,6 +65,23 @@ def check_schedule(cfg: Config, sched: Schedule, path: str) -> None:
         raise DaemonError(f"schedule {path} does not match the configuration: "
                           f"{'; '.join(problems)}; redesign with `rtctl design` on this "
                           f"configuration", EX_CONFIG)
+
+
+#: The counts of the daemon's last line ("rtctl run: stopped in …; N cycles, …"), as
+#: `_serve` writes it; the optional fields are those older daemons did not write.
+_FINAL_LINE = re.compile(
+    r"(\d+) cycles, (\d+) overruns, (?:\d+ sends refused by the bus, )?"
+    r"(?:\d+ late commands withheld, )?(?:\d+ deadlines yielded to the RT cap, )?"
+    r"(\d+) records written, (\d+) dropped")
+
+
+def final_counts(text: str) -> dict[str, int] | None:
+    """{cycles, overruns, written, dropped} of the daemon's last line in `text`, or None."""
+    m = _FINAL_LINE.search(text)
+    if m is None:
+        return None
+    return dict(zip(("cycles", "overruns", "written", "dropped"), map(int, m.groups()),
+                    strict=True))
 
 
 def open_bus(cfg: Config, interface: str | None, channel: str | None) -> can.BusABC:
@@ -188,8 +207,7 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
     t_end = time.monotonic() + opt.max_seconds if opt.max_seconds else None
     keeper.start()                  # before the realtime settings: not SCHED_FIFO, any CPU
     notes = apply_realtime_settings(cfg.loop)
-    cap = throttling_cap() if any(n.startswith("sched_fifo") and n.endswith(": ok")
-                                  for n in notes) else None
+    cap = throttling_cap() if os.sched_getscheduler(0) == os.SCHED_FIFO else None
     if cap is not None:               # keep the FIFO loop under the kernel's RT cap itself
         loop.rt_budget = RtBudget(cap, loop.period_ns, loop.clock.busy_wait_ns)
         notes.append(f"rt throttling: FIFO capped at {cap:.0%} of each period "

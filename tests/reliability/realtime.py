@@ -206,12 +206,11 @@ def _flags(sets) -> list[str]:
 
 def final_counts(stdout: str) -> dict[str, int]:
     """Counts of the daemon's last line ('N cycles, M overruns, W records written, D dropped')."""
-    m = re.search(r"(\d+) cycles, (\d+) overruns, (?:\d+ sends refused by the bus, )?"
-                  r"(?:\d+ late commands withheld, )?(?:\d+ deadlines yielded to the RT cap, )?"
-                  r"(\d+) records written, (\d+) dropped", stdout)
-    assert m, stdout
-    return dict(zip(("cycles", "overruns", "written", "dropped"), map(int, m.groups()),
-                    strict=True))
+    from rtctl.runtime.daemon import final_counts as parse
+
+    counts = parse(stdout)
+    assert counts is not None, stdout
+    return counts
 
 
 # ---------------------------------------------------------------- outcomes

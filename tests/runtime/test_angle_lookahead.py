@@ -1,7 +1,8 @@
 """The angle-synchronous look-ahead by columns: `AnglePlayback.u_ahead_many` and
-`AngleLearner.corrections_at` against the per-point `u_ahead` / `correction_at` they replace
+`AngleLearner.corrections_at` against the per-point rows / `correction_at` they replace
 (the 24 FD look-ahead setpoints were 22 row lookups a cycle, ~70 µs of a 2 kHz cycle)."""
 
+import copy
 import math
 
 import numpy as np
@@ -33,6 +34,14 @@ def _playback(cfg, sched) -> AnglePlayback:
                          duration_s=ref.duration_s)
 
 
+def _row_ahead(pb: AnglePlayback, t_ns: int, i: int) -> float:
+    """u*_{j+i} point by point: the row's u_next2 for i = 2, else u_next of the row
+    `at_cycle` gives i − 1 cycles on (on a copy: the playback itself keeps its state)."""
+    if i == 2:
+        return pb.row[COL["u_next2_A_per_m"]]
+    return copy.copy(pb).at_cycle(t_ns + (i - 1) * PERIOD_NS)[COL["u_next_A_per_m"]]
+
+
 def _feed(pb: AnglePlayback, speed_ratio: float, k_end: int, counts: int = 65536) -> None:
     """Encoder samples of a spindle at speed_ratio × nominal, one per period up to k_end."""
     omega = pb.omega0 * speed_ratio
@@ -46,7 +55,7 @@ def _feed(pb: AnglePlayback, speed_ratio: float, k_end: int, counts: int = 65536
 @pytest.mark.parametrize("speed_ratio", [1.0, 0.985, 1.02])
 def test_the_look_ahead_at_once_equals_the_rows_point_by_point(cfg, sched, speed_ratio):
     """Every phase (ramp-in, the switch to the orbit, the orbit, the ramp-out, done) and
-    every boundary inside one look-ahead window: the same u* as `u_ahead(t, i)` per i."""
+    every boundary inside one look-ahead window: the same u* as the rows point by point."""
     pb = _playback(cfg, sched)
     _feed(pb, speed_ratio, 40)
     pb.start(40 * PERIOD_NS)
@@ -57,10 +66,10 @@ def test_the_look_ahead_at_once_equals_the_rows_point_by_point(cfg, sched, speed
         t = k * PERIOD_NS
         pb.at_cycle(t)
         seen.add(pb.phase)
-        many = pb.u_ahead_many(N_AHEAD)
         phase, phi = pb.phase, pb.phi
-        one = [pb.u_ahead(t, i) for i in range(2, N_AHEAD + 2)]
+        many = pb.u_ahead_many(N_AHEAD)
         assert (pb.phase, pb.phi) == (phase, phi)          # a look-ahead moves nothing
+        one = [_row_ahead(pb, t, i) for i in range(2, N_AHEAD + 2)]
         assert len(many) == N_AHEAD
         scale = max(1.0, max(abs(u) for u in one))
         np.testing.assert_allclose(many, one, rtol=0, atol=1e-9 * scale)

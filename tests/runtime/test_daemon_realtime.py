@@ -22,6 +22,7 @@ from rtctl.design.schedule import save_schedule
 from rtctl.recording.reader import read_cycles
 from rtctl.recording.record import LoopState
 from rtctl.recording.recover import recover
+from rtctl.runtime.daemon import final_counts
 from tests.reliability.realtime import (
     require_state,
     start_remote_server,
@@ -103,11 +104,10 @@ def test_realtime_session_sigterm_leaves_a_complete_log(tmp_path, remote, schedu
     # whichever way it ended: both exit 0 without a traceback, a finished log of every cycle
     assert ctl.returncode == 0 and "Traceback" not in err, err
     assert emu.returncode == 0 and "Traceback" not in emu_err, emu_err
-    m = re.search(r"(\d+) cycles, (\d+) overruns, (?:\d+ sends refused by the bus, )?"
-                  r"(?:\d+ late commands withheld, )?(?:\d+ deadlines yielded to the RT cap, )?"
-                  r"(\d+) records written, (\d+) dropped", out)
-    assert m, out
-    cycles, overruns, written, dropped = (int(g) for g in m.groups())
+    counts = final_counts(out)
+    assert counts is not None, out
+    cycles, overruns, written, dropped = (counts[k] for k in ("cycles", "overruns", "written",
+                                                              "dropped"))
     print(f"realtime 500 Hz across processes: {cycles} cycles, {overruns} overruns")
     (log,) = sorted((tmp_path / "ctl").glob("*.mcap"))
     c = read_cycles(log)
