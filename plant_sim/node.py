@@ -84,6 +84,7 @@ from rtctl.protocol import (
     FrameEncoder,
     MessageKind,
     current_uA_from_A,
+    frame_sender,
     ids_from_can_config,
     load_protocol,
     lookahead_currents_A,
@@ -211,7 +212,11 @@ class Emulator:
             machine is not None and machine.cutting is not None
             and (not self.spindle.ideal or self.spindle.runout_m != 0.0))
         self._poll = nonblocking_poll(bus)
-        self._bus_send = bus.send
+        # the frames of every period, by their payloads (python-can's blocking send)
+        self._send_tip = frame_sender(bus, self._tip_enc, None)
+        self._send_status = frame_sender(bus, self._status_enc, None)
+        self._send_angle_frame = (None if self._angle_enc is None
+                                  else frame_sender(bus, self._angle_enc, None))
         self.sync = bool(cfg.can.sync)
         self.lookahead_cycles = int(cfg.actuator.lookahead_cycles)
         self._latched: AmpCommand | None = None     # sync mode: latched at the last SYNC
@@ -274,8 +279,7 @@ class Emulator:
         if mask & _SENSOR_FRAME_FAULTS or self._delayed:
             self._publish_faulty_tip(t_ns, mask)
         else:
-            tip = self._tip_enc
-            self._bus_send(tip.message(self._tip_payload(t_ns, mask, 1)))
+            self._send_tip(self._tip_payload(t_ns, mask, 1))
             stats.tip_frames_sent += 1
         if self._angle_enc is not None and not mask & _B["sensor_stop"]:
             self._send_angle(t_ns)
@@ -291,10 +295,9 @@ class Emulator:
                 self._status_sent = report
                 self._status_cycle = self._cycle
                 self._status_counter = counter = (self._status_counter + 1) & 0xF
-                status = self._status_enc
-                self._bus_send(status.message(status.payload(
+                self._send_status(self._status_enc.payload(
                     (counter, report[0], current_uA_from_A(state.current_A), code,
-                     int(self._la_active), self._la_count & 0xFF))))
+                     int(self._la_active), self._la_count & 0xFF)))
                 stats.status_frames_sent += 1
         if mask & _B["bus_flood"]:
             self._flood()
@@ -322,8 +325,8 @@ class Emulator:
         count, revolution = self.spindle.encoder_at(self.spindle_state, self.state.t_ns)
         tag = self._sync_tag if self.sync else time_us_from_ns(t_ns) & 0xFFFF
         self._angle_counter = counter = (self._angle_counter + 1) & 0xF
-        enc = self._angle_enc
-        self._bus_send(enc.message(enc.payload((counter, revolution % 16, count, tag & 0xFF))))
+        self._send_angle_frame(self._angle_enc.payload(
+            (counter, revolution % 16, count, tag & 0xFF)))
         self.stats.angle_frames_sent += 1
 
     def _tip_frame(self, t_ns: int, mask: int, counter_step: int) -> Frame:

@@ -16,7 +16,7 @@ from rtctl.host.cli import (
     progress_printer,
     set_crash_dir,
 )
-from rtctl.host.exitcodes import EX_CONFIG, EX_USAGE
+from rtctl.host.exitcodes import EX_CONFIG, EX_FAIL, EX_USAGE
 from rtctl.recording.live import parse_rerun_spec
 
 COMPARE = ("nonlinear-lqg", "nonlinear-open", "linear-lq", "nonlinear-lqg-learning")
@@ -35,7 +35,10 @@ def register(sub) -> None:
         description="Design the schedule (or reuse the cached one for this configuration), "
                     "run the loop against the plant emulator in lockstep (deterministic, "
                     "faster than real time), write controller.mcap, truth.mcap, report.json "
-                    "and report.png into a new folder under the log folder, print a report.")
+                    "and report.png into a new folder under the log folder, print a report. "
+                    "Exits 0 when the session ends DONE and 1 when it ends otherwise (a "
+                    "FAULT: the report and logs are written all the same); --compare exits 0 "
+                    "once every session ran, its table showing each final state.")
     add_config_options(p)
     p.add_argument("--duration", type=float, metavar="S",
                    help="profile duration in seconds (sets reference.duration_s)")
@@ -111,7 +114,30 @@ def run(args: argparse.Namespace) -> int:
         print_compare(reports)
     else:
         print_report(reports[names[0]])
+    if args.compare:
+        return 0                 # the table is the result: it shows each final state
+    failure = session_failure(reports[names[0]], cfg, realtime=args.realtime)
+    if failure:
+        print(f"rtctl sim: {failure}", file=sys.stderr)
+        return EX_FAIL
     return 0
+
+
+def session_failure(r: dict, cfg, realtime: bool) -> str:
+    """Why a single session did not succeed (it did not end DONE: its schedule did not run to
+    its end), with where its logs are and, for a realtime session of a free-running
+    configuration, what tracks on a shared machine; "" when it ended DONE."""
+    if r["final_state"] == "DONE":
+        return ""
+    faults = r.get("faults") or []
+    first = (f"; first fault {faults[0]['kind']} at t = {faults[0]['t_s']:.4f} s"
+             if faults else "")
+    text = (f"the session ended in {r['final_state']}, not DONE{first}; report and logs in "
+            f"{r['log_dir']} (rtctl inspect {r['log_dir']})")
+    if realtime and not cfg.can.sync:
+        text += ("; on a shared machine a realtime session needs synchronous cycles and the "
+                 "look-ahead: try --scenario realtime (README, \"Scenarios\")")
+    return text
 
 
 def conversion_note(cfg) -> str:

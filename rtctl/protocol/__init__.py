@@ -51,7 +51,7 @@ from rtctl.protocol.frames import (
     TipPositionFrame,
 )
 from rtctl.protocol.markdown import render_protocol_markdown
-from rtctl.protocol.poll import nonblocking_poll
+from rtctl.protocol.poll import frame_sender, nonblocking_poll
 from rtctl.protocol.spec import (
     LOOKAHEAD_CAPACITY,
     LOOKAHEAD_UNIT_UA,
@@ -114,6 +114,7 @@ __all__ = [
     "lookahead_currents_A",
     "lookahead_raws",
     "next_counter",
+    "frame_sender",
     "nonblocking_poll",
     "quantize_position_nm",
     "render_protocol_markdown",

@@ -5,7 +5,7 @@ fresh), the newest amplifier status, and operator requests from Control frames. 
 frames are counted by kind in the decoder (never raised). This is the loop's hot path, so it
 polls with `nonblocking_poll` (no generic recv machinery), checks frames with
 `FrameDecoder.check` (no frame objects) and encodes the command with a pre-bound
-`FrameEncoder` (the builders' bytes); exactly one `bus.send` per frame.
+`FrameEncoder` (the builders' bytes), sent by `frame_sender`; exactly one send per frame.
 
 Timing (rtctl.runtime.timing): in sync mode (can.sync) `send_sync` starts each cycle and a
 sample's age follows from the SYNC it echoes; free-running, the sample stamps feed the clock
@@ -33,6 +33,7 @@ from rtctl.protocol import (
     FrameEncoder,
     MessageKind,
     current_uA_from_A,
+    frame_sender,
     ids_from_can_config,
     load_protocol,
     lookahead_raws,
@@ -92,6 +93,8 @@ class BusIO:
         self._poll = nonblocking_poll(bus)
         self._cmd = FrameEncoder(self.protocol, MessageKind.CURRENT_COMMAND)
         self._hb = FrameEncoder(self.protocol, MessageKind.CONTROLLER_HEARTBEAT)
+        self._send_cmd = frame_sender(bus, self._cmd)
+        self._send_hb = frame_sender(bus, self._hb)
         specs = self.protocol.specs
         tip, amp = specs[MessageKind.TIP_POSITION].layout, specs[_AMP].layout
         self._tip_i = (tip.index("valid"), tip.index("sensor_fault"), tip.index("position_nm"))
@@ -121,6 +124,7 @@ class BusIO:
         conversion_ns = round(getattr(can_cfg, "sensor_conversion_s", 0.0) * 1e9)
         sync_spec = specs[MessageKind.SYNC]
         self._sync = FrameEncoder(self.protocol, MessageKind.SYNC)
+        self._send_sync = frame_sender(bus, self._sync)
         self.sync_ages = SyncAges(wire_time_ns(can_cfg, sync_spec.length_bytes, sync_spec.is_fd),
                                   conversion_ns)
         tip_wire = wire_time_ns(can_cfg, tip.length_bytes, tip.is_fd)
@@ -231,7 +235,7 @@ class BusIO:
         self._sync_tag_sent = c
         raws = (self._sync_counter, c)
         self._sync_counter = (self._sync_counter + 1) & 0xF
-        self._send(self._sync, self._sync.payload(raws))
+        self._send(self._send_sync, self._sync.payload(raws))
 
     def discard_pending(self, max_frames: int = 1 << 20) -> int:
         """Drop every frame queued so far, unread (call once, just before the first cycle).
@@ -258,17 +262,17 @@ class BusIO:
         if self.fd:
             raws += (time_us_from_ns(t_ns),)
         self._cmd_counter = (self._cmd_counter + 1) & 0xF
-        self._send(self._cmd, self._cmd.payload(raws))
+        self._send(self._send_cmd, self._cmd.payload(raws))
 
     def send_heartbeat(self, state: int, fault_code: int) -> None:
         """ControllerHeartbeat (state, fault code capped at 255)."""
         raws = (self._hb_counter, int(state), min(int(fault_code), 255))
         self._hb_counter = (self._hb_counter + 1) & 0xF
-        self._send(self._hb, self._hb.payload(raws))
+        self._send(self._send_hb, self._hb.payload(raws))
 
-    def _send(self, encoder: FrameEncoder, data: bytes) -> None:
+    def _send(self, sender, data: bytes) -> None:
         try:
-            self.bus.send(encoder.message(data), timeout=0.0)
+            sender(data)
         except can.CanError:
             self.tx_errors += 1
             self.tx_errors_in_row += 1

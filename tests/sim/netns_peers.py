@@ -7,7 +7,9 @@ client in it through the namespace's `nsenter` prefix, and reports what the clie
 Both peers open the bus through the controller's own `open_bus`, so the namespace guard runs
 exactly as in `rtctl run`. The peers run as `python -m tests.sim.netns_peers echo|client N`.
 A multicast member also receives its own frames; the bus drops them (`rtctl.host.multicast_bus`),
-and the client reports any of its own it was handed.
+and the client reports any of its own it was handed. The client sends and reads on the bus's
+hot paths (`raw_sender`, `poll_nowait`: the loop's), the echo peer on python-can's own (`send`,
+`recv`), so each end reads what the other way of sending wrote.
 """
 
 from __future__ import annotations
@@ -50,6 +52,18 @@ def _next(bus, ids: tuple[int, ...], wait_s: float = WAIT_S, own: int = -1):
     return None
 
 
+def _next_nowait(bus, ids: tuple[int, ...], own: int, wait_s: float = WAIT_S):
+    """`_next` on the bus's non-blocking poll (spinning until `wait_s` has passed)."""
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        msg = bus.poll_nowait()
+        if msg is not None and msg.arbitration_id == own:
+            OWN_SEEN["n"] += 1
+        if msg is not None and msg.arbitration_id in ids:
+            return msg
+    return None
+
+
 def echo() -> int:
     """Answer each PING with a PONG carrying the same data, until END or silence."""
     import can
@@ -74,13 +88,14 @@ def client(n: int) -> int:
     from rtctl.host.netns import interfaces_here
 
     bus = _bus()
+    send_ping = bus.raw_sender(PING, False)
     rtt_us, matched = [], 0
     try:
         for i in range(n):
             data = i.to_bytes(4, "little")
             t0 = time.perf_counter_ns()
-            bus.send(can.Message(arbitration_id=PING, data=data, is_extended_id=False))
-            msg = _next(bus, (PONG,), own=PING)
+            send_ping(data)
+            msg = _next_nowait(bus, (PONG,), own=PING)
             if msg is None:
                 break
             rtt_us.append((time.perf_counter_ns() - t0) * 1e-3)

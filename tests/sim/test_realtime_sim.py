@@ -7,6 +7,7 @@ import json
 import pytest
 
 from rtctl.cli import main
+from rtctl.host.exitcodes import EX_FAIL
 from rtctl.sim import realtime
 from rtctl.sim.netns import NetnsUnavailable, open_private_netns
 from tests.reliability.realtime import JITTER_FAULTS
@@ -31,8 +32,13 @@ def expected_kind() -> str:
 def run_sim(tmp_path, capsys, duration_s: float, sets: tuple[str, ...] = ()) -> dict:
     args = ["sim", "--realtime", "--json", "--quiet", "--log", str(tmp_path),
             "--duration", str(duration_s), *[a for s in sets for a in ("--set", s)]]
-    assert main(args) == 0
-    return json.loads(capsys.readouterr().out)
+    rc = main(args)
+    out = capsys.readouterr()
+    r = json.loads(out.out)
+    # exit 0 for DONE, 1 (EX_FAIL) for a session that ran and ended otherwise, saying so
+    assert rc == (0 if r["final_state"] == "DONE" else EX_FAIL), (rc, out.err[-2000:])
+    assert (rc == 0) == ("not DONE" not in out.err)
+    return r
 
 
 def check_outcome(r: dict, tmp_path, duration_s: float) -> str:
