@@ -89,6 +89,11 @@ class ServeReport:
     syncs: int = 0                    # sync mode: SYNC frames that started a period
     flywheel_periods: int = 0         # sync mode: periods advanced without a SYNC
     sync_late: int = 0                # sync mode: SYNCs for a period already flywheeled
+    # sync mode: how long after its arrival (the bus's receive stamp) each SYNC was handled:
+    # a node that falls periods behind the controller answers with samples that old
+    sync_backlog_median_us: float = 0.0
+    sync_backlog_max_us: float = 0.0
+    sync_backlog_over_1ms: int = 0    # SYNCs handled more than 1 ms (two periods at 2 kHz) late
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -197,6 +202,8 @@ def _finish(rep: ServeReport, emu: Emulator, truth: TruthWriter | None, lateness
 #: p99 0.55 ms); a flywheel that a late SYNC then finds already done costs its sample's
 #: freshness, so the node waits 2.5 periods before it decides the controller stalled.
 FLYWHEEL_PERIODS = 2.5
+#: Sync mode: a SYNC handled this long after its arrival is counted in sync_backlog_over_1ms.
+BACKLOG_COUNTED_NS = 1_000_000
 #: Sync mode: most periods one SYNC's counter jump may advance (a restarted controller's
 #: counter says nothing about the time that passed).
 MAX_CATCH_UP = 1000
@@ -204,15 +211,18 @@ MAX_CATCH_UP = 1000
 
 def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
                truth: TruthWriter | None = None, warn: Callable[[str], None] | None = None,
-               clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
+               clock: Callable[[], int] = time.monotonic_ns,
+               wall: Callable[[], int] = time.time_ns) -> ServeReport:
     """Sync mode's event-driven loop (module docstring) until `stop.stop` or `duration_s` of
     node time. Lateness is the wake-up's delay after the SYNC's arrival would have been
-    noticed (recv return to handling), work the handling of a SYNC period."""
+    noticed (recv return to handling), work the handling of a SYNC period, the backlog each
+    SYNC's handling instant on `wall` less its receive stamp (python-can's `timestamp`, wall
+    time; frames without one are left out)."""
     period = emu.period_ns
     t = emu.state.t_ns
     end = t + int(duration_s * 1e9) if duration_s > 0 else None
     check_every = max(1, TRUTH_CHECK_NS // period)
-    lateness, work = _RecentNs(), _RecentNs()
+    lateness, work, backlog = _RecentNs(), _RecentNs(), _RecentNs()
     rep = ServeReport()
     last_wall: int | None = None        # wall time of the last SYNC (None: not started)
     last_counter = 0
@@ -229,6 +239,10 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
                 flywheeled += 1
             continue
         counter = _sync_counter(emu, msg)
+        if counter is not None and msg.timestamp > 0.0:
+            waited = wall() - round(msg.timestamp * 1e9)
+            backlog.add(waited)
+            rep.sync_backlog_over_1ms += waited > BACKLOG_COUNTED_NS
         ahead = 0                   # periods already flywheeled past this SYNC's own
         if counter is not None and last_wall is not None:
             gap = (counter - last_counter) & 0xFFFF
@@ -259,6 +273,9 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
         t = _advance(emu, t, period, rep, truth, check_every, warn)
         work.add(clock() - now)
         rep.cycles += 1
+    if backlog.n:
+        rep.sync_backlog_median_us = backlog.median_us()
+        rep.sync_backlog_max_us = backlog.max * 1e-3
     return _finish(rep, emu, truth, lateness, work)
 
 

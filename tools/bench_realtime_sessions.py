@@ -9,8 +9,10 @@ user types it, on the bus it picks itself (vcan0, else udp_multicast in a privat
 namespace, else python-can-remote on 127.0.0.1): final state, cycles, overruns (deadlines
 skipped), the loop's lateness p50/p99, truth RMS and max (the emulator's intersample truth
 over the running window), the first fault's kind and when it came (seconds after RUNNING),
-and the share of its periods the emulator woke too late to publish (`plant-sim serve`'s own
-count).
+the share of its periods the emulator woke too late to publish (`plant-sim serve`'s own
+count) and, in sync mode, its SYNC backlog (how long after its arrival the emulator handled a
+SYNC, at most, and how many it handled more than 1 ms late: an emulator periods behind answers
+with samples that old).
 The schedule is designed once (cached under the log folder) before the first session.
 
 The baseline is the loop's bare timing skeleton (`wait_for_cycle` on `MonotonicClock` with the
@@ -110,7 +112,16 @@ def summary(report: dict) -> dict:
             "truth_rms_um": _um(report["truth_rms_error_m"]),
             "truth_max_um": _um(report["truth_max_error_m"]),
             "fault": faults[0]["kind"] if faults else "", "fault_after_running_s": fault_at,
-            "emulator_missed": _missed(report.get("emulator") or {})}
+            "emulator_missed": _missed(report.get("emulator") or {}),
+            "sync_backlog": _backlog(report.get("emulator") or {})}
+
+
+def _backlog(emu: dict) -> str:
+    """Sync mode: the emulator's SYNC backlog, max in ms and how many SYNCs waited > 1 ms."""
+    if not emu.get("syncs"):
+        return "–"
+    worst_ms = emu.get("sync_backlog_max_us", 0.0) * 1e-3
+    return f"{worst_ms:.1f} ({emu.get('sync_backlog_over_1ms', 0)})"
 
 
 def _missed(emu: dict) -> float | None:
@@ -135,15 +146,15 @@ def render(rows: list[dict], cfg, args) -> str:
              f"{time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC",
              "",
              "| run | bus | final | cycles | overruns | lateness p50/p99 µs | truth RMS µm | "
-             "truth max µm | fault (s after RUNNING) | emulator missed | bare loop "
-             "p50/p99/max µs | bare skipped | bare > 1 ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "truth max µm | fault (s after RUNNING) | emulator missed | emulator SYNC backlog "
+             "max ms (> 1 ms) | bare loop p50/p99/max µs | bare skipped | bare > 1 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, row in enumerate(rows, 1):
         s, b = row["session"], row["bare"]
         bare = (f"{b['p50_us']:.1f} / {b['p99_us']:.0f} / {b['max_us']:.0f} | {b['skipped']} | "
                 f"{b['lost_cpu_1ms']}")
         if s["final_state"] == "ERROR":
-            lines.append(f"| {i} | – | ERROR: {s['error'][:80]} | | | | | | | | {bare} |")
+            lines.append(f"| {i} | – | ERROR: {s['error'][:80]} | | | | | | | | | {bare} |")
             continue
         fault = (f"{s['fault']} ({_f(s['fault_after_running_s'], '.3f')})" if s["fault"]
                  else "–")
@@ -151,7 +162,7 @@ def render(rows: list[dict], cfg, args) -> str:
                      f"{s['overruns']} | {s['lateness_p50_us']:.1f} / "
                      f"{s['lateness_p99_us']:.0f} | {_f(s['truth_rms_um'], '.2f')} | "
                      f"{_f(s['truth_max_um'], '.2f')} | {fault} | "
-                     f"{_f(s['emulator_missed'], '.0%')} | {bare} |")
+                     f"{_f(s['emulator_missed'], '.0%')} | {s['sync_backlog']} | {bare} |")
     done = sum(r["session"]["final_state"] == "DONE" for r in rows)
     lines += ["", f"DONE in {done} of {len(rows)} runs."]
     return "\n".join(lines)

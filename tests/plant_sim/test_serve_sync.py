@@ -74,3 +74,33 @@ def test_a_sync_that_comes_after_its_period_flywheeled_does_not_advance_it_again
     assert rig.emu.state.t_ns == 4 * period          # 0, 1, flywheel (2), 3
     tags = [f.sample_tag for f in tip_positions(rig.receive())]
     assert tags == [0, 1, 3]
+
+
+def test_the_backlog_is_each_sync_s_handling_less_its_receive_stamp(rig_factory):
+    """Three SYNCs stamped on arrival at 1.0 s, handled 50 µs, 1.2 ms and 3 ms later (a node
+    that fell behind): the report's backlog shows it; a frame without a stamp is left out."""
+    from plant_sim.server import serve_sync
+
+    rig = rig_factory(*FAST)
+    p = rig.protocol
+    waits_ns = [50_000, 1_200_000, 3_000_000, None]
+    frames = []
+    for k, w in enumerate(waits_ns):
+        msg = to_can_message(build_sync(p, k, counter=k))
+        msg.timestamp = 0.0 if w is None else 1.0
+        frames.append(msg)
+    handled = iter(1_000_000_000 + w for w in waits_ns if w is not None)
+    stop, ticks = StopFlag(), itertools.count()
+
+    def recv(timeout):
+        if not frames:
+            stop.stop = True
+            return None
+        return frames.pop(0)
+
+    rig.emu.bus.recv = recv
+    rep = serve_sync(rig.emu, stop=stop, clock=lambda: next(ticks) * 1000,
+                     wall=lambda: next(handled))
+    assert rep.syncs == 4
+    assert rep.sync_backlog_max_us == 3000.0 and rep.sync_backlog_median_us == 1200.0
+    assert rep.sync_backlog_over_1ms == 2
