@@ -25,7 +25,13 @@ flywheels: the physics advances a period on its own clock and the amplifier play
 look-ahead. A SYNC whose counter jumps over periods not yet flywheeled advances them first; one
 that arrives after its period was already flywheeled is counted in `sync_late`: its command is
 latched, no sample is taken (the plant is already past that SYNC's instant) and the physics
-does not advance again (the plant stays on the controller's timeline).
+does not advance again (the plant stays on the controller's timeline). A node that lost the
+CPU and handles a SYNC a period or more after its arrival (its receive stamp) has fallen
+behind the controller, which has sent the next SYNC and read already: that SYNC's command is
+latched and its period advanced, but no frames go out (`samples_superseded`): its sample
+could only be read a period late and would not be fused, and the node catches up sooner
+without sending it (measured here: a node 3-9 periods behind after a 2-3 ms stall stayed
+behind for 12 ms, and the controller's sensor timed out on samples all stale).
 
 The truth log's encoding and file I/O are not in this process: `plant_sim.truth_writer` runs
 them in a child process fed through a shared-memory ring (the loop only copies each period
@@ -94,6 +100,7 @@ class ServeReport:
     sync_backlog_median_us: float = 0.0
     sync_backlog_max_us: float = 0.0
     sync_backlog_over_1ms: int = 0    # SYNCs handled more than 1 ms (two periods at 2 kHz) late
+    samples_superseded: int = 0       # SYNCs handled a period or more late: latched, no sample
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -135,7 +142,8 @@ def _periods_to_skip(late_ns: int, period_ns: int, t_ns: int, end_ns: int | None
 
 def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: float = 0.0,
           truth: TruthWriter | None = None, warn: Callable[[str], None] | None = None,
-          clock: Callable[[], int] = time.monotonic_ns) -> ServeReport:
+          clock: Callable[[], int] = time.monotonic_ns,
+          wall: Callable[[], int] = time.time_ns) -> ServeReport:
     """Run the realtime loop until `stop.stop` (or `duration_s` of loop time, if > 0).
 
     The emulator must have been built with t0_ns on `clock` (its first deadline), and with
@@ -144,7 +152,7 @@ def serve(emu: Emulator, *, busy_wait_us: float, stop: StopFlag, duration_s: flo
     An emulator in sync mode runs `serve_sync` instead (busy_wait_us unused)."""
     if getattr(emu, "sync", False):          # fakes of the node may lack it
         return serve_sync(emu, stop=stop, duration_s=duration_s, truth=truth, warn=warn,
-                          clock=clock)
+                          clock=clock, wall=wall)
     period = emu.period_ns
     half = period // 2
     busy_ns = int(busy_wait_us * 1000)
@@ -217,7 +225,7 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
     node time. Lateness is the wake-up's delay after the SYNC's arrival would have been
     noticed (recv return to handling), work the handling of a SYNC period, the backlog each
     SYNC's handling instant on `wall` less its receive stamp (python-can's `timestamp`, wall
-    time; frames without one are left out)."""
+    time; frames without one, or stamped after their handling, are left out)."""
     period = emu.period_ns
     t = emu.state.t_ns
     end = t + int(duration_s * 1e9) if duration_s > 0 else None
@@ -239,10 +247,16 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
                 flywheeled += 1
             continue
         counter = _sync_counter(emu, msg)
-        if counter is not None and msg.timestamp > 0.0:
-            waited = wall() - round(msg.timestamp * 1e9)
+        superseded = False
+        waited = wall() - round(msg.timestamp * 1e9) if msg.timestamp > 0.0 else -1
+        if counter is not None and waited >= 0:      # a stamp on the same wall clock
             backlog.add(waited)
             rep.sync_backlog_over_1ms += waited > BACKLOG_COUNTED_NS
+            # the controller sent its next SYNC and read before this one's sample could go
+            # out: sent now, it would be read a period late and not fused (stale); the node
+            # catches up without it
+            superseded = waited >= period
+            rep.samples_superseded += superseded
         ahead = 0                   # periods already flywheeled past this SYNC's own
         if counter is not None and last_wall is not None:
             gap = (counter - last_counter) & 0xFFFF
@@ -264,7 +278,7 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
                 emu.unsync()
                 last_wall, last_counter, flywheeled = now, counter, ahead - 1
             continue
-        emu.receive(msg, t)
+        emu.receive(msg, t, sample=not superseded)
         if counter is None or not emu.synced:
             continue
         last_wall, last_counter, flywheeled = now, counter, 0

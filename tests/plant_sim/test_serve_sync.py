@@ -23,13 +23,16 @@ def test_serve_sync_is_woken_by_sync_and_flywheels(rig_factory):
             counter=(i + 1) & 0xF)))
     ticks = itertools.count()
     clock = lambda: next(ticks) * period // 4     # noqa: E731 -- a quarter period per read
+    # the frames were queued before the node started: their stamps (the virtual bus's send
+    # time) are judged on a wall clock before them, so none is taken for a backlog
     rep = serve(rig.emu, busy_wait_us=0.0, stop=StopFlag(), duration_s=8 * period * 1e-9,
-                clock=clock)
+                clock=clock, wall=lambda: 0)
     tags = [f.sample_tag for f in tip_positions(rig.receive())]
     assert tags == [0, 1, 2, 5]                   # one sample per SYNC, none without
     assert rep.syncs == 4 and rep.cycles == 4
     # SYNC 5 after SYNC 2: periods 3 and 4 advanced first; 6 and 7 flywheel on the clock
     assert rep.flywheel_periods == 4 and rep.sync_late == 0
+    assert rep.samples_superseded == 0 and rep.sync_backlog_max_us == 0.0
     assert rig.emu.state.t_ns == 8 * period
     assert rig.emu.stats.commands == 4 and rig.emu.decoder.counts.sum() == 0
 
@@ -78,7 +81,9 @@ def test_a_sync_that_comes_after_its_period_flywheeled_does_not_advance_it_again
 
 def test_the_backlog_is_each_sync_s_handling_less_its_receive_stamp(rig_factory):
     """Three SYNCs stamped on arrival at 1.0 s, handled 50 µs, 1.2 ms and 3 ms later (a node
-    that fell behind): the report's backlog shows it; a frame without a stamp is left out."""
+    that fell behind): the report's backlog shows it; a frame without a stamp is left out.
+    The two a period or more late advance the plant but send no sample (it would be read a
+    period late, stale)."""
     from plant_sim.server import serve_sync
 
     rig = rig_factory(*FAST)
@@ -101,6 +106,28 @@ def test_the_backlog_is_each_sync_s_handling_less_its_receive_stamp(rig_factory)
     rig.emu.bus.recv = recv
     rep = serve_sync(rig.emu, stop=stop, clock=lambda: next(ticks) * 1000,
                      wall=lambda: next(handled))
-    assert rep.syncs == 4
+    assert rep.syncs == 4 and rep.cycles == 4 and rig.emu.state.t_ns == 4 * rig.period_ns
     assert rep.sync_backlog_max_us == 3000.0 and rep.sync_backlog_median_us == 1200.0
-    assert rep.sync_backlog_over_1ms == 2
+    assert rep.sync_backlog_over_1ms == 2 and rep.samples_superseded == 2
+    assert [f.sample_tag for f in tip_positions(rig.receive())] == [0, 3]
+
+
+def test_a_sync_just_under_a_period_late_still_samples(rig_factory):
+    from plant_sim.server import serve_sync
+
+    rig = rig_factory(*FAST)
+    msg = to_can_message(build_sync(rig.protocol, 0, counter=0))
+    msg.timestamp = 2.0
+    frames, stop, ticks = [msg], StopFlag(), itertools.count()
+
+    def recv(timeout):
+        if not frames:
+            stop.stop = True
+            return None
+        return frames.pop(0)
+
+    rig.emu.bus.recv = recv
+    rep = serve_sync(rig.emu, stop=stop, clock=lambda: next(ticks) * 1000,
+                     wall=lambda: 2_000_000_000 + rig.period_ns - 1)
+    assert rep.samples_superseded == 0
+    assert [f.sample_tag for f in tip_positions(rig.receive())] == [0]

@@ -108,3 +108,16 @@ def test_websocket_fallback_when_no_namespace_can_be_made(tmp_path, capsys, monk
     assert r["bus"]["channel"].startswith("ws://127.0.0.1:")
     assert "simulated by the test" in r["bus"]["passed_over"]["udp_multicast-netns"]
     check_outcome(r, tmp_path, 0.4)
+
+
+def test_realtime_scenario_session_tracks_when_it_runs_through(tmp_path, capsys):
+    """`--scenario realtime` (sync, CAN FD look-ahead, FIFO, the independent truth) for 1 s:
+    DONE at the issue's realtime goal (0.5 µm RMS against the emulator's truth), or a fault
+    that the machine's timing explains."""
+    kind = expected_kind()
+    if kind == "remote-websocket":
+        pytest.skip("the realtime scenario's timing needs the namespace's bus (or vcan0)")
+    r = run_sim(tmp_path, capsys, 1.0, ('plant_sim.scenario="realtime"',))
+    assert r["scenario"] == "realtime" and r["emulator"]["syncs"] > 0
+    if check_outcome(r, tmp_path, 1.0) == "DONE":
+        assert r["truth_rms_error_m"] <= 0.5e-6, r["truth_rms_error_m"]
