@@ -130,8 +130,14 @@ def session_failure(r: dict, cfg, realtime: bool) -> str:
     if r["final_state"] == "DONE":
         return ""
     faults = r.get("faults") or []
-    first = (f"; first fault {faults[0]['kind']} at t = {faults[0]['t_s']:.4f} s"
-             if faults else "")
+    running = [t["t_s"] for t in r.get("transitions") or [] if t["to"] == "RUNNING"]
+    first = ""
+    if faults:           # realtime stamps are the monotonic clock's: say when from START
+        f = faults[0]
+        when = (f"{f['t_s'] - running[0]:.3f} s after START" if running
+                else "before START")
+        first = f"; first fault {f['kind']} {when}"
+
     text = (f"the session ended in {r['final_state']}, not DONE{first}; report and logs in "
             f"{r['log_dir']} (rtctl inspect {r['log_dir']})")
     if realtime and not cfg.can.sync:

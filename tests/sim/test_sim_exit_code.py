@@ -32,12 +32,15 @@ def test_a_done_session_exits_0_and_says_nothing_more(tmp_path, capsys):
 
 
 def test_the_realtime_hint_names_the_realtime_scenario_only_when_free_running():
-    r = {"final_state": "FAULT", "faults": [{"kind": "sensor_timeout", "t_s": 0.09}],
-         "log_dir": "/logs/x"}
+    r = {"final_state": "FAULT", "faults": [{"kind": "sensor_timeout", "t_s": 1000.09}],
+         "log_dir": "/logs/x", "transitions": [{"to": "ARMED", "t_s": 999.99},
+                                               {"to": "RUNNING", "t_s": 1000.0}]}
     free = load_config(None, [])
     synced = load_config(None, ['plant_sim.scenario="realtime"'])
     assert "--scenario realtime" in session_failure(r, free, realtime=True)
     assert "--scenario realtime" not in session_failure(r, synced, realtime=True)
     assert "--scenario realtime" not in session_failure(r, free, realtime=False)
-    assert "sensor_timeout at t = 0.0900 s" in session_failure(r, free, realtime=False)
+    assert "sensor_timeout 0.090 s after START" in session_failure(r, free, realtime=False)
+    assert "sensor_timeout before START" in session_failure({**r, "transitions": []}, free,
+                                                            realtime=False)
     assert session_failure({**r, "final_state": "DONE"}, free, realtime=True) == ""
