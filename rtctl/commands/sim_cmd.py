@@ -137,7 +137,6 @@ def session_failure(r: dict, cfg, realtime: bool) -> str:
         when = (f"{f['t_s'] - running[0]:.3f} s after START" if running
                 else "before START")
         first = f"; first fault {f['kind']} {when}"
-
     text = (f"the session ended in {r['final_state']}, not DONE{first}; report and logs in "
             f"{r['log_dir']} (rtctl inspect {r['log_dir']})")
     if realtime and not cfg.can.sync:

@@ -42,9 +42,6 @@ from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
 from rtctl.host.netns import UDP_MULTICAST
 
-#: The ancillary type of the receive timestamp python-can asks for (Linux).
-_SO_TIMESTAMPNS = SO_TIMESTAMPNS
-
 #: Sent datagrams remembered for recognising them when they come back (a few cycles' worth).
 OWN_MEMORY = 256
 
@@ -134,9 +131,10 @@ class OwnFramesDroppedBus(UdpMulticastBus):
         return send
 
     def poll_nowait(self) -> can.Message | None:
-        """The next frame of a peer waiting in the socket, or None: `recv(0.0)` in one
-        non-blocking `recvmsg` a datagram (own datagrams and, on a classic bus, FD frames
-        dropped and read past)."""
+        """The next frame of a peer waiting in the socket, or None: what `recv(0.0)` returns,
+        in one non-blocking `recvmsg` a datagram (no software filters: `nonblocking_poll`
+        uses it only without them). Own datagrams and, on a classic bus, FD frames are
+        dropped and read past (python-can's `recv` returned None at an FD frame there)."""
         mc = self._multicast
         if not mc.timestamp_nanosecond:              # no SO_TIMESTAMPNS: python-can's way
             return self._recv_internal(0.0)[0]
@@ -152,7 +150,7 @@ class OwnFramesDroppedBus(UdpMulticastBus):
                 raise can.CanOperationError("failed to receive via socket") from error
             if own.is_own(data):
                 continue
-            if len(ancillary) != 1 or ancillary[0][:2] != (socket.SOL_SOCKET, _SO_TIMESTAMPNS):
+            if len(ancillary) != 1 or ancillary[0][:2] != (socket.SOL_SOCKET, SO_TIMESTAMPNS):
                 raise can.CanOperationError("received control message type that was not "
                                             "requested")
             seconds, nanoseconds = struct.unpack(fmt, ancillary[0][2])

@@ -184,3 +184,15 @@ def test_poll_nowait_reads_the_peer_s_frames_past_its_own(sock_bus):
     assert sock_bus.own.dropped == 1
     sock_bus._can_protocol = can.CanProtocol.CAN_20        # a classic bus reads FD past
     assert poll() is None and s.queue == []
+
+
+def test_a_filtered_bus_is_polled_through_recv_which_applies_the_filters(sock_bus):
+    sock_bus.set_filters([{"can_id": 0x181, "can_mask": 0x7FF}])
+    s = sock_bus._multicast._socket
+    sock_bus._multicast.queue = [_datagram(0x182, b"\x01" * 8), _datagram(0x181, b"\x02" * 8)]
+    poll = nonblocking_poll(sock_bus)
+    assert poll != sock_bus.poll_nowait
+    assert poll() is None              # python-can's recv(0): the 0x182 frame filtered out
+    got = poll()
+    assert got is not None and got.arbitration_id == 0x181
+    assert sock_bus._multicast.queue == [] and s.queue == []   # nothing read by recvmsg
