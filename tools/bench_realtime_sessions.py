@@ -12,7 +12,8 @@ over the running window), the first fault's kind and when it came (seconds after
 the share of its periods the emulator woke too late to publish (`plant-sim serve`'s own
 count) and, in sync mode, its SYNC backlog (how long after its arrival the emulator handled a
 SYNC, at most, and how many it handled more than 1 ms late: an emulator periods behind answers
-with samples that old).
+with samples that old), and the time the hypervisor stole from each CPU during the session
+(/proc/stat; the guest's clock runs on while its vCPU does not).
 The schedule is designed once (cached under the log folder) before the first session.
 
 The baseline is the loop's bare timing skeleton (`wait_for_cycle` on `MonotonicClock` with the
@@ -130,6 +131,10 @@ def _missed(emu: dict) -> float | None:
     return emu["missed"] / total if total else None
 
 
+def _steal(ms: list[float] | None) -> str:
+    return "–" if ms is None else " / ".join(f"{v:.0f}" for v in ms)
+
+
 def _um(v) -> float | None:
     return None if v is None else v * 1e6
 
@@ -147,14 +152,15 @@ def render(rows: list[dict], cfg, args) -> str:
              "",
              "| run | bus | final | cycles | overruns | lateness p50/p99 µs | truth RMS µm | "
              "truth max µm | fault (s after RUNNING) | emulator missed | emulator SYNC backlog "
-             "max ms (> 1 ms) | bare loop p50/p99/max µs | bare skipped | bare > 1 ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "max ms (> 1 ms) | steal ms by CPU | bare loop p50/p99/max µs | bare skipped | "
+             "bare > 1 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i, row in enumerate(rows, 1):
         s, b = row["session"], row["bare"]
         bare = (f"{b['p50_us']:.1f} / {b['p99_us']:.0f} / {b['max_us']:.0f} | {b['skipped']} | "
                 f"{b['lost_cpu_1ms']}")
         if s["final_state"] == "ERROR":
-            lines.append(f"| {i} | – | ERROR: {s['error'][:80]} | | | | | | | | | {bare} |")
+            lines.append(f"| {i} | – | ERROR: {s['error'][:80]} | | | | | | | | | | {bare} |")
             continue
         fault = (f"{s['fault']} ({_f(s['fault_after_running_s'], '.3f')})" if s["fault"]
                  else "–")
@@ -162,7 +168,8 @@ def render(rows: list[dict], cfg, args) -> str:
                      f"{s['overruns']} | {s['lateness_p50_us']:.1f} / "
                      f"{s['lateness_p99_us']:.0f} | {_f(s['truth_rms_um'], '.2f')} | "
                      f"{_f(s['truth_max_um'], '.2f')} | {fault} | "
-                     f"{_f(s['emulator_missed'], '.0%')} | {s['sync_backlog']} | {bare} |")
+                     f"{_f(s['emulator_missed'], '.0%')} | {s['sync_backlog']} | "
+                     f"{_steal(s.get('steal_ms'))} | {bare} |")
     done = sum(r["session"]["final_state"] == "DONE" for r in rows)
     lines += ["", f"DONE in {done} of {len(rows)} runs."]
     return "\n".join(lines)
@@ -186,8 +193,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i in range(args.sessions):
         bare = bare_loop(cfg.loop, args.bare_s) if args.bare_s > 0 else None
+        steal0 = steal_ms()
         report = run_session(args, log_root)
-        rows.append({"session": summary(report), "bare": bare or _no_bare(),
+        steal1 = steal_ms()
+        session = summary(report)
+        session["steal_ms"] = (None if steal0 is None or steal1 is None
+                               else [b - a for a, b in zip(steal0, steal1, strict=True)])
+        rows.append({"session": session, "bare": bare or _no_bare(),
                      "log_dir": report.get("log_dir")})
         print(f"session {i + 1}/{args.sessions}: {rows[-1]['session']}", file=sys.stderr,
               flush=True)
@@ -195,6 +207,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(rows, indent=2))
     return 0
+
+
+def steal_ms(stat: Path = Path("/proc/stat")) -> list[float] | None:
+    """Per CPU, the time the hypervisor ran something else while this guest's vCPU wanted to
+    run (the steal column of /proc/stat, in USER_HZ ticks, as ms); None where there is none."""
+    try:
+        lines = stat.read_text().splitlines()
+    except OSError:
+        return None
+    tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+    out = [float(ln.split()[8]) * tick_ms for ln in lines
+           if ln.startswith("cpu") and ln[3:4].isdigit() and len(ln.split()) > 8]
+    return out or None
 
 
 def _no_bare() -> dict:
