@@ -81,8 +81,9 @@ def bare_loop(loop_cfg, seconds: float) -> dict:
 
 
 def run_session(args, log_root: Path) -> dict:
-    """One `rtctl sim --realtime --json` session in its own process; its report (exit 0: DONE,
-    1: it ended otherwise), or {"error": ...} for any other exit."""
+    """One `rtctl sim --realtime --json` session in its own process; its report (exit 0: it
+    ran, whatever its final state; 1 would be `--strict`'s for a session not DONE), or
+    {"error": ...} for any other exit."""
     argv = [sys.executable, "-m", "rtctl.cli", "sim", "--realtime", "--json", "--quiet",
             "--log", str(log_root), "--duration", str(args.duration), "--controller",
             args.controller, *[a for s in args.sets for a in ("--set", s)]]
@@ -90,7 +91,7 @@ def run_session(args, log_root: Path) -> dict:
     done = subprocess.run(argv, capture_output=True, text=True,
                           timeout=args.duration * 10 + 600)
     wall_s = time.perf_counter() - t0
-    # exit 1 is a session that ran and did not end DONE: its report is on stdout
+    # exit 1 (under --strict) is a session that ran and did not end DONE: its report is out
     if done.returncode not in (0, 1) or not done.stdout.strip():
         return {"error": f"exit {done.returncode}: {done.stderr.strip()[-400:]}",
                 "wall_s": wall_s}

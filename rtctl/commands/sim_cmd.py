@@ -36,9 +36,10 @@ def register(sub) -> None:
                     "run the loop against the plant emulator in lockstep (deterministic, "
                     "faster than real time), write controller.mcap, truth.mcap, report.json "
                     "and report.png into a new folder under the log folder, print a report. "
-                    "Exits 0 when the session ends DONE and 1 when it ends otherwise (a "
-                    "FAULT: the report and logs are written all the same); --compare exits 0 "
-                    "once every session ran, its table showing each final state.")
+                    "Exits 0 once the session ran, whatever its final state (a session that "
+                    "ends in FAULT says so on stderr, with its first fault and its logs), 78 "
+                    "for a configuration refused before it; with --strict, 1 when a session "
+                    "did not end DONE.")
     add_config_options(p)
     p.add_argument("--duration", type=float, metavar="S",
                    help="profile duration in seconds (sets reference.duration_s)")
@@ -65,6 +66,9 @@ def register(sub) -> None:
                         "first with a short open-loop probe session (the sample ages the "
                         "loop measures, and the shift of the response against the "
                         "reference), then design and run the session for what was found")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when the session (with --compare: any session) does not end "
+                        "DONE, e.g. for a script or a CI job")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
@@ -114,13 +118,13 @@ def run(args: argparse.Namespace) -> int:
         print_compare(reports)
     else:
         print_report(reports[names[0]])
-    if args.compare:
-        return 0                 # the table is the result: it shows each final state
-    failure = session_failure(reports[names[0]], cfg, realtime=args.realtime)
-    if failure:
-        print(f"rtctl sim: {failure}", file=sys.stderr)
-        return EX_FAIL
-    return 0
+    failed = False
+    for name, r in reports.items():
+        failure = session_failure(r, cfg, realtime=args.realtime)
+        if failure:
+            failed = True
+            print(f"rtctl sim: {name + ': ' if args.compare else ''}{failure}", file=sys.stderr)
+    return EX_FAIL if failed and args.strict else 0
 
 
 def session_failure(r: dict, cfg, realtime: bool) -> str:

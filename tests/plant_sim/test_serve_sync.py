@@ -84,8 +84,6 @@ def test_the_backlog_is_each_sync_s_handling_less_its_receive_stamp(rig_factory)
     that fell behind): the report's backlog shows it; a frame without a stamp is left out.
     The two a period or more late advance the plant but send no sample (it would be read a
     period late, stale)."""
-    from plant_sim.server import serve_sync
-
     rig = rig_factory(*FAST)
     p = rig.protocol
     waits_ns = [50_000, 1_200_000, 3_000_000, None]
@@ -95,6 +93,27 @@ def test_the_backlog_is_each_sync_s_handling_less_its_receive_stamp(rig_factory)
         msg.timestamp = 0.0 if w is None else 1.0
         frames.append(msg)
     handled = iter(1_000_000_000 + w for w in waits_ns if w is not None)
+    rep = _serve_frames(rig, frames, wall=lambda: next(handled))
+    assert rep.syncs == 4 and rep.cycles == 4 and rig.emu.state.t_ns == 4 * rig.period_ns
+    assert rep.sync_backlog_max_us == 3000.0 and rep.sync_backlog_median_us == 1200.0
+    assert rep.sync_backlog_over_1ms == 2 and rep.samples_superseded == 2
+    assert [f.sample_tag for f in tip_positions(rig.receive())] == [0, 3]
+
+
+def test_a_sync_just_under_a_period_late_still_samples(rig_factory):
+    rig = rig_factory(*FAST)
+    msg = to_can_message(build_sync(rig.protocol, 0, counter=0))
+    msg.timestamp = 2.0
+    rep = _serve_frames(rig, [msg], wall=lambda: 2_000_000_000 + rig.period_ns - 1)
+    assert rep.samples_superseded == 0
+    assert [f.sample_tag for f in tip_positions(rig.receive())] == [0]
+
+
+def _serve_frames(rig, frames: list, wall):
+    """serve_sync over `frames` (then silence: it stops), a microsecond a clock read, the
+    handling instants from `wall`."""
+    from plant_sim.server import serve_sync
+
     stop, ticks = StopFlag(), itertools.count()
 
     def recv(timeout):
@@ -104,30 +123,4 @@ def test_the_backlog_is_each_sync_s_handling_less_its_receive_stamp(rig_factory)
         return frames.pop(0)
 
     rig.emu.bus.recv = recv
-    rep = serve_sync(rig.emu, stop=stop, clock=lambda: next(ticks) * 1000,
-                     wall=lambda: next(handled))
-    assert rep.syncs == 4 and rep.cycles == 4 and rig.emu.state.t_ns == 4 * rig.period_ns
-    assert rep.sync_backlog_max_us == 3000.0 and rep.sync_backlog_median_us == 1200.0
-    assert rep.sync_backlog_over_1ms == 2 and rep.samples_superseded == 2
-    assert [f.sample_tag for f in tip_positions(rig.receive())] == [0, 3]
-
-
-def test_a_sync_just_under_a_period_late_still_samples(rig_factory):
-    from plant_sim.server import serve_sync
-
-    rig = rig_factory(*FAST)
-    msg = to_can_message(build_sync(rig.protocol, 0, counter=0))
-    msg.timestamp = 2.0
-    frames, stop, ticks = [msg], StopFlag(), itertools.count()
-
-    def recv(timeout):
-        if not frames:
-            stop.stop = True
-            return None
-        return frames.pop(0)
-
-    rig.emu.bus.recv = recv
-    rep = serve_sync(rig.emu, stop=stop, clock=lambda: next(ticks) * 1000,
-                     wall=lambda: 2_000_000_000 + rig.period_ns - 1)
-    assert rep.samples_superseded == 0
-    assert [f.sample_tag for f in tip_positions(rig.receive())] == [0]
+    return serve_sync(rig.emu, stop=stop, clock=lambda: next(ticks) * 1000, wall=wall)

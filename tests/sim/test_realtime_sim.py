@@ -7,7 +7,6 @@ import json
 import pytest
 
 from rtctl.cli import main
-from rtctl.host.exitcodes import EX_FAIL
 from rtctl.sim import realtime
 from rtctl.sim.netns import NetnsUnavailable, open_private_netns
 from tests.reliability.realtime import JITTER_FAULTS
@@ -34,10 +33,9 @@ def run_sim(tmp_path, capsys, duration_s: float, sets: tuple[str, ...] = ()) -> 
             "--duration", str(duration_s), *[a for s in sets for a in ("--set", s)]]
     rc = main(args)
     out = capsys.readouterr()
+    assert rc == 0, out.err[-2000:]          # it ran; a FAULT is its report's final state
     r = json.loads(out.out)
-    # exit 0 for DONE, 1 (EX_FAIL) for a session that ran and ended otherwise, saying so
-    assert rc == (0 if r["final_state"] == "DONE" else EX_FAIL), (rc, out.err[-2000:])
-    assert (rc == 0) == ("not DONE" not in out.err)
+    assert (r["final_state"] == "DONE") == ("not DONE" not in out.err)    # and said so
     return r
 
 

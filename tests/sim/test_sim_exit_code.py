@@ -1,7 +1,11 @@
-"""`rtctl sim` exits 1 when its session did not end DONE, after writing everything."""
+"""`rtctl sim` after a session that did not end DONE: exit 0 (it ran; the report says FAULT)
+with a line on stderr naming the first fault and the logs, exit 1 with --strict; everything is
+written either way."""
 
 import json
 from pathlib import Path
+
+import pytest
 
 from rtctl.cli import main
 from rtctl.commands.sim_cmd import session_failure
@@ -9,12 +13,13 @@ from rtctl.config import load_config
 from rtctl.host.exitcodes import EX_FAIL
 
 SHORT = ["--duration", "0.12", "--set", "reference.ramp_s=0.02"]
+FAULTED = [*SHORT, "--set", 'plant_sim.faults=["amp_fault@0.05"]']
 
 
-def test_a_faulted_session_exits_1_and_keeps_its_report(tmp_path, capsys):
-    argv = ["sim", "--json", "--quiet", "--log", str(tmp_path), *SHORT,
-            "--set", 'plant_sim.faults=["amp_fault@0.05"]']
-    assert main(argv) == EX_FAIL
+@pytest.mark.parametrize(("strict", "rc"), [(False, 0), (True, EX_FAIL)])
+def test_a_faulted_session_says_so_and_keeps_its_report(tmp_path, capsys, strict, rc):
+    argv = ["sim", "--json", "--quiet", "--log", str(tmp_path), *FAULTED]
+    assert main([*argv, "--strict"] if strict else argv) == rc
     out = capsys.readouterr()
     r = json.loads(out.out)
     assert r["final_state"] == "FAULT" and r["faults"]
@@ -25,8 +30,8 @@ def test_a_faulted_session_exits_1_and_keeps_its_report(tmp_path, capsys):
     assert (folder / "controller.mcap").is_file() and (folder / "truth.mcap").is_file()
 
 
-def test_a_done_session_exits_0_and_says_nothing_more(tmp_path, capsys):
-    assert main(["sim", "--quiet", "--log", str(tmp_path), *SHORT]) == 0
+def test_a_done_session_exits_0_and_says_nothing_more_even_strict(tmp_path, capsys):
+    assert main(["sim", "--quiet", "--strict", "--log", str(tmp_path), *SHORT]) == 0
     out = capsys.readouterr()
     assert "final state DONE" in out.out and out.err == ""
 
