@@ -248,8 +248,9 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
             continue
         counter = _sync_counter(emu, msg)
         superseded = False
-        waited = wall() - round(msg.timestamp * 1e9) if msg.timestamp > 0.0 else -1
-        if counter is not None and waited >= 0:      # a stamp on the same wall clock
+        waited = (wall() - round(msg.timestamp * 1e9)
+                  if counter is not None and msg.timestamp > 0.0 else -1)   # SYNCs only
+        if waited >= 0:                               # a stamp on the same wall clock
             backlog.add(waited)
             rep.sync_backlog_over_1ms += waited > BACKLOG_COUNTED_NS
             # the controller sent its next SYNC and read before this one's sample could go

@@ -39,24 +39,14 @@ def _bus():
 OWN_SEEN = {"n": 0}
 
 
-def _next(bus, ids: tuple[int, ...], wait_s: float = WAIT_S, own: int = -1):
+def _next(bus, ids: tuple[int, ...], wait_s: float = WAIT_S, own: int = -1,
+          nowait: bool = False):
     """The next frame with one of `ids` (others skipped; one with the reader's own sending
-    ID `own` counted in OWN_SEEN), None after `wait_s` without one."""
+    ID `own` counted in OWN_SEEN), None after `wait_s` without one; read with `recv`, or with
+    `nowait` by spinning on the bus's non-blocking `poll_nowait` (the loop's hot path)."""
     deadline = time.monotonic() + wait_s
     while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(left)
-        if msg is not None and msg.arbitration_id == own:
-            OWN_SEEN["n"] += 1
-        if msg is not None and msg.arbitration_id in ids:
-            return msg
-    return None
-
-
-def _next_nowait(bus, ids: tuple[int, ...], own: int, wait_s: float = WAIT_S):
-    """`_next` on the bus's non-blocking poll (spinning until `wait_s` has passed)."""
-    deadline = time.monotonic() + wait_s
-    while time.monotonic() < deadline:
-        msg = bus.poll_nowait()
+        msg = bus.poll_nowait() if nowait else bus.recv(left)
         if msg is not None and msg.arbitration_id == own:
             OWN_SEEN["n"] += 1
         if msg is not None and msg.arbitration_id in ids:
@@ -95,7 +85,7 @@ def client(n: int) -> int:
             data = i.to_bytes(4, "little")
             t0 = time.perf_counter_ns()
             send_ping(data)
-            msg = _next_nowait(bus, (PONG,), own=PING)
+            msg = _next(bus, (PONG,), own=PING, nowait=True)
             if msg is None:
                 break
             rtt_us.append((time.perf_counter_ns() - t0) * 1e-3)
