@@ -15,11 +15,13 @@ import argparse
 import dataclasses
 import math
 import os
+import sys
 from pathlib import Path
 
 from rtctl.config import Config, ConfigError
 from rtctl.config.checks import check_wire
 from rtctl.design.holder import tip_target_m
+from rtctl.design.intersample import limit_note
 from rtctl.design.nonlinear import ReachError, reach_rate_hz
 from rtctl.design.pipeline import KINDS, design_schedule, schedule_summary
 from rtctl.design.schedule import Schedule, save_schedule
@@ -78,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
         print_json(summary)
     else:
         print_summary(summary)
+    note = limit_note(summary["intersample_check"], cfg.loop.rate_hz,
+                      cfg.safety.predicted_error_limit_m)
+    if note:
+        print(f"rtctl design: warning: {note}", file=sys.stderr)
     return 0
 
 
@@ -165,6 +171,13 @@ def print_summary(s: dict) -> None:
     print(f"design error  RMS {s['design_rms_error_m'] * 1e6:.4f} um, "
           f"max {s['design_max_error_m'] * 1e6:.4f} um (design model"
           f"{', nominal orbit' if s['layout'] == 'orbit' else ''})")
+    c = s.get("intersample_check")
+    if c:
+        print(f"between       tip RMS {c['tip_rms_m'] * 1e6:.4f} um, max "
+              f"{c['tip_max_m'] * 1e6:.4f} um (at the samples {c['at_samples_rms_m'] * 1e6:.4f}"
+              f" um) {c['window']}: the design model refined to {c['substeps']} points a period")
+    else:
+        print("between       no intersample check (designed before rtctl had it)")
     print(f"peaks         field {s['peak_field_A_per_m']:.0f} A/m, "
           f"current {s['peak_current_A']:.3f} A")
 

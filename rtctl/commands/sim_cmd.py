@@ -75,6 +75,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rtctl.design.intersample import limit_note
     from rtctl.sim.latency_probe import LatencyProbeError
     from rtctl.sim.realtime import RealtimeError  # here, not at import: the other
     from rtctl.sim.run import simulate, simulate_realtime  # commands never load the emulator
@@ -118,6 +119,13 @@ def run(args: argparse.Namespace) -> int:
         print_compare(reports)
     else:
         print_report(reports[names[0]])
+    said = set()
+    for r in reports.values():
+        note = limit_note(r.get("intersample_check"), cfg.loop.rate_hz,
+                          cfg.safety.predicted_error_limit_m)
+        if note and note not in said:
+            said.add(note)
+            print(f"rtctl sim: warning: {note}", file=sys.stderr)
     failed = False
     for name, r in reports.items():
         failure = session_failure(r, cfg, realtime=args.realtime)
@@ -173,6 +181,11 @@ def print_report(r: dict) -> None:
           f"final state {r['final_state']}; scenario {r.get('scenario') or '-'})")
     print(f"truth error  RMS {_um(r['truth_rms_error_m'])} um, max {_um(r['truth_max_error_m'])}"
           f" um (intersample)   measured RMS {_um(r['measured_rms_error_m'])} um")
+    c = r.get("intersample_check")
+    if c:
+        print(f"predicted    RMS {_um(c['tip_rms_m'])} um, max {_um(c['tip_max_m'])} um "
+              f"open loop between samples (the schedule on the design model refined in time, "
+              f"{c['window']})")
     revs = r.get("revolution_rms_error_m") or []
     if revs:
         print("revolutions  RMS " + " ".join(f"{v * 1e6:.2f}" for v in revs[:12])

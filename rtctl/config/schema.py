@@ -284,6 +284,12 @@ class SafetyConfig:
                                       "command path the error costs slope x error; 0.3 um is "
                                       "13.5 us on the default profile)", "m", 0,
                                       lo_open=True)
+    predicted_error_limit_m: float = _f(1e-6, "the tip error a schedule may be predicted to "
+                                        "leave (RMS, the design model refined in time between "
+                                        "the samples: the schedule's intersample_check) "
+                                        "before rtctl design, sim and run warn that the part "
+                                        "is too fast for loop.rate_hz, naming a rate that "
+                                        "would hold it (0 = never warn)", "m", 0, 1.0)
 
 
 @dataclass(frozen=True)

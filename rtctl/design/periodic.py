@@ -70,6 +70,7 @@ from scipy.interpolate import CubicSpline
 from rtctl.config import Config
 from rtctl.config.profile_file import check_profile
 from rtctl.design.holder import compensates, cutting_force_N
+from rtctl.design.intersample import intersample_error
 from rtctl.design.limits import check_limits
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import delay_feedforward, design_lqg, design_timing, timing_noise_m2_s
@@ -432,6 +433,7 @@ def design_orbit(cfg: Config, kind: str, progress=None) -> OrbitDesign:
     if pl.band > 0:
         meta["speed_check"] = _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c,
                                            ramp_out_c)
+    meta["intersample_check"] = _intersample_check(cfg, parts, pl, prof, orbit_c, ramp_in_c)
     if n_sec > 1:
         meta["blend_check"] = _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains)
     report = SolveReport(max(x.iterations for x in solves), max(x.residual for x in solves),
@@ -522,6 +524,27 @@ def _speed_check(cfg, parts, kind, pl, prof, orbit_c, ramp_in_c, ramp_out_c) -> 
         out["ramp_out_field_max_A_per_m"] = float(np.max(du[down]))
         out["ramp_out_played_tip_max_m"] = float(np.max(np.abs(e_play[down])))
     return out
+
+
+def _intersample_check(cfg, parts, pl, prof, orbit_c, ramp_in_c) -> dict:
+    """What the loop plays at the nominal speed (the ramp-in, then each section's orbit)
+    through the design model refined in time (`rtctl.design.intersample`), judged over the
+    second and third revolution of the orbit against r(t + τ_c): the worst section."""
+    w, dt = pl.omega0_rad_per_s, pl.dt_s
+    first, last = pl.phi_switch_rad + TWO_PI, pl.phi_switch_rad + 3 * TWO_PI
+    t = np.arange(int(math.ceil(last / w / dt)) + 2) * dt
+    tc = parts.tm.command_delay_s
+    worst = None
+    for k, sec in enumerate(prof.sections):
+        u = play(orbit_c[k:k + 1], ramp_in_c, pl, t, 1.0, COL["u_star_A_per_m"])
+        r_fn = _r_fn(cfg, sec.radius_m, 1.0, None)
+        res = intersample_error(parts.model, parts.rod, cfg.actuator.hold, dt, u,
+                                lambda tt, r_fn=r_fn: r_fn(tt + tc),
+                                lambda tt: (w * tt >= first) & (w * tt < last))
+        if worst is None or res["tip_rms_m"] > worst["tip_rms_m"]:
+            worst = dict(res, section=k)
+    worst["window"] = "over two revolutions of the orbit at the nominal speed"
+    return worst
 
 
 def _blend_check(cfg, parts, kind, pl, prof, orbit_c, g_bar, gains) -> dict:

@@ -11,6 +11,7 @@ from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.config.profile_file import check_profile
 from rtctl.design.holder import tip_target_m
+from rtctl.design.intersample import intersample_error
 from rtctl.design.limits import check_limits
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import (
@@ -39,7 +40,11 @@ KINDS = ("nonlinear", "linear")
 #: the pre-field, remanence absorbed in M0) instead of demagnetized. A cache must redesign a
 #: schedule for which `is_current` is false. 4: timing-true LQG (fractional command and sensor
 #: delays in the model, delayed-output states, the nominal output at the sample's instant).
-DESIGN_REVISION = 4
+#: 5: the schedule carries its intersample check (meta `intersample_check`,
+#: `rtctl.design.intersample`), which the sessions report.
+DESIGN_REVISION = 5
+#: The time schedule's intersample check judges at most this long after the ramp-in (s).
+TIME_CHECK_S = 0.1
 
 
 def design_schedule(cfg: Config, kind: str = "nonlinear",
@@ -133,10 +138,28 @@ def _design(cfg: Config, kind: str, progress) -> Schedule:
                   "solve_s": time.perf_counter() - t0},
         "design_rms_error_m": float(np.sqrt(np.mean(e * e))),
         "design_max_error_m": float(np.max(np.abs(e))),
+        "intersample_check": _time_intersample_check(cfg, model, u, tm.command_delay_s),
         "scenario": scenario_summary(cfg),
         "config_toml": config_to_toml(cfg),
     }
     return Schedule(arrays, meta)
+
+
+def _time_intersample_check(cfg: Config, model: SampledTransducer, u: np.ndarray,
+                            tc_s: float) -> dict:
+    """The time schedule's u* from the start through the design model refined in time
+    (`rtctl.design.intersample`), judged against r(t + τ_c) over up to TIME_CHECK_S after the
+    ramp-in (the whole part when it is shorter)."""
+    dt, ramp = cfg.dt_s, cfg.reference.ramp_s
+    end = min((u.size - 1) * dt, ramp + TIME_CHECK_S)
+    start = ramp if end - ramp >= 10 * dt else 0.0
+    n = int(round(end / dt)) + 1
+    res = intersample_error(model, rod_model(cfg.plant), cfg.actuator.hold, dt, u[:n],
+                            lambda t: tip_target_m(cfg, t + tc_s),
+                            lambda t: (t >= start - 1e-12) & (t <= end + 1e-12))
+    res["window"] = (f"over {end - start:.3g} s of the part" + (" after its ramp-in"
+                                                                 if start > 0 else ""))
+    return res
 
 
 def _design_orbit(cfg: Config, kind: str, progress) -> Schedule:
@@ -214,9 +237,10 @@ def schedule_summary(s: Schedule) -> dict:
         o = s.meta["orbit"]
         extra = {"layout": "orbit", "n_theta": o["n_theta"], "speeds": o["speeds"],
                  "sections": o["sections"], "orbit_residual": o["residual"],
-                 "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check")}
+                 "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check"),
+                 "intersample_check": o.get("intersample_check")}
     else:
-        u, extra = s.u_star_A_per_m, {}
+        u, extra = s.u_star_A_per_m, {"intersample_check": s.meta.get("intersample_check")}
     return extra | {
         "kind": s.meta["kind"], "iterations": s.meta["solve"]["iterations"],
         "residual": s.meta["solve"]["residual"], "steps": s.steps, "rate_hz": s.rate_hz,

@@ -20,6 +20,7 @@ import can
 
 from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
+from rtctl.design.intersample import limit_note, schedule_check
 from rtctl.design.schedule import Schedule, ScheduleError, load_schedule
 from rtctl.host.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_UNAVAILABLE
 from rtctl.host.multicast_bus import open_python_can_bus
@@ -144,6 +145,10 @@ def run_daemon(cfg: Config, opt: RunOptions, out=None) -> int:
     out = sys.stdout if out is None else out      # the current one (tests replace it)
     sched = read_schedule(opt.schedule_path)
     check_schedule(cfg, sched, opt.schedule_path)
+    note = limit_note(schedule_check(sched), cfg.loop.rate_hz,
+                      cfg.safety.predicted_error_limit_m)
+    if note:
+        print(f"warning: {note}", file=out)
     bus = open_bus(cfg, opt.interface, opt.channel)
     if opt.capture and not opt.check:
         bus = CapturingBus(bus, opt.capture)

@@ -20,6 +20,7 @@ from rtctl.analysis.metrics import (
 )
 from rtctl.config import Config, model_hash
 from rtctl.design.cache import cached_schedule
+from rtctl.design.intersample import schedule_check
 from rtctl.design.schedule import Schedule
 from rtctl.host.exitcodes import EX_IOERR
 from rtctl.learning import learner_for, save_table
@@ -182,7 +183,7 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                             f"unreadable log: {e}" + (f"; rtctl run said: {said[-1]}"
                                                       if said else ""), EX_IOERR) from None
     report.update(wall_s=wall, mode="realtime", bus=res["bus"], emulator=res["emulator"],
-                  schedule_hash=sched.content_hash,
+                  schedule_hash=sched.content_hash, intersample_check=schedule_check(sched),
                   latency_us=latency_report(cycles, sched, log_cfg, found))
     report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,
                                           log_cfg, f"rtctl sim --realtime — {controller}"))
@@ -247,6 +248,7 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
                   stepping_s=result.stepping_s,
                   stepping_realtime_factor=sim_s / result.stepping_s if result.stepping_s else 0.0,
                   schedule_hash=sched.content_hash, dropped_records=result.dropped_records,
+                  intersample_check=schedule_check(sched),
                   latency_us=latency_report(cycles, sched, log_cfg, found))
     report["controller"] = name if name != controller else report["controller"]
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,
