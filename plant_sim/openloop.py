@@ -1,8 +1,9 @@
 """Open-loop play of a stored schedule into the truth plant, and its truth tracking error.
 
-No controller and no bus: at cycle k the amplifier gets u*[k+1]/turns_per_m (linear hold: the
-setpoint sent at cycle k is reached at t_{k+1}, so the current at t_k is u*[k]/n exactly as the
-design assumed) or u*[k]/turns_per_m (zero hold: held over [t_k, t_{k+1})). The error is judged
+No controller and no bus: at cycle k the amplifier gets u*[k+1]/turns_per_m: the setpoint sent
+at cycle k is the current at t_{k+1} (linear hold: reached by the ramp; zero hold: stepped to
+there and held over [t_{k+1}, t_{k+2})), so the current at t_k is u*[k]/n exactly as the design
+assumed. The error is judged
 on the truth's intersample motion: tip at every substep node against r(t) recomputed with
 `rtctl.design.reference.reference_m` on the schedule's own configuration at the same times.
 """
@@ -44,8 +45,7 @@ def play_schedule(plant: TruthPlant, u_A_per_m: np.ndarray, turns_per_m: float,
     """Drive the plant open loop with field samples u_0..u_T (A/m); T periods."""
     u = np.asarray(u_A_per_m, dtype=float)
     T, m = u.size - 1, plant.substeps
-    lead = 1 if plant.params.hold == "linear" else 0
-    setpoints = (u[lead:lead + T] / turns_per_m).tolist()
+    setpoints = (u[1:T + 1] / turns_per_m).tolist()
     state = plant.rest_state(0)
     tips = np.empty(T * m + 1)
     peak = 0.0

@@ -16,7 +16,11 @@ node times `node_offsets_ns` are j·Δt/m rounded down to whole nanoseconds). Pe
    Injected: amp_stuck holds the target at the setpoint reached at t_k (the output stops
    following its command); amp_gain scales the setpoint by AMP_GAIN_FAULT_FACTOR.
 2. Hold. "linear": the commanded current ramps from the previous target (reached at t_k) to
-   the new one, reached at t_{k+1} (first-order hold); "zero": it steps to the target at t_k.
+   the new one, reached at t_{k+1} (first-order hold); "zero": it holds the target reached at
+   t_k over the period and steps to the new one at t_{k+1}. Either way the setpoint a command
+   carries is the current at the next period boundary (what the design's hold-matched model
+   and its LQG timing assume, `rtctl.design.lqg`); a zero hold that stepped on arrival ran one
+   period ahead of the design (the default part: 14 µm open loop, FAULT innovation with LQG).
 3. Current loop (amplifier_bandwidth_hz > 0): di/dt = ω (i_cmd − i), integrated exactly per
    substep for the piecewise-linear i_cmd; 0 = ideal (i = i_cmd).
 4. Electronics delay (plant_sim.latency_s = (d + f) h, any value): the coil field is
@@ -182,8 +186,8 @@ class TruthPlant:
                 start = state.ramp_end_A
                 cmd = self._ramp * (target - start)        # = start + (target − start)·frac
                 cmd += start
-            else:
-                cmd = np.full(2 * self.substeps, target)
+            else:                    # held at the setpoint reached at t_k; steps at t_{k+1}
+                cmd = np.full(2 * self.substeps, state.ramp_end_A)
         else:
             target = 0.0
             cmd = self._zeros_se

@@ -168,12 +168,14 @@ class IndependentTruth:
                                 state.ramp_end_A, fault_mask)
             if self.params.hold == "linear":
                 cmd = state.ramp_end_A + (target - state.ramp_end_A) * self._frac
-            else:
-                cmd = np.full(self._frac.size, target)
+            else:                    # held at the setpoint reached at t_k; steps at t_{k+1}
+                cmd = np.full(self._frac.size, state.ramp_end_A)
         else:
             target = 0.0
             cmd = np.zeros(self._frac.size)
         out, current_end = self._current_loop(state.current_A, cmd)
+        if self._omega <= 0.0:          # ideal: at t_{k+1} the output is the new target (the
+            current_end = target        # zero hold steps there; the linear ramp ends there)
         mach = self.machine
         if mach is not None:                    # the coil's voltage limit
             out, current_end = mach.coil_current(state.current_A, out, self._ramps)

@@ -88,8 +88,10 @@ class ActuatorConfig:
                                 lo_open=True)
     slew_limit_A_per_s: float = _f(2.0e4, "amplifier current slew limit", "A/s", 0,
                                    lo_open=True)
-    hold: str = _f("linear", "amplifier hold between setpoints: linear ramp over one period "
-                   "(first-order hold) or zero-order hold", "", choices=("linear", "zero"))
+    hold: str = _f("linear", "amplifier hold between setpoints: each setpoint is the current at "
+                   "the next period boundary, reached by a linear ramp over the period "
+                   "(first-order hold) or stepped to there and held for the period after "
+                   "(zero-order hold)", "", choices=("linear", "zero"))
     lookahead_cycles: int = _f(1, "look-ahead setpoints each CurrentCommand carries and the "
                                "amplifier plays through a controller stall of up to this many "
                                "cycles (docs/protocol.md, Look-ahead)", "cycles", 0, 24,
@@ -324,7 +326,10 @@ class PlantSimConfig:
     latency_s: float = _f(0.0, "timing offset of the transducer behind the commands "
                           "(electronics delay, the paper's δt case)", "s", 0, 1)
     sensor_latency_s: float = _f(0.0, "position sensor measurement latency", "s", 0, 1)
-    amplifier_hold: str = _f("linear", "amplifier hold", "", choices=("linear", "zero"))
+    amplifier_hold: str = _f("linear", "the emulated amplifier's hold (as actuator.hold: the "
+                             "setpoint a command carries is the current at the next period "
+                             "boundary, ramped to or stepped to)", "",
+                             choices=("linear", "zero"))
     amplifier_bandwidth_hz: float = _f(0.0, "first-order current-loop bandwidth (0 = ideal)",
                                        "Hz", 0)
     hysteresis_points: int = _f(128, "truth quadrature points per axis (design-model truth; "

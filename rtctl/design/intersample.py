@@ -35,8 +35,14 @@ from rtctl.model.transducer import SampledTransducer, simulate_rod
 
 #: Substeps a period of the refined model.
 SUBSTEPS = 8
-#: The power of the rate the error is assumed to fall with when naming a rate (`rate_for`).
-RATE_POWER = 2.0
+#: The power of the rate the error is assumed to fall with when naming a rate (`rate_for`),
+#: by amplifier hold: a linear ramp's error is second order in the period (it falls faster
+#: where measured: module docstring), a held field's first order (its steps).
+RATE_POWER = {"linear": 2.0, "zero": 1.0}
+#: The design's own error at its samples (on the sampled model) above which a predicted
+#: error is the design's, not the rate's, as a fraction of the limit: no rate is named then
+#: (e.g. the paper's linear design on the hysteretic model, 43 µm at every rate).
+OWN_ERROR_FRACTION = 0.5
 
 
 def refined_field(u_A_per_m: np.ndarray, hold: str, substeps: int = SUBSTEPS) -> np.ndarray:
@@ -79,41 +85,51 @@ def intersample_error(model: SampledTransducer, rod, hold: str, dt_s: float,
     if not np.any(sel):
         raise ValueError("the intersample check's judged window holds no instant")
     at = sel & (np.arange(t.size) % substeps == 0)
-    return {"substeps": int(substeps),
+    return {"substeps": int(substeps), "hold": hold,
             "tip_rms_m": float(np.sqrt(np.mean(e[sel] ** 2))),
             "tip_max_m": float(np.max(np.abs(e[sel]))),
             "at_samples_rms_m": float(np.sqrt(np.mean(e[at] ** 2))) if np.any(at) else math.nan}
 
 
-def rate_for(tip_rms_m: float, rate_hz: float, limit_m: float) -> float:
+def rate_for(tip_rms_m: float, rate_hz: float, limit_m: float, hold: str = "linear") -> float:
     """A loop rate at which the predicted error would be within limit_m, assuming it falls
-    as the square of the rate (it falls faster where measured: module docstring), rounded
-    up to 100 Hz; the rate itself when already within."""
+    as the rate's RATE_POWER[hold] power, rounded up to 100 Hz; the rate itself when
+    already within."""
     if not (tip_rms_m > limit_m > 0.0):
         return float(rate_hz)
-    return 100.0 * math.ceil(rate_hz * (tip_rms_m / limit_m) ** (1.0 / RATE_POWER) / 100.0)
+    ratio = (tip_rms_m / limit_m) ** (1.0 / RATE_POWER[hold])
+    return 100.0 * math.ceil(rate_hz * ratio / 100.0 - 1e-9)
 
 
 def schedule_check(sched) -> dict | None:
-    """The intersample check a schedule (`rtctl.design.schedule.Schedule`) carries (None:
-    designed before it existed)."""
+    """The intersample check a schedule (`rtctl.design.schedule.Schedule`) carries, with the
+    design's own RMS error at its samples (`design_rms_m`, the sampled model; of the nominal
+    orbit for an orbit schedule); None: designed before it existed."""
     meta = sched.meta
     if getattr(sched, "layout", "time") == "orbit":
-        return meta.get("orbit", {}).get("intersample_check")
-    return meta.get("intersample_check")
+        check = meta.get("orbit", {}).get("intersample_check")
+    else:
+        check = meta.get("intersample_check")
+    return None if check is None else dict(check, design_rms_m=meta["design_rms_error_m"])
 
 
 def limit_note(check: dict | None, rate_hz: float, limit_m: float) -> str:
     """What to tell the user when a schedule's intersample check is above
-    safety.predicted_error_limit_m (0 = never), else ""."""
+    safety.predicted_error_limit_m (0 = never) because of the rate, else "" (also when the
+    design misses the part at its own samples: OWN_ERROR_FRACTION; the report shows it)."""
     if not check or limit_m <= 0.0 or not check["tip_rms_m"] > limit_m:
         return ""
+    if check.get("design_rms_m", 0.0) > OWN_ERROR_FRACTION * limit_m:
+        return ""
+    hold = check.get("hold", "linear")
+    rate = rate_for(check["tip_rms_m"], rate_hz, limit_m, hold)
+    held = ("; with actuator.hold = \"zero\" the field steps between samples: the linear "
+            "hold leaves far less" if hold == "zero" else "")
     return (f"the schedule is predicted to leave {check['tip_rms_m'] * 1e6:.2f} um RMS "
             f"({check['tip_max_m'] * 1e6:.2f} um max) of tip error open loop "
             f"{check['window']} (the design model refined to {check['substeps']} points a "
             f"period, the field as the amplifier makes it), above "
             f"safety.predicted_error_limit_m = {limit_m:g} m: the part is too fast for "
-            f"loop.rate_hz = {rate_hz:g}; about "
-            f"{rate_for(check['tip_rms_m'], rate_hz, limit_m):.0f} Hz or more would hold it "
+            f"loop.rate_hz = {rate_hz:g}; about {rate:.0f} Hz or more would hold it "
             f"(loop.rate_hz; a rate the classic bus cannot carry needs can.fd = true), or "
-            f"turn the part slower")
+            f"turn the part slower{held}")

@@ -23,7 +23,7 @@ The same physics as `rtctl.model.transducer.SampledTransducer` (Eqs. 5–7, 11 w
   the field is evaluated at `substeps` instants per period, the force is taken linear
   between them and the rod (Eqs. 17–19) advanced exactly over each substep (first-order
   hold, `rtctl.model.rod.hold_segment`), in modal coordinates by `scipy.signal.lfilter`.
-  With the zero hold the field steps to each setpoint at the sample instant.
+  With the zero hold the field holds each setpoint over the period after its sample instant.
 """
 
 from __future__ import annotations
@@ -76,9 +76,8 @@ def fine_field(u_A_per_m: np.ndarray, substeps: int, hold: str) -> np.ndarray:
     u = np.asarray(u_A_per_m, dtype=float)
     m = int(substeps)
     frac = np.arange(m) / m
-    if hold == "zero":
-        body = np.repeat(u[1:], m)
-        body[0::m] = u[:-1]
+    if hold == "zero":                  # u_k held over period k (plant_sim.plant, Hold)
+        body = np.repeat(u[:-1], m)
     else:
         body = (u[:-1, None] + frac[None, :] * np.diff(u)[:, None]).ravel()
     return np.concatenate([body, u[-1:]])

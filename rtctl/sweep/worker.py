@@ -47,6 +47,7 @@ def run_sample(task: SampleTask) -> dict:
                    label=f"sweep-{task.index:04d}")
     return {**out, "status": "ran", "truth_rms_error_m": rep["truth_rms_error_m"],
             "truth_max_error_m": rep["truth_max_error_m"],
+            "predicted_rms_error_m": (rep.get("intersample_check") or {}).get("tip_rms_m"),
             "peak_current_A": rep["peak_current_A"], "final_state": rep["final_state"],
             "faults": rep.get("faults", []), "limit_violations": rep.get("limit_violations"),
             "wall_s": rep.get("wall_s"), "log_dir": rep["log_dir"],

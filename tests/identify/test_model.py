@@ -65,7 +65,7 @@ def test_thresholds_are_the_relays_switching_rule():
 def test_fine_field_ramps_linearly():
     u = np.array([0.0, 4.0, -4.0])
     assert np.allclose(fine_field(u, 4, "linear"), [0, 1, 2, 3, 4, 2, 0, -2, -4])
-    assert np.allclose(fine_field(u, 2, "zero"), [0, 4, 4, -4, -4])
+    assert np.allclose(fine_field(u, 2, "zero"), [0, 0, 4, 4, -4])     # u_k held over period k
 
 
 @pytest.mark.parametrize("s", [0.9, 1.12])

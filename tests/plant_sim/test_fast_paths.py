@@ -34,7 +34,7 @@ def reference_step(plant: TruthPlant, state, command: AmpCommand | None, t_ns: i
     if on:
         target = min(max(cmd_in.current_A, -p.current_limit_A), p.current_limit_A)
         start = state.ramp_end_A
-        cmd = start + (target - start) * ramp if p.hold == "linear" else np.full((m, 2), target)
+        cmd = start + (target - start) * ramp if p.hold == "linear" else np.full((m, 2), start)
     else:
         cmd = np.zeros((m, 2))
     H = p.turns_per_m * cmd.ravel()

@@ -50,12 +50,13 @@ def test_a_ramp_delayed_off_the_grid_is_the_current_at_t_minus_the_latency(kind)
 
 @pytest.mark.parametrize("kind", ["design-model", "independent"])
 def test_a_step_delayed_off_the_grid_appears_at_t_plus_the_latency(kind):
-    """Zero hold: 1 A from the second period's start t_1 reaches the coil at t_1 + latency —
+    """Zero hold: 1 A commanded at t_0 is the setpoint from t_1 (the next period boundary) and
+    reaches the coil at t_1 + latency —
     zero at every node before it, the full current at every node after it (no rounding
     to 125 µs, which would put the node at t_1 + 125 µs on the full current)."""
     plant, make_cmd = _plant(kind, f"plant_sim.latency_s={LATENCY_S!r}",
                              "plant_sim.amplifier_hold=zero")
-    t, _, coil = _nodes(plant, make_cmd, [0.0, 1.0, 1.0])
+    t, _, coil = _nodes(plant, make_cmd, [1.0, 1.0, 1.0])
     t_step = plant.period_ns * 1e-9 + LATENCY_S
     assert np.all(coil[t < t_step] == 0.0)
     np.testing.assert_allclose(coil[t > t_step], 1.0, rtol=0, atol=1e-12)

@@ -81,16 +81,18 @@ def test_coil_follows_a_target_within_its_voltage_and_slews_beyond_it():
 
 
 def test_truth_current_under_a_voltage_limit_is_rate_limited():
-    """In the truth (zero hold, ideal current loop): a 2 A step reaches 2 A along the RL
-    curve, not at once; without the coil effect it is there at the first instant."""
+    """In the truth (zero hold, ideal current loop): a 2 A step (the setpoint from t_1, the
+    period boundary after the command) reaches 2 A along the RL curve, not at once; without
+    the coil effect it is there at the first instant."""
     base = dict(amplifier_hold="zero", truth="independent")
     fast = independent_truth(_cfg(**base))
     slow = independent_truth(_cfg(coil_resistance_ohm=2.5, coil_inductance_H=0.03,
                                   amplifier_voltage_limit_V=48.0, **base))
     _, s_fast = _run(fast, 2.0, 4)
     _, s_slow = _run(slow, 2.0, 4)
-    i_fast = np.concatenate([s.current_A for s in s_fast])
-    i_slow = np.concatenate([s.current_A for s in s_slow])
+    assert np.all(s_fast[0].current_A == 0.0) and np.all(s_slow[0].current_A == 0.0)
+    i_fast = np.concatenate([s.current_A for s in s_fast[1:]])
+    i_slow = np.concatenate([s.current_A for s in s_slow[1:]])
     np.testing.assert_allclose(i_fast, 2.0)
     t = np.arange(i_slow.size) * H_S
     rl = rl_voltage_step_A(t, 0.0, 48.0, 2.5, 0.03)
@@ -153,7 +155,8 @@ def test_eddy_lag_in_the_truth_delays_the_rod_field():
     truth = independent_truth(_cfg(eddy_conductivity_S_per_m=SIGMA_TERFENOL,
                                    amplifier_hold="zero"))
     _, samples = _run(truth, 1.0, 4)
-    H = np.concatenate([s.field_A_per_m for s in samples])
+    assert np.all(samples[0].field_A_per_m == 0.0)         # the setpoint holds from t_1
+    H = np.concatenate([s.field_A_per_m for s in samples[1:]])
     tau = truth.machine.eddy.tau_s
     t = np.arange(H.size) * H_S
     np.testing.assert_allclose(H, 1.0e4 * (1 - np.exp(-t / tau)), rtol=1e-9, atol=1e-9)

@@ -92,10 +92,15 @@ def test_linear_hold_ramps_to_the_setpoint_over_one_period():
     np.testing.assert_allclose(s1.field_A_per_m, plant.params.turns_per_m * s1.current_A)
 
 
-def test_zero_hold_steps_at_the_period_start():
+def test_zero_hold_holds_the_setpoint_reached_and_steps_at_the_period_end():
+    """The setpoint a command carries is the current at the next period boundary, as the
+    linear hold's ramp reaches it (and as the design's hold-matched model assumes): held at
+    the rest value over the first period, stepped to at t_1, held over the second."""
     plant = plant_of("plant_sim.amplifier_hold=zero")
-    ((st, s),) = run(plant, [1.0])
-    np.testing.assert_allclose(s.current_cmd_A, 1.0)
+    (st1, s1), (st2, s2) = run(plant, [1.0, 1.0])
+    np.testing.assert_array_equal(s1.current_cmd_A, 0.0)
+    assert st1.current_A == 1.0 and st1.ramp_end_A == 1.0
+    np.testing.assert_array_equal(s2.current_cmd_A, 1.0)
 
 
 def test_current_limit_clamps_the_setpoint():
@@ -109,7 +114,8 @@ def test_watchdog_drops_the_current_when_commands_stop():
     n_ok = round(0.005 / plant.params.period_s)              # 10 periods at 2 kHz
     out = run(plant, [1.0] * (n_ok + 3), first_only=True)
     on = [float(s.current_A[0]) for _, s in out]
-    assert on[:n_ok + 1] == [1.0] * (n_ok + 1) and on[n_ok + 1:] == [0.0, 0.0]
+    # the setpoint is held from t_1 (zero hold) until the watchdog drops it at once
+    assert on == [0.0] + [1.0] * n_ok + [0.0, 0.0]
     st = out[-1][0]
     assert plant.amplifier_status(st, st.t_ns, 0)[0] == AmplifierState.DISABLED
 
@@ -130,8 +136,9 @@ def test_current_loop_bandwidth_is_first_order_exactly():
     plant = plant_of("plant_sim.amplifier_hold=zero", f"plant_sim.amplifier_bandwidth_hz={f}")
     out = run(plant, [1.0] * 3)
     got = np.concatenate([s.current_A for _, s in out])
-    t = np.arange(got.size) * plant.h_s
-    np.testing.assert_allclose(got, 1.0 - np.exp(-2 * math.pi * f * t), atol=1e-12)
+    t = np.arange(got.size) * plant.h_s - plant.params.period_s     # the step is at t_1
+    want = np.where(t >= -1e-15, 1.0 - np.exp(-2 * math.pi * f * np.maximum(t, 0.0)), 0.0)
+    np.testing.assert_allclose(got, want, atol=1e-12)
 
 
 def test_electronics_delay_shifts_the_coil_field():

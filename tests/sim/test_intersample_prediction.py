@@ -60,12 +60,15 @@ def test_the_field_is_made_as_the_amplifier_makes_it():
     (),                                                               # 100 Hz at 2 kHz
     ("reference.rpm=6000", "reference.lobes=4"),                      # 400 Hz at 2 kHz
     ("reference.rpm=1200", "reference.lobes=8", "loop.rate_hz=1000"),  # 160 Hz at 1 kHz
+    ('actuator.hold="zero"', 'plant_sim.amplifier_hold="zero"'),      # the field steps
 ])
 def test_the_check_predicts_the_independent_truths_open_loop_error(tmp_path, sets):
     """The schedule played open loop against the emulator's independent truth (its own
     hysteresis, 16 rod elements, 8 substeps): every settled revolution's RMS is the check's
     prediction to 10 % (measured ≤ 1.3 %; what differs is the truth's hysteresis and rod),
-    from 0.1 to 2.6 µm."""
+    from 0.1 to 3.3 µm. With the zero hold this holds only if the emulated amplifier and the
+    design agree on when a setpoint applies (it was 14 µm against 3.3 predicted when the
+    amplifier stepped on arrival, a period ahead of the design)."""
     cfg = load_config(sets=[*sets, SHORT])
     r = simulate(cfg, "nonlinear-open", tmp_path)
     assert r["final_state"] == "DONE"
@@ -74,6 +77,20 @@ def test_the_check_predicts_the_independent_truths_open_loop_error(tmp_path, set
     c = r["intersample_check"]
     assert c["substeps"] == SUBSTEPS and c["tip_max_m"] >= c["tip_rms_m"] > 0.0
     assert np.all(np.abs(revs / c["tip_rms_m"] - 1.0) <= 0.10), (revs, c)
+
+
+def test_a_zero_hold_machine_tracks_at_its_samples_with_the_lqg(tmp_path):
+    """actuator.hold and plant_sim.amplifier_hold both "zero": the LQG session runs DONE and
+    the samples track (the field held over each period is what the design's zero-order-hold
+    model assumes); between the samples the steps leave what the check predicts. Before the
+    emulator's zero hold applied setpoints at the period boundary, this ended FAULT
+    innovation 0.07 s after START."""
+    cfg = load_config(sets=['actuator.hold="zero"', 'plant_sim.amplifier_hold="zero"', SHORT])
+    r = simulate(cfg, "nonlinear-lqg", tmp_path)
+    assert r["final_state"] == "DONE" and not r["faults"]
+    assert r["measured_rms_error_m"] <= 0.05e-6
+    revs = np.asarray(r["revolution_rms_error_m"])[2:]
+    assert np.all(np.abs(revs / r["intersample_check"]["tip_rms_m"] - 1.0) <= 0.10)
 
 
 def test_the_prediction_grows_with_the_part_against_the_rate_and_the_warning_names_a_rate(
@@ -102,6 +119,7 @@ def test_rate_for_is_the_square_law_rounded_up():
     assert rate_for(4e-6, 2000.0, 1e-6) == 4000.0
     assert rate_for(2.6e-6, 2000.0, 1e-6) == 3300.0          # 3224.9 up to 100 Hz
     assert rate_for(0.5e-6, 2000.0, 1e-6) == 2000.0          # already within
+    assert rate_for(4e-6, 2000.0, 1e-6, "zero") == 8000.0    # a held field: first order
 
 
 def test_rtctl_design_warns_for_a_part_too_fast_for_the_rate(tmp_path, capsys):

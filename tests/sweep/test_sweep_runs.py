@@ -62,6 +62,9 @@ def test_local_sweep_runs_every_sample_with_its_drawn_parameters(local_result):
     assert res["distinct_models"] == 1
     assert len(list((root / ".cache").glob("*.schedule"))) == 1
     assert len({r["schedule_hash"] for r in rows}) == 1
+    # the schedule's prediction (open loop, the design model refined in time) with each row
+    assert len({r["predicted_rms_error_m"] for r in rows}) == 1
+    assert 0.0 < rows[0]["predicted_rms_error_m"] < 1e-6
     assert not list((root / ".cache").glob("*.part"))
 
 
