@@ -151,6 +151,16 @@ def session_failure(r: dict, cfg, realtime: bool) -> str:
         first = f"; first fault {f['kind']} {when}"
     text = (f"the session ended in {r['final_state']}, not DONE{first}; report and logs in "
             f"{r['log_dir']} (rtctl inspect {r['log_dir']})")
+    lat = r.get("latency_us") or {}
+    if faults and faults[0]["kind"] == "latency" and "total_error_estimated" in lat:
+        from rtctl.runtime.safety import latency_fault_hint
+        hint = latency_fault_hint(lat["total_error_estimated"] * 1e-6,
+                                  lat.get("total_error_sigma", math.inf) * 1e-6,
+                                  lat.get("command_designed", 0.0) * 1e-6,
+                                  lat.get("sensor_designed", 0.0) * 1e-6)
+        if hint:
+            text += f"; {hint}"
+
     if realtime and not cfg.can.sync:
         text += ("; on a shared machine a realtime session needs synchronous cycles and the "
                  "look-ahead: try --scenario realtime (README, \"Scenarios\")")

@@ -38,7 +38,7 @@ from rtctl.runtime.control_socket import ControlServer, default_socket_path
 from rtctl.runtime.housekeeping import Housekeeping
 from rtctl.runtime.loop import ControlLoop
 from rtctl.runtime.rt_budget import RtBudget, throttling_cap
-from rtctl.runtime.safety import Request
+from rtctl.runtime.safety import Fault, Request, latency_fault_hint
 from rtctl.runtime.sdnotify import SystemdNotifier
 
 _REQ = {"start": Request.START, "stop": Request.STOP, "clear": Request.CLEAR,
@@ -205,6 +205,11 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         if tr.to_state == LoopState.ARMED:
             notifier.ready(f"ARMED, log {path}")
         print(f"{tr.from_state.name} -> {tr.to_state.name}: {tr.cause}", file=out, flush=True)
+        if tr.to_state == LoopState.FAULT and tr.cause_code & Fault.LATENCY:
+            hint = latency_fault_hint(*loop.latency_estimate_s, cfg.design.delay_s,
+                                      cfg.design.sensor_delay_s)
+            if hint:
+                print(f"latency: {hint}", file=out, flush=True)
 
     loop.on_transition = on_transition
     keeper = _housekeeping(notifier, loop, rec, out)

@@ -493,6 +493,12 @@ class ControlLoop:
         return tuple(out)
 
     @property
+    def latency_estimate_s(self) -> tuple[float, float]:
+        """(δ̂, σ) (s) of the last RUNNING cycle: how much longer the loop's latency is than
+        designed, as the controller estimates it (`LQGController.latency_error_s`)."""
+        return self._lat
+
+    @property
     def safe(self) -> bool:
         """Not energized: current at zero and not ARMED/RUNNING."""
         return self.current_A == 0.0 and self.sup.state not in (LoopState.ARMED,

@@ -259,3 +259,21 @@ class Supervisor:
     def _go(self, to: LoopState, t_ns: int, cause: str, code: int, out: list) -> None:
         out.append(Transition(t_ns, self.state, to, cause, int(code)))
         self.state = to
+
+
+def latency_fault_hint(error_s: float, sigma_s: float, designed_command_s: float,
+                       designed_sensor_s: float) -> str:
+    """What a user does about a LATENCY fault: the loop's estimate of how far its latency is
+    from the design's (the innovation sees only sensor + command together), and where to
+    declare it. A current loop of bandwidth f behind the amplifier acts as a command delay of
+    about 1/(2π f) at the profile's frequencies (2 kHz: 80 µs; `rtctl sim --find-latency`
+    finds 80.2 µs)."""
+    if not math.isfinite(error_s):
+        return ""
+    total_us = (designed_command_s + designed_sensor_s + error_s) * 1e6
+    sigma = f" ± {sigma_s * 1e6:.1f}" if math.isfinite(sigma_s) else ""
+    return (f"the loop measured its latency (sensor plus command) {error_s * 1e6:+.1f}{sigma} us "
+            f"off the design's, about {total_us:.0f} us in all: declare it in design.delay_s "
+            f"(command path, including an amplifier current loop: ~1/(2 pi bandwidth)) and "
+            f"design.sensor_delay_s, or let `rtctl sim --find-latency` find it")
+
