@@ -160,7 +160,6 @@ def session_failure(r: dict, cfg, realtime: bool) -> str:
                                   lat.get("sensor_designed", 0.0) * 1e-6)
         if hint:
             text += f"; {hint}"
-
     if realtime and not cfg.can.sync:
         text += ("; on a shared machine a realtime session needs synchronous cycles and the "
                  "look-ahead: try --scenario realtime (README, \"Scenarios\")")
