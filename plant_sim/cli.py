@@ -20,7 +20,7 @@ from pathlib import Path
 import can
 
 from plant_sim.node import Emulator
-from plant_sim.openloop import play_schedule, schedule_config, truth_tracking
+from plant_sim.openloop import play_schedule, schedule_config, schedule_series, truth_tracking
 from plant_sim.plant import TruthPlant
 from plant_sim.server import StopFlag, serve
 from plant_sim.truth_factory import initial_state_of, make_truth, truth_kind
@@ -213,11 +213,12 @@ def cmd_open_loop(args: argparse.Namespace) -> int:
     if args.log:
         log = _truth_log(cfg, plant, args.log, "open_loop", 1024)
     try:
-        run = play_schedule(plant, schedule.u_star_A_per_m, cfg.actuator.turns_per_m, log)
+        series, ramp_out_start_s = schedule_series(schedule)
+        run = play_schedule(plant, series["u_star_A_per_m"], cfg.actuator.turns_per_m, log)
     finally:
         if log is not None:
             log.close()
-    out = truth_tracking(run, schedule)
+    out = truth_tracking(run, schedule, series, ramp_out_start_s)
     out.update(substeps=plant.substeps, rate_hz=schedule.rate_hz, truth=truth_kind(plant),
                initial_state=initial_state_of(plant),
                design_rms_error_m=schedule.meta.get("design_rms_error_m"),

@@ -67,6 +67,8 @@ EMULATOR_MAY_USE = {
     "rtctl.host": "exit codes, CLI helpers and OS realtime settings of both programs",
     "rtctl.model": "the paper's model, until the emulator's independent physics lands",
     "rtctl.design.schedule": "the schedule file format (`plant-sim open-loop` plays one)",
+    "rtctl.design.playback": "an orbit schedule's rows by angle (`plant-sim open-loop` plays "
+                             "one at the nominal speed, as the loop would)",
     "rtctl.design.reference": "the reference r(t) the open-loop tracking error is judged by",
 }
 

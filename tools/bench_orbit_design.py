@@ -9,7 +9,7 @@ once-per-revolution term), then designs `reference.sync = "angle"` schedules
 600 s) at 3000 rpm, 2 kHz, with the feed set so that the 60 s part crosses every section.
 Reports per length: design wall time, schedule file size, the orbit's repeat residual, the
 speed-band check (σ = 1 + b/√3) and the blending check; and the per-cycle cost of the
-playback lookup (`rtctl.design.periodic.playback`: orbit one section / five sections, ramp)
+playback lookup (`rtctl.design.playback.playback`: orbit one section / five sections, ramp)
 against an empty Python call measured in the same run (best of 7 × 20000 calls).
 
 Goals (issue 15): the 60 s, 5-section part designed in ≤ 10 s on a 2-core machine, its file
@@ -31,8 +31,8 @@ import time
 from pathlib import Path
 
 from rtctl.config import load_config
-from rtctl.design.periodic import OrbitTable, playback
 from rtctl.design.pipeline import design_schedule
+from rtctl.design.playback import OrbitTable, playback
 from rtctl.design.schedule import save_schedule
 
 LENGTHS_S = (1.0, 10.0, 60.0, 600.0)

@@ -185,7 +185,7 @@ def ramp_out_start_s(phi_rad: np.ndarray, t_s: np.ndarray, cfg: Config) -> float
     t_star = ref.duration_s - ref.ramp_s
     beyond = float(t_s[-1]) + ref.ramp_s + 1.0          # not begun inside the log
     # the index of revolution K = ⌈t* · rpm/60⌉ of the part, as the loop plays it
-    # (rtctl.runtime.angle_playback.ramp_out_index_rad): fixed by the configuration
+    # (rtctl.design.playback.ramp_out_index_rad): fixed by the configuration
     phi_o = 2.0 * np.pi * np.ceil(t_star * ref.rpm / 60.0 - 1e-9)
     found = _time_at_angle_ns(phi_rad, t_s, phi_o)
     return beyond if found is None else float(found)

@@ -189,7 +189,7 @@ def design_angle_learning(cfg: Config, sched: Schedule, *, feedback: bool = True
     time learner; inside the speed band a bin spans 1/σ samples (its phase error is the
     band's: ω_k (σ − 1)/σ over one sample, 2 % of a sample at the band's edge).
     g_i: the orbit's tangent gain at bin i at the nominal speed."""
-    from rtctl.design.periodic import COL, playback
+    from rtctl.design.playback import COL, playback
 
     rate = sched.rate_hz
     n = int(round(rate * 60.0 / cfg.reference.rpm))

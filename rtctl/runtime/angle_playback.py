@@ -7,7 +7,7 @@ loop time t_j the loop asks `AnglePlayback.at_cycle(t_j)` for
 
     φ̂_j = θ̂(t_j) − θ_0,  σ̂ = ω̂ / ω0         (`rtctl.runtime.spindle.SpindleTracker`)
 
-and the row there (`rtctl.design.periodic.Playback`): ramp-in for φ̂ < φ_switch, then the
+and the row there (`rtctl.design.playback.Playback`): ramp-in for φ̂ < φ_switch, then the
 orbit (blended along the axis at z = feed · φ̂/2π), then, from the index of revolution
 K = ⌈(duration_s − ramp_s) · rpm/60⌉ of the part, the ramp-out; `done` after it. The angle of
 each sample is its encoder reading at its sampling instant, extrapolated over the sample's
@@ -25,19 +25,13 @@ from __future__ import annotations
 
 import math
 
-from rtctl.design.periodic import COL, TWO_PI, playback
+from rtctl.design.playback import COL, TWO_PI, playback, ramp_out_index_rad
 from rtctl.design.schedule import Schedule
 from rtctl.runtime.spindle import SpindleTracker, first_index_at_or_after
 
 _U_NEXT, _U_NEXT2 = COL["u_next_A_per_m"], COL["u_next2_A_per_m"]
 #: Where a cycle's row comes from.
 RAMP_IN, ORBIT, RAMP_OUT, DONE = 0, 1, 2, 3
-
-
-def ramp_out_index_rad(duration_s: float, ramp_s: float, rpm: float) -> float:
-    """2π K, K = ⌈(duration_s − ramp_s) · rpm/60⌉: the part's angle where its ramp-out
-    begins (the first index at or after duration_s − ramp_s at the nominal speed)."""
-    return TWO_PI * math.ceil((duration_s - ramp_s) * rpm / 60.0 - 1e-9)
 
 
 class AnglePlayback:

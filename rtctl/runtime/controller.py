@@ -291,7 +291,7 @@ class AngleLQGController(LQGController):
     estimate's bookkeeping) and do not select the nominal."""
 
     def _series(self, sched: Schedule) -> None:
-        from rtctl.design.periodic import COL, X0
+        from rtctl.design.playback import COL, X0
         self._cols = (COL["y_meas_star_m"], COL["v_meas_star_m_per_s"],
                       COL["g_next_N_per_A_per_m"], COL["u_next_A_per_m"], COL["r_meas_m"])
         n = sched.Phi.shape[0]

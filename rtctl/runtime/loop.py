@@ -132,7 +132,7 @@ def latency_harm_limit_s(safety, sched: Schedule) -> float:
     schedule: the limit over the RMS slope of the nominal output (inf for a still one; an
     orbit schedule: its revolution's slope at the nominal speed)."""
     if getattr(sched, "layout", "time") == "orbit":
-        from rtctl.design.periodic import COL
+        from rtctl.design.playback import COL
         v = np.asarray(sched.orbit_coeffs, dtype=float)[..., 0, COL["v_meas_star_m_per_s"]]
         slope = float(np.sqrt(np.mean(np.square(v))))
         return safety.latency_error_limit_m / slope if slope > 0 else math.inf

@@ -9,20 +9,9 @@ import pytest
 from rtctl.config import default_config
 from rtctl.config.profile_file import machining_profile
 from rtctl.design.nonlinear import DesignError
-from rtctl.design.periodic import (
-    COL,
-    X0,
-    OrbitTable,
-    RampTable,
-    _r_fn,
-    _window_t,
-    design_parts,
-    plan,
-    play,
-    playback,
-    solve_window,
-)
+from rtctl.design.periodic import _r_fn, _window_t, design_parts, plan, play, solve_window
 from rtctl.design.pipeline import design_schedule
+from rtctl.design.playback import COL, X0, OrbitTable, RampTable, playback
 from rtctl.design.schedule import LayoutError, ScheduleError, load_schedule, save_schedule
 
 #: What the orbit may add to the design model's tip error: a fifth of the default lockstep

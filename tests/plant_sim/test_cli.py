@@ -4,6 +4,7 @@ open-loop reports, serve stopping cleanly on SIGTERM."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -16,6 +17,7 @@ import pytest
 
 from plant_sim.cli import main
 from plant_sim.truthlog import read_truth
+from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.schedule import save_schedule
 
@@ -24,9 +26,9 @@ from .conftest import short_config
 
 @pytest.fixture(scope="module")
 def schedule_file(tmp_path_factory):
-    """The short scenario's schedule with reference.sync = "time" pinned: `open-loop` plays a
-    schedule's u*(t) (an orbit schedule, the default angle sync, has no time series and is
-    refused with exit 65) and these tests count its steps."""
+    """The short scenario's schedule with reference.sync = "time" pinned: these tests count
+    its steps (an orbit schedule, the default angle sync, is played at its nominal speed:
+    `test_open_loop_plays_an_orbit_schedule_as_the_loop_does`)."""
     path = tmp_path_factory.mktemp("sched") / "short.npz"
     save_schedule(design_schedule(short_config("reference.sync=time")), path)
     return path
@@ -77,6 +79,32 @@ def test_open_loop_json_report_and_truth_log(schedule_file, tmp_path, capsys):
                  "--set", "plant_sim.mismatch.chi_m=1.1"]) == 0
     off = json.loads(capsys.readouterr().out)
     assert off["truth_rms_error_m"] > 10 * out["truth_rms_error_m"]
+
+
+def test_open_loop_plays_an_orbit_schedule_as_the_loop_does(tmp_path, capsys):
+    """An orbit schedule (the default sync) played open loop at its nominal speed, from the
+    index at t = 0 through its ramp-out, against the truth judged by angle: the truth error is
+    the lockstep session's of the loop playing the same schedule by the measured angle
+    (`nonlinear-open`, an ideal spindle; two playing paths: `rtctl.runtime.angle_playback` and
+    `rtctl.design.playback.nominal_series`) to 2 %, and the samples track the design's y*."""
+    from rtctl.sim.run import simulate
+
+    sets = ["reference.duration_s=0.3"]
+    cfg = load_config(sets=sets)
+    path = tmp_path / "orbit.schedule"
+    sched = design_schedule(cfg)
+    assert sched.layout == "orbit"
+    save_schedule(sched, path)
+    assert main(["open-loop", "--schedule", str(path), "--json",
+                 *[a for s in sets for a in ("--set", s)]]) == 0
+    out = json.loads(capsys.readouterr().out)
+    session = simulate(cfg, "nonlinear-open", tmp_path / "logs")
+    assert session["final_state"] == "DONE"
+    assert out["truth_rms_error_m"] == pytest.approx(session["truth_rms_error_m"], rel=0.02)
+    assert out["truth_max_error_m"] < 1e-6 and out["design_match_max_m"] < 0.5e-6
+    # the play ends where the loop's ramp-out does: K = ceil((0.3 - 0.05) * 50) = 13
+    # revolutions, then the ramp-out table's angle ((1 + band) ramp_s at 50 rev/s), at 2 kHz
+    assert abs(out["steps"] - math.floor((13 / 50 + 0.05 * 1.02) * 2000)) <= 1
 
 
 def test_open_loop_human_output(schedule_file, capsys):

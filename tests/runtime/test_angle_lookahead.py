@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rtctl.config import load_config
-from rtctl.design.periodic import COL, OrbitTable, RampTable
 from rtctl.design.pipeline import design_schedule
+from rtctl.design.playback import COL, OrbitTable, RampTable
 from rtctl.learning import learner_from_config
 from rtctl.runtime.angle_playback import DONE, ORBIT, RAMP_IN, RAMP_OUT, AnglePlayback
 
