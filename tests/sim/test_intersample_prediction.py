@@ -60,15 +60,12 @@ def test_the_field_is_made_as_the_amplifier_makes_it():
     (),                                                               # 100 Hz at 2 kHz
     ("reference.rpm=6000", "reference.lobes=4"),                      # 400 Hz at 2 kHz
     ("reference.rpm=1200", "reference.lobes=8", "loop.rate_hz=1000"),  # 160 Hz at 1 kHz
-    ('actuator.hold="zero"', 'plant_sim.amplifier_hold="zero"'),      # the field steps
 ])
 def test_the_check_predicts_the_independent_truths_open_loop_error(tmp_path, sets):
     """The schedule played open loop against the emulator's independent truth (its own
     hysteresis, 16 rod elements, 8 substeps): every settled revolution's RMS is the check's
     prediction to 10 % (measured ≤ 1.3 %; what differs is the truth's hysteresis and rod),
-    from 0.1 to 3.3 µm. With the zero hold this holds only if the emulated amplifier and the
-    design agree on when a setpoint applies (it was 14 µm against 3.3 predicted when the
-    amplifier stepped on arrival, a period ahead of the design)."""
+    from 0.1 to 2.6 µm (the zero hold: `test_a_zero_hold_machine_tracks_...`)."""
     cfg = load_config(sets=[*sets, SHORT])
     r = simulate(cfg, "nonlinear-open", tmp_path)
     assert r["final_state"] == "DONE"
@@ -82,9 +79,9 @@ def test_the_check_predicts_the_independent_truths_open_loop_error(tmp_path, set
 def test_a_zero_hold_machine_tracks_at_its_samples_with_the_lqg(tmp_path):
     """actuator.hold and plant_sim.amplifier_hold both "zero": the LQG session runs DONE and
     the samples track (the field held over each period is what the design's zero-order-hold
-    model assumes); between the samples the steps leave what the check predicts. Before the
-    emulator's zero hold applied setpoints at the period boundary, this ended FAULT
-    innovation 0.07 s after START."""
+    model assumes); between the samples the steps leave what the check predicts (3.3 µm), to
+    10 %. Before the emulator's zero hold applied setpoints at the period boundary, this ended
+    FAULT innovation 0.07 s after START (open loop: 14 µm against the 3.3 predicted)."""
     cfg = load_config(sets=['actuator.hold="zero"', 'plant_sim.amplifier_hold="zero"', SHORT])
     r = simulate(cfg, "nonlinear-lqg", tmp_path)
     assert r["final_state"] == "DONE" and not r["faults"]
