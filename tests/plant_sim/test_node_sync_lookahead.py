@@ -89,7 +89,8 @@ def test_sync_mode_samples_on_sync_and_applies_the_command_one_sync_later(rig_fa
         applied.append(rig.emu.state.ramp_end_A)
         (tip,) = tip_positions(rig.receive())
         assert tip.sample_tag == 100 + k          # the SYNC it was taken on
-    # the command sent after SYNC k is latched at SYNC k+1 (zero hold: reached over its period)
+    # the command sent after SYNC k is latched at SYNC k+1 (its setpoint, the current at the
+    # end of that period)
     assert applied == pytest.approx([0.0, 0.5, 1.0, 1.5], abs=1e-6)
     assert rig.emu.stats.syncs == 4 and rig.emu.stats.flywheel_periods == 0
 
