@@ -232,11 +232,16 @@ def assert_jitter_fault(event) -> None:
         f"fault not explained by timing: {event.cause!r} (bits {Fault(other)!r})"
 
 
-def stop_outcome(events, t_signal_ns: int, from_state: int) -> str:
+def stop_outcome(events, t_signal_ns: int, from_state: int, cycles=None) -> str:
     """What a session did with a SIGTERM sent at `t_signal_ns`: 'stopped' (a stop request
     from `from_state`, handled within SIGNAL_HANDLED_S, no fault before it) or 'faulted' (a
     fault the machine's timing explains, before the stop was handled). Each outcome has its
-    own asserts; a late stop is a TimingMiss, everything else an AssertionError."""
+    own asserts; a late stop is a TimingMiss, everything else an AssertionError.
+
+    An event is stamped with its cycle's deadline, not the wall time the cycle ran: a cycle
+    that woke 6 ms late (a stalled VM) handles a signal sent after its deadline. With the
+    `cycles` records the stop's cycle must have ended (deadline + lateness + compute) after
+    the signal; without them, its deadline must follow the signal."""
     stops = [e for e in events if e.cause == "stop requested"]
     faults = [e for e in events if int(e.to_state) == LoopState.FAULT]
     assert stops or faults, f"neither a stop nor a fault: {[e.cause for e in events]}"
@@ -248,7 +253,11 @@ def stop_outcome(events, t_signal_ns: int, from_state: int) -> str:
         return "faulted"
     stop = stops[0]
     assert int(stop.from_state) == from_state, (stop, from_state)
-    assert stop.t_ns >= t_signal_ns, "a stop before the signal was sent"
+    ran_until_ns = stop.t_ns
+    if cycles is not None:
+        (row,) = cycles[cycles["cycle"] == stop.cycle]
+        ran_until_ns += int(row["lateness_ns"]) + int(row["compute_ns"])
+    assert ran_until_ns >= t_signal_ns, "a stop handled before the signal was sent"
     within((stop.t_ns - t_signal_ns) * 1e-9, SIGNAL_HANDLED_S, "SIGTERM to stop [s]")
     return "stopped"
 

@@ -79,7 +79,7 @@ def test_sigterm_at_seeded_points(tmp_path, remote, rt_schedule, point, delay_s)
     # then the outcome's own asserts: stopped from the expected state within the bound, or
     # faulted first for a cause the machine's timing explains (tests.reliability.realtime)
     outcome = stop_outcome(ev, t_term, LoopState.ARMED if point == "armed"
-                           else LoopState.RUNNING)
+                           else LoopState.RUNNING, c)
     end = next(e for e in ev if e.cause == "stop requested" or
                int(e.to_state) == LoopState.FAULT)
     assert int(c["state"][-1]) == int(end.to_state), (outcome, end)    # nothing after it

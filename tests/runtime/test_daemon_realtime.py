@@ -117,7 +117,7 @@ def test_realtime_session_sigterm_leaves_a_complete_log(tmp_path, remote, schedu
     lim = 3.0 * (1 + 1e-9)
     assert np.all(np.abs(c.cycles["current_cmd_A"]) <= lim)
     # then the outcome's own: stopped (RUNNING -> DONE in time) or faulted first under jitter
-    outcome = stop_outcome(c.events, t_term, LoopState.RUNNING)
+    outcome = stop_outcome(c.events, t_term, LoopState.RUNNING, c.cycles)
     want = LoopState.DONE if outcome == "stopped" else LoopState.FAULT
     assert int(c.cycles["state"][-1]) == want, (outcome, c.cycles["state"][-1])
     assert f"stopped in {want.name}" in out, out
