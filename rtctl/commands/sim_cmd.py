@@ -88,9 +88,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--rerun: {e}", EX_USAGE) from None
     set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
-    note = conversion_note(cfg)
-    if note:
-        print(f"rtctl sim: note: {note}", file=sys.stderr)
+    for note in (conversion_note(cfg), hold_note(cfg)):
+        if note:
+            print(f"rtctl sim: note: {note}", file=sys.stderr)
     compare = COMPARE_ANGLE if cfg.reference.by_angle else COMPARE
     names = compare if args.compare else (args.controller,)
     reports = {}
@@ -179,6 +179,18 @@ def conversion_note(cfg) -> str:
             f"{conv:g} s: the loop extrapolates the spindle angle over {(lat - conv) * 1e6:.0f} "
             f"us it did not age ({err_rad * 1e3:.1f} mrad of the part); set "
             f"can.sensor_conversion_s = {lat:g} to model the sensor as emulated")
+
+
+def hold_note(cfg) -> str:
+    """What to say when the design's amplifier hold (actuator.hold) is not the emulated
+    amplifier's (plant_sim.amplifier_hold): the session then plays a machine the schedule was
+    not designed for (the default part: FAULT latency, the field a period off in shape)."""
+    design, emulated = cfg.actuator.hold, cfg.plant_sim.amplifier_hold
+    if design == emulated:
+        return ""
+    return (f"actuator.hold = \"{design}\" (what the schedule is designed for) but "
+            f"plant_sim.amplifier_hold = \"{emulated}\" (the emulated amplifier): the session "
+            f"plays an amplifier the design does not model; set both to the machine's hold")
 
 
 def _um(v) -> str:
