@@ -21,7 +21,7 @@ from pathlib import Path
 from rtctl.config import Config, ConfigError
 from rtctl.config.checks import check_wire
 from rtctl.design.holder import tip_target_m
-from rtctl.design.intersample import limit_note, schedule_check
+from rtctl.design.intersample import limit_note
 from rtctl.design.nonlinear import ReachError, reach_rate_hz
 from rtctl.design.pipeline import KINDS, design_schedule, schedule_summary
 from rtctl.design.schedule import Schedule, save_schedule
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         print_json(summary)
     else:
         print_summary(summary)
-    note = limit_note(schedule_check(sched), cfg.loop.rate_hz,
+    note = limit_note(summary["intersample_check"], cfg.loop.rate_hz,
                       cfg.safety.predicted_error_limit_m)
     if note:
         print(f"rtctl design: warning: {note}", file=sys.stderr)

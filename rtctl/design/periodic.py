@@ -75,7 +75,16 @@ from rtctl.design.limits import check_limits
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import delay_feedforward, design_lqg, design_timing, timing_noise_m2_s
 from rtctl.design.nonlinear import DesignError, NonlinearTracker, SolveReport, Weights
-from rtctl.design.playback import COL, COLUMNS, NEXT, TWO_PI, X0, OrbitTable, RampTable
+from rtctl.design.playback import (
+    COL,
+    COLUMNS,
+    NEXT,
+    TWO_PI,
+    X0,
+    OrbitTable,
+    RampTable,
+    play_rows,
+)
 from rtctl.design.reference import _raised_cosine_envelope, profile_period_s
 from rtctl.design.timing import timing_series
 from rtctl.model.actuator import linear_field_gain_N_per_A_per_m
@@ -452,21 +461,11 @@ def play(orbit_c: np.ndarray, ramp_in_c: np.ndarray, pl: Plan, t: np.ndarray,
     """What the loop plays at cycles t (from the start at θ = 0, constant speed ratio σ),
     one column: the ramp-in by the angle since the start, then the orbit by the angle, then
     (with `ramp_out_c`) the ramp-out by the angle since the design's ramp-out start."""
-    phi = pl.omega0_rad_per_s * sigma * t
-    ramp = RampTable(ramp_in_c, pl.dphi_rad)
-    tab = OrbitTable(orbit_c, np.zeros(orbit_c.shape[0]), pl.band)
     out_tab = RampTable(ramp_out_c, pl.dphi_rad) if ramp_out_c is not None else None
-    phi_out = pl.ramp_out_start_rad() if out_tab is not None else math.inf
-    out = np.empty(t.size)
-    for j in range(t.size):
-        if phi[j] < pl.phi_switch_rad:
-            row = ramp.at(phi[j], sigma)
-        elif phi[j] < phi_out:
-            row = tab.at(phi[j], sigma)
-        else:
-            row = out_tab.at(phi[j] - phi_out, sigma)
-        out[j] = row[column]
-    return out
+    return play_rows(OrbitTable(orbit_c, np.zeros(orbit_c.shape[0]), pl.band),
+                     RampTable(ramp_in_c, pl.dphi_rad), out_tab, pl.phi_switch_rad,
+                     pl.ramp_out_start_rad(), pl.omega0_rad_per_s * sigma * t, sigma,
+                     [column])[:, 0]
 
 
 def _design_target(parts: Parts, r_fn, t: np.ndarray, sol: Solved) -> np.ndarray:

@@ -11,7 +11,7 @@ from rtctl import __version__
 from rtctl.config import Config, config_to_toml, model_hash
 from rtctl.config.profile_file import check_profile
 from rtctl.design.holder import tip_target_m
-from rtctl.design.intersample import intersample_error
+from rtctl.design.intersample import intersample_error, schedule_check
 from rtctl.design.limits import check_limits
 from rtctl.design.linear import design_linear_lq, linear_tracking_schedule
 from rtctl.design.lqg import (
@@ -237,11 +237,10 @@ def schedule_summary(s: Schedule) -> dict:
         o = s.meta["orbit"]
         extra = {"layout": "orbit", "n_theta": o["n_theta"], "speeds": o["speeds"],
                  "sections": o["sections"], "orbit_residual": o["residual"],
-                 "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check"),
-                 "intersample_check": o.get("intersample_check")}
+                 "speed_check": o.get("speed_check"), "blend_check": o.get("blend_check")}
     else:
-        u, extra = s.u_star_A_per_m, {"intersample_check": s.meta.get("intersample_check")}
-    return extra | {
+        u, extra = s.u_star_A_per_m, {}
+    return extra | {"intersample_check": schedule_check(s)} | {
         "kind": s.meta["kind"], "iterations": s.meta["solve"]["iterations"],
         "residual": s.meta["solve"]["residual"], "steps": s.steps, "rate_hz": s.rate_hz,
         "hold": s.meta["hold"], "solve_s": s.meta["solve"]["solve_s"],

@@ -289,6 +289,25 @@ def ramp_out_index_rad(duration_s: float, ramp_s: float, rpm: float) -> float:
     return TWO_PI * math.ceil((duration_s - ramp_s) * rpm / 60.0 - 1e-9)
 
 
+def play_rows(orbit: OrbitTable, ramp_in: RampTable, ramp_out: RampTable | None,
+              phi_switch_rad: float, phi_out_rad: float, phi_rad: np.ndarray, sigma: float,
+              columns: list[int], feed_m_per_rad: float = 0.0) -> np.ndarray:
+    """(len(φ), len(columns)): the rows' columns at the angles since the start φ at the
+    speed ratio σ, each from the table the loop takes it from (`rtctl.runtime.angle_playback`):
+    the ramp-in below φ_switch, then the orbit (at z = feed·φ), from φ_out the ramp-out (none:
+    the orbit on)."""
+    out = np.empty((len(phi_rad), len(columns)))
+    for k, phi in enumerate(np.asarray(phi_rad, dtype=float).tolist()):
+        if phi < phi_switch_rad:
+            row = ramp_in.at(phi, sigma)
+        elif ramp_out is None or phi < phi_out_rad:
+            row = orbit.at(phi, sigma, feed_m_per_rad * phi)
+        else:
+            row = ramp_out.at(phi - phi_out_rad, sigma)
+        out[k] = row[columns]
+    return out
+
+
 def nominal_series(sched, columns=("u_star_A_per_m",)) -> tuple[dict, float]:
     """({column: values at t_k = k Δt}, ramp-out start (s)): the orbit schedule played at the
     nominal speed from the spindle's index at t = 0 until its ramp-out has ended, as the
@@ -303,16 +322,7 @@ def nominal_series(sched, columns=("u_star_A_per_m",)) -> tuple[dict, float]:
     phi_out = ramp_out_index_rad(float(ref["duration_s"]), pb.ramp_s, float(o["rpm"]))
     out_len = (pb.ramp_out.n - 1) * pb.ramp_out.step_rad
     n = int(math.floor((phi_out + out_len) / (w0 * dt) + 1e-9)) + 1
-    idx = [COL[c] for c in columns]
-    vals = np.empty((n, len(idx)))
-    feed = pb.feed_m_per_rev / TWO_PI
-    for k in range(n):
-        phi = w0 * k * dt
-        if phi >= phi_out:
-            row = pb.ramp_out.at(phi - phi_out, 1.0)
-        elif phi < pb.phi_switch_rad:
-            row = pb.ramp_in.at(phi, 1.0)
-        else:
-            row = pb.orbit.at(phi, 1.0, feed * phi)
-        vals[k] = row[idx]
+    vals = play_rows(pb.orbit, pb.ramp_in, pb.ramp_out, pb.phi_switch_rad, phi_out,
+                     w0 * dt * np.arange(n), 1.0, [COL[c] for c in columns],
+                     pb.feed_m_per_rev / TWO_PI)
     return {c: vals[:, i].copy() for i, c in enumerate(columns)}, phi_out / w0
