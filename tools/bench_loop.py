@@ -347,14 +347,20 @@ def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None) -> dic
 
 
 #: The warm-cycle variants of the angle path's table: (name, reference.sync, learning).
-ANGLE_VARIANTS = (("time", "time", False), ("angle", "angle", False),
-                  ("angle_learning", "angle", True))
+ANGLE_VARIANTS = (("time", "time", False), ("time_learning", "time", True),
+                  ("angle", "angle", False), ("angle_learning", "angle", True))
+#: What each angle variant's added cost is measured against (the same run's rounds): the
+#: time path without learning, and for the per-revolution learner also the per-lobe one.
+ANGLE_BASELINES = {"time_learning": ("time",), "angle": ("time",),
+                   "angle_learning": ("time", "time_learning")}
 
 
 def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
-    """Warm cycles (`lockstep_compute`) by time, by angle and by angle with the
-    per-revolution learner, interleaved over `rounds`: per round the compute p50 and mean, and
-    what the angle path adds to the time path's warm cycle (the median over rounds)."""
+    """Warm cycles (`lockstep_compute`) by time, by time with the per-lobe learner, by angle
+    and by angle with the per-revolution learner, interleaved over `rounds`: per round the
+    compute p50 and mean, and what each adds to its baselines' warm cycle (`ANGLE_BASELINES`;
+    the median over rounds of the same round's difference). Learning by time needs a lobe
+    period of whole cycles: at 2 and 5 kHz and the default 3000 rpm × 2 lobes it has one."""
     runs = {}
     for name, sync, learn in ANGLE_VARIANTS:
         cfg = load_config(sets=[*sets, f'reference.sync="{sync}"',
@@ -373,11 +379,13 @@ def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
             out[name]["p50_us"].append(w["compute_p50_us"])
             out[name]["mean_us"].append(w["compute_mean_us"])
             out[name]["running_fraction"].append(w["running_fraction"])
-    for name in ("angle", "angle_learning"):
-        out[name]["added_p50_us"] = float(np.median(np.subtract(out[name]["p50_us"],
-                                                                out["time"]["p50_us"])))
-        out[name]["added_mean_us"] = float(np.median(np.subtract(out[name]["mean_us"],
-                                                                 out["time"]["mean_us"])))
+    for name, bases in ANGLE_BASELINES.items():
+        out[name]["added"] = {
+            base: {"p50_us": float(np.median(np.subtract(out[name]["p50_us"],
+                                                         out[base]["p50_us"]))),
+                   "mean_us": float(np.median(np.subtract(out[name]["mean_us"],
+                                                          out[base]["mean_us"])))}
+            for base in bases}
     return out
 
 
@@ -486,14 +494,15 @@ def render(results) -> str:
                      f"RUNNING | {w['compute_p50_us']:.1f} | {w['compute_p99_us']:.1f} | "
                      f"{w['io_p50_us']:.1f} |")
     lines += ["", "| rate | warm cycle (lockstep, interleaved rounds) | compute p50 µs per round "
-              "| mean µs per round | RUNNING | added to the time path: p50 / mean µs (median) |",
+              "| mean µs per round | RUNNING | added: p50 / mean µs (median over rounds) |",
               "|---|---|---|---|---|---|"]
     for rate in ("2000", "5000"):
         a = results[rate]["angle_path"]
         for name, _, _ in ANGLE_VARIANTS:
             v = a[name]
-            added = (f"{v['added_p50_us']:.2f} / {v['added_mean_us']:.2f}"
-                     if "added_p50_us" in v else "–")
+            added = "; ".join(
+                f"{d['p50_us']:.2f} / {d['mean_us']:.2f} to {base.replace('_', ' + ')}"
+                for base, d in v.get("added", {}).items()) or "–"
             lines.append(f"| {rate} Hz | {name.replace('_', ' + ')} | "
                          f"{', '.join(f'{x:.1f}' for x in v['p50_us'])} | "
                          f"{', '.join(f'{x:.1f}' for x in v['mean_us'])} | "

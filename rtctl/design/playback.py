@@ -34,6 +34,53 @@ NEXT = {"u_next_A_per_m": ("u_star_A_per_m", 1), "u_next2_A_per_m": ("u_star_A_p
 COL = {name: i for i, name in enumerate(COLUMNS)}
 X0 = len(COLUMNS)            # x* starts at this column
 
+#: What the loop reads of a row every cycle (`OrbitTable.hot_at`, `RampTable.hot_at`): the
+#: setpoint and its look-ahead, the nominal the sample is compared with and its slope, the
+#: tangent gain the feedback is divided by, the reference the learner and the record use, and
+#: the nominal tip position and velocity of the record's estimate (x* at X0 + N − 1 and
+#: X0 + 2N − 1).
+HOT = ("u_next_A_per_m", "u_next2_A_per_m", "y_meas_star_m", "v_meas_star_m_per_s",
+       "g_next_N_per_A_per_m", "r_meas_m", "tip_position_m", "tip_velocity_m_per_s")
+HOT_I = {name: i for i, name in enumerate(HOT)}
+
+
+def hot_columns(row_width: int) -> list[int]:
+    """The row columns of `HOT` in a row of `row_width` values (COLUMNS, then 2N of x*)."""
+    n = (row_width - X0) // 2
+    return [COL[c] for c in HOT[:6]] + [X0 + n - 1, X0 + 2 * n - 1]
+
+
+def _hot_rows(pair: np.ndarray) -> list[tuple] | None:
+    """Per angle row of a (n, 6, width) pair table: its `HOT` columns' six coefficients
+    (column by column, in `_hot_eval`'s order) as one tuple of Python floats; None for a
+    table narrower than a row (COLUMNS and at least one rod state's position and velocity)."""
+    if pair.shape[-1] < X0 + 2:
+        return None
+    cols = hot_columns(pair.shape[-1])
+    sel = np.ascontiguousarray(pair[:, :, cols].transpose(0, 2, 1)).reshape(len(pair), -1)
+    return [tuple(r) for r in sel.tolist()]
+
+
+def _hot_eval(r: tuple, g: float, gd: float, gdd: float, f: float, fd: float,
+              fdd: float) -> tuple:
+    """The eight `HOT` values of a `_hot_rows` entry at the weights of `OrbitTable.at`
+    (written out: on these machines a numpy product for eight values costs ~3 µs a cycle,
+    more with cold caches, these float operations ~1.5 µs)."""
+    (a0, a1, a2, a3, a4, a5, b0, b1, b2, b3, b4, b5, c0, c1, c2, c3, c4, c5,
+     d0, d1, d2, d3, d4, d5, e0, e1, e2, e3, e4, e5, h0, h1, h2, h3, h4, h5,
+     p0, p1, p2, p3, p4, p5, v0, v1, v2, v3, v4, v5) = r
+    return (g * a0 + gd * a1 + gdd * a2 + f * a3 + fd * a4 + fdd * a5,
+            g * b0 + gd * b1 + gdd * b2 + f * b3 + fd * b4 + fdd * b5,
+            g * c0 + gd * c1 + gdd * c2 + f * c3 + fd * c4 + fdd * c5,
+            g * d0 + gd * d1 + gdd * d2 + f * d3 + fd * d4 + fdd * d5,
+            g * e0 + gd * e1 + gdd * e2 + f * e3 + fd * e4 + fdd * e5,
+            g * h0 + gd * h1 + gdd * h2 + f * h3 + fd * h4 + fdd * h5,
+            g * p0 + gd * p1 + gdd * p2 + f * p3 + fd * p4 + fdd * p5,
+            g * v0 + gd * v1 + gdd * v2 + f * v3 + fd * v4 + fdd * v5)
+
+
+_HOT_NAN = (math.nan,) * len(HOT)
+
 
 #: The in-memory playback tables refine the stored grid this many times (periodic cubic
 #: spline through the stored points) so that the loop interpolates linearly: the linear
@@ -73,6 +120,8 @@ class OrbitTable:
         # one more angle row (a copy of row 0): θ mod 2π rounded up to 2π indexes it
         self._tab = np.ascontiguousarray(np.concatenate([quad, quad[:1]], axis=0))
         self._tab0 = self._tab[:, 0]                 # one section: (n_theta + 1, 6, nq)
+        # per section k its pairs (rows i, i+1) over the angle rows, n_theta + 1 of them
+        self._hot = [_hot_rows(np.concatenate([pair[k], pair[k][:1]])) for k in range(n_sec)]
         self._n = n_th
         self._per_rad = n_th / TWO_PI
         self._z = [float(z) for z in np.asarray(section_z_m).reshape(-1)] or [0.0]
@@ -125,6 +174,28 @@ class OrbitTable:
         w[10] = b * fd
         w[11] = b * fdd
         return np.dot(w, self._tab[i, k], out=self._out)
+
+    def hot_at(self, theta_rad: float, speed_ratio: float, axial_m: float = 0.0) -> tuple:
+        """The `HOT` values of `at(θ, σ, z)` as a tuple of floats (the loop's per-cycle
+        lookup; nan for an unknown angle)."""
+        x = (theta_rad % TWO_PI) * self._per_rad
+        if x != x:
+            return _HOT_NAN
+        i = int(x)
+        f = x - i
+        g = 1.0 - f
+        d = speed_ratio - 1.0
+        gd = g * d
+        fd = f * d
+        if self._n_sec == 1:
+            return _hot_eval(self._hot[0][i], g, gd, gd * d, f, fd, fd * d)
+        k, b = self._blend(axial_m)
+        lo = _hot_eval(self._hot[k][i], g, gd, gd * d, f, fd, fd * d)
+        if b == 0.0:
+            return lo
+        hi = _hot_eval(self._hot[k + 1][i], g, gd, gd * d, f, fd, fd * d)
+        a = 1.0 - b
+        return tuple(a * p + b * q for p, q in zip(lo, hi, strict=True))
 
     def column_at(self, theta_rad: list[float], speed_ratio: float, axial_m: list[float],
                   col: int) -> list[float]:
@@ -183,6 +254,7 @@ class RampTable:
         self.n = c.shape[0]
         nxt = np.concatenate([c[1:], c[-1:]])
         self._pair = np.ascontiguousarray(np.concatenate([c, nxt], axis=1))
+        self._hot = _hot_rows(self._pair)
         self.step_rad = float(step_rad) / PLAYBACK_REFINE
         self._last = self.n - 1
         self._out = np.zeros(c.shape[-1])
@@ -214,6 +286,24 @@ class RampTable:
         w[4] = fd
         w[5] = fd * d
         return np.dot(w, self._pair[i], out=self._out)
+
+    def hot_at(self, phi_rad: float, speed_ratio: float) -> tuple:
+        """The `HOT` values of `at(φ, σ)` as a tuple of floats (`OrbitTable.hot_at`)."""
+        x = phi_rad / self.step_rad
+        if not -math.inf < x < math.inf:
+            return _HOT_NAN
+        if x <= 0.0:
+            i, f = 0, 0.0
+        else:
+            i = int(x)
+            f = x - i
+            if i >= self._last:
+                i, f = self._last, 0.0
+        g = 1.0 - f
+        d = speed_ratio - 1.0
+        gd = g * d
+        fd = f * d
+        return _hot_eval(self._hot[i], g, gd, gd * d, f, fd, fd * d)
 
     def prepare_column(self, col: int) -> list:
         """Build `column_at`'s table of column `col` (`OrbitTable.prepare_column`)."""

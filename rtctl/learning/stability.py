@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rtctl.design.playback import HOT, HOT_I
 from rtctl.design.schedule import Schedule
 from rtctl.learning.errors import LearningError
 from rtctl.runtime.controller import AngleLQGController, LQGController
@@ -48,11 +49,11 @@ STABILITY_MARGIN_PER_SAMPLE = 1e-6
 
 
 # ---------------------------------------------------------------------------- loop model
-def _flat_row(ctrl: AngleLQGController, g_bar: float) -> list[float]:
+def _flat_row(ctrl: AngleLQGController, g_bar: float) -> tuple:
     """An orbit row with the nominal at zero and the tangent gain at ḡ (the probe's)."""
-    row = [0.0] * len(ctrl.row)
-    row[ctrl._cols[2]] = g_bar
-    return row
+    row = [0.0] * len(HOT)
+    row[HOT_I["g_next_N_per_A_per_m"]] = g_bar
+    return tuple(row)
 
 
 def controller_state_space(sched: Schedule, *, feedback: bool = True, j: int = 0):

@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import math
 
-from rtctl.design.playback import COL, TWO_PI, playback, ramp_out_index_rad
+from rtctl.design.playback import COL, HOT_I, TWO_PI, playback, ramp_out_index_rad
 from rtctl.design.schedule import Schedule
 from rtctl.runtime.spindle import SpindleTracker, first_index_at_or_after
 
-_U_NEXT, _U_NEXT2 = COL["u_next_A_per_m"], COL["u_next2_A_per_m"]
+_U_NEXT = COL["u_next_A_per_m"]
+_HOT_U_NEXT2 = HOT_I["u_next2_A_per_m"]
 #: Where a cycle's row comes from.
 RAMP_IN, ORBIT, RAMP_OUT, DONE = 0, 1, 2, 3
 
@@ -51,6 +52,8 @@ class AnglePlayback:
         #: rpm/60⌉ of the part (fixed by the configuration, so the loop and the metrics that
         #: judge it agree even when duration_s − ramp_s falls on an index)
         self.phi_out_rad = ramp_out_index_rad(duration_s, self.pb.ramp_s, rpm)
+        #: |σ − 1| within this is in the band (`Playback.in_band`, written out for the cycle)
+        self._band_tol = self.pb.band * (1.0 + 1e-9) + 1e-12
         self.reset()
 
     def reset(self) -> None:
@@ -62,7 +65,8 @@ class AnglePlayback:
         self.phase = RAMP_IN
         self.phi = math.nan
         self.sigma = math.nan
-        self.row: list[float] = []
+        self.step_rad = math.nan     # the angle a cycle advances at the estimated speed
+        self.row: tuple = ()
 
     def sample(self, count: int, revolution: int, t_sample_ns: int, map_ns: int = 0) -> None:
         """An encoder sample latched at t_sample_ns on the sensor's timeline (t_sample_ns +
@@ -77,8 +81,8 @@ class AnglePlayback:
         return self.tracker.omega / self.omega0
 
     def in_band(self) -> bool:
-        s = self.speed_ratio()
-        return math.isfinite(s) and self.pb.in_band(s)
+        """The speed is known and inside 1 ± reference.rpm_band (NaN is not)."""
+        return abs(self.tracker.omega / self.omega0 - 1.0) <= self._band_tol
 
     def start(self, t_ns: int) -> None:
         """The schedule starts: φ counts from the first index at or after now."""
@@ -89,32 +93,33 @@ class AnglePlayback:
         self.phase = RAMP_IN
         self.phi_out = self.phi_out_rad
 
-    def at_cycle(self, t_ns: int) -> list[float]:
-        """The row of the cycle at t_ns (COLUMNS then x*, as Python floats); sets `phi`,
-        `sigma`, `phase`."""
+    def at_cycle(self, t_ns: int) -> tuple | None:
+        """The row of the cycle at t_ns: its `rtctl.design.playback.HOT` values (what the
+        loop reads of a row, `HOT_I[name]`), or None when the speed is unknown or outside
+        the band (`in_band`; nothing is moved then). Sets `phi`, `sigma`, `phase`, `row`."""
+        tr = self.tracker
+        omega = tr.omega
+        sigma = omega / self.omega0
+        if not abs(sigma - 1.0) <= self._band_tol:
+            return None
         pb = self.pb
-        sigma = self.tracker.omega / self.omega0
-        phi = self.tracker.angle_at(t_ns) - self.theta0
+        phi = tr._theta + omega * (t_ns - tr._map_ns - tr._t_ns) * 1e-9 - self.theta0
         self.phi, self.sigma = phi, sigma
+        self.step_rad = omega * self.dt_s
         if phi >= self.phi_out:
             if phi - self.phi_out >= self.ramp_out_rad:
                 self.phase = DONE
             else:
                 self.phase = RAMP_OUT
-            row = pb.ramp_out.at(phi - self.phi_out, sigma)
+            row = pb.ramp_out.hot_at(phi - self.phi_out, sigma)
         elif phi < pb.phi_switch_rad:
             self.phase = RAMP_IN
-            row = pb.ramp_in.at(phi, sigma)
+            row = pb.ramp_in.hot_at(phi, sigma)
         else:
             self.phase = ORBIT
-            row = pb.orbit.at(phi, sigma, pb.feed_m_per_rev * phi / TWO_PI)
-        self.row = row.tolist()
-        return self.row
-
-    def phi_next(self) -> float:
-        """The part's angle at the next cycle's instant (where this cycle's setpoint is
-        reached), at the estimated speed (rad)."""
-        return self.phi_ahead(1)
+            row = pb.orbit.hot_at(phi, sigma, pb.feed_m_per_rev * phi / TWO_PI)
+        self.row = row
+        return row
 
     def phi_ahead(self, i: int) -> float:
         """The part's angle i cycles after this one's instant (rad)."""
@@ -150,7 +155,7 @@ class AnglePlayback:
         decides where the ramp-out begins (the cycle at its time does)."""
         if n <= 0:
             return []
-        out = [self.row[_U_NEXT2]]
+        out = [self.row[_HOT_U_NEXT2]]
         if n > 1:
             step = self.tracker.omega * self.dt_s
             phi = self.phi

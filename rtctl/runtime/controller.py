@@ -27,6 +27,7 @@ import math
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from rtctl.design.playback import HOT, HOT_I
 from rtctl.design.schedule import Schedule
 
 #: Memory of the latency-error estimate (s): its sums forget with this time constant, so a
@@ -286,38 +287,40 @@ class LQGController:
 
 
 class AngleLQGController(LQGController):
-    """`LQGController` on the rows of an orbit schedule: `set_row(row)` each RUNNING cycle
-    before `correct`; index arguments are the cycles since the start (for the latency
-    estimate's bookkeeping) and do not select the nominal."""
+    """`LQGController` on the rows of an orbit schedule: `set_row(row)` (or `row = `) each
+    RUNNING cycle before `correct`, with the row's `rtctl.design.playback.HOT` values
+    (`AnglePlayback.at_cycle`); index arguments are the cycles since the start (for the
+    latency estimate's bookkeeping) and do not select the nominal."""
 
     def _series(self, sched: Schedule) -> None:
-        from rtctl.design.playback import COL, X0
-        self._cols = (COL["y_meas_star_m"], COL["v_meas_star_m_per_s"],
-                      COL["g_next_N_per_A_per_m"], COL["u_next_A_per_m"], COL["r_meas_m"])
-        n = sched.Phi.shape[0]
-        self._tip_i, self._vel_i = X0 + n // 2 - 1, X0 + n - 1
         self.steps = 1 << 62                 # the playback says when it is done
-        self.row: list[float] = [0.0] * (X0 + n)
+        self.row: tuple = (0.0,) * len(HOT)
 
-    def set_row(self, row: list[float]) -> None:
+    def set_row(self, row: tuple) -> None:
         self.row = row
 
     def _y_nom(self, j: int) -> float:
-        return self.row[self._cols[0]]
+        return self.row[_H_Y]
 
     def _v_nom(self, j: int) -> float | None:
-        return self.row[self._cols[1]] if j >= 0 else None
+        return self.row[_H_V] if j >= 0 else None
 
     def _g_next(self, j: int) -> float:
-        return self.row[self._cols[2]]
+        return self.row[_H_G]
 
     def _tip_star(self, j: int) -> tuple[float, float]:
         row = self.row
-        return row[self._tip_i], row[self._vel_i]
+        return row[_H_TIP], row[_H_VEL]
 
     def scheduled_field(self, j: int) -> float:
         """u*_{j+1} of the row: the loop asks for j + 1 at cycle j."""
-        return self.row[self._cols[3]]
+        return self.row[_H_U]
 
     def reference(self, j: int) -> float:
-        return self.row[self._cols[4]]
+        return self.row[_H_R]
+
+
+_H_U, _H_Y, _H_V, _H_G, _H_R, _H_TIP, _H_VEL = (
+    HOT_I[n] for n in ("u_next_A_per_m", "y_meas_star_m", "v_meas_star_m_per_s",
+                            "g_next_N_per_A_per_m", "r_meas_m", "tip_position_m",
+                            "tip_velocity_m_per_s"))

@@ -180,23 +180,33 @@ class AngleLearner(RepetitiveLearner):
         super().__init__(design, table_A_per_m)
         n = design.period_samples
         self._per_rad = n / (2.0 * math.pi)
-        self._acc = [0.0] * n         # Σ w e per bin (lists: cheap scalar updates)
-        self._wsum = [0.0] * n        # Σ w
+        # Σ w e and Σ w per bin, one slot more: bin n is bin 0 of the next revolution's
+        # start (folded in by `_complete`), so a sample needs no wrap of its upper bin
+        self._acc = [0.0] * (n + 1)
+        self._wsum = [0.0] * (n + 1)
         self._rev = None              # revolution being observed (floor(φ / 2π))
+        self._x0 = math.nan           # its first and last bin position (rev·N, rev·N + N)
+        self._x1 = math.nan
         self._whole = False           # it began at its start (not part-way)
         self._last_x = math.nan
-        self._tab = self.table.tolist()
+        self.refresh_table()
+
+    def refresh_table(self) -> None:
+        """The lookup list of `table` (call after changing `table` from outside): the table
+        and its first two entries again, so that an angle that rounds to a whole revolution
+        needs no wrap."""
+        t = self.table.tolist()
+        self._tab = t + t[:2]
 
     def correction_at(self, phi_rad: float, weight: float = 1.0) -> float:
         """w · c(φ) (A/m): the table at angle φ, linear between bins (periodic)."""
         if weight <= 0.0:
             return 0.0
-        n = self._n
-        x = (phi_rad * self._per_rad) % n
+        x = (phi_rad * self._per_rad) % self._n
         i = int(x)
         f = x - i
         t = self._tab
-        return weight * (t[i] * (1.0 - f) + t[(i + 1) % n] * f)
+        return weight * (t[i] * (1.0 - f) + t[i + 1] * f)
 
     def corrections_at(self, phi_rad: list[float], weight: float = 1.0) -> list[float]:
         """`correction_at(φ_i, weight)` for every φ_i (the look-ahead's)."""
@@ -208,14 +218,54 @@ class AngleLearner(RepetitiveLearner):
             x = (phi * per) % n
             i = int(x)
             f = x - i
-            append(weight * (t[i % n] * (1.0 - f) + t[(i + 1) % n] * f))
+            append(weight * (t[i] * (1.0 - f) + t[i + 1] * f))
+        return out
+
+    def corrections_ahead(self, phi_rad: float, step_rad: float, count: int,
+                          weight: float = 1.0) -> list[float]:
+        """`correction_at(φ + i·step, weight)` for i = 1 … count: the setpoint's correction
+        and its look-ahead's, in one call a cycle."""
+        if weight <= 0.0:
+            return [0.0] * count
+        n, per, t, out = self._n, self._per_rad, self._tab, []
+        append = out.append
+        x0, dx = phi_rad * per, step_rad * per
+        for k in range(1, count + 1):
+            x = (x0 + k * dx) % n
+            i = int(x)
+            f = x - i
+            append(weight * (t[i] * (1.0 - f) + t[i + 1] * f))
         return out
 
     def observe_at(self, phi_rad: float, r_m: float, y_m: float | None) -> None:
+        """Store e = r − y of the cycle at angle φ in its two neighbouring bins (linear
+        weights); a cycle past the revolution's end completes it (`_next_revolution`)."""
         if self.frozen:
             return
         x_abs = phi_rad * self._per_rad
-        if y_m is None or not math.isfinite(y_m) or not math.isfinite(x_abs):
+        if y_m is not None:
+            e = r_m - y_m
+            d = x_abs - self._last_x
+            # the common case, inside the revolution being observed: NaN fails every test
+            if self._x0 <= x_abs < self._x1 and -2.0 <= d <= 2.0 and e - e == 0.0:
+                self._last_x = x_abs
+                x = x_abs - self._x0
+                i = int(x)
+                f = x - i
+                g = 1.0 - f
+                acc, ws = self._acc, self._wsum
+                acc[i] += g * e
+                ws[i] += g
+                acc[i + 1] += f * e
+                ws[i + 1] += f
+                return
+        self._observe_edge(x_abs, r_m, y_m)
+
+    def _observe_edge(self, x_abs: float, r_m: float, y_m: float | None) -> None:
+        """`observe_at` off its common case: no sample, a non-finite value, a jump (a gap:
+        restart), or a new revolution (learn the one completed, if whole)."""
+        if y_m is None or not math.isfinite(y_m) or not math.isfinite(r_m) \
+                or not math.isfinite(x_abs):
             self._restart(None)
             return
         n = self._n
@@ -226,37 +276,40 @@ class AngleLearner(RepetitiveLearner):
         elif rev != self._rev:
             if self._whole and self._complete():
                 self._update()
-                self._tab = self.table.tolist()
+                self.refresh_table()
                 self.updates += 1
             self._restart(rev)
             self._whole = True
         self._last_x = x_abs
         x = x_abs - rev * n
-        i = int(x)
+        i = min(int(x), n - 1)
         f = x - i
         e = r_m - y_m
-        i %= n
-        j = (i + 1) % n
         acc, ws = self._acc, self._wsum
         acc[i] += (1.0 - f) * e
         ws[i] += 1.0 - f
-        acc[j] += f * e
-        ws[j] += f
+        acc[i + 1] += f * e
+        ws[i + 1] += f
 
     def _restart(self, rev) -> None:
         n = self._n
-        self._acc = [0.0] * n
-        self._wsum = [0.0] * n
+        self._acc = [0.0] * (n + 1)
+        self._wsum = [0.0] * (n + 1)
         self._rev = rev
         self._whole = False
         if rev is None:
-            self._last_x = math.nan
+            self._last_x = self._x0 = self._x1 = math.nan
+        else:
+            self._x0 = float(rev * n)
+            self._x1 = self._x0 + n
 
     def _complete(self) -> bool:
         """The revolution's errors into `error`: each bin's weighted mean; a bin no sample
         reached takes the mean of its nearest reached neighbours. False (nothing learned) if
         fewer than half the bins were reached."""
-        acc, ws = np.asarray(self._acc), np.asarray(self._wsum)
+        acc, ws = np.asarray(self._acc[:-1]), np.asarray(self._wsum[:-1])
+        acc[0] += self._acc[-1]             # bin N is bin 0 (the revolution's end)
+        ws[0] += self._wsum[-1]
         got = ws > 0
         if got.sum() < self._n // 2:
             return False

@@ -89,6 +89,7 @@ _NAN = math.nan
 _NAN2 = (math.nan, math.nan)
 _REJECT_PAD = (0,) * (N_REJECT_KINDS - len(REJECT_KINDS))   # spare slots of `rejected`
 _U32 = 0xFFFFFFFF                                          # u4 counters wrap, as uint32 do
+_NO_CORR: list[float] = []
 
 _MODE_CURRENT = AmplifierMode.CURRENT
 _AMP_FAULT = int(AmplifierState.FAULT)
@@ -260,6 +261,8 @@ class ControlLoop:
         self.sync = bool(cfg.can.sync)
         self.n_lookahead = min(int(cfg.actuator.lookahead_cycles), busio.lookahead_capacity)
         self._la_sent: tuple[float, ...] = ()      # look-ahead of the last command frame
+        #: angle learning: this cycle's corrections of the setpoint and its look-ahead
+        self._corr_ahead: list[float] = _NO_CORR
         self._la_band = (0.0, 0.0)                 # ... of the frame before the last gap
         self._la_band_until = -1
         self._age_ns = _NAN                        # age of the newest sample when read
@@ -358,14 +361,19 @@ class ControlLoop:
         j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
         spindle_ok = True
         if angle is not None and running:
-            spindle_ok = angle.known and angle.in_band()
+            row = angle.at_cycle(t_grid)        # None: no speed, or outside the band
+            spindle_ok = row is not None
             if spindle_ok:
-                ctrl.set_row(angle.at_cycle(t_grid))
+                ctrl.row = row
             done = angle.phase == _DONE or not spindle_ok
         else:
             done = j >= ctrl.steps
         innovation = ctrl.correct(j, y) if running and spindle_ok else 0.0
-        field = self._field(j) if running and not done else 0.0
+        if running and not done:
+            field = self._field(j)
+        else:
+            field = 0.0
+            self._corr_ahead = _NO_CORR
         x.cycles_since_sensor = self.since_sensor
         x.position_m = inp.position_m
         x.amp_age_ns = t_ns - inp.amp_t_ns
@@ -476,12 +484,10 @@ class ControlLoop:
         du, turns, lim = parts.du_A_per_m, self.turns, self.limits.current_limit_A
         if angle is not None:                  # the spindle's rows, all at once
             u = angle.u_ahead_many(self.n_lookahead)
-            if self.learning is not None:
-                w = angle.learning_weight()
-                if w > 0.0:
-                    corr = self.learning.corrections_at(angle.phis_ahead(self.n_lookahead), w)
-                    u = [a + b for a, b in zip(u, corr, strict=True)]
-            return tuple(min(max((a + du) / turns, -lim), lim) for a in u)
+            corr = self._corr_ahead            # this cycle's, from `_field` (learning)
+            if len(corr) > len(u):
+                u = [a + corr[i] for i, a in enumerate(u, 1)]
+            return tuple([min(max((a + du) / turns, -lim), lim) for a in u])
         out, last = [], cmd_A
         for i in range(2, self.n_lookahead + 2):
             if j + i <= ctrl.steps:
@@ -529,8 +535,10 @@ class ControlLoop:
             corr = 0.0
         elif angle is None:
             corr = self.learning.correction(j + 1)
-        else:
-            corr = self.learning.correction_at(angle.phi_next(), angle.learning_weight())
+        else:       # the setpoint's and the look-ahead's at once (`_lookahead` reads them)
+            self._corr_ahead = c = self.learning.corrections_ahead(
+                angle.phi, angle.step_rad, 1 + self.n_lookahead, angle.learning_weight())
+            corr = c[0]
         du = ctrl.feedback_field(j)
         parts.u_star_A_per_m = u_star
         parts.correction_A_per_m = corr

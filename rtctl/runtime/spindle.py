@@ -40,12 +40,13 @@ SPEED_WINDOW = 16
 class SpindleTracker:
     """Unwrapped spindle angle and speed from (count, revolution, instant) samples."""
 
-    __slots__ = ("counts", "wrap", "_rev", "_last_n", "_theta", "_t_ns", "_map_ns", "_win",
-                 "omega")
+    __slots__ = ("counts", "wrap", "_half_wrap", "_rev", "_last_n", "_theta", "_t_ns",
+                 "_map_ns", "_win", "omega")
 
     def __init__(self, counts_per_rev: int, revolution_wrap: int) -> None:
         self.counts = int(counts_per_rev)
         self.wrap = int(revolution_wrap)
+        self._half_wrap = self.wrap // 2
         self.reset()
 
     def reset(self) -> None:
@@ -65,24 +66,23 @@ class SpindleTracker:
     def sample(self, count: int, revolution: int, t_sample_ns: int, map_ns: int = 0) -> float:
         """One encoder sample latched at t_sample_ns on the sensor's timeline, t_sample_ns +
         map_ns on the loop clock; returns θ (rad)."""
-        win = self._win
-        if win and t_sample_ns <= win[-1][0]:
-            return self._theta                       # the same sample again
-        self._map_ns = map_ns
-        w = self.wrap
         if self._last_n < 0:
             self._rev = 0
         else:
-            step = (revolution - self._last_n) % w
-            if step > w // 2:
-                step -= w
+            if t_sample_ns <= self._t_ns:
+                return self._theta                   # the same sample again
+            step = (revolution - self._last_n) % self.wrap
+            if step > self._half_wrap:
+                step -= self.wrap
             self._rev += step
+        self._map_ns = map_ns
         self._last_n = revolution
         theta = TWO_PI * (self._rev + count / self.counts)
         self._theta, self._t_ns = theta, t_sample_ns
+        win = self._win
         win.append((t_sample_ns, theta))
-        if len(win) >= 2:
-            t0, th0 = win[0]
+        t0, th0 = win[0]
+        if t0 != t_sample_ns:
             self.omega = (theta - th0) / ((t_sample_ns - t0) * 1e-9)
         return theta
 
