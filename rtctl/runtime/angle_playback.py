@@ -7,7 +7,8 @@ loop time t_j the loop asks `AnglePlayback.at_cycle(t_j)` for
 
     φ̂_j = θ̂(t_j) − θ_0,  σ̂ = ω̂ / ω0         (`rtctl.runtime.spindle.SpindleTracker`)
 
-and the row there (`rtctl.design.playback.Playback`): ramp-in for φ̂ < φ_switch, then the
+and the row there (`rtctl.design.playback.Playback`; the loop reads its eight `HOT` values,
+in plain floats, the cycle's only table lookup): ramp-in for φ̂ < φ_switch, then the
 orbit (blended along the axis at z = feed · φ̂/2π), then, from the index of revolution
 K = ⌈(duration_s − ramp_s) · rpm/60⌉ of the part, the ramp-out; `done` after it. The angle of
 each sample is its encoder reading at its sampling instant, extrapolated over the sample's
