@@ -320,7 +320,8 @@ class AngleLQGController(LQGController):
         return self.row[_H_R]
 
 
+#: Where `AngleLQGController` finds its values in a `HOT` row.
 _H_U, _H_Y, _H_V, _H_G, _H_R, _H_TIP, _H_VEL = (
     HOT_I[n] for n in ("u_next_A_per_m", "y_meas_star_m", "v_meas_star_m_per_s",
-                            "g_next_N_per_A_per_m", "r_meas_m", "tip_position_m",
-                            "tip_velocity_m_per_s"))
+                       "g_next_N_per_A_per_m", "r_meas_m", "tip_position_m",
+                       "tip_velocity_m_per_s"))

@@ -180,8 +180,8 @@ class AngleLearner(RepetitiveLearner):
         super().__init__(design, table_A_per_m)
         n = design.period_samples
         self._per_rad = n / (2.0 * math.pi)
-        # Σ w e and Σ w per bin, one slot more: bin n is bin 0 of the next revolution's
-        # start (folded in by `_complete`), so a sample needs no wrap of its upper bin
+        # Σ w e and Σ w per bin, one slot more: slot N is bin 0 reached from the revolution's
+        # end (folded into bin 0 by `_complete`), so a sample needs no wrap of its upper bin
         self._acc = [0.0] * (n + 1)
         self._wsum = [0.0] * (n + 1)
         self._rev = None              # revolution being observed (floor(φ / 2π))
@@ -230,6 +230,8 @@ class AngleLearner(RepetitiveLearner):
         n, per, t, out = self._n, self._per_rad, self._tab, []
         append = out.append
         x0, dx = phi_rad * per, step_rad * per
+        if not -math.inf < x0 + count * dx < math.inf:    # an unknown angle: NaN, not a crash
+            return [math.nan] * count
         for k in range(1, count + 1):
             x = (x0 + k * dx) % n
             i = int(x)
@@ -239,7 +241,7 @@ class AngleLearner(RepetitiveLearner):
 
     def observe_at(self, phi_rad: float, r_m: float, y_m: float | None) -> None:
         """Store e = r − y of the cycle at angle φ in its two neighbouring bins (linear
-        weights); a cycle past the revolution's end completes it (`_next_revolution`)."""
+        weights); a cycle past the revolution's end completes it (`_observe_edge`)."""
         if self.frozen:
             return
         x_abs = phi_rad * self._per_rad

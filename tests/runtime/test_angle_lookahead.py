@@ -232,3 +232,11 @@ def test_a_speed_outside_the_band_gives_no_row_and_moves_nothing(cfg, sched):
         assert fresh.at_cycle(41 * PERIOD_NS) is None
         assert fresh.row == () and math.isnan(fresh.phi)
     assert (pb.phase, pb.phi, pb.row) == before
+
+
+def test_the_learner_s_corrections_at_an_unknown_angle_are_unknown(cfg, sched):
+    """NaN (the supervisor's non-finite check faults on it), never an exception in a cycle."""
+    learner = learner_from_config(cfg, sched)
+    out = learner.corrections_ahead(math.nan, 0.1, 3, 1.0)
+    assert len(out) == 3 and all(math.isnan(c) for c in out)
+    assert learner.corrections_ahead(1.0, math.inf, 2, 0.0) == [0.0, 0.0]   # faded out
