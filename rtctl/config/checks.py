@@ -96,25 +96,38 @@ def wire_time_s(c, length_bytes: int, is_fd: bool) -> float:
     return frame_time_s(length_bytes, is_fd, float(c.bitrate), float(data))
 
 
-def check_sync_design(cfg: Config) -> None:
-    """Sync mode fixes the latencies (docs/protocol.md, Sync mode): the command lands one
-    period later and the sample is one period old (less the Sync frame's wire time, plus
-    can.sensor_conversion_s). A design more than half a period off either would run on
-    samples the loop must discard as stale: refused, naming the values to set."""
+#: The design's latencies sync mode fixes (`sync_design_latencies`).
+SYNC_DESIGN_KEYS = ("design.delay_s", "design.sensor_delay_s")
+
+
+def sync_design_latencies(cfg: Config) -> dict[str, float]:
+    """What sync mode fixes the design's latencies at (s; docs/protocol.md, Sync mode): the
+    command lands one period later, the sample is one period old less the Sync frame's wire
+    time, plus can.sensor_conversion_s. Keys `SYNC_DESIGN_KEYS`; for cfg's rate and bus,
+    whether can.sync is on or not."""
     c = cfg.can
-    if not c.sync:
-        return
     period_s = 1.0 / cfg.loop.rate_hz
     wire_s = wire_time_s(c, SYNC_LENGTH_BYTES, c.fd)
-    want = {"design.delay_s": period_s,
+    return {"design.delay_s": period_s,
             "design.sensor_delay_s": period_s - wire_s + c.sensor_conversion_s}
+
+
+def check_sync_design(cfg: Config) -> None:
+    """Sync mode fixes the latencies (`sync_design_latencies`; the loader sets the ones a
+    configuration does not give). A design more than half a period off either would run on
+    samples the loop must discard as stale: refused, naming the values to set."""
+    if not cfg.can.sync:
+        return
+    period_s = 1.0 / cfg.loop.rate_hz
+    want = sync_design_latencies(cfg)
     for key, value in want.items():
         have = _value(cfg, key)
         if abs(have - value) > 0.5 * period_s:
             raise ConfigError(f"{key} = {have!r}: can.sync = true fixes it at {value:.6g} s "
                               f"(docs/protocol.md, Sync mode); set design.delay_s = "
                               f"{want['design.delay_s']:.6g} and design.sensor_delay_s = "
-                              f"{want['design.sensor_delay_s']:.6g}, or can.sync = false")
+                              f"{want['design.sensor_delay_s']:.6g} (or leave both unset: "
+                              f"sync mode sets them), or can.sync = false")
 
 
 def check_bus_load(cfg: Config, db: Database) -> None:

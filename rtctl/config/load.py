@@ -10,6 +10,7 @@ into exit code 78 (EX_CONFIG).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -21,7 +22,12 @@ from typing import Any
 
 import tomli_w
 
-from rtctl.config.checks import check_cross, check_wire
+from rtctl.config.checks import (
+    SYNC_DESIGN_KEYS,
+    check_cross,
+    check_wire,
+    sync_design_latencies,
+)
 from rtctl.config.errors import ConfigError
 from rtctl.config.scenario import (
     DEFAULT_SCENARIO,
@@ -120,11 +126,36 @@ def load_config(path: str | Path | None = None, sets: list[str] | tuple = ()) ->
     spec = file_data.get(SCENARIO_KEY[0], {}).get(SCENARIO_KEY[1], DEFAULT_SCENARIO)
     for keypath, value in overrides:
         spec = value if keypath == list(SCENARIO_KEY) else spec
-    data = _scenario_layer(spec)
+    data, given = _scenario_layer(spec)
     _deep_update(data, file_data)
+    given |= _keys(file_data)
     for keypath, value in overrides:
         _merge(data, keypath, value)
+        given.add(".".join(keypath))
+    _fill_sync_latencies(data, given)
     return config_from_dict(data)
+
+
+def _keys(data: dict) -> set[str]:
+    """The 'section.key' names a layer (scenario, file) gives."""
+    return {f"{sec}.{k}" for sec, body in data.items() if isinstance(body, dict) for k in body}
+
+
+def _fill_sync_latencies(data: dict, given: set[str]) -> None:
+    """can.sync = true fixes the design's latencies (`checks.sync_design_latencies`): the
+    ones no layer gives are set to them, so that sync mode needs no arithmetic from the user
+    (a value given that contradicts them is still refused by `check_sync_design`)."""
+    if data.get("can", {}).get("sync") is not True:
+        return
+    missing = [k for k in SYNC_DESIGN_KEYS if k not in given]
+    if not missing:
+        return
+    probe = copy.deepcopy(data)
+    probe["can"]["sync"] = False          # the rest is checked as it will be, this one below
+    want = sync_design_latencies(config_from_dict(probe))
+    for key in missing:
+        sec, name = key.split(".")
+        data[sec][name] = want[key]
 
 
 def _read_config_file(p: Path) -> dict:
@@ -144,9 +175,10 @@ def _read_config_file(p: Path) -> dict:
     return file_data
 
 
-def _scenario_layer(spec) -> dict:
+def _scenario_layer(spec) -> tuple[dict, set[str]]:
     """Defaults with the scenario `spec` applied, validated on its own (so an error names the
-    scenario's file and line), its name recorded in plant_sim.scenario."""
+    scenario's file and line), its name recorded in plant_sim.scenario; and the keys the
+    scenario gives."""
     src = resolve_scenario(spec)
     scen = parse_scenario(src)
     data = config_to_dict(default_config())
@@ -154,10 +186,13 @@ def _scenario_layer(spec) -> dict:
         _check_unknown(scen, "scenario")
         _deep_update(data, scen)
         data[SCENARIO_KEY[0]][SCENARIO_KEY[1]] = src.name
-        config_from_dict(data)
+        given = _keys(scen)
+        probe = copy.deepcopy(data)
+        _fill_sync_latencies(probe, given)
+        config_from_dict(probe)
     except ConfigError as e:
         raise located(src, ConfigError(str(e).removeprefix("scenario: "))) from None
-    return data
+    return data, given
 
 
 def _nest(path: list[str], value: Any) -> dict:
