@@ -153,11 +153,14 @@ def session_failure(r: dict, cfg, realtime: bool) -> str:
             f"{r['log_dir']} (rtctl inspect {r['log_dir']})")
     lat = r.get("latency_us") or {}
     if faults and faults[0]["kind"] == "latency" and "total_error_estimated" in lat:
+        from rtctl.design.intersample import limit_note
         from rtctl.runtime.safety import latency_fault_hint
+        too_fast = bool(limit_note(r.get("intersample_check"), cfg.loop.rate_hz,
+                                   cfg.safety.predicted_error_limit_m))
         hint = latency_fault_hint(lat["total_error_estimated"] * 1e-6,
                                   lat.get("total_error_sigma", math.inf) * 1e-6,
                                   lat.get("command_designed", 0.0) * 1e-6,
-                                  lat.get("sensor_designed", 0.0) * 1e-6)
+                                  lat.get("sensor_designed", 0.0) * 1e-6, too_fast=too_fast)
         if hint:
             text += f"; {hint}"
     if realtime and not cfg.can.sync:

@@ -195,6 +195,8 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         raise
     notifier = SystemdNotifier()
     stopping = {"flag": False, "since": 0.0}
+    too_fast = bool(limit_note(schedule_check(sched), cfg.loop.rate_hz,   # the warning's case
+                               cfg.safety.predicted_error_limit_m))
 
     def on_signal(signum, frame):
         if not stopping["flag"]:
@@ -207,7 +209,7 @@ def _serve(cfg: Config, opt: RunOptions, sched: Schedule, bus, out) -> int:
         print(f"{tr.from_state.name} -> {tr.to_state.name}: {tr.cause}", file=out, flush=True)
         if tr.to_state == LoopState.FAULT and tr.cause_code & Fault.LATENCY:
             hint = latency_fault_hint(*loop.latency_estimate_s, cfg.design.delay_s,
-                                      cfg.design.sensor_delay_s)
+                                      cfg.design.sensor_delay_s, too_fast=too_fast)
             if hint:
                 print(f"latency: {hint}", file=out, flush=True)
 

@@ -262,18 +262,30 @@ class Supervisor:
 
 
 def latency_fault_hint(error_s: float, sigma_s: float, designed_command_s: float,
-                       designed_sensor_s: float) -> str:
+                       designed_sensor_s: float, *, too_fast: bool = False) -> str:
     """What a user does about a LATENCY fault: the loop's estimate of how far its latency is
     from the design's (the innovation sees only sensor + command together), and where to
     declare it. A current loop of bandwidth f behind the amplifier acts as a command delay of
     about 1/(2π f) at the profile's frequencies (2 kHz: 80 µs; `rtctl sim --find-latency`
-    finds 80.2 µs)."""
+    finds 80.2 µs).
+
+    too_fast: the schedule's intersample check is above safety.predicted_error_limit_m for
+    the rate (`rtctl.design.intersample.limit_note`). The force between the samples then lags
+    the design's as a latency would, and the estimate reads that lag (6000 rpm × 5 lobes at
+    2 kHz: +11.6 µs; declared, the session ran DONE at 3.4 µm, at 4.5 kHz at 0.36 µm): the
+    hint says the rate comes first."""
     if not math.isfinite(error_s):
         return ""
     total_us = (designed_command_s + designed_sensor_s + error_s) * 1e6
     sigma = f" ± {sigma_s * 1e6:.1f}" if math.isfinite(sigma_s) else ""
-    return (f"the loop measured its latency (sensor plus command) {error_s * 1e6:+.1f}{sigma} us "
-            f"off the design's, about {total_us:.0f} us in all: declare it in design.delay_s "
-            f"(command path, including an amplifier current loop: ~1/(2 pi bandwidth)) and "
-            f"design.sensor_delay_s, or let `rtctl sim --find-latency` find it")
+    text = (f"the loop measured its latency (sensor plus command) {error_s * 1e6:+.1f}{sigma} "
+            f"us off the design's, about {total_us:.0f} us in all")
+    if too_fast:
+        return (text + ": this part is too fast for the rate (the warning about the error "
+                "between the samples), and the force's lag between the samples reads as such "
+                "a latency; a faster loop.rate_hz is the cure (declaring the latency in "
+                "design.delay_s only lets the part run at the predicted error)")
+    return (text + ": declare it in design.delay_s (command path, including an amplifier "
+            "current loop: ~1/(2 pi bandwidth)) and design.sensor_delay_s, or let `rtctl sim "
+            "--find-latency` find it")
 
