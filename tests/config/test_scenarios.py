@@ -73,6 +73,16 @@ def test_shop_floor_has_noise_latency_mismatch_drift_and_disturbance():
     assert ps.drift and ps.disturbance
 
 
+def test_the_realtime_scenario_rides_through_what_its_look_ahead_covers():
+    """A controller stall the amplifier plays through (actuator.lookahead_cycles periods) is
+    neither a sensor timeout nor an overrun-streak fault: both limits reach as far."""
+    cfg = load_config(None, ['plant_sim.scenario="realtime"'])
+    reach = cfg.actuator.lookahead_cycles
+    assert reach > default_config().safety.max_overrun_streak
+    assert cfg.safety.sensor_timeout_cycles == reach
+    assert cfg.safety.max_overrun_streak == reach
+
+
 def test_scenario_by_path_and_its_name_is_the_path(tmp_path):
     p = tmp_path / "bench.toml"
     p.write_text("[plant_sim]\nsensor_noise_m = 3e-8\n[loop]\nrate_hz = 1000\n")
