@@ -261,19 +261,26 @@ class RampTable:
         self._w = np.zeros(6)
         self._columns: dict[int, list] = {}
 
+    def _place(self, phi_rad: float) -> tuple[int, float] | None:
+        """(row i, fraction f) of the angle since the ramp began, held at the table's ends;
+        None for an unknown angle (nan, ±inf)."""
+        x = phi_rad / self.step_rad
+        if not -math.inf < x < math.inf:
+            return None
+        if x <= 0.0:
+            return 0, 0.0
+        i = int(x)
+        if i >= self._last:
+            return self._last, 0.0
+        return i, x - i
+
     def at(self, phi_rad: float, speed_ratio: float) -> np.ndarray:
         """The row at the angle since the ramp began (rad; held beyond the table's ends)."""
-        x = phi_rad / self.step_rad
-        if not -math.inf < x < math.inf:         # an unknown angle (nan, ±inf): a nan row
+        place = self._place(phi_rad)
+        if place is None:                        # an unknown angle: a nan row
             self._out.fill(math.nan)
             return self._out
-        if x <= 0.0:
-            i, f = 0, 0.0
-        else:
-            i = int(x)
-            f = x - i
-            if i >= self._last:
-                i, f = self._last, 0.0
+        i, f = place
         g = 1.0 - f
         d = speed_ratio - 1.0
         gd = g * d
@@ -289,16 +296,10 @@ class RampTable:
 
     def hot_at(self, phi_rad: float, speed_ratio: float) -> tuple:
         """The `HOT` values of `at(φ, σ)` as a tuple of floats (`OrbitTable.hot_at`)."""
-        x = phi_rad / self.step_rad
-        if not -math.inf < x < math.inf:
+        place = self._place(phi_rad)
+        if place is None:
             return _HOT_NAN
-        if x <= 0.0:
-            i, f = 0, 0.0
-        else:
-            i = int(x)
-            f = x - i
-            if i >= self._last:
-                i, f = self._last, 0.0
+        i, f = place
         g = 1.0 - f
         d = speed_ratio - 1.0
         gd = g * d
