@@ -339,7 +339,7 @@ class ControlLoop:
             t_inst = self._age_t_ns - int(self._angle_age_ns())     # on the loop clock
             s = self._stamp_ns          # the sensor's timeline (NaN in sync mode: the loop's)
             s = t_inst if s != s else int(s)
-            angle.sample(inp.encoder_count, inp.spindle_revolution, s, t_inst - s)
+            angle.tracker.sample(inp.encoder_count, inp.spindle_revolution, s, t_inst - s)
         stale = fresh and self._age_ns > self.stale_age_ns     # NaN (unknown) is not stale
         usable = fresh and not stale            # the sensor watchdog counts usable samples
         self.since_sensor = 0 if usable else self.since_sensor + 1
@@ -485,9 +485,12 @@ class ControlLoop:
         if angle is not None:                  # the spindle's rows, all at once
             u = angle.u_ahead_many(self.n_lookahead)
             corr = self._corr_ahead            # this cycle's, from `_field` (learning)
-            if len(corr) > len(u):
-                u = [a + corr[i] for i, a in enumerate(u, 1)]
-            return tuple([min(max((a + du) / turns, -lim), lim) for a in u])
+            learned = len(corr) > len(u)
+            out = []                           # a plain loop: no comprehension's frame
+            for i, a in enumerate(u):
+                v = ((a + corr[i + 1] if learned else a) + du) / turns
+                out.append(lim if v > lim else (-lim if v < -lim else v))   # NaN stays
+            return tuple(out)
         out, last = [], cmd_A
         for i in range(2, self.n_lookahead + 2):
             if j + i <= ctrl.steps:
