@@ -76,6 +76,7 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from rtctl.design.intersample import limit_note
+    from rtctl.runtime.safety import lookahead_note
     from rtctl.sim.latency_probe import LatencyProbeError
     from rtctl.sim.realtime import RealtimeError  # here, not at import: the other
     from rtctl.sim.run import simulate, simulate_realtime  # commands never load the emulator
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--rerun: {e}", EX_USAGE) from None
     set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
-    for note in (conversion_note(cfg), hold_note(cfg)):
+    for note in (conversion_note(cfg), hold_note(cfg), lookahead_note(cfg, emulated=True)):
         if note:
             print(f"rtctl sim: note: {note}", file=sys.stderr)
     compare = COMPARE_ANGLE if cfg.reference.by_angle else COMPARE

@@ -38,7 +38,7 @@ from rtctl.runtime.control_socket import ControlServer, default_socket_path
 from rtctl.runtime.housekeeping import Housekeeping
 from rtctl.runtime.loop import ControlLoop
 from rtctl.runtime.rt_budget import RtBudget, throttling_cap
-from rtctl.runtime.safety import Fault, Request, latency_fault_hint
+from rtctl.runtime.safety import Fault, Request, latency_fault_hint, lookahead_note
 from rtctl.runtime.sdnotify import SystemdNotifier
 
 _REQ = {"start": Request.START, "stop": Request.STOP, "clear": Request.CLEAR,
@@ -149,6 +149,9 @@ def run_daemon(cfg: Config, opt: RunOptions, out=None) -> int:
                       cfg.safety.predicted_error_limit_m)
     if note:
         print(f"warning: {note}", file=out)
+    la_note = lookahead_note(cfg)
+    if la_note:
+        print(f"note: {la_note}", file=out)
     bus = open_bus(cfg, opt.interface, opt.channel)
     if opt.capture and not opt.check:
         bus = CapturingBus(bus, opt.capture)

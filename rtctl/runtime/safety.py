@@ -289,3 +289,26 @@ def latency_fault_hint(error_s: float, sigma_s: float, designed_command_s: float
             "current loop: ~1/(2 pi bandwidth)) and design.sensor_delay_s, or let `rtctl sim "
             "--find-latency` find it")
 
+
+def lookahead_note(cfg, emulated: bool = False) -> str:
+    """What to say when the command frame's look-ahead covers a longer controller stall than
+    the rest of the configuration lets it: the amplifier would play on through
+    actuator.lookahead_cycles periods, but the loop faults `overrun_streak` after
+    safety.max_overrun_streak missed deadlines in a row; and, `emulated` (`rtctl sim`), the
+    emulated amplifier's command watchdog (plant_sim.watchdog_s, counted from the last command
+    that arrived) cuts its output before its buffer ends (a 22-period stall at 2 kHz with the
+    default 10 ms: the tip 10 µm off at the resume). "" when both reach as far."""
+    n, streak = cfg.actuator.lookahead_cycles, cfg.safety.max_overrun_streak
+    reach_s = n / cfg.loop.rate_hz
+    short = []
+    if streak < n:
+        short.append(f"safety.max_overrun_streak = {streak} faults after {streak} missed "
+                     f"deadlines (set it to {n})")
+    if emulated and cfg.plant_sim.watchdog_s <= reach_s:
+        short.append(f"the emulated amplifier's watchdog (plant_sim.watchdog_s = "
+                     f"{cfg.plant_sim.watchdog_s:g} s) cuts its output before its buffer ends "
+                     f"(set it above {reach_s:g} s)")
+    if not short:
+        return ""
+    return (f"actuator.lookahead_cycles = {n} lets the amplifier play through a controller "
+            f"stall of {n} periods ({reach_s * 1e3:g} ms), but " + "; and ".join(short))

@@ -75,12 +75,14 @@ def test_shop_floor_has_noise_latency_mismatch_drift_and_disturbance():
 
 def test_the_realtime_scenario_rides_through_what_its_look_ahead_covers():
     """A controller stall the amplifier plays through (actuator.lookahead_cycles periods) is
-    neither a sensor timeout nor an overrun-streak fault: both limits reach as far."""
+    neither a sensor timeout nor an overrun-streak fault, and the emulated amplifier's
+    watchdog does not cut it short: every limit reaches as far."""
     cfg = load_config(None, ['plant_sim.scenario="realtime"'])
     reach = cfg.actuator.lookahead_cycles
     assert reach > default_config().safety.max_overrun_streak
     assert cfg.safety.sensor_timeout_cycles == reach
     assert cfg.safety.max_overrun_streak == reach
+    assert cfg.plant_sim.watchdog_s > reach / cfg.loop.rate_hz     # the emulated amplifier's
 
 
 def test_scenario_by_path_and_its_name_is_the_path(tmp_path):

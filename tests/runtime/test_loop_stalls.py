@@ -107,6 +107,34 @@ def test_free_running_age_and_offset_recorded(tmp_path):
     assert np.all((run["clock_offset_sigma_s"] > 0) & (run["clock_offset_sigma_s"] < 1e-6))
 
 
+def test_a_stall_the_look_ahead_covers_is_cut_only_where_the_limits_are_shorter(tmp_path,
+                                                                                long_schedule):
+    """A 22-cycle stall (11 ms) with 24 look-ahead setpoints. The default
+    safety.max_overrun_streak (20) faults `overrun_streak`; the emulated amplifier's default
+    watchdog (10 ms, from the last command) cuts its output in the stall's 21st period and
+    the tip is micrometres off at the resume. `lookahead_note` names both; with both reaching
+    as far the part is cut as through short stalls."""
+    from rtctl.runtime.safety import lookahead_note
+    sets = ('loop.stalls=["stall@0.5:22"]', "actuator.lookahead_cycles=24",
+            'plant_sim.truth="design-model"')
+    cfg = load_config(None, [*LONG, *sets])
+    note = lookahead_note(cfg, emulated=True)
+    assert "safety.max_overrun_streak = 20" in note and "set it to 24" in note
+    assert "plant_sim.watchdog_s = 0.01" in note and "above 0.012 s" in note
+    assert "watchdog" not in lookahead_note(cfg)          # a real amplifier's is not ours
+    res, report, _cycles = _run(tmp_path / "streak", long_schedule, *sets)
+    assert res.final_state == "FAULT" and report["faults"][0]["kind"] == "overrun_streak"
+    streak = (*sets, "safety.max_overrun_streak=24")
+    res, report, _cycles = _run(tmp_path / "watchdog", long_schedule, *streak)
+    assert res.final_state == "DONE" and report["truth_max_error_m"] > 2e-6
+    both = (*streak, "plant_sim.watchdog_s=0.015")
+    assert lookahead_note(load_config(None, [*LONG, *both]), emulated=True) == ""
+    res, report, _cycles = _run(tmp_path / "both", long_schedule, *both)
+    assert res.final_state == "DONE" and res.overruns == 22
+    assert report["truth_rms_error_m"] <= GOAL_RMS_M
+    assert report["truth_max_error_m"] <= 1e-6
+
+
 def test_stall_specs_parsed_and_refused():
     assert parse_stalls(["stall@0.2:3", "stall@0:1"], 2000.0) == {400: 3, 0: 1}
     for bad in ("stall@0.2", "pause@0.2:3", "stall@-1:3", "stall@0.2:0", "stall@x:1"):
