@@ -177,7 +177,8 @@ class OrbitTable:
 
     def hot_at(self, theta_rad: float, speed_ratio: float, axial_m: float = 0.0) -> tuple:
         """The `HOT` values of `at(θ, σ, z)` as a tuple of floats (the loop's per-cycle
-        lookup; nan for an unknown angle)."""
+        lookup; nan for an unknown angle). The placement and weights are `at`'s, written out
+        again: a shared helper would cost the cycle a call and a tuple."""
         x = (theta_rad % TWO_PI) * self._per_rad
         if x != x:
             return _HOT_NAN
