@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from rtctl.config import Config, ConfigError
+from rtctl.config.checks import sync_design_latencies
 from rtctl.design.reference import periodic_window_s, profile_period_s, reference_m
 from rtctl.recording.record import LoopState
 
@@ -76,6 +77,13 @@ def probe_config(cfg: Config) -> Config:
     (the response's shift is read against the r(t) the probe played, whatever the spindle
     does; runout, if any, is one more residual the fit's gain and offset do not absorb)."""
     ref = cfg.reference
+    if cfg.can.sync:                     # a probe designed for zero delays would fuse nothing
+        want = sync_design_latencies(cfg)
+        raise LatencyProbeError(
+            f"--find-latency: can.sync = true fixes both latencies (design.delay_s = "
+            f"{want['design.delay_s']:.6g} s, design.sensor_delay_s = "
+            f"{want['design.sensor_delay_s']:.6g} s; docs/protocol.md, Sync mode): there is "
+            f"nothing to find; run without --find-latency")
     if ref.kind not in ("machining", "paper"):
         raise LatencyProbeError(f"--find-latency: reference.kind = {ref.kind!r} is not "
                                 f"supported by the latency probe; configure design.delay_s "

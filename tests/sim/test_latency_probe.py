@@ -87,6 +87,19 @@ def test_the_probe_is_short_open_and_designed_without_delays():
                                learning=cfg.learning) == cfg
 
 
+def test_sync_mode_has_no_latency_to_find(tmp_path):
+    """can.sync = true fixes both latencies: --find-latency is refused before any session
+    (it was a probe designed for zero delays that fused no sample, then exit 78 saying no
+    latency could be found), naming the values sync mode uses."""
+    cfg = load_config(sets=["can.sync=true"])
+    with pytest.raises(LatencyProbeError, match="nothing to find") as e:
+        probe_config(cfg)
+    assert "design.delay_s = 0.0005 s" in str(e.value)
+    with pytest.raises(LatencyProbeError, match="can.sync = true fixes both latencies"):
+        simulate(cfg, "nonlinear-lqg", tmp_path, find_latency=True)
+    assert not any(tmp_path.iterdir())                     # no session ran
+
+
 @pytest.mark.parametrize("sets", [
     # the issue's goal: sensor 150 us (its stamps and data sheet) and command 0.5 ms unknown
     ["plant_sim.sensor_latency_s=1.5e-4", "can.sensor_conversion_s=1.5e-4",
