@@ -65,7 +65,9 @@ def register(sub) -> None:
                    help="do not assume design.delay_s and design.sensor_delay_s: find them "
                         "first with a short open-loop probe session (the sample ages the "
                         "loop measures, and the shift of the response against the "
-                        "reference), then design and run the session for what was found")
+                        "reference), then design and run the session for what was found "
+                        "(free-running buses: with can.sync = true both are fixed and set "
+                        "from the rate)")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when the session (with --compare: any session) does not end "
                         "DONE, e.g. for a script or a CI job")
