@@ -78,9 +78,6 @@ class AnglePlayback:
     def known(self) -> bool:
         return self.tracker.known
 
-    def speed_ratio(self) -> float:
-        return self.tracker.omega / self.omega0
-
     def in_band(self) -> bool:
         """The speed is known and inside 1 ± reference.rpm_band (NaN is not)."""
         return abs(self.tracker.omega / self.omega0 - 1.0) <= self._band_tol

@@ -167,8 +167,9 @@ class AngleLearner(RepetitiveLearner):
     """The learner of an angle-synchronous session: one table over a revolution of the part
     (`rtctl.learning.design.design_angle_learning`), read and written by angle.
 
-    Per RUNNING cycle in the orbit the loop calls `correction_at(φ_set, w)` (the table at the
-    angle of the setpoint it is about to send, linear between bins, times the fade w) and
+    Per RUNNING cycle the loop calls `corrections_ahead(φ_j, Δφ, 1 + n, w)` (the table at the
+    angles of the setpoint it is about to send and of its n look-ahead setpoints, linear
+    between bins, times the fade w; `correction_at` is one of them) and, in the orbit,
     `observe_at(φ_j, r_j, y_j)` (the error of the cycle at the cycle's angle φ_j). A cycle's
     error goes to its two neighbouring bins with linear weights; when φ passes a multiple
     of 2π after a whole revolution observed without a gap, each bin's error is its weighted

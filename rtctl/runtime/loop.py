@@ -89,7 +89,7 @@ _NAN = math.nan
 _NAN2 = (math.nan, math.nan)
 _REJECT_PAD = (0,) * (N_REJECT_KINDS - len(REJECT_KINDS))   # spare slots of `rejected`
 _U32 = 0xFFFFFFFF                                          # u4 counters wrap, as uint32 do
-_NO_CORR: list[float] = []
+_NO_CORR: tuple[float, ...] = ()                         # no learned corrections this cycle
 
 _MODE_CURRENT = AmplifierMode.CURRENT
 _AMP_FAULT = int(AmplifierState.FAULT)
@@ -262,7 +262,7 @@ class ControlLoop:
         self.n_lookahead = min(int(cfg.actuator.lookahead_cycles), busio.lookahead_capacity)
         self._la_sent: tuple[float, ...] = ()      # look-ahead of the last command frame
         #: angle learning: this cycle's corrections of the setpoint and its look-ahead
-        self._corr_ahead: list[float] = _NO_CORR
+        self._corr_ahead: list[float] | tuple[float, ...] = _NO_CORR
         self._la_band = (0.0, 0.0)                 # ... of the frame before the last gap
         self._la_band_until = -1
         self._age_ns = _NAN                        # age of the newest sample when read
