@@ -325,15 +325,17 @@ def summarize(blocks: list[dict], bare: list[dict]) -> dict:
     return out
 
 
-def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None) -> dict:
+def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None,
+                     compiled: bool = True) -> dict:
     """The same loop and synthetic bus stepped back to back under a simulated clock: compute
-    per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees."""
+    per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees.
+    `compiled`: the angle path on the compiled core (when built) or its Python twin."""
     period = int(round(1e9 / cfg.loop.rate_hz))
     sink = CollectSink(NullSink(), cycles)
     bus = SyntheticBus.for_config(cfg, sched, cycles + 10, y_star)
     loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True,
                        controller="nonlinear-lqg-learning" if learning else "nonlinear-lqg",
-                       learning=learning)
+                       learning=learning, compiled_core=compiled)
     for k in range(cycles):
         loop.cycle(k, k * period)
     bus.shutdown()
@@ -346,13 +348,17 @@ def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None) -> dic
             "io_p50_us": _p(io, 50)}
 
 
-#: The warm-cycle variants of the angle path's table: (name, reference.sync, learning).
-ANGLE_VARIANTS = (("time", "time", False), ("time_learning", "time", True),
-                  ("angle", "angle", False), ("angle_learning", "angle", True))
+#: The warm-cycle variants of the angle path's table: (name, reference.sync, learning, the
+#: angle path on the compiled core: `rtctl.runtime.compiled`; "python" its Python twin).
+ANGLE_VARIANTS = (("time", "time", False, True), ("time_learning", "time", True, True),
+                  ("angle", "angle", False, True), ("angle_learning", "angle", True, True),
+                  ("angle_python", "angle", False, False),
+                  ("angle_learning_python", "angle", True, False))
 #: What each angle variant's added cost is measured against (the same run's rounds): the
 #: time path without learning, and for the per-revolution learner also the per-lobe one.
 ANGLE_BASELINES = {"time_learning": ("time",), "angle": ("time",),
-                   "angle_learning": ("time", "time_learning")}
+                   "angle_learning": ("time", "time_learning"), "angle_python": ("time",),
+                   "angle_learning_python": ("time", "time_learning")}
 
 
 def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
@@ -361,21 +367,27 @@ def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
     compute p50 and mean, and what each adds to its baselines' warm cycle (`ANGLE_BASELINES`;
     the median over rounds of the same round's difference). Learning by time needs a lobe
     period of whole cycles: at 2 and 5 kHz and the default 3000 rpm × 2 lobes it has one."""
-    runs = {}
-    for name, sync, learn in ANGLE_VARIANTS:
+    runs, designed = {}, {}
+    for name, sync, learn, comp in ANGLE_VARIANTS:
         cfg = load_config(sets=[*sets, f'reference.sync="{sync}"',
                                 *(["learning.enabled=true"] if learn else [])])
-        sched = time_sched if sync == "time" else design_schedule(cfg)
-        runs[name] = (cfg, sched, learn)
+        if sync == "time":
+            sched = time_sched
+        elif learn in designed:                 # the Python variants play the same design
+            sched = designed[learn]
+        else:
+            sched = designed[learn] = design_schedule(cfg)
+        runs[name] = (cfg, sched, learn, comp)
     out = {name: {"p50_us": [], "mean_us": [], "running_fraction": []}
-           for name, _, _ in ANGLE_VARIANTS}
+           for name, *_ in ANGLE_VARIANTS}
     for r in range(rounds):
         order = [v[0] for v in ANGLE_VARIANTS]
         order = order[r % len(order):] + order[:r % len(order)]
         for name in order:
-            cfg, sched, learn = runs[name]          # a fresh learner every round
-            learning = learner_for(cfg, sched, "nonlinear-lqg-learning") if learn else None
-            w = lockstep_compute(cfg, sched, cycles, time_sched.y_star_m, learning)
+            cfg, sched, learn, comp = runs[name]    # a fresh learner every round
+            learning = (learner_for(cfg, sched, "nonlinear-lqg-learning", compiled=comp)
+                        if learn else None)
+            w = lockstep_compute(cfg, sched, cycles, time_sched.y_star_m, learning, comp)
             out[name]["p50_us"].append(w["compute_p50_us"])
             out[name]["mean_us"].append(w["compute_mean_us"])
             out[name]["running_fraction"].append(w["running_fraction"])
@@ -498,7 +510,7 @@ def render(results) -> str:
               "|---|---|---|---|---|---|"]
     for rate in ("2000", "5000"):
         a = results[rate]["angle_path"]
-        for name, _, _ in ANGLE_VARIANTS:
+        for name, *_ in ANGLE_VARIANTS:
             v = a[name]
             added = "; ".join(
                 f"{d['p50_us']:.2f} / {d['mean_us']:.2f} to {base.replace('_', ' + ')}"

@@ -20,12 +20,15 @@ fi
 extras="dev,sweep-dask"
 if ! python -c "import rtctl, filterpy, can, cantools, mcap, mcap_protobuf, lz4, rerun, control, \
 pytest, pytest_rerunfailures, xdist, can_remote, hypothesis, dask.distributed" 2>/dev/null \
-   || [ pyproject.toml -nt "$venv/.installed" ]; then
+   || [ pyproject.toml -nt "$venv/.installed" ] \
+   || [ rtctl/runtime/_anglecore.c -nt "$venv/.installed" ]; then
     echo "installing rtctl and its dependencies ($extras) into $venv" >&2
     python -m pip install -q --upgrade pip
     python -m pip install -q -e ".[$extras]"
     touch "$venv/.installed"
 fi
+# the compiled angle core is optional (no C compiler: the loop runs its Python twin); say so
+python -c "import rtctl.runtime.compiled as c; c.UNAVAILABLE and print(c.UNAVAILABLE)" >&2
 export RERUN_ANALYTICS=0
 if command -v rerun >/dev/null 2>&1; then rerun analytics disable >/dev/null 2>&1 || true; fi
 

@@ -91,7 +91,10 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--rerun: {e}", EX_USAGE) from None
     set_crash_dir(args, root)
     show = progress_printer("sim", quiet=args.quiet)
-    for note in (conversion_note(cfg), hold_note(cfg), lookahead_note(cfg, emulated=True)):
+    from rtctl.runtime.compiled import UNAVAILABLE
+    core_note = UNAVAILABLE if cfg.reference.by_angle else ""
+    for note in (conversion_note(cfg), hold_note(cfg), lookahead_note(cfg, emulated=True),
+                 core_note):
         if note:
             print(f"rtctl sim: note: {note}", file=sys.stderr)
     compare = COMPARE_ANGLE if cfg.reference.by_angle else COMPARE
@@ -220,9 +223,10 @@ def print_report(r: dict) -> None:
     print(f"current      peak {r['peak_current_A']:.3f} A, limit violations "
           f"{r['limit_violations']}")
     c, lat = r["compute_us"], r["lateness_us"]
+    core = {"compiled": "; angle core compiled", "python": "; angle core Python (not built)"}
     print(f"timing       compute p50 {c['p50']:.1f} us p99 {c['p99']:.1f} us; lateness p50 "
           f"{lat['p50']:.1f} us; overruns {r['overruns']}; dropped records "
-          f"{r['dropped_records']}")
+          f"{r['dropped_records']}{core.get(r.get('angle_core', ''), '')}")
     if "realtime_factor" in r:
         print(f"speed        {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
               f"({r['realtime_factor']:.2f}x real time end to end; the cycles alone "

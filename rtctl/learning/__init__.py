@@ -43,6 +43,7 @@ from rtctl.runtime.learner import (
     LearningDesign,
     LearningTableError,
     RepetitiveLearner,
+    angle_learner,
     update_table,
 )
 
@@ -59,19 +60,22 @@ __all__ = [
 
 def learner_from_config(cfg: Config, sched: Schedule, *, feedback: bool = True,
                         table_A_per_m: np.ndarray | None = None,
-                        period_s: float | None = None) -> RepetitiveLearner:
-    """Design, check (raises LearningError) and build the learner, optionally pre-learned."""
+                        period_s: float | None = None,
+                        compiled: bool = True) -> RepetitiveLearner:
+    """Design, check (raises LearningError) and build the learner, optionally pre-learned
+    (an angle learner on the compiled core unless `compiled` is false or it is not built)."""
     if getattr(sched, "layout", "time") == "orbit":
         design = design_angle_learning(cfg, sched, feedback=feedback)
         check_stability(design, sched)
-        return AngleLearner(design, table_A_per_m)
+        return angle_learner(design, table_A_per_m, compiled=compiled)
     design = design_learning(cfg, sched, feedback=feedback, period_s=period_s)
     check_stability(design, sched)
     return RepetitiveLearner(design, table_A_per_m)
 
 
 def learner_for(cfg: Config, sched: Schedule, controller: str,
-                table_A_per_m: np.ndarray | None = None) -> RepetitiveLearner | None:
+                table_A_per_m: np.ndarray | None = None, *,
+                compiled: bool = True) -> RepetitiveLearner | None:
     """The learner when the controller (`…-learning`) or `learning.enabled` asks for one.
 
     Raises LearningError (a ConfigError, exit 78) for a setting learning cannot work with or
@@ -83,4 +87,4 @@ def learner_for(cfg: Config, sched: Schedule, controller: str,
     if not (controller.endswith("-learning") or cfg.learning.enabled):
         return None
     return learner_from_config(cfg, sched, feedback="lqg" in controller,
-                               table_A_per_m=table_A_per_m)
+                               table_A_per_m=table_A_per_m, compiled=compiled)

@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import math
 
-from rtctl.design.playback import COL, HOT_I, TWO_PI, playback, ramp_out_index_rad
+from rtctl.design.playback import COL, HOT_I, TWO_PI, Playback, playback, ramp_out_index_rad
 from rtctl.design.schedule import Schedule
+from rtctl.runtime.compiled import core, use_compiled
 from rtctl.runtime.spindle import SpindleTracker, first_index_at_or_after
 
 _U_NEXT = COL["u_next_A_per_m"]
@@ -36,15 +37,72 @@ _HOT_U_NEXT2 = HOT_I["u_next2_A_per_m"]
 RAMP_IN, ORBIT, RAMP_OUT, DONE = 0, 1, 2, 3
 
 
+class PlayerCore:
+    """The row of each RUNNING cycle in Python: the reference of `_anglecore.Player`, its
+    compiled twin (the same floats; `rtctl.runtime.compiled`)."""
+
+    def _bind(self, pb: Playback) -> None:
+        """Nothing to copy: the Python reads `pb`'s tables (`OrbitTable.hot_at`)."""
+
+    def at_cycle(self, t_ns: int) -> tuple | None:
+        """The row of the cycle at t_ns: its `rtctl.design.playback.HOT` values (what the
+        loop reads of a row, `HOT_I[name]`), or None when the speed is unknown or outside
+        the band (`in_band`; nothing is moved then). Sets `phi`, `sigma`, `phase`, `row`."""
+        tr = self.tracker
+        omega = tr.omega
+        sigma = omega / self.omega0
+        if not abs(sigma - 1.0) <= self._band_tol:
+            return None
+        pb = self.pb
+        phi = tr._theta + omega * (t_ns - tr._map_ns - tr._t_ns) * 1e-9 - self.theta0
+        self.phi, self.sigma = phi, sigma
+        self.step_rad = omega * self.dt_s
+        if phi >= self.phi_out:
+            if phi - self.phi_out >= self.ramp_out_rad:
+                self.phase = DONE
+            else:
+                self.phase = RAMP_OUT
+            row = pb.ramp_out.hot_at(phi - self.phi_out, sigma)
+        elif phi < pb.phi_switch_rad:
+            self.phase = RAMP_IN
+            row = pb.ramp_in.hot_at(phi, sigma)
+        else:
+            self.phase = ORBIT
+            row = pb.orbit.hot_at(phi, sigma, pb.feed_m_per_rev * phi / TWO_PI)
+        self.row = row
+        return row
+
+    def learning_weight(self) -> float:
+        """The learned table's weight this cycle: 0 in the ramp-in, rising over its last
+        revolution (the settling one: the reference is already the part's, the field settles
+        onto the orbit), 1 in the orbit, falling to 0 over the ramp-out.
+
+        A table learned on an earlier part is then whole from the orbit's first cycle; rising
+        over the orbit's first revolution instead cut that revolution and the next unlearned
+        (5.7 and 1.7 µm under a 10 % mismatch). A table learned from zero is unchanged by it:
+        it is zero until its first revolution of the orbit is observed."""
+        if self.phase == ORBIT:
+            return 1.0
+        if self.phase == RAMP_OUT:
+            return max(0.0, 1.0 - (self.phi - self.phi_out) / self.ramp_out_rad)
+        if self.phase == RAMP_IN:
+            return min(1.0, max(0.0, 1.0 + (self.phi - self.pb.phi_switch_rad) / TWO_PI))
+        return 0.0
+
+
 class AnglePlayback:
-    """The part's angle, the playback phase and the row of each RUNNING cycle."""
+    """The part's angle, the playback phase and the row of each RUNNING cycle (`at_cycle`,
+    from the core it is built on: `AnglePlaybackPy`, `AnglePlaybackC`; `make_playback` picks
+    one)."""
+
+    _tracker_type: type = SpindleTracker
 
     def __init__(self, sched: Schedule, *, encoder_counts: int, revolution_wrap: int,
                  rpm: float, duration_s: float) -> None:
         self.pb = playback(sched)
         for table in (self.pb.orbit, self.pb.ramp_in, self.pb.ramp_out):
             table.prepare_column(_U_NEXT)      # the look-ahead's column, before any cycle
-        self.tracker = SpindleTracker(encoder_counts, revolution_wrap)
+        self.tracker = self._tracker_type(encoder_counts, revolution_wrap)
         self.omega0 = TWO_PI * rpm / 60.0
         self.dt_s = 1.0 / sched.rate_hz
         out = self.pb.ramp_out
@@ -55,6 +113,7 @@ class AnglePlayback:
         self.phi_out_rad = ramp_out_index_rad(duration_s, self.pb.ramp_s, rpm)
         #: |σ − 1| within this is in the band (`Playback.in_band`, written out for the cycle)
         self._band_tol = self.pb.band * (1.0 + 1e-9) + 1e-12
+        self._bind(self.pb)
         self.reset()
 
     def reset(self) -> None:
@@ -91,34 +150,6 @@ class AnglePlayback:
         self.phase = RAMP_IN
         self.phi_out = self.phi_out_rad
 
-    def at_cycle(self, t_ns: int) -> tuple | None:
-        """The row of the cycle at t_ns: its `rtctl.design.playback.HOT` values (what the
-        loop reads of a row, `HOT_I[name]`), or None when the speed is unknown or outside
-        the band (`in_band`; nothing is moved then). Sets `phi`, `sigma`, `phase`, `row`."""
-        tr = self.tracker
-        omega = tr.omega
-        sigma = omega / self.omega0
-        if not abs(sigma - 1.0) <= self._band_tol:
-            return None
-        pb = self.pb
-        phi = tr._theta + omega * (t_ns - tr._map_ns - tr._t_ns) * 1e-9 - self.theta0
-        self.phi, self.sigma = phi, sigma
-        self.step_rad = omega * self.dt_s
-        if phi >= self.phi_out:
-            if phi - self.phi_out >= self.ramp_out_rad:
-                self.phase = DONE
-            else:
-                self.phase = RAMP_OUT
-            row = pb.ramp_out.hot_at(phi - self.phi_out, sigma)
-        elif phi < pb.phi_switch_rad:
-            self.phase = RAMP_IN
-            row = pb.ramp_in.hot_at(phi, sigma)
-        else:
-            self.phase = ORBIT
-            row = pb.orbit.hot_at(phi, sigma, pb.feed_m_per_rev * phi / TWO_PI)
-        self.row = row
-        return row
-
     def phi_ahead(self, i: int) -> float:
         """The part's angle i cycles after this one's instant (rad)."""
         return self.phi + i * self.tracker.omega * self.dt_s
@@ -127,23 +158,6 @@ class AnglePlayback:
         """`phi_ahead(i)` for i = 2 … n + 1 (rad)."""
         step, phi = self.tracker.omega * self.dt_s, self.phi
         return [phi + i * step for i in range(2, n + 2)]
-
-    def learning_weight(self) -> float:
-        """The learned table's weight this cycle: 0 in the ramp-in, rising over its last
-        revolution (the settling one: the reference is already the part's, the field settles
-        onto the orbit), 1 in the orbit, falling to 0 over the ramp-out.
-
-        A table learned on an earlier part is then whole from the orbit's first cycle; rising
-        over the orbit's first revolution instead cut that revolution and the next unlearned
-        (5.7 and 1.7 µm under a 10 % mismatch). A table learned from zero is unchanged by it:
-        it is zero until its first revolution of the orbit is observed."""
-        if self.phase == ORBIT:
-            return 1.0
-        if self.phase == RAMP_OUT:
-            return max(0.0, 1.0 - (self.phi - self.phi_out) / self.ramp_out_rad)
-        if self.phase == RAMP_IN:
-            return min(1.0, max(0.0, 1.0 + (self.phi - self.pb.phi_switch_rad) / TWO_PI))
-        return 0.0
 
     def u_ahead_many(self, n: int) -> list[float]:
         """u*_{j+i} for i = 2 … n + 1, the look-ahead: u*_{j+2} is this row's own u_next2;
@@ -183,3 +197,34 @@ class AnglePlayback:
             else:
                 res += pb.orbit.column_at([p], sigma, [feed * p], _U_NEXT)
         return res
+
+
+class AnglePlaybackPy(AnglePlayback, PlayerCore):
+    """`AnglePlayback` on the Python core (the reference; the fallback without a compiler)."""
+
+
+if core is not None:
+    class AnglePlaybackC(AnglePlayback, core.Player):
+        """`AnglePlayback` on the compiled core (`rtctl.runtime.compiled`): the tracker and
+        `at_cycle` in C, the rest as `AnglePlaybackPy`."""
+
+        _tracker_type = core.Tracker
+
+        def _bind(self, pb: Playback) -> None:
+            """Copy the tables' `_hot_rows` entries and the constants into the core."""
+            o = pb.orbit
+            self._setup(self.tracker, o._hot, o._z[:o._n_sec], o._per_rad,
+                        pb.ramp_in._hot, pb.ramp_in.step_rad, pb.ramp_out._hot,
+                        pb.ramp_out.step_rad, pb.phi_switch_rad, pb.feed_m_per_rev,
+                        self.omega0, self.dt_s, self._band_tol, self.ramp_out_rad)
+else:
+    AnglePlaybackC = None
+
+
+def make_playback(sched: Schedule, *, encoder_counts: int, revolution_wrap: int, rpm: float,
+                  duration_s: float, compiled: bool = True) -> AnglePlayback:
+    """The angle playback of an orbit schedule: on the compiled core when built and
+    `compiled` (the default), else on the Python one (the same floats)."""
+    cls = AnglePlaybackC if use_compiled(compiled) else AnglePlaybackPy
+    return cls(sched, encoder_counts=encoder_counts, revolution_wrap=revolution_wrap,
+               rpm=rpm, duration_s=duration_s)

@@ -34,6 +34,7 @@ from rtctl.recording.writer import SessionInfo
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.capture import CapturingBus
 from rtctl.runtime.clock import MonotonicClock
+from rtctl.runtime.compiled import UNAVAILABLE
 from rtctl.runtime.control_socket import ControlServer, default_socket_path
 from rtctl.runtime.housekeeping import Housekeeping
 from rtctl.runtime.loop import ControlLoop
@@ -152,6 +153,8 @@ def run_daemon(cfg: Config, opt: RunOptions, out=None) -> int:
     la_note = lookahead_note(cfg)
     if la_note:
         print(f"note: {la_note}", file=out)
+    if cfg.reference.by_angle and UNAVAILABLE:
+        print(f"note: {UNAVAILABLE}", file=out)
     bus = open_bus(cfg, opt.interface, opt.channel)
     if opt.capture and not opt.check:
         bus = CapturingBus(bus, opt.capture)

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rtctl.design.schedule import ScheduleError
+from rtctl.runtime.compiled import core, use_compiled
 
 
 class LearningTableError(ScheduleError):
@@ -181,16 +182,12 @@ class AngleLearner(RepetitiveLearner):
         super().__init__(design, table_A_per_m)
         n = design.period_samples
         self._per_rad = n / (2.0 * math.pi)
-        # Σ w e and Σ w per bin, one slot more: slot N is bin 0 reached from the revolution's
-        # end (folded into bin 0 by `_complete`), so a sample needs no wrap of its upper bin
-        self._acc = [0.0] * (n + 1)
-        self._wsum = [0.0] * (n + 1)
-        self._rev = None              # revolution being observed (floor(φ / 2π))
-        self._x0 = math.nan           # its first and last bin position (rev·N, rev·N + N)
-        self._x1 = math.nan
-        self._whole = False           # it began at its start (not part-way)
-        self._last_x = math.nan
+        self._alloc_bins(n)
+        self._restart(None)
         self.refresh_table()
+
+    def _alloc_bins(self, n: int) -> None:
+        """The bins' storage (the Python core keeps lists: `_restart` makes them)."""
 
     def refresh_table(self) -> None:
         """The lookup list of `table` (call after changing `table` from outside): the table
@@ -286,8 +283,10 @@ class AngleLearner(RepetitiveLearner):
         self._last_x = x_abs
         x = x_abs - rev * n
         i = min(int(x), n - 1)
-        f = x - i
-        e = r_m - y_m
+        self._add(i, x - i, r_m - y_m)
+
+    def _add(self, i: int, f: float, e: float) -> None:
+        """The error e into bins i and i + 1 with weights 1 − f and f."""
         acc, ws = self._acc, self._wsum
         acc[i] += (1.0 - f) * e
         ws[i] += 1.0 - f
@@ -295,14 +294,17 @@ class AngleLearner(RepetitiveLearner):
         ws[i + 1] += f
 
     def _restart(self, rev) -> None:
+        """Observe revolution `rev` (floor(φ / 2π)) from nothing; None: none yet."""
         n = self._n
+        # Σ w e and Σ w per bin, one slot more: slot N is bin 0 reached from the revolution's
+        # end (folded into bin 0 by `_complete`), so a sample needs no wrap of its upper bin
         self._acc = [0.0] * (n + 1)
         self._wsum = [0.0] * (n + 1)
         self._rev = rev
-        self._whole = False
+        self._whole = False           # it began at its start (not part-way)
         if rev is None:
             self._last_x = self._x0 = self._x1 = math.nan
-        else:
+        else:                         # its first and last bin position
             self._x0 = float(rev * n)
             self._x1 = self._x0 + n
 
@@ -325,3 +327,20 @@ class AngleLearner(RepetitiveLearner):
             mean[i] = 0.5 * (mean[a] + mean[b])
         self.error[:] = mean
         return True
+
+
+if core is not None:
+    class AngleLearnerC(core.Bins, AngleLearner):
+        """`AngleLearner` on the compiled bins (`rtctl.runtime.compiled`): its per-cycle calls
+        (`corrections_ahead`, `observe_at`'s common case) and the bins in C, the rest (a new
+        revolution, the update) in the Python above; the same floats."""
+else:
+    AngleLearnerC = None
+
+
+def angle_learner(design: LearningDesign, table_A_per_m: np.ndarray | None = None, *,
+                  compiled: bool = True) -> AngleLearner:
+    """The per-revolution learner: on the compiled bins when built and `compiled` (the
+    default), else the Python `AngleLearner` (the same floats)."""
+    cls = AngleLearnerC if use_compiled(compiled) else AngleLearner
+    return cls(design, table_A_per_m)

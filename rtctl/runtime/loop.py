@@ -66,7 +66,7 @@ from rtctl.recording.record import (
 )
 from rtctl.runtime.angle_playback import DONE as _DONE
 from rtctl.runtime.angle_playback import ORBIT as _ORBIT
-from rtctl.runtime.angle_playback import AnglePlayback
+from rtctl.runtime.angle_playback import make_playback
 from rtctl.runtime.busio import BusIO
 from rtctl.runtime.clock import wait_for_cycle
 from rtctl.runtime.controller import AngleLQGController, LQGController
@@ -204,7 +204,7 @@ class ControlLoop:
     def __init__(self, cfg: Config, sched: Schedule, busio: BusIO, clock, sink, *,
                  controller: str = "nonlinear-lqg", autostart: bool = False,
                  learning=None, block_on_full: bool = False,
-                 fault_on_recorder_loss: bool = True) -> None:
+                 fault_on_recorder_loss: bool = True, compiled_core: bool = True) -> None:
         if controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r}; use one of "
                              f"{', '.join(CONTROLLERS)}")
@@ -212,10 +212,11 @@ class ControlLoop:
         self.period_ns = int(round(1e9 / cfg.loop.rate_hz))
         self.angle = None                   # angle-synchronous playback (orbit schedules)
         if getattr(sched, "layout", "time") == "orbit":
-            self.angle = AnglePlayback(
+            self.angle = make_playback(
                 sched, encoder_counts=cfg.reference.encoder_counts,
                 revolution_wrap=SPINDLE_REVOLUTION_MODULUS[bool(cfg.can.fd)],
-                rpm=cfg.reference.rpm, duration_s=cfg.reference.duration_s)
+                rpm=cfg.reference.rpm, duration_s=cfg.reference.duration_s,
+                compiled=compiled_core)
             self.ctrl = AngleLQGController(sched, feedback="lqg" in controller)
         else:
             self.ctrl = LQGController(sched, feedback="lqg" in controller)

@@ -25,6 +25,7 @@ from rtctl.design.schedule import Schedule
 from rtctl.host.exitcodes import EX_IOERR
 from rtctl.learning import learner_for, save_table
 from rtctl.recording.reader import LogError, read_session
+from rtctl.runtime.compiled import use_compiled
 from rtctl.runtime.controller import LQGController
 from rtctl.sim.session import run_lockstep
 
@@ -183,7 +184,8 @@ def simulate_realtime(cfg: Config, controller: str, log_root: Path, *,
                             f"unreadable log: {e}" + (f"; rtctl run said: {said[-1]}"
                                                       if said else ""), EX_IOERR) from None
     report.update(wall_s=wall, mode="realtime", bus=res["bus"], emulator=res["emulator"],
-                  schedule_hash=sched.content_hash, intersample_check=schedule_check(sched),
+                  schedule_hash=sched.content_hash, angle_core=angle_core(sched),
+                  intersample_check=schedule_check(sched),
                   latency_us=latency_report(cycles, sched, log_cfg, found))
     report["figure"] = str(session_figure(log_dir / "report.png", truth, cycles, window,
                                           log_cfg, f"rtctl sim --realtime — {controller}"))
@@ -202,6 +204,14 @@ def _lockstep_probe(log_root: Path, say: Callable[[str], None]):
         result = run_lockstep(pcfg, sched, log_dir, controller="nonlinear-open")
         return read_session(result.controller_log).cycles, log_dir
     return run_probe
+
+
+def angle_core(sched: Schedule) -> str:
+    """What played the spindle's angle: "compiled" (`rtctl.runtime.compiled`), "python" (the
+    core is not built), "" for a schedule played by time."""
+    if getattr(sched, "layout", "time") != "orbit":
+        return ""
+    return "compiled" if use_compiled(True) else "python"
 
 
 def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
@@ -248,7 +258,7 @@ def simulate(cfg: Config, controller: str, log_root: Path, *, rerun: str = "",
                   stepping_s=result.stepping_s,
                   stepping_realtime_factor=sim_s / result.stepping_s if result.stepping_s else 0.0,
                   schedule_hash=sched.content_hash, dropped_records=result.dropped_records,
-                  intersample_check=schedule_check(sched),
+                  angle_core=angle_core(sched), intersample_check=schedule_check(sched),
                   latency_us=latency_report(cycles, sched, log_cfg, found))
     report["controller"] = name if name != controller else report["controller"]
     fig = session_figure(log_dir / "report.png", truth, cycles, window, log_cfg,

@@ -2,7 +2,6 @@
 `AngleLearner.corrections_at` against the per-point rows / `correction_at` they replace
 (the 24 FD look-ahead setpoints were 22 row lookups a cycle, ~70 µs of a 2 kHz cycle)."""
 
-import copy
 import math
 
 import numpy as np
@@ -12,7 +11,14 @@ from rtctl.config import load_config
 from rtctl.design.pipeline import design_schedule
 from rtctl.design.playback import COL, HOT_I, OrbitTable, RampTable, hot_columns
 from rtctl.learning import learner_from_config
-from rtctl.runtime.angle_playback import DONE, ORBIT, RAMP_IN, RAMP_OUT, AnglePlayback
+from rtctl.runtime.angle_playback import (
+    DONE,
+    ORBIT,
+    RAMP_IN,
+    RAMP_OUT,
+    AnglePlayback,
+    make_playback,
+)
 
 N_AHEAD = 24
 PERIOD_NS = 500_000
@@ -30,16 +36,25 @@ def sched(cfg):
 
 def _playback(cfg, sched) -> AnglePlayback:
     ref = cfg.reference
-    return AnglePlayback(sched, encoder_counts=65536, revolution_wrap=256, rpm=ref.rpm,
+    return make_playback(sched, encoder_counts=65536, revolution_wrap=256, rpm=ref.rpm,
                          duration_s=ref.duration_s)
 
 
 def _row_ahead(pb: AnglePlayback, t_ns: int, i: int) -> float:
     """u*_{j+i} point by point: the row's u_next2 for i = 2, else u_next of the row
-    `at_cycle` gives i − 1 cycles on (on a copy: the playback itself keeps its state)."""
+    `at_cycle` gives i − 1 cycles on (what it moves is put back: the playback keeps its
+    state)."""
     if i == 2:
         return pb.row[HOT_I["u_next2_A_per_m"]]
-    return copy.copy(pb).at_cycle(t_ns + (i - 1) * PERIOD_NS)[HOT_I["u_next_A_per_m"]]
+    keep = [getattr(pb, a) for a in _MOVED]
+    u = pb.at_cycle(t_ns + (i - 1) * PERIOD_NS)[HOT_I["u_next_A_per_m"]]
+    for a, v in zip(_MOVED, keep, strict=True):
+        setattr(pb, a, v)
+    return u
+
+
+#: What `at_cycle` sets.
+_MOVED = ("phase", "phi", "sigma", "step_rad", "row")
 
 
 def _feed(pb: AnglePlayback, speed_ratio: float, k_end: int, counts: int = 65536) -> None:

@@ -1,0 +1,1019 @@
+/* The angle-synchronous cycle's arithmetic, compiled: the spindle tracker, the row of the
+ * cycle's angle, and the per-revolution learner's two per-cycle calls.
+ *
+ * Each type here is the exact twin of a Python reference that stays the specification and the
+ * fallback (no compiler: the Python runs; tests/runtime/test_compiled_core.py checks the two give
+ * the same floats, bit for bit, on the same inputs):
+ *
+ *   Tracker   rtctl.runtime.spindle.SpindleTracker
+ *   Player    rtctl.runtime.angle_playback.PlayerCore  (at_cycle: OrbitTable.hot_at and
+ *                                                       RampTable.hot_at at the cycle's angle)
+ *   Bins      rtctl.runtime.learner.BinsCore           (AngleLearner.corrections_ahead and
+ *                                                       observe_at's common case)
+ *
+ * Every expression keeps the Python's order of operations, and the build turns off floating
+ * point contraction (-ffp-contract=off, setup.py): a fused multiply-add rounds once where
+ * Python rounds twice, and the two would drift apart in the last bit.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <structmember.h>
+#include <math.h>
+
+#define TWO_PI (2.0 * 3.141592653589793)
+#define WIN 16              /* rtctl.runtime.spindle.SPEED_WINDOW */
+#define NHOT 8              /* rtctl.design.playback.HOT */
+#define NCOEF (6 * NHOT)    /* a `_hot_rows` entry */
+
+enum { RAMP_IN = 0, ORBIT = 1, RAMP_OUT = 2, DONE = 3 };
+
+/* Python's float % (the sign of the divisor). */
+static double py_mod(double vx, double wx)
+{
+    double mod = fmod(vx, wx);
+    if (mod) {
+        if ((wx < 0) != (mod < 0))
+            mod += wx;
+    }
+    else
+        mod = copysign(0.0, wx);
+    return mod;
+}
+
+static int as_ll(PyObject *o, long long *out)
+{
+    long long v = PyLong_AsLongLong(o);
+    if (v == -1 && PyErr_Occurred())
+        return -1;
+    *out = v;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ Tracker */
+
+typedef struct {
+    PyObject_HEAD
+    long long counts, wrap, half_wrap;
+    long long rev, last_n, t_ns, map_ns;
+    double theta, omega;
+    long long win_t[WIN];
+    double win_th[WIN];
+    int head, size;
+} TrackerObject;
+
+static void tracker_reset(TrackerObject *s)
+{
+    s->rev = 0;
+    s->last_n = -1;
+    s->theta = NAN;
+    s->t_ns = 0;
+    s->map_ns = 0;
+    s->head = s->size = 0;
+    s->omega = NAN;
+}
+
+static int Tracker_init(TrackerObject *self, PyObject *args, PyObject *kw)
+{
+    static char *names[] = {"counts_per_rev", "revolution_wrap", NULL};
+    long long counts, wrap;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "LL", names, &counts, &wrap))
+        return -1;
+    if (counts <= 0 || wrap <= 0) {
+        PyErr_SetString(PyExc_ValueError, "counts_per_rev and revolution_wrap must be > 0");
+        return -1;
+    }
+    self->counts = counts;
+    self->wrap = wrap;
+    self->half_wrap = wrap / 2;
+    tracker_reset(self);
+    return 0;
+}
+
+static PyObject *Tracker_reset(TrackerObject *self, PyObject *unused)
+{
+    tracker_reset(self);
+    Py_RETURN_NONE;
+}
+
+static PyObject *Tracker_sample(TrackerObject *self, PyObject *const *args, Py_ssize_t n)
+{
+    long long count, revolution, t, map = 0;
+    if (n < 3 || n > 4) {
+        PyErr_SetString(PyExc_TypeError,
+                        "sample(count, revolution, t_sample_ns, map_ns=0) takes 3 or 4 arguments");
+        return NULL;
+    }
+    if (as_ll(args[0], &count) || as_ll(args[1], &revolution) || as_ll(args[2], &t)
+        || (n == 4 && as_ll(args[3], &map)))
+        return NULL;
+    if (self->last_n < 0)
+        self->rev = 0;
+    else {
+        if (t <= self->t_ns)
+            return PyFloat_FromDouble(self->theta);      /* the same sample again */
+        long long step = (revolution - self->last_n) % self->wrap;
+        if (step < 0)
+            step += self->wrap;
+        if (step > self->half_wrap)
+            step -= self->wrap;
+        self->rev += step;
+    }
+    self->map_ns = map;
+    self->last_n = revolution;
+    double theta = TWO_PI * ((double)self->rev + (double)count / (double)self->counts);
+    self->theta = theta;
+    self->t_ns = t;
+    int slot;
+    if (self->size < WIN)
+        slot = (self->head + self->size++) % WIN;
+    else {
+        slot = self->head;
+        self->head = (self->head + 1) % WIN;
+    }
+    self->win_t[slot] = t;
+    self->win_th[slot] = theta;
+    long long t0 = self->win_t[self->head];
+    if (t0 != t)
+        self->omega = (theta - self->win_th[self->head]) / ((double)(t - t0) * 1e-9);
+    return PyFloat_FromDouble(theta);
+}
+
+static PyObject *Tracker_angle_at(TrackerObject *self, PyObject *arg)
+{
+    long long t;
+    if (as_ll(arg, &t))
+        return NULL;
+    return PyFloat_FromDouble(self->theta
+                              + self->omega * (double)(t - self->map_ns - self->t_ns) * 1e-9);
+}
+
+static PyObject *Tracker_known(TrackerObject *self, void *unused)
+{
+    return PyBool_FromLong(!isnan(self->omega));
+}
+
+static PyMethodDef Tracker_methods[] = {
+    {"sample", (PyCFunction)(void (*)(void))Tracker_sample, METH_FASTCALL,
+     "sample(count, revolution, t_sample_ns, map_ns=0) -> θ (rad) (SpindleTracker.sample)"},
+    {"angle_at", (PyCFunction)Tracker_angle_at, METH_O, "θ̂(t) (rad) (SpindleTracker.angle_at)"},
+    {"reset", (PyCFunction)Tracker_reset, METH_NOARGS, "forget every sample"},
+    {NULL}};
+
+static PyMemberDef Tracker_members[] = {
+    {"counts", T_LONGLONG, offsetof(TrackerObject, counts), READONLY, "encoder counts a turn"},
+    {"wrap", T_LONGLONG, offsetof(TrackerObject, wrap), READONLY, "revolution counter's wrap"},
+    {"omega", T_DOUBLE, offsetof(TrackerObject, omega), READONLY, "speed (rad/s), NaN unknown"},
+    {"_theta", T_DOUBLE, offsetof(TrackerObject, theta), READONLY, "last sample's θ (rad)"},
+    {"_t_ns", T_LONGLONG, offsetof(TrackerObject, t_ns), READONLY, "its instant (sensor ns)"},
+    {"_map_ns", T_LONGLONG, offsetof(TrackerObject, map_ns), READONLY, "its map to the loop"},
+    {NULL}};
+
+static PyGetSetDef Tracker_getset[] = {
+    {"known", (getter)Tracker_known, NULL, "angle and speed estimated", NULL},
+    {NULL}};
+
+static PyTypeObject TrackerType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "rtctl.runtime._anglecore.Tracker",
+    .tp_doc = "Unwrapped spindle angle and speed (rtctl.runtime.spindle.SpindleTracker).",
+    .tp_basicsize = sizeof(TrackerObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Tracker_init,
+    .tp_methods = Tracker_methods,
+    .tp_members = Tracker_members,
+    .tp_getset = Tracker_getset,
+};
+
+/* ------------------------------------------------------------------ Player */
+
+typedef struct {
+    long n;          /* rows */
+    double step;     /* ramps: the refined step (rad) */
+    double *rows;    /* n × NCOEF */
+} Ramp;
+
+typedef struct {
+    PyObject_HEAD
+    TrackerObject *tracker;
+    int phase;
+    double phi, sigma, step_rad, theta0, phi_out;
+    PyObject *row;
+    /* fixed by _setup */
+    double omega0, dt_s, band_tol, ramp_out_rad, phi_switch, feed;
+    int n_sec;
+    long n_theta;
+    double per_rad;
+    double *orbit;   /* n_sec × (n_theta + 1) × NCOEF */
+    double *z;       /* n_sec */
+    Ramp rin, rout;
+    PyObject *nan_row;
+} PlayerObject;
+
+static int rows_into(PyObject *seq, long want, double *out, const char *what)
+{
+    PyObject *fast = PySequence_Fast(seq, what);
+    if (!fast)
+        return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(fast);
+    if (want >= 0 && n != want) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd rows, expected %ld", what, n, want);
+        Py_DECREF(fast);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *r = PySequence_Fast(PySequence_Fast_GET_ITEM(fast, i), what);
+        if (!r) {
+            Py_DECREF(fast);
+            return -1;
+        }
+        if (PySequence_Fast_GET_SIZE(r) != NCOEF) {
+            PyErr_Format(PyExc_ValueError, "%s: a row of %zd values, expected %d", what,
+                         PySequence_Fast_GET_SIZE(r), NCOEF);
+            Py_DECREF(r);
+            Py_DECREF(fast);
+            return -1;
+        }
+        for (int c = 0; c < NCOEF; c++) {
+            double v = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(r, c));
+            if (v == -1.0 && PyErr_Occurred()) {
+                Py_DECREF(r);
+                Py_DECREF(fast);
+                return -1;
+            }
+            out[i * NCOEF + c] = v;
+        }
+        Py_DECREF(r);
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+static int ramp_setup(Ramp *rp, PyObject *rows, double step)
+{
+    Py_ssize_t n = PySequence_Size(rows);
+    if (n < 1) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "a ramp needs at least one row");
+        return -1;
+    }
+    PyMem_Free(rp->rows);
+    rp->rows = PyMem_Malloc(sizeof(double) * NCOEF * n);
+    if (!rp->rows) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    rp->n = (long)n;
+    rp->step = step;
+    return rows_into(rows, rp->n, rp->rows, "ramp rows");
+}
+
+static PyObject *nan_tuple(void)
+{
+    PyObject *t = PyTuple_New(NHOT);
+    if (!t)
+        return NULL;
+    for (int m = 0; m < NHOT; m++) {
+        PyObject *v = PyFloat_FromDouble(NAN);
+        if (!v) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, m, v);
+    }
+    return t;
+}
+
+/* _setup(tracker, orbit_rows, section_z, per_rad, ramp_in_rows, ramp_in_step, ramp_out_rows,
+ *        ramp_out_step, phi_switch, feed_m_per_rev, omega0, dt_s, band_tol, ramp_out_rad) */
+static PyObject *Player_setup(PlayerObject *self, PyObject *args)
+{
+    PyObject *tracker, *orbit, *zs, *rin, *rout;
+    double per_rad, step_in, step_out;
+    if (!PyArg_ParseTuple(args, "O!OOdOdOddddddd", &TrackerType, &tracker, &orbit, &zs,
+                          &per_rad, &rin, &step_in, &rout, &step_out, &self->phi_switch,
+                          &self->feed, &self->omega0, &self->dt_s, &self->band_tol,
+                          &self->ramp_out_rad))
+        return NULL;
+    Py_ssize_t n_sec = PySequence_Size(orbit);
+    Py_ssize_t n_z = PySequence_Size(zs);
+    if (n_sec < 1 || n_z != n_sec) {
+        if (!PyErr_Occurred())
+            PyErr_Format(PyExc_ValueError, "%zd orbit sections and %zd section positions",
+                         n_sec, n_z);
+        return NULL;
+    }
+    PyObject *sec0 = PySequence_GetItem(orbit, 0);
+    if (!sec0)
+        return NULL;
+    Py_ssize_t rows = PySequence_Size(sec0);
+    Py_DECREF(sec0);
+    if (rows < 2)
+        return PyErr_Occurred() ? NULL
+                                : PyErr_Format(PyExc_ValueError, "an orbit of %zd rows", rows);
+    self->n_sec = (int)n_sec;
+    self->n_theta = (long)rows - 1;
+    self->per_rad = per_rad;
+    PyMem_Free(self->orbit);
+    PyMem_Free(self->z);
+    self->orbit = PyMem_Malloc(sizeof(double) * NCOEF * rows * n_sec);
+    self->z = PyMem_Malloc(sizeof(double) * n_sec);
+    if (!self->orbit || !self->z) {
+        PyErr_NoMemory();
+        return NULL;
+    }
+    for (Py_ssize_t k = 0; k < n_sec; k++) {
+        PyObject *sec = PySequence_GetItem(orbit, k);
+        PyObject *zk = PySequence_GetItem(zs, k);
+        if (!sec || !zk) {
+            Py_XDECREF(sec);
+            Py_XDECREF(zk);
+            return NULL;
+        }
+        self->z[k] = PyFloat_AsDouble(zk);
+        Py_DECREF(zk);
+        int bad = (self->z[k] == -1.0 && PyErr_Occurred())
+                  || rows_into(sec, (long)rows, self->orbit + k * rows * NCOEF, "orbit rows");
+        Py_DECREF(sec);
+        if (bad)
+            return NULL;
+    }
+    if (ramp_setup(&self->rin, rin, step_in) || ramp_setup(&self->rout, rout, step_out))
+        return NULL;
+    Py_INCREF(tracker);
+    Py_XSETREF(self->tracker, (TrackerObject *)tracker);
+    if (!self->nan_row && !(self->nan_row = nan_tuple()))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+static inline void hot_eval(const double *r, double g, double gd, double gdd, double f,
+                            double fd, double fdd, double *out)
+{
+    for (int m = 0; m < NHOT; m++) {
+        const double *a = r + 6 * m;
+        out[m] = g * a[0] + gd * a[1] + gdd * a[2] + f * a[3] + fd * a[4] + fdd * a[5];
+    }
+}
+
+static PyObject *hot_tuple(const double *v)
+{
+    PyObject *t = PyTuple_New(NHOT);
+    if (!t)
+        return NULL;
+    for (int m = 0; m < NHOT; m++) {
+        PyObject *x = PyFloat_FromDouble(v[m]);
+        if (!x) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, m, x);
+    }
+    return t;
+}
+
+/* OrbitTable._blend */
+static void blend(const PlayerObject *s, double z, int *k_out, double *b_out)
+{
+    const double *zs = s->z;
+    int last = s->n_sec - 1;
+    if (z <= zs[0]) {
+        *k_out = 0;
+        *b_out = 0.0;
+        return;
+    }
+    if (z >= zs[last]) {
+        *k_out = last - 1;
+        *b_out = 1.0;
+        return;
+    }
+    int k = 0;
+    while (zs[k + 1] <= z)
+        k++;
+    double v = (z - zs[k]) / (zs[k + 1] - zs[k]);
+    *k_out = k;
+    *b_out = v * v * (3.0 - 2.0 * v);
+}
+
+/* OrbitTable.hot_at into out; 0 for a NaN row */
+static int orbit_hot(const PlayerObject *s, double theta, double sigma, double z, double *out)
+{
+    double x = py_mod(theta, TWO_PI) * s->per_rad;
+    if (x != x)
+        return 0;
+    long i = (long)x;
+    double f = x - (double)i;
+    double g = 1.0 - f;
+    double d = sigma - 1.0;
+    double gd = g * d;
+    double fd = f * d;
+    long stride = (s->n_theta + 1) * NCOEF;
+    if (s->n_sec == 1) {
+        hot_eval(s->orbit + i * NCOEF, g, gd, gd * d, f, fd, fd * d, out);
+        return 1;
+    }
+    int k;
+    double b;
+    blend(s, z, &k, &b);
+    hot_eval(s->orbit + k * stride + i * NCOEF, g, gd, gd * d, f, fd, fd * d, out);
+    if (b == 0.0)
+        return 1;
+    double hi[NHOT];
+    hot_eval(s->orbit + (k + 1) * stride + i * NCOEF, g, gd, gd * d, f, fd, fd * d, hi);
+    double a = 1.0 - b;
+    for (int m = 0; m < NHOT; m++)
+        out[m] = a * out[m] + b * hi[m];
+    return 1;
+}
+
+/* RampTable.hot_at into out; 0 for a NaN row */
+static int ramp_hot(const Ramp *rp, double phi, double sigma, double *out)
+{
+    double x = phi / rp->step;
+    if (!(-INFINITY < x && x < INFINITY))
+        return 0;
+    long i, last = rp->n - 1;
+    double f;
+    if (x <= 0.0) {
+        i = 0;
+        f = 0.0;
+    }
+    else if (x >= (double)last) {
+        i = last;
+        f = 0.0;
+    }
+    else {
+        i = (long)x;
+        f = x - (double)i;
+    }
+    double g = 1.0 - f;
+    double d = sigma - 1.0;
+    double gd = g * d;
+    double fd = f * d;
+    hot_eval(rp->rows + i * NCOEF, g, gd, gd * d, f, fd, fd * d, out);
+    return 1;
+}
+
+static PyObject *Player_at_cycle(PlayerObject *self, PyObject *arg)
+{
+    long long t;
+    if (as_ll(arg, &t))
+        return NULL;
+    TrackerObject *tr = self->tracker;
+    if (!tr) {
+        PyErr_SetString(PyExc_RuntimeError, "at_cycle before _setup");
+        return NULL;
+    }
+    double omega = tr->omega;
+    double sigma = omega / self->omega0;
+    if (!(fabs(sigma - 1.0) <= self->band_tol))
+        Py_RETURN_NONE;
+    double phi = tr->theta + omega * (double)(t - tr->map_ns - tr->t_ns) * 1e-9 - self->theta0;
+    self->phi = phi;
+    self->sigma = sigma;
+    self->step_rad = omega * self->dt_s;
+    double v[NHOT];
+    int ok;
+    if (phi >= self->phi_out) {
+        self->phase = (phi - self->phi_out >= self->ramp_out_rad) ? DONE : RAMP_OUT;
+        ok = ramp_hot(&self->rout, phi - self->phi_out, sigma, v);
+    }
+    else if (phi < self->phi_switch) {
+        self->phase = RAMP_IN;
+        ok = ramp_hot(&self->rin, phi, sigma, v);
+    }
+    else {
+        self->phase = ORBIT;
+        ok = orbit_hot(self, phi, sigma, self->feed * phi / TWO_PI, v);
+    }
+    PyObject *row;
+    if (ok) {
+        row = hot_tuple(v);
+        if (!row)
+            return NULL;
+    }
+    else {
+        row = self->nan_row;
+        Py_INCREF(row);
+    }
+    Py_INCREF(row);
+    Py_XSETREF(self->row, row);
+    return row;
+}
+
+/* PlayerCore.learning_weight (Python's max(0.0, x) and min(1.0, x): NaN gives the bound) */
+static PyObject *Player_learning_weight(PlayerObject *self, PyObject *unused)
+{
+    double w = 0.0, x;
+    if (self->phase == ORBIT)
+        w = 1.0;
+    else if (self->phase == RAMP_OUT) {
+        x = 1.0 - (self->phi - self->phi_out) / self->ramp_out_rad;
+        if (x > w)
+            w = x;
+    }
+    else if (self->phase == RAMP_IN) {
+        x = 1.0 + (self->phi - self->phi_switch) / TWO_PI;
+        if (x > w)
+            w = x;
+        if (!(w < 1.0))
+            w = 1.0;
+    }
+    return PyFloat_FromDouble(w);
+}
+
+static PyObject *Player_orbit_hot(PlayerObject *self, PyObject *args)
+{
+    double theta, sigma, z = 0.0, v[NHOT];
+    if (!PyArg_ParseTuple(args, "dd|d", &theta, &sigma, &z))
+        return NULL;
+    if (!self->orbit)
+        return PyErr_Format(PyExc_RuntimeError, "orbit_hot before _setup");
+    if (!orbit_hot(self, theta, sigma, z, v)) {
+        Py_INCREF(self->nan_row);
+        return self->nan_row;
+    }
+    return hot_tuple(v);
+}
+
+static PyObject *Player_ramp_hot(PlayerObject *self, PyObject *args)
+{
+    int which;
+    double phi, sigma, v[NHOT];
+    if (!PyArg_ParseTuple(args, "pdd", &which, &phi, &sigma))
+        return NULL;
+    const Ramp *rp = which ? &self->rout : &self->rin;
+    if (!rp->rows)
+        return PyErr_Format(PyExc_RuntimeError, "ramp_hot before _setup");
+    if (!ramp_hot(rp, phi, sigma, v)) {
+        Py_INCREF(self->nan_row);
+        return self->nan_row;
+    }
+    return hot_tuple(v);
+}
+
+static int Player_traverse(PlayerObject *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->tracker);
+    Py_VISIT(self->row);
+    return 0;
+}
+
+static int Player_clear(PlayerObject *self)
+{
+    Py_CLEAR(self->tracker);
+    Py_CLEAR(self->row);
+    Py_CLEAR(self->nan_row);
+    return 0;
+}
+
+static void Player_dealloc(PlayerObject *self)
+{
+    /* a Python subclass's dealloc releases its own type after this */
+    PyTypeObject *tp = Py_TYPE(self);
+    PyObject_GC_UnTrack(self);
+    Player_clear(self);
+    PyMem_Free(self->orbit);
+    PyMem_Free(self->z);
+    PyMem_Free(self->rin.rows);
+    PyMem_Free(self->rout.rows);
+    tp->tp_free((PyObject *)self);
+}
+
+static PyObject *Player_new(PyTypeObject *type, PyObject *args, PyObject *kw)
+{
+    PlayerObject *self = (PlayerObject *)type->tp_alloc(type, 0);
+    if (!self)
+        return NULL;
+    self->phi = self->sigma = self->step_rad = self->theta0 = NAN;
+    self->phi_out = INFINITY;
+    self->row = PyTuple_New(0);
+    if (!self->row) {
+        Py_DECREF(self);
+        return NULL;
+    }
+    return (PyObject *)self;
+}
+
+static PyMethodDef Player_methods[] = {
+    {"_setup", (PyCFunction)Player_setup, METH_VARARGS,
+     "_setup(tracker, orbit_rows, section_z, per_rad, ramp_in_rows, ramp_in_step, "
+     "ramp_out_rows, ramp_out_step, phi_switch, feed_m_per_rev, omega0, dt_s, band_tol, "
+     "ramp_out_rad): the tables (`_hot_rows` entries) and constants"},
+    {"at_cycle", (PyCFunction)Player_at_cycle, METH_O,
+     "The `HOT` row of the cycle at t_ns, or None outside the band (AnglePlayback.at_cycle)"},
+    {"learning_weight", (PyCFunction)Player_learning_weight, METH_NOARGS,
+     "The learned table's weight this cycle (PlayerCore.learning_weight)"},
+    {"_orbit_hot", (PyCFunction)Player_orbit_hot, METH_VARARGS, "OrbitTable.hot_at"},
+    {"_ramp_hot", (PyCFunction)Player_ramp_hot, METH_VARARGS,
+     "_ramp_hot(out, phi, sigma): RampTable.hot_at of the ramp-out (out true) or ramp-in"},
+    {NULL}};
+
+static PyMemberDef Player_members[] = {
+    {"phase", T_INT, offsetof(PlayerObject, phase), 0, "RAMP_IN, ORBIT, RAMP_OUT or DONE"},
+    {"phi", T_DOUBLE, offsetof(PlayerObject, phi), 0, "the cycle's angle since the start"},
+    {"sigma", T_DOUBLE, offsetof(PlayerObject, sigma), 0, "the speed ratio ω̂/ω0"},
+    {"step_rad", T_DOUBLE, offsetof(PlayerObject, step_rad), 0, "ω̂ Δt (rad)"},
+    {"theta0", T_DOUBLE, offsetof(PlayerObject, theta0), 0, "θ of the start index (rad)"},
+    {"phi_out", T_DOUBLE, offsetof(PlayerObject, phi_out), 0, "where the ramp-out begins"},
+    {"row", T_OBJECT_EX, offsetof(PlayerObject, row), 0, "the last cycle's HOT row"},
+    {NULL}};
+
+static PyTypeObject PlayerType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "rtctl.runtime._anglecore.Player",
+    .tp_doc = "The row of each RUNNING cycle (rtctl.runtime.angle_playback.PlayerCore).",
+    .tp_basicsize = sizeof(PlayerObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE | Py_TPFLAGS_HAVE_GC,
+    .tp_new = Player_new,
+    .tp_dealloc = (destructor)Player_dealloc,
+    .tp_traverse = (traverseproc)Player_traverse,
+    .tp_clear = (inquiry)Player_clear,
+    .tp_methods = Player_methods,
+    .tp_members = Player_members,
+};
+
+/* ------------------------------------------------------------------ Bins */
+
+typedef struct {
+    PyObject_HEAD
+    long nbins;                  /* N, fixed by _alloc_bins */
+    double *tab;                 /* N + 2: the table and its first two entries again */
+    double *acc, *wsum;          /* N + 1: Σ w e and Σ w per bin, slot N is bin 0 again */
+    double per_rad, x0, x1, last_x;
+    char frozen, whole;
+    PyObject *rev;               /* the revolution observed (int), or None */
+} BinsObject;
+
+static PyObject *Bins_alloc(BinsObject *self, PyObject *arg)
+{
+    long n = PyLong_AsLong(arg);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    if (n < 1)
+        return PyErr_Format(PyExc_ValueError, "a table of %ld bins", n);
+    PyMem_Free(self->tab);
+    PyMem_Free(self->acc);
+    PyMem_Free(self->wsum);
+    self->tab = PyMem_Calloc(n + 2, sizeof(double));
+    self->acc = PyMem_Calloc(n + 1, sizeof(double));
+    self->wsum = PyMem_Calloc(n + 1, sizeof(double));
+    if (!self->tab || !self->acc || !self->wsum) {
+        self->nbins = 0;
+        return PyErr_NoMemory();
+    }
+    self->nbins = n;
+    Py_RETURN_NONE;
+}
+
+static int bins_ready(BinsObject *self)
+{
+    if (self->nbins > 0)
+        return 1;
+    PyErr_SetString(PyExc_RuntimeError, "the learner's bins are not allocated (_alloc_bins)");
+    return 0;
+}
+
+static PyObject *Bins_refresh_table(BinsObject *self, PyObject *unused)
+{
+    if (!bins_ready(self))
+        return NULL;
+    PyObject *table = PyObject_GetAttrString((PyObject *)self, "table");
+    if (!table)
+        return NULL;
+    PyObject *fast = PySequence_Fast(table, "table");
+    Py_DECREF(table);
+    if (!fast)
+        return NULL;
+    long n = self->nbins;
+    if (PySequence_Fast_GET_SIZE(fast) != n) {
+        PyErr_Format(PyExc_ValueError, "a table of %zd values for %ld bins",
+                     PySequence_Fast_GET_SIZE(fast), n);
+        Py_DECREF(fast);
+        return NULL;
+    }
+    for (long i = 0; i < n; i++) {
+        double v = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
+        if (v == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(fast);
+            return NULL;
+        }
+        self->tab[i] = v;
+    }
+    Py_DECREF(fast);
+    self->tab[n] = self->tab[0];
+    self->tab[n + 1] = self->tab[1 % n];
+    Py_RETURN_NONE;
+}
+
+static inline double table_at(const BinsObject *s, double x)
+{
+    long i = (long)x;
+    double f = x - (double)i;
+    return s->tab[i] * (1.0 - f) + s->tab[i + 1] * f;
+}
+
+static PyObject *filled_list(Py_ssize_t n, double v)
+{
+    PyObject *out = PyList_New(n);
+    if (!out)
+        return NULL;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        PyObject *x = PyFloat_FromDouble(v);
+        if (!x) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, k, x);
+    }
+    return out;
+}
+
+static PyObject *Bins_corrections_ahead(BinsObject *self, PyObject *const *args, Py_ssize_t n)
+{
+    double phi, step, weight = 1.0;
+    Py_ssize_t count;
+    if (n < 3 || n > 4) {
+        PyErr_SetString(PyExc_TypeError,
+                        "corrections_ahead(phi_rad, step_rad, count, weight=1.0)");
+        return NULL;
+    }
+    phi = PyFloat_AsDouble(args[0]);
+    if (phi == -1.0 && PyErr_Occurred())
+        return NULL;
+    step = PyFloat_AsDouble(args[1]);
+    if (step == -1.0 && PyErr_Occurred())
+        return NULL;
+    count = PyLong_AsSsize_t(args[2]);
+    if (count == -1 && PyErr_Occurred())
+        return NULL;
+    if (count < 0)
+        count = 0;
+    if (n == 4) {
+        weight = PyFloat_AsDouble(args[3]);
+        if (weight == -1.0 && PyErr_Occurred())
+            return NULL;
+    }
+    if (!bins_ready(self))
+        return NULL;
+    if (weight <= 0.0)
+        return filled_list(count, 0.0);
+    double per = self->per_rad, nb = (double)self->nbins;
+    double x0 = phi * per, dx = step * per;
+    double end = x0 + (double)count * dx;
+    if (!(-INFINITY < end && end < INFINITY))          /* an unknown angle: NaN */
+        return filled_list(count, NAN);
+    PyObject *out = PyList_New(count);
+    if (!out)
+        return NULL;
+    for (Py_ssize_t k = 1; k <= count; k++) {
+        double x = py_mod(x0 + (double)k * dx, nb);
+        PyObject *v = PyFloat_FromDouble(weight * table_at(self, x));
+        if (!v) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, k - 1, v);
+    }
+    return out;
+}
+
+static PyObject *Bins_correction_at(BinsObject *self, PyObject *args)
+{
+    double phi, weight = 1.0;
+    if (!PyArg_ParseTuple(args, "d|d", &phi, &weight))
+        return NULL;
+    if (!bins_ready(self))
+        return NULL;
+    if (weight <= 0.0)
+        return PyFloat_FromDouble(0.0);
+    double x = py_mod(phi * self->per_rad, (double)self->nbins);
+    if (x != x)                                         /* the Python's int(nan) */
+        return PyErr_Format(PyExc_ValueError, "cannot convert float NaN to integer");
+    return PyFloat_FromDouble(weight * table_at(self, x));
+}
+
+static void bins_add(BinsObject *s, long i, double f, double e)
+{
+    s->acc[i] += (1.0 - f) * e;
+    s->wsum[i] += 1.0 - f;
+    s->acc[i + 1] += f * e;
+    s->wsum[i + 1] += f;
+}
+
+static PyObject *Bins_add(BinsObject *self, PyObject *args)
+{
+    long i;
+    double f, e;
+    if (!PyArg_ParseTuple(args, "ldd", &i, &f, &e))
+        return NULL;
+    if (!bins_ready(self))
+        return NULL;
+    if (i < 0 || i >= self->nbins)
+        return PyErr_Format(PyExc_IndexError, "bin %ld of %ld", i, self->nbins);
+    bins_add(self, i, f, e);
+    Py_RETURN_NONE;
+}
+
+static PyObject *Bins_observe_at(BinsObject *self, PyObject *const *args, Py_ssize_t n)
+{
+    if (n != 3) {
+        PyErr_SetString(PyExc_TypeError, "observe_at(phi_rad, r_m, y_m)");
+        return NULL;
+    }
+    if (self->frozen)
+        Py_RETURN_NONE;
+    if (!bins_ready(self))
+        return NULL;
+    double phi = PyFloat_AsDouble(args[0]);
+    if (phi == -1.0 && PyErr_Occurred())
+        return NULL;
+    double x_abs = phi * self->per_rad;
+    if (args[2] != Py_None) {
+        double r = PyFloat_AsDouble(args[1]);
+        if (r == -1.0 && PyErr_Occurred())
+            return NULL;
+        double y = PyFloat_AsDouble(args[2]);
+        if (y == -1.0 && PyErr_Occurred())
+            return NULL;
+        double e = r - y;
+        double d = x_abs - self->last_x;
+        /* the common case, inside the revolution being observed: NaN fails every test */
+        if (self->x0 <= x_abs && x_abs < self->x1 && -2.0 <= d && d <= 2.0
+            && e - e == 0.0) {
+            self->last_x = x_abs;
+            double x = x_abs - self->x0;
+            long i = (long)x;
+            bins_add(self, i, x - (double)i, e);
+            Py_RETURN_NONE;
+        }
+    }
+    PyObject *xo = PyFloat_FromDouble(x_abs);
+    if (!xo)
+        return NULL;
+    PyObject *res = PyObject_CallMethod((PyObject *)self, "_observe_edge", "OOO", xo, args[1],
+                                        args[2]);
+    Py_DECREF(xo);
+    return res;
+}
+
+static PyObject *Bins_restart(BinsObject *self, PyObject *rev)
+{
+    if (!bins_ready(self))
+        return NULL;
+    long n = self->nbins;
+    for (long i = 0; i <= n; i++)
+        self->acc[i] = self->wsum[i] = 0.0;
+    if (rev == Py_None) {
+        self->last_x = self->x0 = self->x1 = NAN;
+    }
+    else {
+        long long r = PyLong_AsLongLong(rev);
+        if (r == -1 && PyErr_Occurred())
+            return NULL;
+        self->x0 = (double)(r * n);
+        self->x1 = self->x0 + (double)n;
+    }
+    Py_INCREF(rev);
+    Py_XSETREF(self->rev, rev);
+    self->whole = 0;
+    Py_RETURN_NONE;
+}
+
+static PyObject *bins_list(const double *v, long n)
+{
+    PyObject *out = PyList_New(n);
+    if (!out)
+        return NULL;
+    for (long i = 0; i < n; i++) {
+        PyObject *x = PyFloat_FromDouble(v[i]);
+        if (!x) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i, x);
+    }
+    return out;
+}
+
+static PyObject *Bins_get_acc(BinsObject *self, void *unused)
+{
+    return bins_ready(self) ? bins_list(self->acc, self->nbins + 1) : NULL;
+}
+
+static PyObject *Bins_get_wsum(BinsObject *self, void *unused)
+{
+    return bins_ready(self) ? bins_list(self->wsum, self->nbins + 1) : NULL;
+}
+
+static PyObject *Bins_get_tab(BinsObject *self, void *unused)
+{
+    return bins_ready(self) ? bins_list(self->tab, self->nbins + 2) : NULL;
+}
+
+static int Bins_traverse(BinsObject *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->rev);
+    return 0;
+}
+
+static int Bins_clear(BinsObject *self)
+{
+    Py_CLEAR(self->rev);
+    return 0;
+}
+
+static void Bins_dealloc(BinsObject *self)
+{
+    /* a Python subclass's dealloc releases its own type after this */
+    PyTypeObject *tp = Py_TYPE(self);
+    PyObject_GC_UnTrack(self);
+    Bins_clear(self);
+    PyMem_Free(self->tab);
+    PyMem_Free(self->acc);
+    PyMem_Free(self->wsum);
+    tp->tp_free((PyObject *)self);
+}
+
+static PyObject *Bins_new(PyTypeObject *type, PyObject *args, PyObject *kw)
+{
+    BinsObject *self = (BinsObject *)type->tp_alloc(type, 0);
+    if (!self)
+        return NULL;
+    self->x0 = self->x1 = self->last_x = self->per_rad = NAN;
+    Py_INCREF(Py_None);
+    self->rev = Py_None;
+    return (PyObject *)self;
+}
+
+static PyMethodDef Bins_methods[] = {
+    {"_alloc_bins", (PyCFunction)Bins_alloc, METH_O, "_alloc_bins(N): the table's bins"},
+    {"refresh_table", (PyCFunction)Bins_refresh_table, METH_NOARGS,
+     "The lookup of `table` (AngleLearner.refresh_table)"},
+    {"corrections_ahead", (PyCFunction)(void (*)(void))Bins_corrections_ahead, METH_FASTCALL,
+     "corrections_ahead(phi_rad, step_rad, count, weight=1.0) (AngleLearner)"},
+    {"correction_at", (PyCFunction)Bins_correction_at, METH_VARARGS,
+     "correction_at(phi_rad, weight=1.0) (AngleLearner)"},
+    {"observe_at", (PyCFunction)(void (*)(void))Bins_observe_at, METH_FASTCALL,
+     "observe_at(phi_rad, r_m, y_m): the common case here, the rest in _observe_edge"},
+    {"_add", (PyCFunction)Bins_add, METH_VARARGS, "_add(i, f, e): e into bins i, i + 1"},
+    {"_restart", (PyCFunction)Bins_restart, METH_O, "_restart(rev or None)"},
+    {NULL}};
+
+static PyMemberDef Bins_members[] = {
+    {"frozen", T_BOOL, offsetof(BinsObject, frozen), 0, "no more learning (FAULT)"},
+    {"_whole", T_BOOL, offsetof(BinsObject, whole), 0, "the revolution began at its start"},
+    {"_per_rad", T_DOUBLE, offsetof(BinsObject, per_rad), 0, "bins per radian"},
+    {"_x0", T_DOUBLE, offsetof(BinsObject, x0), 0, "the revolution's first bin position"},
+    {"_x1", T_DOUBLE, offsetof(BinsObject, x1), 0, "... and its end"},
+    {"_last_x", T_DOUBLE, offsetof(BinsObject, last_x), 0, "the last sample's bin position"},
+    {"_rev", T_OBJECT, offsetof(BinsObject, rev), READONLY, "the revolution observed"},
+    {NULL}};
+
+static PyGetSetDef Bins_getset[] = {
+    {"_acc", (getter)Bins_get_acc, NULL, "Σ w e per bin (a copy)", NULL},
+    {"_wsum", (getter)Bins_get_wsum, NULL, "Σ w per bin (a copy)", NULL},
+    {"_tab", (getter)Bins_get_tab, NULL, "the lookup (a copy)", NULL},
+    {NULL}};
+
+static PyTypeObject BinsType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "rtctl.runtime._anglecore.Bins",
+    .tp_doc = "The per-revolution learner's bins (rtctl.runtime.learner.BinsCore).",
+    .tp_basicsize = sizeof(BinsObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE | Py_TPFLAGS_HAVE_GC,
+    .tp_new = Bins_new,
+    .tp_dealloc = (destructor)Bins_dealloc,
+    .tp_traverse = (traverseproc)Bins_traverse,
+    .tp_clear = (inquiry)Bins_clear,
+    .tp_methods = Bins_methods,
+    .tp_members = Bins_members,
+    .tp_getset = Bins_getset,
+};
+
+/* ------------------------------------------------------------------ module */
+
+static struct PyModuleDef anglecore_module = {
+    PyModuleDef_HEAD_INIT, "_anglecore",
+    "The angle-synchronous cycle's arithmetic, compiled (twins of Python references).", -1,
+    NULL};
+
+PyMODINIT_FUNC PyInit__anglecore(void)
+{
+    if (PyType_Ready(&TrackerType) < 0 || PyType_Ready(&PlayerType) < 0
+        || PyType_Ready(&BinsType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&anglecore_module);
+    if (!m)
+        return NULL;
+    Py_INCREF(&TrackerType);
+    Py_INCREF(&PlayerType);
+    Py_INCREF(&BinsType);
+    if (PyModule_AddObject(m, "Tracker", (PyObject *)&TrackerType) < 0
+        || PyModule_AddObject(m, "Player", (PyObject *)&PlayerType) < 0
+        || PyModule_AddObject(m, "Bins", (PyObject *)&BinsType) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

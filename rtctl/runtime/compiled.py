@@ -1,0 +1,25 @@
+"""The compiled angle core (`rtctl/runtime/_anglecore.c`), when this install has it.
+
+The angle-synchronous cycle's tracker, row lookup and per-revolution learner each have a
+Python reference (the specification, and the fallback) and a compiled twin that gives the same
+floats bit for bit (tests/runtime/test_compiled_core.py). `pip install` builds the twin when a C
+compiler is there (setup.py: optional); without one the loop runs the Python and `rtctl sim`
+says so. On these machines the Python's angle path costs ~10–20 µs a cycle, the compiled one a
+few (BENCHMARKS.md, "The compiled angle core").
+"""
+
+from __future__ import annotations
+
+try:
+    from rtctl.runtime import _anglecore as core
+    UNAVAILABLE = ""
+except ImportError as exc:          # not built (no C compiler at install), or a stale build
+    core = None
+    UNAVAILABLE = (f"the compiled angle core is not built ({exc}): the angle path runs in "
+                   f"Python (~10–20 µs a cycle more); install a C compiler and reinstall "
+                   f"(`pip install -e .`) to build it")
+
+
+def use_compiled(requested: bool) -> bool:
+    """True if the compiled core is requested and built."""
+    return bool(requested) and core is not None
