@@ -501,6 +501,100 @@ static PyObject *Player_at_cycle(PlayerObject *self, PyObject *arg)
     return row;
 }
 
+/* Column 0 of the HOT coefficients (u_next) in OrbitTable.column_at's and RampTable.column_at's
+ * form (Horner in d; not hot_eval's: the Python's two forms round differently) */
+static inline double column_eval(const double *r, double f, double d)
+{
+    return (1.0 - f) * (r[0] + d * (r[1] + d * r[2])) + f * (r[3] + d * (r[4] + d * r[5]));
+}
+
+static double orbit_column(const PlayerObject *s, double theta, double d, double z)
+{
+    double x = py_mod(theta, TWO_PI) * s->per_rad;
+    long i = (long)x;
+    double f = x - (double)i;
+    long stride = (s->n_theta + 1) * NCOEF;
+    if (s->n_sec == 1)
+        return column_eval(s->orbit + i * NCOEF, f, d);
+    int k;
+    double b;
+    blend(s, z, &k, &b);
+    double lo = column_eval(s->orbit + k * stride + i * NCOEF, f, d);
+    double hi = column_eval(s->orbit + (k + 1) * stride + i * NCOEF, f, d);
+    return (1.0 - b) * lo + b * hi;
+}
+
+static double ramp_column(const Ramp *rp, double phi, double d)
+{
+    double x = phi / rp->step;
+    long i, last = rp->n - 1;
+    double f;
+    if (x <= 0.0) {
+        i = 0;
+        f = 0.0;
+    }
+    else if (x >= (double)last) {
+        i = last;
+        f = 0.0;
+    }
+    else {
+        i = (long)x;
+        f = x - (double)i;
+    }
+    return column_eval(rp->rows + i * NCOEF, f, d);
+}
+
+/* AnglePlayback.u_ahead_many and _u_next_at: u*_{j+i} for i = 2 … n + 1 */
+static PyObject *Player_u_ahead_many(PlayerObject *self, PyObject *arg)
+{
+    Py_ssize_t n = PyLong_AsSsize_t(arg);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    if (n <= 0)
+        return PyList_New(0);
+    if (!self->tracker)
+        return PyErr_Format(PyExc_RuntimeError, "u_ahead_many before _setup");
+    if (!PyTuple_Check(self->row) || PyTuple_GET_SIZE(self->row) < NHOT)
+        return PyErr_Format(PyExc_IndexError, "u_ahead_many before the cycle's row");
+    PyObject *out = PyList_New(n);
+    if (!out)
+        return NULL;
+    PyObject *first = PyTuple_GET_ITEM(self->row, 1);          /* u_next2 */
+    Py_INCREF(first);
+    PyList_SET_ITEM(out, 0, first);
+    if (n == 1)
+        return out;
+    double step = self->tracker->omega * self->dt_s, phi = self->phi, d = self->sigma - 1.0;
+    double p_first = phi + 2.0 * step, p_last = phi + (double)n * step;
+    double lo = p_last < p_first ? p_last : p_first;           /* Python's min and max */
+    double hi = p_last > p_first ? p_last : p_first;
+    int nan_all = !(-INFINITY < lo && hi < INFINITY);
+    double out_at = self->phi_out, sw = self->phi_switch, feed = self->feed / TWO_PI;
+    int where = nan_all ? -1 : (lo >= sw && hi < out_at) ? ORBIT : (lo >= out_at) ? RAMP_OUT
+                                                                   : (hi < sw) ? RAMP_IN : DONE;
+    for (Py_ssize_t i = 2; i <= n; i++) {
+        double p = phi + (double)i * step, v;
+        int at = where;
+        if (at == DONE)                                         /* across a boundary */
+            at = p < sw ? RAMP_IN : (p >= out_at ? RAMP_OUT : ORBIT);
+        if (at == -1)
+            v = NAN;
+        else if (at == ORBIT)
+            v = orbit_column(self, p, d, feed * p);
+        else if (at == RAMP_OUT)
+            v = ramp_column(&self->rout, p - out_at, d);
+        else
+            v = ramp_column(&self->rin, p, d);
+        PyObject *x = PyFloat_FromDouble(v);
+        if (!x) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i - 1, x);
+    }
+    return out;
+}
+
 /* PlayerCore.learning_weight (Python's max(0.0, x) and min(1.0, x): NaN gives the bound) */
 static PyObject *Player_learning_weight(PlayerObject *self, PyObject *unused)
 {
@@ -602,6 +696,8 @@ static PyMethodDef Player_methods[] = {
      "ramp_out_rad): the tables (`_hot_rows` entries) and constants"},
     {"at_cycle", (PyCFunction)Player_at_cycle, METH_O,
      "The `HOT` row of the cycle at t_ns, or None outside the band (AnglePlayback.at_cycle)"},
+    {"u_ahead_many", (PyCFunction)Player_u_ahead_many, METH_O,
+     "u*_{j+i} for i = 2 … n + 1, the look-ahead (AnglePlayback.u_ahead_many)"},
     {"learning_weight", (PyCFunction)Player_learning_weight, METH_NOARGS,
      "The learned table's weight this cycle (PlayerCore.learning_weight)"},
     {"_orbit_hot", (PyCFunction)Player_orbit_hot, METH_VARARGS, "OrbitTable.hot_at"},

@@ -38,8 +38,9 @@ RAMP_IN, ORBIT, RAMP_OUT, DONE = 0, 1, 2, 3
 
 
 class PlayerCore:
-    """The row of each RUNNING cycle in Python: the reference of `_anglecore.Player`, its
-    compiled twin (the same floats; `rtctl.runtime.compiled`)."""
+    """A cycle's calls in Python (its row, the learning weight, the look-ahead): the
+    reference of `_anglecore.Player`, its compiled twin (the same floats;
+    `rtctl.runtime.compiled`)."""
 
     def _bind(self, pb: Playback) -> None:
         """Nothing to copy: the Python reads `pb`'s tables (`OrbitTable.hot_at`)."""
@@ -88,6 +89,45 @@ class PlayerCore:
         if self.phase == RAMP_IN:
             return min(1.0, max(0.0, 1.0 + (self.phi - self.pb.phi_switch_rad) / TWO_PI))
         return 0.0
+
+    def u_ahead_many(self, n: int) -> list[float]:
+        """u*_{j+i} for i = 2 … n + 1, the look-ahead: u*_{j+2} is this row's own u_next2;
+        from i = 3 on, u_next of the row i − 1 cycles on, at the angles φ̂ + (i − 1) ω̂ Δt of
+        this cycle's estimate (what `at_cycle` at those instants gives, by columns: a row
+        lookup per point was ~70 µs of a 2 kHz cycle here). Moves no state: a look-ahead never
+        decides where the ramp-out begins (the cycle at its time does)."""
+        if n <= 0:
+            return []
+        out = [self.row[_HOT_U_NEXT2]]
+        if n > 1:
+            step = self.tracker.omega * self.dt_s
+            phi = self.phi
+            out += self._u_next_at([phi + i * step for i in range(2, n + 1)], self.sigma)
+        return out
+
+    def _u_next_at(self, phis: list[float], sigma: float) -> list[float]:
+        """The rows' u_next at the part's angles φ_i (each from its region's table)."""
+        pb = self.pb
+        lo, hi = min(phis[0], phis[-1]), max(phis[0], phis[-1])    # φ_i monotonic
+        if not (-math.inf < lo and hi < math.inf):                # an unknown angle: NaN
+            return [math.nan] * len(phis)
+        out_at, switch = self.phi_out, pb.phi_switch_rad
+        feed = pb.feed_m_per_rev / TWO_PI
+        if lo >= switch and hi < out_at:                          # the orbit: nearly always
+            return pb.orbit.column_at(phis, sigma, [feed * p for p in phis], _U_NEXT)
+        if lo >= out_at:
+            return pb.ramp_out.column_at([p - out_at for p in phis], sigma, _U_NEXT)
+        if hi < switch:
+            return pb.ramp_in.column_at(phis, sigma, _U_NEXT)
+        res = []                                                  # across a boundary
+        for p in phis:
+            if p < switch:
+                res += pb.ramp_in.column_at([p], sigma, _U_NEXT)
+            elif p >= out_at:
+                res += pb.ramp_out.column_at([p - out_at], sigma, _U_NEXT)
+            else:
+                res += pb.orbit.column_at([p], sigma, [feed * p], _U_NEXT)
+        return res
 
 
 class AnglePlayback:
@@ -159,45 +199,6 @@ class AnglePlayback:
         step, phi = self.tracker.omega * self.dt_s, self.phi
         return [phi + i * step for i in range(2, n + 2)]
 
-    def u_ahead_many(self, n: int) -> list[float]:
-        """u*_{j+i} for i = 2 … n + 1, the look-ahead: u*_{j+2} is this row's own u_next2;
-        from i = 3 on, u_next of the row i − 1 cycles on, at the angles φ̂ + (i − 1) ω̂ Δt of
-        this cycle's estimate (what `at_cycle` at those instants gives, by columns: a row
-        lookup per point was ~70 µs of a 2 kHz cycle here). Moves no state: a look-ahead never
-        decides where the ramp-out begins (the cycle at its time does)."""
-        if n <= 0:
-            return []
-        out = [self.row[_HOT_U_NEXT2]]
-        if n > 1:
-            step = self.tracker.omega * self.dt_s
-            phi = self.phi
-            out += self._u_next_at([phi + i * step for i in range(2, n + 1)], self.sigma)
-        return out
-
-    def _u_next_at(self, phis: list[float], sigma: float) -> list[float]:
-        """The rows' u_next at the part's angles φ_i (each from its region's table)."""
-        pb = self.pb
-        lo, hi = min(phis[0], phis[-1]), max(phis[0], phis[-1])    # φ_i monotonic
-        if not (-math.inf < lo and hi < math.inf):                # an unknown angle: NaN
-            return [math.nan] * len(phis)
-        out_at, switch = self.phi_out, pb.phi_switch_rad
-        feed = pb.feed_m_per_rev / TWO_PI
-        if lo >= switch and hi < out_at:                          # the orbit: nearly always
-            return pb.orbit.column_at(phis, sigma, [feed * p for p in phis], _U_NEXT)
-        if lo >= out_at:
-            return pb.ramp_out.column_at([p - out_at for p in phis], sigma, _U_NEXT)
-        if hi < switch:
-            return pb.ramp_in.column_at(phis, sigma, _U_NEXT)
-        res = []                                                  # across a boundary
-        for p in phis:
-            if p < switch:
-                res += pb.ramp_in.column_at([p], sigma, _U_NEXT)
-            elif p >= out_at:
-                res += pb.ramp_out.column_at([p - out_at], sigma, _U_NEXT)
-            else:
-                res += pb.orbit.column_at([p], sigma, [feed * p], _U_NEXT)
-        return res
-
 
 class AnglePlaybackPy(AnglePlayback, PlayerCore):
     """`AnglePlayback` on the Python core (the reference; the fallback without a compiler)."""
@@ -206,7 +207,7 @@ class AnglePlaybackPy(AnglePlayback, PlayerCore):
 if core is not None:
     class AnglePlaybackC(AnglePlayback, core.Player):
         """`AnglePlayback` on the compiled core (`rtctl.runtime.compiled`): the tracker and
-        `at_cycle` in C, the rest as `AnglePlaybackPy`."""
+        a cycle's calls in C, the rest as `AnglePlaybackPy`."""
 
         _tracker_type = core.Tracker
 

@@ -147,11 +147,15 @@ def test_a_cycle_s_row_is_its_python_twin(cfg, sched, speed_ratio):
             continue
         assert (c.phase, c.row) == (py.phase, py.row) or _same(c.row, py.row)
         assert _same([c.phi, c.sigma, c.step_rad], [py.phi, py.sigma, py.step_rad])
-        assert _same(c.u_ahead_many(6), py.u_ahead_many(6))
+        for n in (1, 2, 24):
+            assert _same(c.u_ahead_many(n), py.u_ahead_many(n)), (k, n)
         assert c.learning_weight() == py.learning_weight()
         phases.add(c.phase)
     if abs(speed_ratio - 1.0) <= sched.meta["orbit"]["rpm_band"]:
         assert phases == {0, 1, 2, 3}                # every phase was played
+        c.phi = py.phi = math.nan                    # an unknown angle: NaN, not a crash
+        assert _same(c.u_ahead_many(5), py.u_ahead_many(5)) and c.u_ahead_many(0) == []
+        assert all(math.isnan(v) for v in c.u_ahead_many(5)[1:])
     else:
         assert not phases                            # outside the band: never a row
 
