@@ -21,7 +21,7 @@ extras="dev,sweep-dask"
 if ! python -c "import rtctl, filterpy, can, cantools, mcap, mcap_protobuf, lz4, rerun, control, \
 pytest, pytest_rerunfailures, xdist, can_remote, hypothesis, dask.distributed" 2>/dev/null \
    || [ pyproject.toml -nt "$venv/.installed" ] \
-   || [ rtctl/runtime/_anglecore.c -nt "$venv/.installed" ]; then
+   || [ -n "$(find rtctl/runtime/anglecore -newer "$venv/.installed" 2>/dev/null)" ]; then
     echo "installing rtctl and its dependencies ($extras) into $venv" >&2
     python -m pip install -q --upgrade pip
     python -m pip install -q -e ".[$extras]"

@@ -1,4 +1,4 @@
-"""The compiled angle core (`rtctl/runtime/_anglecore.c`), when this install has it.
+"""The compiled angle core (C, `rtctl/runtime/anglecore/`), when this install has it.
 
 The angle-synchronous cycle's tracker, row lookup and per-revolution learner each have a
 Python reference (the specification, and the fallback) and a compiled twin that gives the same

@@ -1,4 +1,4 @@
-"""The compiled angle core (`rtctl/runtime/_anglecore.c`) against its Python references, bit
+"""The compiled angle core (`rtctl/runtime/anglecore/`) against its Python references, bit
 for bit: the spindle tracker, the rows of the orbit and the ramps, a cycle's row, the
 per-revolution learner's bins, and whole lockstep sessions. Equality is exact (`==`, NaN where
 NaN): the C keeps the Python's order of operations and is built without fused multiply-adds,
