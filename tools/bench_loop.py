@@ -74,15 +74,16 @@ class SyntheticBus(can.BusABC):
     move is not a new sample to the loop."""
 
     @classmethod
-    def for_config(cls, cfg, sched, cycles: int, y_star=None) -> SyntheticBus:
+    def for_config(cls, cfg, sched, cycles: int, y_star=None,
+                   encoder: bool = False) -> SyntheticBus:
         """The bus for `cfg` (IDs, classic/FD, rate, status rate) and its schedule's y* (an
-        orbit schedule has none: pass the time schedule's). Under angle sync the samples carry
-        the encoder of a spindle at reference.rpm (FD: in TipPosition_FD; classic: a
-        SpindleAngle frame after each TipPosition)."""
+        orbit schedule has none: pass the time schedule's). Under angle sync, or with
+        `encoder`, the samples carry the encoder of a spindle at reference.rpm (FD: in
+        TipPosition_FD; classic: a SpindleAngle frame after each TipPosition)."""
         protocol = load_protocol(ids_from_can_config(cfg.can), fd=cfg.can.fd)
         ref = cfg.reference
         spindle = ((ref.encoder_counts, ref.rpm, SPINDLE_REVOLUTION_MODULUS[bool(cfg.can.fd)])
-                   if ref.by_angle else None)
+                   if ref.by_angle or encoder else None)
         return cls(protocol, sched.y_star_m if y_star is None else y_star, cfg.can.fd,
                    int(round(1e9 / cfg.loop.rate_hz)), cycles,
                    max(1, round(cfg.loop.rate_hz / cfg.plant_sim.status_rate_hz)), spindle)
@@ -326,13 +327,14 @@ def summarize(blocks: list[dict], bare: list[dict]) -> dict:
 
 
 def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None,
-                     compiled: bool = True) -> dict:
+                     compiled: bool = True, encoder: bool = False) -> dict:
     """The same loop and synthetic bus stepped back to back under a simulated clock: compute
     per cycle with warm caches (no sleep between cycles), the floor a spinning loop sees.
-    `compiled`: the angle path on the compiled core (when built) or its Python twin."""
+    `compiled`: the angle path on the compiled core (when built) or its Python twin;
+    `encoder`: the bus carries the spindle's encoder also under time sync."""
     period = int(round(1e9 / cfg.loop.rate_hz))
     sink = CollectSink(NullSink(), cycles)
-    bus = SyntheticBus.for_config(cfg, sched, cycles + 10, y_star)
+    bus = SyntheticBus.for_config(cfg, sched, cycles + 10, y_star, encoder)
     loop = ControlLoop(cfg, sched, BusIO(bus, cfg.can), SimClock(), sink, autostart=True,
                        controller="nonlinear-lqg-learning" if learning else "nonlinear-lqg",
                        learning=learning, compiled_core=compiled)
@@ -349,21 +351,29 @@ def lockstep_compute(cfg, sched, cycles: int, y_star=None, learning=None,
 
 
 #: The warm-cycle variants of the angle path's table: (name, reference.sync, learning, the
-#: angle path on the compiled core: `rtctl.runtime.compiled`; "python" its Python twin).
-ANGLE_VARIANTS = (("time", "time", False, True), ("time_learning", "time", True, True),
+#: angle path on the compiled core: `rtctl.runtime.compiled`; "python" its Python twin). The
+#: "encoder" variant is the time path receiving the encoder as the angle path does (classic:
+#: the SpindleAngle frame, read and checked, then unused; FD: the same frames as "time").
+ANGLE_VARIANTS = (("time", "time", False, True), ("time_encoder", "time", False, True),
+                  ("time_learning", "time", True, True),
                   ("angle", "angle", False, True), ("angle_learning", "angle", True, True),
                   ("angle_python", "angle", False, False),
                   ("angle_learning_python", "angle", True, False))
 #: What each angle variant's added cost is measured against (the same run's rounds): the
-#: time path without learning, and for the per-revolution learner also the per-lobe one.
-ANGLE_BASELINES = {"time_learning": ("time",), "angle": ("time",),
-                   "angle_learning": ("time", "time_learning"), "angle_python": ("time",),
-                   "angle_learning_python": ("time", "time_learning")}
+#: time path without learning, the time path with the same bus traffic (what the lookup and
+#: the learner add beyond the encoder's frame), and for the per-revolution learner also the
+#: per-lobe one.
+ANGLE_BASELINES = {"time_encoder": ("time",), "time_learning": ("time",),
+                   "angle": ("time", "time_encoder"),
+                   "angle_learning": ("time", "time_encoder", "time_learning"),
+                   "angle_python": ("time", "time_encoder"),
+                   "angle_learning_python": ("time", "time_encoder", "time_learning")}
 
 
 def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
-    """Warm cycles (`lockstep_compute`) by time, by time with the per-lobe learner, by angle
-    and by angle with the per-revolution learner, interleaved over `rounds`: per round the
+    """Warm cycles (`lockstep_compute`) by time (also with the encoder's frames on the bus),
+    by time with the per-lobe learner, by angle and by angle with the per-revolution learner
+    (on the compiled core and on its Python twin), interleaved over `rounds`: per round the
     compute p50 and mean, and what each adds to its baselines' warm cycle (`ANGLE_BASELINES`;
     the median over rounds of the same round's difference). Learning by time needs a lobe
     period of whole cycles: at 2 and 5 kHz and the default 3000 rpm × 2 lobes it has one."""
@@ -387,7 +397,8 @@ def angle_path(sets: list[str], time_sched, cycles: int, rounds: int) -> dict:
             cfg, sched, learn, comp = runs[name]    # a fresh learner every round
             learning = (learner_for(cfg, sched, "nonlinear-lqg-learning", compiled=comp)
                         if learn else None)
-            w = lockstep_compute(cfg, sched, cycles, time_sched.y_star_m, learning, comp)
+            w = lockstep_compute(cfg, sched, cycles, time_sched.y_star_m, learning, comp,
+                                 encoder=name == "time_encoder")
             out[name]["p50_us"].append(w["compute_p50_us"])
             out[name]["mean_us"].append(w["compute_mean_us"])
             out[name]["running_fraction"].append(w["running_fraction"])
