@@ -234,3 +234,18 @@ def test_a_session_is_the_same_on_either_core(tmp_path, monkeypatch, sets):
     for name in ta.dtype.names:
         assert np.array_equal(ta[name], tb[name], equal_nan=True), name
     assert np.array_equal(la.table, lb.table) and la.updates == lb.updates > 0
+
+
+def test_a_core_used_before_it_is_set_up_raises_instead_of_crashing():
+    """The types are only half-built until `_setup` / `_alloc_bins`: every per-cycle call
+    says so (RuntimeError), none reads unset memory."""
+    p, b = core.Player(), core.Bins()
+    for call in (lambda: p.at_cycle(0), lambda: p.u_ahead_many(3), lambda: p._orbit_hot(0.0, 1.0),
+                 lambda: p._ramp_hot(True, 0.0, 1.0), lambda: b.corrections_ahead(0.0, 0.1, 3),
+                 lambda: b.observe_at(0.0, 0.0, 0.0), lambda: b.refresh_table()):
+        with pytest.raises(RuntimeError):
+            call()
+    del p.row
+    assert p.u_ahead_many(0) == []
+    with pytest.raises(ValueError):
+        core.Tracker(0, 16)

@@ -369,7 +369,7 @@ static PyObject *Player_u_ahead_many(PlayerObject *self, PyObject *arg)
         return PyList_New(0);
     if (!self->tracker)
         return PyErr_Format(PyExc_RuntimeError, "u_ahead_many before _setup");
-    if (!PyTuple_Check(self->row) || PyTuple_GET_SIZE(self->row) < NHOT)
+    if (!self->row || !PyTuple_Check(self->row) || PyTuple_GET_SIZE(self->row) < NHOT)
         return PyErr_Format(PyExc_IndexError, "u_ahead_many before the cycle's row");
     PyObject *out = PyList_New(n);
     if (!out)
