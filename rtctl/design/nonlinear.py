@@ -184,6 +184,8 @@ class NonlinearTracker:
         resp = self.model.respond(u)
         J = self.cost(u, resp, r)
         lu, g_lu, n_fact, residual, last_ratio = None, None, 0, np.inf, 1.0
+        moved = np.inf              # how much u changed in the last accepted step
+        stalled = False
         for it in range(1, max_iterations + 1):
             if lu is None or last_ratio > 0.25:
                 g_lu, lu = resp.gain_N_per_A_per_m.copy(), None
@@ -197,18 +199,28 @@ class NonlinearTracker:
             if u_new is None:            # no decrease: refactor once, else stalled
                 if last_ratio > 0.25 and it > 1 and n_fact > 1:
                     residual = float(np.max(np.abs(step)) / max(np.max(np.abs(u)), 1.0))
+                    stalled = True
                     break
                 lu, last_ratio = None, 1.0
                 continue
             new_res = float(np.max(np.abs(u_new - u)) / max(np.max(np.abs(u_new)), 1.0))
             last_ratio = 1.0 if tau < 1.0 or not np.isfinite(residual) else new_res / residual
             u, resp, J, residual = u_new, resp_new, J_new, new_res
+            moved = new_res
             if progress is not None:
                 progress(it, residual, J)
             if residual <= tolerance:
                 break
         converged = residual <= tolerance or self._stalled_ok(residual)
         report = SolveReport(it, residual, n_fact, J, time.perf_counter() - t0, converged)
+        if not converged and stalled and np.isfinite(moved):
+            raise DesignError(
+                f"nonlinear solve stalled: no step lowers the cost after {it} iterations "
+                f"({n_fact} factorizations), the field last moving by {moved:.3g} of its "
+                f"peak, more than design.tolerance = {tolerance:.3g} (the hysteresis "
+                f"quadrature's staircase: more iterations do not help); design.tolerance = "
+                f"{_round_up(moved)} accepts this solve's last step, or check that the "
+                f"reference is reachable within the actuator's stroke")
         if not converged:
             raise DesignError(
                 f"nonlinear solve did not converge: residual {residual:.3g} > tolerance "
@@ -232,6 +244,12 @@ class NonlinearTracker:
                 return u_try, resp, J_try, tau
             tau *= shrink
         return None, None, J, 0.0
+
+
+def _round_up(x: float) -> str:
+    """x rounded up to two significant digits, as the configuration would take it."""
+    e = math.floor(math.log10(x)) - 1
+    return f"{math.ceil(x / 10.0 ** e - 1e-9) * 10.0 ** e:.2g}"
 
 
 def _dominant_hz(r: np.ndarray, dt_s: float) -> float:

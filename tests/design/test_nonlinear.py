@@ -57,6 +57,31 @@ def test_non_convergence_is_a_clear_error(problem):
         tracker.solve(r, tolerance=1e-14, max_iterations=2)
 
 
+def test_a_stall_says_so_and_names_the_tolerance_that_accepts_it(problem, monkeypatch):
+    """A solve where no step lowers the cost any more (forced here: every backtracking after
+    the third accepted step fails, as at a staircase of hysteron flips) is not an iteration
+    limit: the error says it stalled and which design.tolerance accepts its last step, and
+    with that tolerance the same solve converges."""
+    import re
+
+    model, tracker, r = problem
+    real = tracker._backtrack
+    calls = {"n": 0}
+
+    def stalls_after_three(*args, **kw):
+        calls["n"] += 1
+        return real(*args, **kw) if calls["n"] <= 3 else (None, None, args[2], 0.0)
+
+    monkeypatch.setattr(tracker, "_backtrack", stalls_after_three)
+    with pytest.raises(DesignError, match="stalled.*more iterations do not help") as err:
+        tracker.solve(r, tolerance=1e-14, max_iterations=50)
+    suggested = float(re.search(r"design\.tolerance = ([0-9.e+-]+) accepts", str(err.value))[1])
+    assert 1e-14 < suggested < 1.0
+    calls["n"] = 0
+    sol = tracker.solve(r, tolerance=suggested, max_iterations=50)
+    assert sol.report.converged and sol.report.iterations <= 3
+
+
 def test_linear_design_on_the_nonlinear_model_is_far_off():
     lin = design_schedule(CFG, "linear")
     nl = design_schedule(CFG, "nonlinear")
