@@ -242,25 +242,32 @@ static int orbit_hot(const PlayerObject *s, double theta, double sigma, double z
 }
 
 /* RampTable.hot_at into out; 0 for a NaN row */
+/* RampTable._place: row i and fraction f of x = φ / step, held at the table's ends */
+static void ramp_place(const Ramp *rp, double x, long *i_out, double *f_out)
+{
+    long last = rp->n - 1;
+    if (x <= 0.0) {
+        *i_out = 0;
+        *f_out = 0.0;
+    }
+    else if (x >= (double)last) {
+        *i_out = last;
+        *f_out = 0.0;
+    }
+    else {
+        *i_out = (long)x;
+        *f_out = x - (double)*i_out;
+    }
+}
+
 static int ramp_hot(const Ramp *rp, double phi, double sigma, double *out)
 {
     double x = phi / rp->step;
     if (!(-INFINITY < x && x < INFINITY))
         return 0;
-    long i, last = rp->n - 1;
+    long i;
     double f;
-    if (x <= 0.0) {
-        i = 0;
-        f = 0.0;
-    }
-    else if (x >= (double)last) {
-        i = last;
-        f = 0.0;
-    }
-    else {
-        i = (long)x;
-        f = x - (double)i;
-    }
+    ramp_place(rp, x, &i, &f);
     double g = 1.0 - f;
     double d = sigma - 1.0;
     double gd = g * d;
@@ -341,21 +348,9 @@ static double orbit_column(const PlayerObject *s, double theta, double d, double
 
 static double ramp_column(const Ramp *rp, double phi, double d)
 {
-    double x = phi / rp->step;
-    long i, last = rp->n - 1;
+    long i;
     double f;
-    if (x <= 0.0) {
-        i = 0;
-        f = 0.0;
-    }
-    else if (x >= (double)last) {
-        i = last;
-        f = 0.0;
-    }
-    else {
-        i = (long)x;
-        f = x - (double)i;
-    }
+    ramp_place(rp, phi / rp->step, &i, &f);
     return column_eval(rp->rows + i * NCOEF, f, d);
 }
 
