@@ -3,9 +3,9 @@
 The angle-synchronous cycle's tracker, row lookup and per-revolution learner each have a
 Python reference (the specification, and the fallback) and a compiled twin that gives the same
 floats bit for bit (tests/runtime/test_compiled_core.py). `pip install` builds the twin when a C
-compiler is there (setup.py: optional); without one the loop runs the Python and `rtctl sim`
-says so. On these machines the Python's angle path costs ~10–20 µs a cycle, the compiled one a
-few (BENCHMARKS.md, "The compiled angle core").
+compiler is there (pyproject.toml: an optional extension); without one the loop runs the
+Python, and `rtctl sim` and `rtctl run` say so. On these machines the Python's angle path adds
+~6–18 µs to a warm cycle, the compiled one 0–3 µs (BENCHMARKS.md, "The compiled angle core").
 """
 
 from __future__ import annotations
