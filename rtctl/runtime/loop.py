@@ -230,7 +230,10 @@ class ControlLoop:
         self.block_on_full = block_on_full
         self.autostart = autostart
         self._angle_wait = 0                        # ARMED cycles autostart waited for an angle
-        self._angle_wait_max = int(cfg.safety.sensor_timeout_cycles)
+        #: the angle is a sensor: autostart waits for it, and RUNNING plays on an extrapolated
+        #: one, for at most safety.sensor_timeout_cycles
+        self._angle_timeout = int(cfg.safety.sensor_timeout_cycles)
+        self.since_angle = 1 << 30                  # cycles since the last fresh angle
         self.limits = CurrentLimits(cfg.actuator.current_limit_A,
                                     cfg.actuator.slew_limit_A_per_s, self.period_ns * 1e-9)
         self.turns = cfg.actuator.turns_per_m
@@ -336,11 +339,15 @@ class ControlLoop:
         inp = self._read(k, t_ns, t_grid)
         fresh = inp.position_fresh
         angle = self.angle
-        if angle is not None and inp.angle_fresh:
-            t_inst = self._age_t_ns - int(self._angle_age_ns())     # on the loop clock
-            s = self._stamp_ns          # the sensor's timeline (NaN in sync mode: the loop's)
-            s = t_inst if s != s else int(s)
-            angle.tracker.sample(inp.encoder_count, inp.spindle_revolution, s, t_inst - s)
+        if angle is not None:
+            if inp.angle_fresh:
+                t_inst = self._age_t_ns - int(self._angle_age_ns())     # on the loop clock
+                s = self._stamp_ns      # the sensor's timeline (NaN in sync mode: the loop's)
+                s = t_inst if s != s else int(s)
+                angle.tracker.sample(inp.encoder_count, inp.spindle_revolution, s, t_inst - s)
+                self.since_angle = 0
+            else:
+                self.since_angle += 1
         stale = fresh and self._age_ns > self.stale_age_ns     # NaN (unknown) is not stale
         usable = fresh and not stale            # the sensor watchdog counts usable samples
         self.since_sensor = 0 if usable else self.since_sensor + 1
@@ -353,7 +360,7 @@ class ControlLoop:
         if self.autostart and sup.state == _ARMED and angle is not None and not angle.known:
             self._angle_wait += 1
         if self.autostart and sup.state == _ARMED and (
-                angle is None or angle.known or self._angle_wait > self._angle_wait_max):
+                angle is None or angle.known or self._angle_wait > self._angle_timeout):
             sup.request(Request.START)
             self.autostart = False
         for tr in sup.requests(x):       # a start takes effect in this cycle
@@ -362,7 +369,12 @@ class ControlLoop:
         j = min(k - self.k_start, ctrl.steps) if running else -1   # skipped past the end: done
         spindle_ok = True
         if angle is not None and running:
-            row = angle.at_cycle(t_grid)        # None: no speed, or outside the band
+            # None: no speed, or outside the band; or no fresh angle for longer than the
+            # sensor's timeout while the positions come on (classic CAN's SpindleAngle frames
+            # stopped: an angle extrapolated on and on drifts off the part with the speed;
+            # with the positions gone too the sensor's own timeout is the fault)
+            lost = self.since_angle > self._angle_timeout >= self.since_sensor
+            row = None if lost else angle.at_cycle(t_grid)
             spindle_ok = row is not None
             if spindle_ok:
                 ctrl.row = row

@@ -38,10 +38,11 @@ Checks beyond the sensor and the timing
                  the innovation cannot tell it from a sensor error): the feedback or the
                  schedule would act at the wrong time, so the loop refuses instead of
                  degrading silently.
-- SPINDLE        angle-synchronous playback (an orbit schedule) without a spindle angle, or
-                 with the spindle's speed outside 1 ± reference.rpm_band of reference.rpm
-                 (`rtctl.runtime.angle_playback`; RUNNING only: a spindle that is not turning
-                 yet may be ARMED, and START with it refuses at once).
+- SPINDLE        angle-synchronous playback (an orbit schedule) without a spindle angle, with
+                 no fresh one for more than safety.sensor_timeout_cycles (the encoder's frames
+                 stopped), or with the spindle's speed outside 1 ± reference.rpm_band of
+                 reference.rpm (`rtctl.runtime.angle_playback`; RUNNING only: a spindle that is
+                 not turning yet may be ARMED, and START with it refuses at once).
 """
 
 from __future__ import annotations

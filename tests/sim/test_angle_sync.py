@@ -136,3 +136,45 @@ def test_autostart_waits_for_the_first_angles(tmp_path, monkeypatch, late_sample
     else:
         assert r["final_state"] == "FAULT"
         assert [f["kind"] for f in r["faults"]] == ["spindle"]
+
+
+@pytest.mark.parametrize("timeout", [4, 20])
+def test_the_encoder_falling_silent_while_the_positions_come_on_is_a_fault(tmp_path,
+                                                                          monkeypatch, timeout):
+    """Classic CAN: the SpindleAngle frames stop 0.1 s into the part while the TipPosition
+    frames come on, and the spindle then speeds up by 1 %. The loop plays on the extrapolated
+    angle for at most safety.sensor_timeout_cycles, then faults spindle (it played on it to
+    the end before, drifting off the part); with the frames coming, the same part is DONE."""
+    from rtctl.runtime.busio import BusIO
+
+    real = BusIO._use_angle
+    seen = {"n": 0, "stop": 10**9}
+
+    def stops(self, inp, raws):
+        seen["n"] += 1
+        if seen["n"] <= seen["stop"]:
+            real(self, inp, raws)
+
+    monkeypatch.setattr(BusIO, "_use_angle", stops)
+    sets = [ANGLE, "reference.duration_s=0.3", f"safety.sensor_timeout_cycles={timeout}",
+            "plant_sim.faults=['spindle_step@0.12:0.01']"]
+    cfg = load_config(sets=sets)
+    ok = simulate(cfg, "nonlinear-lqg", tmp_path / "ok")
+    assert ok["final_state"] == "DONE" and ok["truth_rms_error_m"] <= 0.3e-6
+    seen.update(n=0, stop=int(0.1 * cfg.loop.rate_hz))
+    r = simulate(cfg, "nonlinear-lqg", tmp_path / "stops")
+    assert r["final_state"] == "FAULT"
+    assert [f["kind"] for f in r["faults"]] == ["spindle"]
+    # the fault comes the timeout after the last angle: ~0.1 s + timeout periods
+    assert r["faults"][0]["t_s"] == pytest.approx(0.1 + timeout / cfg.loop.rate_hz,
+                                                  abs=3e-3)
+
+
+def test_a_sensor_that_falls_silent_is_the_sensor_s_fault_not_the_spindle_s(tmp_path):
+    """The angle rides with the positions: when both stop (sensor_stop), the fault is the
+    sensor's timeout alone, not the spindle's too."""
+    cfg = load_config(sets=[ANGLE, "reference.duration_s=0.3",
+                            "plant_sim.faults=['sensor_stop@0.1:0.1']"])
+    r = simulate(cfg, "nonlinear-lqg", tmp_path)
+    assert r["final_state"] == "FAULT"
+    assert [f["kind"] for f in r["faults"]] == ["sensor_timeout"]
