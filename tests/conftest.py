@@ -78,7 +78,8 @@ PURE_FILES = ("sim/test_lockstep_session.py", "sim/test_angle_sync.py",
               "runtime/test_angle_lookahead.py", "sim/test_angle_learning_start.py",
               "runtime/test_rt_budget.py", "sim/test_sim_exit_code.py",
               "tools/test_bench_realtime_sessions.py", "sim/test_intersample_prediction.py",
-              "sim/test_latency_hint.py", "runtime/test_compiled_core.py")
+              "sim/test_latency_hint.py", "runtime/test_compiled_core.py",
+              "runtime/test_compiled_fallback.py")
 
 
 def _mark_pure(items) -> None:

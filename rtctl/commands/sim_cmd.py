@@ -223,7 +223,7 @@ def print_report(r: dict) -> None:
     print(f"current      peak {r['peak_current_A']:.3f} A, limit violations "
           f"{r['limit_violations']}")
     c, lat = r["compute_us"], r["lateness_us"]
-    core = {"compiled": "; angle core compiled", "python": "; angle core Python (not built)"}
+    core = {"compiled": "; angle core compiled", "python": "; angle core Python"}
     print(f"timing       compute p50 {c['p50']:.1f} us p99 {c['p99']:.1f} us; lateness p50 "
           f"{lat['p50']:.1f} us; overruns {r['overruns']}; dropped records "
           f"{r['dropped_records']}{core.get(r.get('angle_core', ''), '')}")

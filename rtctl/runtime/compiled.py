@@ -10,14 +10,22 @@ Python, and `rtctl sim` and `rtctl run` say so. On these machines the Python's a
 
 from __future__ import annotations
 
+#: The C interface this Python is written against (ANGLECORE_INTERFACE in anglecore.h).
+INTERFACE = 1
+
 try:
     from rtctl.runtime import _anglecore as core
     UNAVAILABLE = ""
-except ImportError as exc:          # not built (no C compiler at install), or a stale build
+except ImportError as exc:          # not built (no C compiler at install), or another Python's
     core = None
     UNAVAILABLE = (f"the compiled angle core is not built ({exc}): the angle path runs in "
-                   f"Python (~10–20 µs a cycle more); install a C compiler and reinstall "
+                   f"Python (~6–18 µs a cycle more); install a C compiler and reinstall "
                    f"(`pip install -e .`) to build it")
+if core is not None and getattr(core, "INTERFACE", None) != INTERFACE:
+    UNAVAILABLE = (f"the compiled angle core is a stale build (interface "
+                   f"{getattr(core, 'INTERFACE', 'unknown')}, this code needs {INTERFACE}): the "
+                   f"angle path runs in Python; reinstall (`pip install -e .`) to rebuild it")
+    core = None
 
 
 def use_compiled(requested: bool) -> bool:

@@ -22,6 +22,11 @@
 #include <structmember.h>
 #include <math.h>
 
+/* The interface's version: rtctl.runtime.compiled refuses a build of another one (an
+ * editable install keeps its old build after a pull until it is reinstalled). Bump it with
+ * any change of a type's methods, their arguments or what they compute. */
+#define ANGLECORE_INTERFACE 1
+
 #define TWO_PI (2.0 * 3.141592653589793)
 #define WIN 16              /* rtctl.runtime.spindle.SPEED_WINDOW */
 #define NHOT 8              /* rtctl.design.playback.HOT */

@@ -19,7 +19,8 @@ PyMODINIT_FUNC PyInit__anglecore(void)
     Py_INCREF(&rtctl_BinsType);
     if (PyModule_AddObject(m, "Tracker", (PyObject *)&rtctl_TrackerType) < 0
         || PyModule_AddObject(m, "Player", (PyObject *)&rtctl_PlayerType) < 0
-        || PyModule_AddObject(m, "Bins", (PyObject *)&rtctl_BinsType) < 0) {
+        || PyModule_AddObject(m, "Bins", (PyObject *)&rtctl_BinsType) < 0
+        || PyModule_AddIntConstant(m, "INTERFACE", ANGLECORE_INTERFACE) < 0) {
         Py_DECREF(m);
         return NULL;
     }
