@@ -21,6 +21,10 @@ start ≤ t < start + duration. What each kind does on the bus (`plant_sim.node`
                       measured current (physics; `plant_sim.plant`).
 - amp_gain:           the amplifier follows at AMP_GAIN_FAULT_FACTOR times its setpoint
                       (a wrong gain), reporting ENABLED and its measured current (physics).
+- encoder_stop:       the spindle's angle stops while the positions come on: classic CAN sends
+                      no SpindleAngle frames; CAN FD's TipPosition_FD carries the encoder
+                      counts frozen at their value when the fault began (a broken encoder
+                      cable; the spindle itself turns on).
 - spindle_step:       'spindle_step@t_s:relative' (the second number is a value, not a
                       duration): the spindle's speed steps by `relative` × its nominal speed
                       at t_s and stays (a cutting-load event; `plant_sim.spindle`). Not a

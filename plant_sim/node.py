@@ -180,6 +180,7 @@ class Emulator:
         self._status_sent: tuple[int, int] | None = None     # (state, code) last sent
         self._status_cycle = -(1 << 30)                      # cycle it was last sent in
         self._stuck_nm: int | None = None
+        self._stuck_encoder: tuple[int, int] | None = None   # encoder_stop: frozen counts
         self._delayed: list[tuple[int, Frame]] = []   # (due cycle, frame)
         self._cycle = 0
         self._flood_ids = np.array(sorted(set(range(0x800)) - set(self.protocol.by_id)))
@@ -281,7 +282,7 @@ class Emulator:
         else:
             self._send_tip(self._tip_payload(t_ns, mask, 1))
             stats.tip_frames_sent += 1
-        if self._angle_enc is not None and not mask & _B["sensor_stop"]:
+        if self._angle_enc is not None and not mask & (_B["sensor_stop"] | _B["encoder_stop"]):
             self._send_angle(t_ns)
         if not mask & _B["amp_heartbeat_loss"]:
             state = self.state
@@ -316,6 +317,12 @@ class Emulator:
         tag = self._sync_tag if self.sync else sample_us & 0xFFFF
         if self._fd:
             count, revolution = self.spindle.encoder_at(self.spindle_state, self.state.t_ns)
+            if mask & _B["encoder_stop"]:            # the counts freeze, the spindle turns on
+                if self._stuck_encoder is None:
+                    self._stuck_encoder = (count, revolution)
+                count, revolution = self._stuck_encoder
+            else:
+                self._stuck_encoder = None
             return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag,
                                           sample_us, count, revolution))
         return self._tip_enc.payload((counter, 1, int(saturated), 0, position_nm, tag))

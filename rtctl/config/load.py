@@ -42,7 +42,7 @@ from rtctl.config.schema import TABLE1_KEYS, Config
 FAULT_KINDS = (
     "sensor_stop", "sensor_stuck", "sensor_garbage", "bad_crc", "counter_jump",
     "sensor_delay", "noise_burst", "amp_heartbeat_loss", "amp_fault", "bus_flood",
-    "amp_stuck", "amp_gain", "spindle_step",
+    "amp_stuck", "amp_gain", "spindle_step", "encoder_stop",
 )
 #: Faults whose second number is a value, not a duration: 'spindle_step@t_s:relative' steps the
 #: spindle speed by that relative amount at t_s (a cutting-load event; it stays).

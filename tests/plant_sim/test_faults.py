@@ -162,6 +162,27 @@ def test_bus_flood(rig_factory):
     assert all(rejected(out, k) == 0 for k in range(N) if k not in WINDOW)
 
 
+def _angles(out):
+    from rtctl.protocol import SpindleAngleFrame
+
+    return [[f for f in got if isinstance(f, SpindleAngleFrame)] for got, _ in out]
+
+
+def test_encoder_stop(rig_factory):
+    """Classic: no SpindleAngle frames in the window, the positions on; FD: the encoder's
+    counts in TipPosition_FD freeze at the window's first value, then move again."""
+    _, out = faulted(rig_factory, "encoder_stop")
+    ang = _angles(out)
+    assert all(len(ang[k]) == 0 for k in WINDOW)
+    assert all(len(ang[k]) == 1 for k in range(N) if k not in WINDOW)
+    assert all(len(positions(out)[k]) == 1 for k in range(N))
+    _, out = faulted(rig_factory, "encoder_stop", "can.fd=true")
+    enc = [[(t.encoder_count, t.spindle_revolution) for t in tip_positions(got)][0]
+           for got, _ in out]
+    assert len({enc[k] for k in WINDOW}) == 1
+    assert enc[9] != enc[10] and enc[20] != enc[19] and enc[21] != enc[20]
+
+
 def test_every_fault_kind_has_a_test():
     tested = {name[5:] for name in globals() if name.startswith("test_")}
     assert set(FAULT_KINDS) <= tested

@@ -254,6 +254,12 @@ ROWS: tuple[Row, ...] = (
                     lambda c: 17 / c.loop.rate_hz),
         reaction=FAULT_REACTION + " (RUNNING only: ARMED does not need the spindle)",
         recovery="clear → IDLE; starts again inside the band"),
+    Row("encoder_stop", "the spindle's angle stops while the positions come on (classic CAN: "
+        "no SpindleAngle frames)", "encoder_stop", armed=Outcome(),
+        running=Outcome(Fault.SPINDLE), bound=SENSOR_BOUND,
+        reaction=FAULT_REACTION + " (RUNNING only: ARMED does not need the spindle; before, "
+        "the loop played on an extrapolated angle to the end of the part)",
+        recovery="clear → IDLE; starts again once the angle is back"),
     Row("recorder lost", "the recorder stops (alive() false)", hook="recorder_dead",
         armed=Outcome(Fault.RECORDER_LOST), running=Outcome(Fault.RECORDER_LOST),
         bound=Bound("1/20 s (alive() polled at 20 Hz)", lambda c: 1 / 20),
