@@ -43,7 +43,10 @@ class PlayerCore:
     `rtctl.runtime.compiled`)."""
 
     def _bind(self, pb: Playback) -> None:
-        """Nothing to copy: the Python reads `pb`'s tables (`OrbitTable.hot_at`)."""
+        """Nothing to copy: the Python reads `pb`'s tables (`OrbitTable.hot_at`); it builds
+        the look-ahead's column of each before any cycle (`column_at`)."""
+        for table in (pb.orbit, pb.ramp_in, pb.ramp_out):
+            table.prepare_column(_U_NEXT)
 
     def at_cycle(self, t_ns: int) -> tuple | None:
         """The row of the cycle at t_ns: its `rtctl.design.playback.HOT` values (what the
@@ -140,8 +143,6 @@ class AnglePlayback:
     def __init__(self, sched: Schedule, *, encoder_counts: int, revolution_wrap: int,
                  rpm: float, duration_s: float) -> None:
         self.pb = playback(sched)
-        for table in (self.pb.orbit, self.pb.ramp_in, self.pb.ramp_out):
-            table.prepare_column(_U_NEXT)      # the look-ahead's column, before any cycle
         self.tracker = self._tracker_type(encoder_counts, revolution_wrap)
         self.omega0 = TWO_PI * rpm / 60.0
         self.dt_s = 1.0 / sched.rate_hz

@@ -7,8 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from rtctl.config import load_config
-from rtctl.design.pipeline import design_schedule
 from rtctl.design.playback import COL, HOT_I, OrbitTable, RampTable, hot_columns
 from rtctl.learning import learner_from_config
 from rtctl.runtime.angle_playback import (
@@ -22,16 +20,6 @@ from rtctl.runtime.angle_playback import (
 
 N_AHEAD = 24
 PERIOD_NS = 500_000
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_config(sets=["reference.duration_s=0.3"])
-
-
-@pytest.fixture(scope="module")
-def sched(cfg):
-    return design_schedule(cfg)
 
 
 def _playback(cfg, sched) -> AnglePlayback:

@@ -44,16 +44,6 @@ def _same(a, b) -> bool:
     return a == b or (a != a and b != b)
 
 
-@pytest.fixture(scope="module")
-def cfg():
-    return load_config(sets=["reference.duration_s=0.3"])
-
-
-@pytest.fixture(scope="module")
-def sched(cfg):
-    return design_schedule(cfg)
-
-
 @pytest.mark.parametrize("counts, wrap", [(65536, 16), (4096, 256), (1 << 20, 16)])
 def test_the_tracker_is_its_python_twin(counts, wrap):
     """Uneven periods, repeated samples, revolution wraps, backward steps of the counter,

@@ -56,6 +56,26 @@ static inline int as_ll(PyObject *o, long long *out)
     return 0;
 }
 
+/* A new tuple (as_tuple) or list of n floats: v[0 .. n-1], or n times `fill` (v NULL). */
+static inline PyObject *floats_new(int as_tuple, const double *v, Py_ssize_t n, double fill)
+{
+    PyObject *out = as_tuple ? PyTuple_New(n) : PyList_New(n);
+    if (!out)
+        return NULL;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        PyObject *x = PyFloat_FromDouble(v ? v[k] : fill);
+        if (!x) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        if (as_tuple)
+            PyTuple_SET_ITEM(out, k, x);
+        else
+            PyList_SET_ITEM(out, k, x);
+    }
+    return out;
+}
+
 /* the tracker's state, read by the player's at_cycle */
 typedef struct {
     PyObject_HEAD

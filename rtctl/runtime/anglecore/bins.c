@@ -80,22 +80,6 @@ static inline double table_at(const BinsObject *s, double x)
     return s->tab[i] * (1.0 - f) + s->tab[i + 1] * f;
 }
 
-static PyObject *filled_list(Py_ssize_t n, double v)
-{
-    PyObject *out = PyList_New(n);
-    if (!out)
-        return NULL;
-    for (Py_ssize_t k = 0; k < n; k++) {
-        PyObject *x = PyFloat_FromDouble(v);
-        if (!x) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyList_SET_ITEM(out, k, x);
-    }
-    return out;
-}
-
 static PyObject *Bins_corrections_ahead(BinsObject *self, PyObject *const *args, Py_ssize_t n)
 {
     double phi, step, weight = 1.0;
@@ -124,12 +108,12 @@ static PyObject *Bins_corrections_ahead(BinsObject *self, PyObject *const *args,
     if (!bins_ready(self))
         return NULL;
     if (weight <= 0.0)
-        return filled_list(count, 0.0);
+        return floats_new(0, NULL, count, 0.0);
     double per = self->per_rad, nb = (double)self->nbins;
     double x0 = phi * per, dx = step * per;
     double end = x0 + (double)count * dx;
     if (!(-INFINITY < end && end < INFINITY))          /* an unknown angle: NaN */
-        return filled_list(count, NAN);
+        return floats_new(0, NULL, count, NAN);
     PyObject *out = PyList_New(count);
     if (!out)
         return NULL;
@@ -247,35 +231,19 @@ static PyObject *Bins_restart(BinsObject *self, PyObject *rev)
     Py_RETURN_NONE;
 }
 
-static PyObject *bins_list(const double *v, long n)
-{
-    PyObject *out = PyList_New(n);
-    if (!out)
-        return NULL;
-    for (long i = 0; i < n; i++) {
-        PyObject *x = PyFloat_FromDouble(v[i]);
-        if (!x) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyList_SET_ITEM(out, i, x);
-    }
-    return out;
-}
-
 static PyObject *Bins_get_acc(BinsObject *self, void *unused)
 {
-    return bins_ready(self) ? bins_list(self->acc, self->nbins + 1) : NULL;
+    return bins_ready(self) ? floats_new(0, self->acc, self->nbins + 1, 0.0) : NULL;
 }
 
 static PyObject *Bins_get_wsum(BinsObject *self, void *unused)
 {
-    return bins_ready(self) ? bins_list(self->wsum, self->nbins + 1) : NULL;
+    return bins_ready(self) ? floats_new(0, self->wsum, self->nbins + 1, 0.0) : NULL;
 }
 
 static PyObject *Bins_get_tab(BinsObject *self, void *unused)
 {
-    return bins_ready(self) ? bins_list(self->tab, self->nbins + 2) : NULL;
+    return bins_ready(self) ? floats_new(0, self->tab, self->nbins + 2, 0.0) : NULL;
 }
 
 static int Bins_traverse(BinsObject *self, visitproc visit, void *arg)
@@ -346,7 +314,7 @@ static PyGetSetDef Bins_getset[] = {
 PyTypeObject rtctl_BinsType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "rtctl.runtime._anglecore.Bins",
-    .tp_doc = "The per-revolution learner's bins (rtctl.runtime.learner.BinsCore).",
+    .tp_doc = "The per-revolution learner's bins (rtctl.runtime.learner.AngleLearner's per-cycle calls).",
     .tp_basicsize = sizeof(BinsObject),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE | Py_TPFLAGS_HAVE_GC,
     .tp_new = Bins_new,

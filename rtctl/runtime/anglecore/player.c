@@ -83,22 +83,6 @@ static int ramp_setup(Ramp *rp, PyObject *rows, double step)
     return rows_into(rows, rp->n, rp->rows, "ramp rows");
 }
 
-static PyObject *nan_tuple(void)
-{
-    PyObject *t = PyTuple_New(NHOT);
-    if (!t)
-        return NULL;
-    for (int m = 0; m < NHOT; m++) {
-        PyObject *v = PyFloat_FromDouble(NAN);
-        if (!v) {
-            Py_DECREF(t);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(t, m, v);
-    }
-    return t;
-}
-
 /* _setup(tracker, orbit_rows, section_z, per_rad, ramp_in_rows, ramp_in_step, ramp_out_rows,
  *        ramp_out_step, phi_switch, feed_m_per_rev, omega0, dt_s, band_tol, ramp_out_rad) */
 static PyObject *Player_setup(PlayerObject *self, PyObject *args)
@@ -157,7 +141,7 @@ static PyObject *Player_setup(PlayerObject *self, PyObject *args)
         return NULL;
     Py_INCREF(tracker);
     Py_XSETREF(self->tracker, (TrackerObject *)tracker);
-    if (!self->nan_row && !(self->nan_row = nan_tuple()))
+    if (!self->nan_row && !(self->nan_row = floats_new(1, NULL, NHOT, NAN)))
         return NULL;
     Py_RETURN_NONE;
 }
@@ -169,22 +153,6 @@ static inline void hot_eval(const double *r, double g, double gd, double gdd, do
         const double *a = r + 6 * m;
         out[m] = g * a[0] + gd * a[1] + gdd * a[2] + f * a[3] + fd * a[4] + fdd * a[5];
     }
-}
-
-static PyObject *hot_tuple(const double *v)
-{
-    PyObject *t = PyTuple_New(NHOT);
-    if (!t)
-        return NULL;
-    for (int m = 0; m < NHOT; m++) {
-        PyObject *x = PyFloat_FromDouble(v[m]);
-        if (!x) {
-            Py_DECREF(t);
-            return NULL;
-        }
-        PyTuple_SET_ITEM(t, m, x);
-    }
-    return t;
 }
 
 /* OrbitTable._blend */
@@ -310,7 +278,7 @@ static PyObject *Player_at_cycle(PlayerObject *self, PyObject *arg)
     }
     PyObject *row;
     if (ok) {
-        row = hot_tuple(v);
+        row = floats_new(1, v, NHOT, 0.0);
         if (!row)
             return NULL;
     }
@@ -437,7 +405,7 @@ static PyObject *Player_orbit_hot(PlayerObject *self, PyObject *args)
         Py_INCREF(self->nan_row);
         return self->nan_row;
     }
-    return hot_tuple(v);
+    return floats_new(1, v, NHOT, 0.0);
 }
 
 static PyObject *Player_ramp_hot(PlayerObject *self, PyObject *args)
@@ -453,7 +421,7 @@ static PyObject *Player_ramp_hot(PlayerObject *self, PyObject *args)
         Py_INCREF(self->nan_row);
         return self->nan_row;
     }
-    return hot_tuple(v);
+    return floats_new(1, v, NHOT, 0.0);
 }
 
 static int Player_traverse(PlayerObject *self, visitproc visit, void *arg)
