@@ -108,6 +108,23 @@ class PlayerCore:
             out += self._u_next_at([phi + i * step for i in range(2, n + 1)], self.sigma)
         return out
 
+    def currents_ahead(self, n: int, corrections, du: float, turns: float,
+                       limit_A: float) -> tuple[float, ...]:
+        """The look-ahead's current setpoints (A) for t_{j+2} … t_{j+1+n}: (u*_{j+i} (from
+        `u_ahead_many`) + the learned correction `corrections[i − 1]` + this cycle's feedback
+        du, held) / turns, clamped to ±limit_A (NaN stays NaN: the supervisor judges it).
+        `corrections` is the learner's for the setpoint and its look-ahead
+        (`AngleLearner.corrections_ahead`, 1 + n values); shorter (no learning): none added.
+        The loop's look-ahead in one call, so that the compiled core builds it without a
+        Python loop over the setpoints (~2 µs of a 5 kHz cycle with 24 of them)."""
+        u = self.u_ahead_many(n)
+        learned = len(corrections) > len(u)
+        out = []                           # a plain loop: no comprehension's frame
+        for i, a in enumerate(u):
+            v = ((a + corrections[i + 1] if learned else a) + du) / turns
+            out.append(limit_A if v > limit_A else (-limit_A if v < -limit_A else v))
+        return tuple(out)
+
     def _u_next_at(self, phis: list[float], sigma: float) -> list[float]:
         """The rows' u_next at the part's angles φ_i (each from its region's table)."""
         pb = self.pb

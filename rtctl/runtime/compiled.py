@@ -11,7 +11,7 @@ Python, and `rtctl sim` and `rtctl run` say so. On these machines the Python's a
 from __future__ import annotations
 
 #: The C interface this Python is written against (ANGLECORE_INTERFACE in anglecore.h).
-INTERFACE = 1
+INTERFACE = 2
 
 try:
     from rtctl.runtime import _anglecore as core

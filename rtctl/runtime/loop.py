@@ -495,15 +495,8 @@ class ControlLoop:
         the estimated speed."""
         ctrl, parts, angle = self.ctrl, self._parts, self.angle
         du, turns, lim = parts.du_A_per_m, self.turns, self.limits.current_limit_A
-        if angle is not None:                  # the spindle's rows, all at once
-            u = angle.u_ahead_many(self.n_lookahead)
-            corr = self._corr_ahead            # this cycle's, from `_field` (learning)
-            learned = len(corr) > len(u)
-            out = []                           # a plain loop: no comprehension's frame
-            for i, a in enumerate(u):
-                v = ((a + corr[i + 1] if learned else a) + du) / turns
-                out.append(lim if v > lim else (-lim if v < -lim else v))   # NaN stays
-            return tuple(out)
+        if angle is not None:        # the spindle's rows and this cycle's corrections at once
+            return angle.currents_ahead(self.n_lookahead, self._corr_ahead, du, turns, lim)
         out, last = [], cmd_A
         for i in range(2, self.n_lookahead + 2):
             if j + i <= ctrl.steps:

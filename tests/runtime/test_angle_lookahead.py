@@ -85,12 +85,44 @@ def test_the_look_ahead_at_once_equals_the_rows_point_by_point(cfg, sched, speed
     assert boundaries >= 2
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_the_look_ahead_currents_are_the_fields_over_the_turns_clamped(cfg, sched, compiled):
+    """`currents_ahead`: (u* + the learned correction of the same instant + the held
+    feedback) / turns, clamped to ±limit (numpy's clip as the independent reference); no
+    corrections added when the learner gave none (a shorter sequence)."""
+    ref = cfg.reference
+    pb = make_playback(sched, encoder_counts=65536, revolution_wrap=256, rpm=ref.rpm,
+                       duration_s=ref.duration_s, compiled=compiled)
+    _feed(pb, 1.0, 40)
+    pb.start(40 * PERIOD_NS)
+    rng = np.random.default_rng(19)
+    turns = cfg.actuator.turns_per_m
+    clipped = inside = 0
+    for k in range(41, 41 + int(0.4 / (PERIOD_NS * 1e-9)), 7):
+        _feed(pb, 1.0, k)
+        pb.at_cycle(k * PERIOD_NS)
+        u = np.array(pb.u_ahead_many(N_AHEAD))
+        corr = rng.normal(0.0, 0.05 * max(1.0, float(np.max(np.abs(u)))), N_AHEAD + 1)
+        du = float(rng.normal(0.0, 100.0))
+        lim = float(np.median(np.abs(u))) / turns          # about half of them clip
+        got = np.array(pb.currents_ahead(N_AHEAD, tuple(corr), du, turns, lim))
+        want = np.clip((u + corr[1:] + du) / turns, -lim, lim)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+        bare = np.array(pb.currents_ahead(N_AHEAD, (), du, turns, lim))
+        np.testing.assert_allclose(bare, np.clip((u + du) / turns, -lim, lim), rtol=1e-12,
+                                   atol=1e-15)
+        clipped += int(np.sum(np.abs(got) == lim))
+        inside += int(np.sum(np.abs(got) < lim))
+    assert clipped > 0 and inside > 0
+
+
 def test_an_unknown_angle_gives_unknown_setpoints(cfg, sched):
     """A NaN angle (no speed yet) is a NaN look-ahead, as the row is (the supervisor's
     non-finite check faults on it), never an index error."""
     pb = _playback(cfg, sched)
     pb.phi, pb.sigma, pb.row = math.nan, math.nan, (math.nan,) * len(HOT_I)
     assert all(math.isnan(u) for u in pb.u_ahead_many(N_AHEAD))
+    assert all(math.isnan(a) for a in pb.currents_ahead(N_AHEAD, (), 0.0, 1e4, 1.0))
 
 
 @pytest.mark.parametrize("sections", [1, 3])

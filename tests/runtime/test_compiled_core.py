@@ -139,6 +139,14 @@ def test_a_cycle_s_row_is_its_python_twin(cfg, sched, speed_ratio):
         assert _same([c.phi, c.sigma, c.step_rad], [py.phi, py.sigma, py.step_rad])
         for n in (1, 2, 24):
             assert _same(c.u_ahead_many(n), py.u_ahead_many(n)), (k, n)
+            # the current setpoints: with and without the learner's corrections, limits that
+            # clip some and none, a NaN correction (it must stay NaN, not clip)
+            corr = tuple(rng.normal(0.0, 300.0, n + 1))
+            if k % 7 == 0:
+                corr = corr[:-1] + (math.nan,)
+            for cs, du, lim in (((), 5.0, 1e9), (corr, -40.0, 0.6), (corr, 0.0, 1e9)):
+                args = (n, cs, du, 1.1e4, lim)
+                assert _same(c.currents_ahead(*args), py.currents_ahead(*args)), (k, n, lim)
         assert c.learning_weight() == py.learning_weight()
         phases.add(c.phase)
     if abs(speed_ratio - 1.0) <= sched.meta["orbit"]["rpm_band"]:
@@ -146,6 +154,8 @@ def test_a_cycle_s_row_is_its_python_twin(cfg, sched, speed_ratio):
         c.phi = py.phi = math.nan                    # an unknown angle: NaN, not a crash
         assert _same(c.u_ahead_many(5), py.u_ahead_many(5)) and c.u_ahead_many(0) == []
         assert all(math.isnan(v) for v in c.u_ahead_many(5)[1:])
+        a = (5, (0.0,) * 6, 1.0, 1.1e4, 1.0)
+        assert _same(c.currents_ahead(*a), py.currents_ahead(*a))
     else:
         assert not phases                            # outside the band: never a row
 
@@ -230,12 +240,13 @@ def test_a_core_used_before_it_is_set_up_raises_instead_of_crashing():
     """The types are only half-built until `_setup` / `_alloc_bins`: every per-cycle call
     says so (RuntimeError), none reads unset memory."""
     p, b = core.Player(), core.Bins()
-    for call in (lambda: p.at_cycle(0), lambda: p.u_ahead_many(3), lambda: p._orbit_hot(0.0, 1.0),
+    for call in (lambda: p.at_cycle(0), lambda: p.u_ahead_many(3),
+                 lambda: p.currents_ahead(3, (), 0.0, 1.0, 1.0), lambda: p._orbit_hot(0.0, 1.0),
                  lambda: p._ramp_hot(True, 0.0, 1.0), lambda: b.corrections_ahead(0.0, 0.1, 3),
                  lambda: b.observe_at(0.0, 0.0, 0.0), lambda: b.refresh_table()):
         with pytest.raises(RuntimeError):
             call()
     del p.row
-    assert p.u_ahead_many(0) == []
+    assert p.u_ahead_many(0) == [] and p.currents_ahead(0, (), 0.0, 1.0, 1.0) == ()
     with pytest.raises(ValueError):
         core.Tracker(0, 16)

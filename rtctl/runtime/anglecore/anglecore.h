@@ -8,6 +8,7 @@
  *   Player    (player.c)   rtctl.runtime.angle_playback.PlayerCore: a cycle's row
  *                          (OrbitTable.hot_at, RampTable.hot_at at its angle), its learning
  *                          weight, its look-ahead (OrbitTable.column_at, RampTable.column_at)
+ *                          and the look-ahead's current setpoints
  *   Bins      (bins.c)     rtctl.runtime.learner.AngleLearner's per-cycle calls:
  *                          corrections_ahead, observe_at's common case, the bins
  *
@@ -25,7 +26,7 @@
 /* The interface's version: rtctl.runtime.compiled refuses a build of another one (an
  * editable install keeps its old build after a pull until it is reinstalled). Bump it with
  * any change of a type's methods, their arguments or what they compute. */
-#define ANGLECORE_INTERFACE 1
+#define ANGLECORE_INTERFACE 2
 
 #define TWO_PI (2.0 * 3.141592653589793)
 #define WIN 16              /* rtctl.runtime.spindle.SPEED_WINDOW */

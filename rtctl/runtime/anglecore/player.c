@@ -322,26 +322,23 @@ static double ramp_column(const Ramp *rp, double phi, double d)
     return column_eval(rp->rows + i * NCOEF, f, d);
 }
 
-/* AnglePlayback.u_ahead_many and _u_next_at: u*_{j+i} for i = 2 … n + 1 */
-static PyObject *Player_u_ahead_many(PlayerObject *self, PyObject *arg)
+/* PlayerCore.u_ahead_many and _u_next_at into v[0 .. n-1], n ≥ 1: u*_{j+i} for
+ * i = 2 … n + 1; -1 with an exception set */
+static int u_ahead_fill(PlayerObject *self, Py_ssize_t n, double *v)
 {
-    Py_ssize_t n = PyLong_AsSsize_t(arg);
-    if (n == -1 && PyErr_Occurred())
-        return NULL;
-    if (n <= 0)
-        return PyList_New(0);
-    if (!self->tracker)
-        return PyErr_Format(PyExc_RuntimeError, "u_ahead_many before _setup");
-    if (!self->row || !PyTuple_Check(self->row) || PyTuple_GET_SIZE(self->row) < NHOT)
-        return PyErr_Format(PyExc_IndexError, "u_ahead_many before the cycle's row");
-    PyObject *out = PyList_New(n);
-    if (!out)
-        return NULL;
-    PyObject *first = PyTuple_GET_ITEM(self->row, 1);          /* u_next2 */
-    Py_INCREF(first);
-    PyList_SET_ITEM(out, 0, first);
+    if (!self->tracker) {
+        PyErr_SetString(PyExc_RuntimeError, "the look-ahead before _setup");
+        return -1;
+    }
+    if (!self->row || !PyTuple_Check(self->row) || PyTuple_GET_SIZE(self->row) < NHOT) {
+        PyErr_SetString(PyExc_IndexError, "the look-ahead before the cycle's row");
+        return -1;
+    }
+    v[0] = PyFloat_AsDouble(PyTuple_GET_ITEM(self->row, 1));          /* u_next2 */
+    if (v[0] == -1.0 && PyErr_Occurred())
+        return -1;
     if (n == 1)
-        return out;
+        return 0;
     double step = self->tracker->omega * self->dt_s, phi = self->phi, d = self->sigma - 1.0;
     double p_first = phi + 2.0 * step, p_last = phi + (double)n * step;
     double lo = p_last < p_first ? p_last : p_first;           /* Python's min and max */
@@ -351,25 +348,104 @@ static PyObject *Player_u_ahead_many(PlayerObject *self, PyObject *arg)
     int where = nan_all ? -1 : (lo >= sw && hi < out_at) ? ORBIT : (lo >= out_at) ? RAMP_OUT
                                                                    : (hi < sw) ? RAMP_IN : DONE;
     for (Py_ssize_t i = 2; i <= n; i++) {
-        double p = phi + (double)i * step, v;
+        double p = phi + (double)i * step;
         int at = where;
         if (at == DONE)                                         /* across a boundary */
             at = p < sw ? RAMP_IN : (p >= out_at ? RAMP_OUT : ORBIT);
         if (at == -1)
-            v = NAN;
+            v[i - 1] = NAN;
         else if (at == ORBIT)
-            v = orbit_column(self, p, d, feed * p);
+            v[i - 1] = orbit_column(self, p, d, feed * p);
         else if (at == RAMP_OUT)
-            v = ramp_column(&self->rout, p - out_at, d);
+            v[i - 1] = ramp_column(&self->rout, p - out_at, d);
         else
-            v = ramp_column(&self->rin, p, d);
-        PyObject *x = PyFloat_FromDouble(v);
-        if (!x) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyList_SET_ITEM(out, i - 1, x);
+            v[i - 1] = ramp_column(&self->rin, p, d);
     }
+    return 0;
+}
+
+/* a buffer of n doubles: `local` when it holds them, else from the heap (free with
+ * buffer_free) */
+#define LOCAL_N 64
+static double *buffer_for(Py_ssize_t n, double *local)
+{
+    if (n <= LOCAL_N)
+        return local;
+    double *v = PyMem_Malloc(sizeof(double) * (size_t)n);
+    if (!v)
+        PyErr_NoMemory();
+    return v;
+}
+
+static void buffer_free(double *v, const double *local)
+{
+    if (v != local)
+        PyMem_Free(v);
+}
+
+/* PlayerCore.u_ahead_many: u*_{j+i} for i = 2 … n + 1, a list */
+static PyObject *Player_u_ahead_many(PlayerObject *self, PyObject *arg)
+{
+    Py_ssize_t n = PyLong_AsSsize_t(arg);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    if (n <= 0)
+        return PyList_New(0);
+    double local[LOCAL_N], *v = buffer_for(n, local);
+    if (!v)
+        return NULL;
+    PyObject *out = u_ahead_fill(self, n, v) ? NULL : floats_new(0, v, n, 0.0);
+    buffer_free(v, local);
+    return out;
+}
+
+/* PlayerCore.currents_ahead(n, corrections, du, turns, limit_A): the look-ahead's current
+ * setpoints, a tuple */
+static PyObject *Player_currents_ahead(PlayerObject *self, PyObject *const *args,
+                                       Py_ssize_t nargs)
+{
+    if (nargs != 5)
+        return PyErr_Format(PyExc_TypeError,
+                            "currents_ahead(n, corrections, du, turns, limit_A): %zd arguments",
+                            nargs);
+    Py_ssize_t n = PyLong_AsSsize_t(args[0]);
+    if (n == -1 && PyErr_Occurred())
+        return NULL;
+    double du = PyFloat_AsDouble(args[2]), turns = PyFloat_AsDouble(args[3]);
+    double lim = PyFloat_AsDouble(args[4]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (n <= 0)
+        return PyTuple_New(0);
+    PyObject *corr = PySequence_Fast(args[1], "currents_ahead: corrections, a sequence");
+    if (!corr)
+        return NULL;
+    PyObject *out = NULL;
+    double local[LOCAL_N], *v = buffer_for(n, local);
+    if (!v || u_ahead_fill(self, n, v))
+        goto done;
+    int learned = PySequence_Fast_GET_SIZE(corr) > n;
+    PyObject **c = PySequence_Fast_ITEMS(corr);
+    if (turns == 0.0) {
+        PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double a = v[i];
+        if (learned) {
+            double ci = PyFloat_AsDouble(c[i + 1]);
+            if (ci == -1.0 && PyErr_Occurred())
+                goto done;
+            a = a + ci;
+        }
+        double x = (a + du) / turns;
+        v[i] = x > lim ? lim : (x < -lim ? -lim : x);               /* NaN stays */
+    }
+    out = floats_new(1, v, n, 0.0);
+done:
+    if (v)
+        buffer_free(v, local);
+    Py_DECREF(corr);
     return out;
 }
 
@@ -475,7 +551,10 @@ static PyMethodDef Player_methods[] = {
     {"at_cycle", (PyCFunction)Player_at_cycle, METH_O,
      "The `HOT` row of the cycle at t_ns, or None outside the band (AnglePlayback.at_cycle)"},
     {"u_ahead_many", (PyCFunction)Player_u_ahead_many, METH_O,
-     "u*_{j+i} for i = 2 … n + 1, the look-ahead (AnglePlayback.u_ahead_many)"},
+     "u*_{j+i} for i = 2 … n + 1, the look-ahead (PlayerCore.u_ahead_many)"},
+    {"currents_ahead", (PyCFunction)(void (*)(void))Player_currents_ahead, METH_FASTCALL,
+     "currents_ahead(n, corrections, du, turns, limit_A): the look-ahead's current setpoints "
+     "(PlayerCore.currents_ahead)"},
     {"learning_weight", (PyCFunction)Player_learning_weight, METH_NOARGS,
      "The learned table's weight this cycle (PlayerCore.learning_weight)"},
     {"_orbit_hot", (PyCFunction)Player_orbit_hot, METH_VARARGS, "OrbitTable.hot_at"},
