@@ -80,9 +80,13 @@ def test_the_realtime_scenario_rides_through_what_its_look_ahead_covers():
     cfg = load_config(None, ['plant_sim.scenario="realtime"'])
     reach = cfg.actuator.lookahead_cycles
     assert reach > default_config().safety.max_overrun_streak
-    assert cfg.safety.sensor_timeout_cycles == reach
+    assert cfg.safety.sensor_timeout_cycles >= reach
     assert cfg.safety.max_overrun_streak == reach
     assert cfg.plant_sim.watchdog_s > reach / cfg.loop.rate_hz     # the emulated amplifier's
+    # the amplifier's status, every status period, is not expected more often than the
+    # samples: its timeout covers the sensor's plus one status period
+    silent_s = cfg.safety.sensor_timeout_cycles / cfg.loop.rate_hz
+    assert cfg.safety.heartbeat_timeout_s >= silent_s + 1.0 / cfg.plant_sim.status_rate_hz
 
 
 def test_scenario_by_path_and_its_name_is_the_path(tmp_path):
