@@ -43,6 +43,11 @@ amplifier applies over [t_k, t_{k+1}] (so the command received after SYNC k is a
 SYNC k+1) and publishes the sample taken on it (`sample_tag` = the SYNC's counter). The caller
 calls `consume(t_k)` then `advance(t_k, Δt)` and never `publish`. A period without a SYNC (the
 controller stalled) is a flywheel period: no sample, and the amplifier plays its look-ahead.
+A command is placed by the SYNC it answers (the last one before it on the bus: the controller
+sends its SYNC, then its command): due at the next SYNC's period, and one that arrives after
+that period was flywheeled (a controller that lost the CPU between its check and its send)
+plays from the setpoint of the present period, not from its first (`late_commands`; applied
+from its first, it put the plant two periods back on the part: 15 µm off, FAULT latency).
 
 Look-ahead (actuator.lookahead_cycles): each CurrentCommand carries the next setpoints; a
 period for which no new command arrived plays the next of them, up to lookahead_cycles in a
@@ -132,6 +137,7 @@ class EmulatorStats:
     syncs: int = 0
     flywheel_periods: int = 0         # sync mode: periods without a SYNC
     lookahead_periods: int = 0        # periods played from the look-ahead buffer
+    late_commands: int = 0            # sync mode: applied after their period, placed by SYNC
     held_periods: int = 0             # periods with neither a new command nor look-ahead left
     sent: dict = field(default_factory=dict)
 
@@ -221,6 +227,10 @@ class Emulator:
         self.sync = bool(cfg.can.sync)
         self.lookahead_cycles = int(cfg.actuator.lookahead_cycles)
         self._latched: AmpCommand | None = None     # sync mode: latched at the last SYNC
+        # sync mode: the period of the last SYNC, and the period each command is due (the one
+        # after the SYNC it answers)
+        self._sync_cycle = 0
+        self._pending_due = self._latched_due = 0
         self._sync_seen = False                      # a SYNC arrived in this period
         self._sync_tag = 0
         self._buffer: tuple[float, ...] = ()         # look-ahead of the last command (A)
@@ -421,6 +431,7 @@ class Emulator:
             self._pending = AmpCommand(raws[4] / 1e6, raws[2] == 1 and raws[3] != _MODE_OFF,
                                        int(t_ns))
             self._pending_la = lookahead_currents_A(raws[4], raws[5], raws[6:])
+            self._pending_due = self._sync_cycle + 1
             stats.commands += 1
         elif kind == _SYNC and self.sync:
             self._on_sync(t_ns, raws[2], sample)
@@ -429,11 +440,12 @@ class Emulator:
         else:
             stats.other_frames += 1
 
-    def unsync(self) -> None:
-        """Sync mode: the SYNC just received belongs to a period already advanced without it
-        (`plant_sim.server.serve_sync`): keep the command it latched for the next period,
-        and wait for the next SYNC to advance."""
+    def unsync(self, ahead: int = 1) -> None:
+        """Sync mode: the SYNC just received belongs to a period already advanced without it,
+        `ahead` periods back (`plant_sim.server.serve_sync`): keep the command it latched
+        for the next period, and wait for the next SYNC to advance."""
         self._sync_seen = False
+        self._sync_cycle = self._cycle - ahead
 
     @property
     def synced(self) -> bool:
@@ -450,8 +462,10 @@ class Emulator:
             return
         self._sync_seen = True
         self._latched, self._latched_la = self._pending, self._pending_la
+        self._latched_due = self._pending_due
         self._pending, self._pending_la = None, ()
         self._sync_tag = sync_counter
+        self._sync_cycle = self._cycle
         if sample:
             self.publish(t_ns)
 
@@ -462,13 +476,19 @@ class Emulator:
         row), else None (the plant holds the last)."""
         if self.sync:
             if self._sync_seen:
-                new, la = self._latched, self._latched_la
+                new, la, due = self._latched, self._latched_la, self._latched_due
                 self._latched, self._latched_la = None, ()
-            else:
+            else:                   # a flywheel: the newest command there is
                 self.stats.flywheel_periods += 1
-                new, la = self._pending, self._pending_la
-                self._pending, self._pending_la = None, ()
+                if self._pending is not None:
+                    new, la, due = self._pending, self._pending_la, self._pending_due
+                    self._pending, self._pending_la = None, ()
+                else:               # latched by a SYNC that came after its period
+                    new, la, due = self._latched, self._latched_la, self._latched_due
+                    self._latched, self._latched_la = None, ()
             self._sync_seen = False
+            if new is not None and self._cycle > due:
+                return self._place_late(new, la, self._cycle - due)
         else:
             new, la = self._pending, self._pending_la
             self._pending, self._pending_la = None, ()
@@ -487,6 +507,23 @@ class Emulator:
         self._la_active = False
         self.stats.held_periods += base is not None
         return None
+
+    def _place_late(self, new: AmpCommand, la: tuple[float, ...], late: int) -> AmpCommand:
+        """Sync mode: a command `late` periods after the one it was due in. Its own setpoint
+        and la[0 … late − 2] belong to periods already played: this period plays la[late − 1]
+        and the buffer goes on from there; with all of them past, the newest one holds."""
+        self.stats.late_commands += 1
+        n = min(len(la), self.lookahead_cycles)
+        self._buffer, self._buffer_cmd = la, new
+        if late > n:
+            self._played = n
+            self._la_active = False
+            return AmpCommand(la[n - 1] if n else new.current_A, new.enable, new.t_ns)
+        self._played = late
+        self._la_active = True
+        self._la_count += 1
+        self.stats.lookahead_periods += 1
+        return AmpCommand(la[late - 1], new.enable, new.t_ns)
 
     # ----------------------------------------------------------------- advance
     def advance(self, t_ns: int, period_ns: int) -> None:

@@ -101,6 +101,7 @@ class ServeReport:
     sync_backlog_max_us: float = 0.0
     sync_backlog_over_1ms: int = 0    # SYNCs handled more than 1 ms (two periods at 2 kHz) late
     samples_superseded: int = 0       # SYNCs handled a period or more late: latched, no sample
+    late_commands: int = 0            # commands that came after their period (placed by SYNC)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -276,7 +277,7 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
             # its instant (a 6.7 % speed step in the loop's window: FAULT spindle)
             emu.receive(msg, t, sample=False)
             if counter is not None and emu.synced:
-                emu.unsync()
+                emu.unsync(ahead)
                 last_wall, last_counter, flywheeled = now, counter, ahead - 1
             continue
         emu.receive(msg, t, sample=not superseded)
@@ -291,6 +292,7 @@ def serve_sync(emu: Emulator, *, stop: StopFlag, duration_s: float = 0.0,
     if backlog.n:
         rep.sync_backlog_median_us = backlog.median_us()
         rep.sync_backlog_max_us = backlog.max * 1e-3
+    rep.late_commands = emu.stats.late_commands
     return _finish(rep, emu, truth, lateness, work)
 
 
