@@ -197,10 +197,14 @@ class _LateClock:
 def test_a_command_finished_after_the_next_deadline_is_withheld(tmp_path, monkeypatch,
                                                                 withhold):
     """A cycle that loses the CPU between its SYNC and its command (realtime: 3.8 ms, then
-    40 µm off and FAULT innovation): the command, finished 3 periods late, would reach the
-    amplifier after it had played its look-ahead over the stall and restart it from
-    setpoints already played. Withheld, the amplifier plays on; sent late (as before, the
-    frame delivered just before the next SYNC, as the bus did), the part is cut wrong."""
+    40 µm off and FAULT innovation): the command, finished 3 periods late, reaches the
+    amplifier after it has played its look-ahead over the stall. Withheld, the amplifier
+    plays on. Sent late anyway (a loop that loses the CPU after its check, just before the
+    send: the frame delivered just before the next SYNC, as the bus did), the amplifier
+    places it by the SYNC it answers and plays from its setpoint for the present period: the
+    part is cut as well. Before that placement the late frame restarted the look-ahead from
+    setpoints already played (FAULT, or ≥ 10× the goal's error)."""
+    from plant_sim.node import Emulator
     from rtctl.runtime.loop import ControlLoop
 
     period = 500_000
@@ -229,11 +233,16 @@ def test_a_command_finished_after_the_next_deadline_is_withheld(tmp_path, monkey
             'loop.stalls=["stall@0.1:3","stall@0.2:5"]')
     cfg = load_config(None, list(sets))
     monkeypatch.setattr(ControlLoop, "lockstep_cycle", stalled_inside)
+    placed, place = [], Emulator._place_late
+
+    def place_late(self, new, la, late):
+        placed.append(late)
+        return place(self, new, la, late)
+    monkeypatch.setattr(Emulator, "_place_late", place_late)
     res = run_lockstep(cfg, design_schedule(cfg), tmp_path)
     report, _t, _c, _w, _cfg = session_report(tmp_path, res.controller_log, res.truth_log)
-    if withhold:
-        assert res.final_state == "DONE" and not held
-        assert report["truth_rms_error_m"] <= GOAL_RMS_M
-    else:
-        assert (res.final_state == "FAULT"
-                or report["truth_max_error_m"] >= 10 * GOAL_RMS_M), report
+    assert res.final_state == "DONE" and not held
+    assert report["truth_rms_error_m"] <= GOAL_RMS_M
+    assert report["truth_max_error_m"] <= 5 * GOAL_RMS_M
+    # withheld, no command comes late; sent late, each of the two is placed periods on
+    assert placed == [] if withhold else (len(placed) == 2 and min(placed) >= 1)
