@@ -244,7 +244,7 @@ EMULATOR_KEYS = ("cycles", "missed", "late_over_100us", "lateness_median_us",
                  "lateness_max_us", "work_median_us", "work_max_us", "commands",
                  "rejected_frames", "truth_periods_dropped", "syncs", "flywheel_periods",
                  "sync_late", "sync_backlog_median_us", "sync_backlog_max_us",
-                 "sync_backlog_over_1ms", "samples_superseded")
+                 "sync_backlog_over_1ms", "samples_superseded", "late_commands")
 
 
 def emulator_report(stdout: str) -> dict:
