@@ -116,7 +116,7 @@ class PlayerCore:
         `corrections` is the learner's for the setpoint and its look-ahead
         (`AngleLearner.corrections_ahead`, 1 + n values); shorter (no learning): none added.
         The loop's look-ahead in one call, so that the compiled core builds it without a
-        Python loop over the setpoints (~2 µs of a 5 kHz cycle with 24 of them)."""
+        Python loop over the setpoints (~6 µs of a cycle with 24 of them here)."""
         u = self.u_ahead_many(n)
         learned = len(corrections) > len(u)
         out = []                           # a plain loop: no comprehension's frame
