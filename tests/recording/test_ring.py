@@ -105,19 +105,36 @@ def test_push_from_a_child_process_reads_in_the_parent():
         ring.unlink()
 
 
-def test_push_cost_is_a_few_microseconds():
-    """Median of per-batch means; target <= 3 us per push (measured ~0.5 us)."""
-    ring = Ring.create(1 << 14, CYCLE_DTYPE, "bench")
+def test_push_keeps_nothing_it_allocates():
+    """A push copies the record into its slot and moves the index: 5000 pushes (over the
+    ring's wrap, through a pop) leave no memory behind them. What a push costs is measured
+    in tools/bench_recording.py against a bare numpy slot assignment in the same run
+    (BENCHMARKS.md, Recording); a timed assert here failed under the parallel test run
+    (5.1 µs a push with the other worker busy, 2.2 µs alone)."""
+    import tracemalloc
+
+    ring = Ring.create(1 << 12, CYCLE_DTYPE, "alloc")
     rec = random_cycles(1, seed=5)[0]
     try:
-        means = []
-        for _ in range(9):
-            t0 = time.perf_counter_ns()
-            for _ in range(1000):
+        for _ in range(100):                 # numpy's and the interpreter's first-use caches
+            ring.push(rec)
+        ring.pop_batch(1 << 12)
+        tracemalloc.start()
+        try:
+            before = tracemalloc.take_snapshot()
+            for i in range(5000):
                 ring.push(rec)
-            means.append((time.perf_counter_ns() - t0) / 1000)
-            ring.pop_batch(1 << 14)
-        assert float(np.median(means)) < 3_000.0
+                if i == 3000:
+                    ring.pop_batch(1 << 12)  # the consumer frees room: the writer wraps
+            after = tracemalloc.take_snapshot()
+        finally:
+            tracemalloc.stop()
+        grown = sum(d.size_diff for d in after.compare_to(before, "filename")
+                    if "ring.py" in str(d.traceback) and d.size_diff > 0)
+        assert grown < 1024, grown
+        assert ring.dropped == 0
+        got = ring.pop_batch(1 << 12)
+        assert got.size == 5000 - 3001 and got[-1] == rec
     finally:
         ring.close()
         ring.unlink()
