@@ -135,17 +135,10 @@ def test_sync_mode_status_keeps_its_rate_when_syncs_skip_periods(rig_factory):
     assert statuses == 5            # periods 1, 21, 41, 61, 81
 
 
-@pytest.mark.parametrize("lookahead, expected", [
-    ((2.1, 2.2, 2.3, 2.4), [2.2, 2.3, 2.4, 2.4]),   # from its setpoint for the present period
-    ((2.1,), [2.1, 2.1, 2.1, 2.1]),                 # all of them past: the newest one holds
-])
-def test_a_command_that_comes_after_its_period_plays_from_the_present_one(rig_factory, lookahead,
-                                                                         expected):
-    """The controller loses the CPU after SYNC 1 and before its command: the amplifier
-    flywheels two periods on the previous frame's look-ahead, then the command arrives. It
-    answers SYNC 1 (the last SYNC before it), so it was due in period 2: its own setpoint and
-    its first look-ahead belong to periods already played, and period 4 plays its second.
-    Played from its first it would put the plant two periods back on the part."""
+def _latched_at_sync_1(rig_factory):
+    """A sync-mode FD rig with 4 look-ahead setpoints: SYNC 0, the command 1.0 A (look-ahead
+    1.1 … 1.4 A), period 0, then SYNC 1 on the bus; and `period()`, which consumes the bus,
+    advances one period and gives the amplifier's setpoint at its end."""
     rig = rig_factory(*FAST, "can.sync=true", "design.delay_s=0.0005",
                       "design.sensor_delay_s=0.0005", "can.fd=true", "actuator.lookahead_cycles=4")
 
@@ -159,6 +152,21 @@ def test_a_command_that_comes_after_its_period_plays_from_the_present_one(rig_fa
     _command(rig, 1.0, (1.1, 1.2, 1.3, 1.4))
     period()
     _sync(rig, 1)
+    return rig, period
+
+
+@pytest.mark.parametrize("lookahead, expected", [
+    ((2.1, 2.2, 2.3, 2.4), [2.2, 2.3, 2.4, 2.4]),   # from its setpoint for the present period
+    ((2.1,), [2.1, 2.1, 2.1, 2.1]),                 # all of them past: the newest one holds
+])
+def test_a_command_that_comes_after_its_period_plays_from_the_present_one(rig_factory, lookahead,
+                                                                         expected):
+    """The controller loses the CPU after SYNC 1 and before its command: the amplifier
+    flywheels two periods on the previous frame's look-ahead, then the command arrives. It
+    answers SYNC 1 (the last SYNC before it), so it was due in period 2: its own setpoint and
+    its first look-ahead belong to periods already played, and period 4 plays its second.
+    Played from its first it would put the plant two periods back on the part."""
+    rig, period = _latched_at_sync_1(rig_factory)
     assert period() == pytest.approx(1.0, abs=1e-6)          # latched at SYNC 1
     flywheel = [period(), period()]                          # the controller is stalled
     assert flywheel == pytest.approx([1.1, 1.2], abs=1e-4)
@@ -178,19 +186,7 @@ def test_a_sync_that_came_after_its_period_still_places_the_command_that_answers
     """SYNC 2 arrives after period 2 was flywheeled (the server latches it and calls
     `unsync(1)`); the command that answers it was due in period 3, comes after that period
     flywheeled too, and period 4 plays its first look-ahead."""
-    rig = rig_factory(*FAST, "can.sync=true", "design.delay_s=0.0005",
-                      "design.sensor_delay_s=0.0005", "can.fd=true", "actuator.lookahead_cycles=4")
-
-    def period() -> float:
-        rig.emu.consume(rig.t_ns)
-        rig.emu.advance(rig.t_ns, rig.period_ns)
-        rig.t_ns += rig.period_ns
-        return rig.emu.state.ramp_end_A
-
-    _sync(rig, 0)
-    _command(rig, 1.0, (1.1, 1.2, 1.3, 1.4))
-    period()
-    _sync(rig, 1)
+    rig, period = _latched_at_sync_1(rig_factory)
     assert period() == pytest.approx(1.0, abs=1e-6)
     assert period() == pytest.approx(1.1, abs=1e-4)          # period 2: a flywheel
     _sync(rig, 2)                                            # ... then its SYNC
