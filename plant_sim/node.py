@@ -488,7 +488,10 @@ class Emulator:
                     self._latched, self._latched_la = None, ()
             self._sync_seen = False
             if new is not None and self._cycle > due:
-                return self._place_late(new, la, self._cycle - due)
+                held = self._place_late(new, la, self._cycle - due)
+                if held is not None:
+                    return held
+                new = None            # placed: the look-ahead below plays this period's
         else:
             new, la = self._pending, self._pending_la
             self._pending, self._pending_la = None, ()
@@ -508,10 +511,12 @@ class Emulator:
         self.stats.held_periods += base is not None
         return None
 
-    def _place_late(self, new: AmpCommand, la: tuple[float, ...], late: int) -> AmpCommand:
+    def _place_late(self, new: AmpCommand, la: tuple[float, ...],
+                    late: int) -> AmpCommand | None:
         """Sync mode: a command `late` periods after the one it was due in. Its own setpoint
-        and la[0 … late − 2] belong to periods already played: this period plays la[late − 1]
-        and the buffer goes on from there; with all of them past, the newest one holds."""
+        and la[0 … late − 2] belong to periods already played: it becomes the buffer with
+        those marked played, so this period plays la[late − 1] as any look-ahead period
+        (None); with all of them past, the newest one holds (its command)."""
         self.stats.late_commands += 1
         n = min(len(la), self.lookahead_cycles)
         self._buffer, self._buffer_cmd = la, new
@@ -519,11 +524,8 @@ class Emulator:
             self._played = n
             self._la_active = False
             return AmpCommand(la[n - 1] if n else new.current_A, new.enable, new.t_ns)
-        self._played = late
-        self._la_active = True
-        self._la_count += 1
-        self.stats.lookahead_periods += 1
-        return AmpCommand(la[late - 1], new.enable, new.t_ns)
+        self._played = late - 1
+        return None
 
     # ----------------------------------------------------------------- advance
     def advance(self, t_ns: int, period_ns: int) -> None:

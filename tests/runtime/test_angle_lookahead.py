@@ -22,10 +22,10 @@ N_AHEAD = 24
 PERIOD_NS = 500_000
 
 
-def _playback(cfg, sched) -> AnglePlayback:
+def _playback(cfg, sched, compiled: bool = True) -> AnglePlayback:
     ref = cfg.reference
     return make_playback(sched, encoder_counts=65536, revolution_wrap=256, rpm=ref.rpm,
-                         duration_s=ref.duration_s)
+                         duration_s=ref.duration_s, compiled=compiled)
 
 
 def _row_ahead(pb: AnglePlayback, t_ns: int, i: int) -> float:
@@ -90,9 +90,7 @@ def test_the_look_ahead_currents_are_the_fields_over_the_turns_clamped(cfg, sche
     """`currents_ahead`: (u* + the learned correction of the same instant + the held
     feedback) / turns, clamped to ±limit (numpy's clip as the independent reference); no
     corrections added when the learner gave none (a shorter sequence)."""
-    ref = cfg.reference
-    pb = make_playback(sched, encoder_counts=65536, revolution_wrap=256, rpm=ref.rpm,
-                       duration_s=ref.duration_s, compiled=compiled)
+    pb = _playback(cfg, sched, compiled)
     _feed(pb, 1.0, 40)
     pb.start(40 * PERIOD_NS)
     rng = np.random.default_rng(19)
